@@ -1,0 +1,72 @@
+//! sim-core: the physics of an aircraft constant speed drive (CSD), as specified in
+//! `shared/model/MODEL.md`: engine N2 profile → accessory gearbox → hydromechanical
+//! differential drive → 400 Hz generator, with the GCU closing the loop.
+//!
+//! Pure and synchronous: no I/O, no async. The way in is a validated scenario:
+//!
+//! ```
+//! use sim_core::{Scenario, NullObserver};
+//! let scenario = Scenario { duration_s: 0.1, ..Scenario::default() }.validate().unwrap();
+//! let outcome = sim_core::run(&scenario, &mut NullObserver).unwrap();
+//! assert!((outcome.metrics.frequency_mean_hz - 400.0).abs() < 0.5);
+//! ```
+
+pub mod actuator;
+pub mod characteristic;
+pub mod drive;
+pub mod gcu;
+pub mod hydraulics;
+pub mod limits;
+pub mod metrics;
+pub mod presets;
+pub mod profile;
+pub mod scenario;
+pub mod sim;
+pub mod trace;
+pub mod validate;
+
+pub use characteristic::{Characteristic, Curve, characteristic};
+pub use metrics::{Disturbance, DisturbanceKind, Energy, Metrics, Verdict};
+pub use presets::{Preset, preset, presets};
+pub use scenario::{Analysis, Feedforward, FeedforwardTable, Scenario};
+pub use sim::{Outcome, SimError, run};
+pub use trace::{CHANNEL_COUNT, CHANNELS, Channel, TraceRow};
+pub use validate::{FieldError, ValidScenario};
+
+/// What an [`Observer`] tells the run after a progress report.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Flow {
+    Continue,
+    /// Stop the run: it returns [`SimError::Cancelled`].
+    Stop,
+}
+
+/// Receives a run's trace samples and progress, and can stop it.
+///
+/// `progress` is called at least every 0.1 % of the run and at most every few
+/// thousand steps, so a `Stop` takes effect within milliseconds.
+pub trait Observer {
+    /// One trace row, channels in [`CHANNELS`] order.
+    fn sample(&mut self, _row: &TraceRow) {}
+    /// The fraction of the run done, in [0, 1].
+    fn progress(&mut self, _fraction_done: f64) -> Flow {
+        Flow::Continue
+    }
+}
+
+/// An observer that keeps nothing and never stops the run.
+pub struct NullObserver;
+
+impl Observer for NullObserver {}
+
+/// An observer that keeps every trace row in memory.
+#[derive(Debug, Default, Clone)]
+pub struct TraceRecorder {
+    pub rows: Vec<TraceRow>,
+}
+
+impl Observer for TraceRecorder {
+    fn sample(&mut self, row: &TraceRow) {
+        self.rows.push(*row);
+    }
+}

@@ -1,0 +1,411 @@
+//! Validation: the one way from a [`Scenario`] to a runnable [`ValidScenario`].
+//!
+//! Every rule is checked and every problem reported, each with the dotted path of the
+//! field it concerns and a sentence a user understands.
+
+use serde::Serialize;
+
+use crate::drive::Kinematics;
+use crate::gcu::FeedforwardMap;
+use crate::scenario::{Breakpoints, Feedforward, Scenario};
+
+/// One problem with one field of a scenario.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct FieldError {
+    /// Dotted path, e.g. `hydraulics.leakage_coefficient` or `engine.n2_rpm[2]`.
+    pub field: String,
+    pub message: String,
+}
+
+impl std::fmt::Display for FieldError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}: {}", self.field, self.message)
+    }
+}
+
+/// A scenario that passed every rule; the only input the simulator accepts.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValidScenario {
+    scenario: Scenario,
+}
+
+impl ValidScenario {
+    /// The scenario as validated (defaults filled in).
+    pub fn scenario(&self) -> &Scenario {
+        &self.scenario
+    }
+
+    pub fn into_scenario(self) -> Scenario {
+        self.scenario
+    }
+}
+
+/// The largest number of trace rows one run may produce.
+pub const MAX_TRACE_SAMPLES: f64 = 2_000_000.0;
+/// Relative tolerance for "a whole multiple of the step" (MODEL.md §4).
+const MULTIPLE_TOLERANCE: f64 = 1e-9;
+
+/// Whole steps in `value`, if it is a positive whole multiple of `step` (within 1e-9).
+pub(crate) fn whole_steps(value: f64, step: f64) -> Option<u64> {
+    let ratio = value / step;
+    let n = ratio.round();
+    (n >= 1.0 && (ratio - n).abs() <= MULTIPLE_TOLERANCE * n).then_some(n as u64)
+}
+
+struct Checker {
+    errors: Vec<FieldError>,
+}
+
+impl Checker {
+    fn push(&mut self, field: impl Into<String>, message: impl Into<String>) {
+        self.errors.push(FieldError {
+            field: field.into(),
+            message: message.into(),
+        });
+    }
+
+    /// A finite number; false (and reported) otherwise.
+    fn finite(&mut self, field: &str, value: f64) -> bool {
+        if value.is_finite() {
+            true
+        } else {
+            self.push(field, format!("must be a finite number, not {value}"));
+            false
+        }
+    }
+
+    fn positive(&mut self, field: &str, value: f64) {
+        if self.finite(field, value) && value <= 0.0 {
+            self.push(field, format!("must be greater than 0 (got {value})"));
+        }
+    }
+
+    fn non_negative(&mut self, field: &str, value: f64) {
+        if self.finite(field, value) && value < 0.0 {
+            self.push(field, format!("must be >= 0 (got {value})"));
+        }
+    }
+
+    fn within(&mut self, field: &str, value: f64, low: f64, high: f64, unit: &str) {
+        if self.finite(field, value) && !(low..=high).contains(&value) {
+            self.push(
+                field,
+                format!("must be between {low} and {high} {unit} (got {value})"),
+            );
+        }
+    }
+
+    /// A breakpoint list: not empty, finite, times non-decreasing; `steps_allowed` says
+    /// whether two points may share a time. Returns whether the list is usable.
+    fn profile(&mut self, field: &str, points: &Breakpoints, steps_allowed: bool) -> bool {
+        let before = self.errors.len();
+        if points.is_empty() {
+            self.push(field, "must have at least one [time_s, value] point");
+        }
+        for (i, [t, v]) in points.iter().copied().enumerate() {
+            let at = format!("{field}[{i}]");
+            if !t.is_finite() || !v.is_finite() {
+                self.push(at, "time and value must be finite numbers");
+                continue;
+            }
+            if t < 0.0 {
+                self.push(at.clone(), format!("time must be >= 0 s (got {t})"));
+            }
+            if i > 0 {
+                let previous = points[i - 1][0];
+                if t < previous {
+                    self.push(
+                        at,
+                        format!("times must not decrease: {t} s comes after {previous} s"),
+                    );
+                } else if t == previous && !steps_allowed {
+                    self.push(
+                        at,
+                        format!(
+                            "two points at {t} s make a step; a shaft speed cannot jump, \
+                             write a steep ramp instead"
+                        ),
+                    );
+                }
+            }
+        }
+        self.errors.len() == before
+    }
+}
+
+impl Scenario {
+    /// Checks every rule of MODEL.md §2–§5 and returns every problem found.
+    pub fn validate(self) -> Result<ValidScenario, Vec<FieldError>> {
+        let mut c = Checker { errors: Vec::new() };
+        let s = &self;
+
+        if c.finite("duration_s", s.duration_s) && !(s.duration_s > 0.0 && s.duration_s <= 3600.0)
+        {
+            c.push(
+                "duration_s",
+                format!("must be greater than 0 s and at most 3600 s (got {})", s.duration_s),
+            );
+        }
+        let step_ok = s.solver.step_s.is_finite() && (1e-7..=1e-3).contains(&s.solver.step_s);
+        c.within("solver.step_s", s.solver.step_s, 1e-7, 1e-3, "s");
+        c.positive("solver.output_interval_s", s.solver.output_interval_s);
+        c.positive("controller.sample_s", s.controller.sample_s);
+        if step_ok {
+            let h = s.solver.step_s;
+            let multiples = [
+                ("duration_s", s.duration_s),
+                ("solver.output_interval_s", s.solver.output_interval_s),
+                ("controller.sample_s", s.controller.sample_s),
+            ];
+            for (field, value) in multiples {
+                if value.is_finite() && value > 0.0 && whole_steps(value, h).is_none() {
+                    c.push(
+                        field,
+                        format!("must be a whole multiple of solver.step_s = {h} s (got {value})"),
+                    );
+                }
+            }
+            let interval = s.solver.output_interval_s;
+            if s.duration_s.is_finite() && interval.is_finite() && interval > 0.0 {
+                let samples = (s.duration_s / interval).floor() + 1.0;
+                if samples > MAX_TRACE_SAMPLES {
+                    c.push(
+                        "solver.output_interval_s",
+                        format!(
+                            "gives {samples} trace samples over {} s; at most {MAX_TRACE_SAMPLES} \
+                             are kept, so use an interval of at least {} s",
+                            s.duration_s,
+                            s.duration_s / (MAX_TRACE_SAMPLES - 1.0)
+                        ),
+                    );
+                }
+            }
+        }
+
+        c.positive("engine.gearbox_ratio", s.engine.gearbox_ratio);
+        let engine_ok = c.profile("engine.n2_rpm", &s.engine.n2_rpm, false);
+        if engine_ok {
+            for (i, [_, rpm]) in s.engine.n2_rpm.iter().enumerate() {
+                if *rpm <= 0.0 {
+                    c.push(
+                        format!("engine.n2_rpm[{i}]"),
+                        format!(
+                            "N2 must be above 0 rpm everywhere: the drive cannot be on speed \
+                             with the engine stopped (got {rpm})"
+                        ),
+                    );
+                }
+            }
+        }
+        if c.profile("load.power_kw", &s.load.power_kw, true) {
+            for (i, [_, kw]) in s.load.power_kw.iter().enumerate() {
+                if *kw < 0.0 {
+                    c.push(
+                        format!("load.power_kw[{i}]"),
+                        format!("load power must be >= 0 kW (got {kw})"),
+                    );
+                }
+            }
+        }
+
+        c.non_negative("drive.carrier_ratio", s.drive.carrier_ratio);
+        c.positive("drive.ring_ratio", s.drive.ring_ratio);
+        c.positive("drive.pump_ratio", s.drive.pump_ratio);
+
+        let hy = &s.hydraulics;
+        if hy.pistons < 3 {
+            c.push(
+                "hydraulics.pistons",
+                format!("must be at least 3 (got {})", hy.pistons),
+            );
+        }
+        c.positive("hydraulics.piston_area_m2", hy.piston_area_m2);
+        c.positive("hydraulics.pitch_radius_m", hy.pitch_radius_m);
+        if c.finite("hydraulics.motor_angle_deg", hy.motor_angle_deg)
+            && !(hy.motor_angle_deg > 0.0 && hy.motor_angle_deg < 45.0)
+        {
+            c.push(
+                "hydraulics.motor_angle_deg",
+                format!(
+                    "must be above 0 and below 45 degrees (got {})",
+                    hy.motor_angle_deg
+                ),
+            );
+        }
+        c.non_negative("hydraulics.leakage_coefficient", hy.leakage_coefficient);
+        c.positive("hydraulics.bulk_modulus_pa", hy.bulk_modulus_pa);
+        c.positive("hydraulics.loop_volume_m3", hy.loop_volume_m3);
+        c.positive("hydraulics.relief_pressure_pa", hy.relief_pressure_pa);
+        c.non_negative("hydraulics.relief_coefficient", hy.relief_coefficient);
+        c.non_negative("hydraulics.pump_viscous_nms", hy.pump_viscous_nms);
+        c.non_negative("hydraulics.motor_viscous_nms", hy.motor_viscous_nms);
+
+        let g = &s.generator;
+        if g.poles == 0 || g.poles % 2 == 1 {
+            c.push(
+                "generator.poles",
+                format!(
+                    "must be an even number above 0: poles come in pairs (got {})",
+                    g.poles
+                ),
+            );
+        }
+        c.positive("generator.frequency_hz", g.frequency_hz);
+        c.non_negative("generator.inertia_kgm2", g.inertia_kgm2);
+        c.non_negative("generator.motor_inertia_kgm2", g.motor_inertia_kgm2);
+        if g.inertia_kgm2 == 0.0 && g.motor_inertia_kgm2 == 0.0 {
+            c.push(
+                "generator.motor_inertia_kgm2",
+                "the motor and generator inertias cannot both be 0",
+            );
+        }
+        c.non_negative("generator.windage_nms", g.windage_nms);
+
+        let a = &s.actuator;
+        c.positive("actuator.arm_m", a.arm_m);
+        c.positive("actuator.stroke_m", a.stroke_m);
+        if a.arm_m.is_finite() && a.stroke_m.is_finite() && a.stroke_m >= a.arm_m {
+            c.push(
+                "actuator.stroke_m",
+                format!(
+                    "must be smaller than actuator.arm_m = {} m: the swash angle is asin(x/arm) \
+                     (got {})",
+                    a.arm_m, a.stroke_m
+                ),
+            );
+        }
+        c.positive("actuator.time_constant_s", a.time_constant_s);
+        c.positive("actuator.max_rate_m_s", a.max_rate_m_s);
+
+        let ctl = &s.controller;
+        c.finite("controller.pid.kp", ctl.pid.kp);
+        c.finite("controller.pid.ki", ctl.pid.ki);
+        c.finite("controller.pid.kd", ctl.pid.kd);
+        c.non_negative("controller.pid.derivative_filter_s", ctl.pid.derivative_filter_s);
+        if let Feedforward::Table(table) = &ctl.feedforward {
+            let field = "controller.feedforward.table";
+            if table.table.is_empty() {
+                c.push(field, "must have at least one [input_rpm, actuator_m] point");
+            }
+            for (i, [rpm, x]) in table.table.iter().copied().enumerate() {
+                let at = format!("{field}[{i}]");
+                if !rpm.is_finite() || !x.is_finite() {
+                    c.push(at, "speed and position must be finite numbers");
+                    continue;
+                }
+                if i > 0 && rpm <= table.table[i - 1][0] {
+                    c.push(
+                        at.clone(),
+                        format!(
+                            "input speeds must strictly increase: {rpm} rpm comes after {} rpm",
+                            table.table[i - 1][0]
+                        ),
+                    );
+                }
+                if a.stroke_m.is_finite() && x.abs() > a.stroke_m {
+                    c.push(
+                        at,
+                        format!(
+                            "actuator position {x} m is beyond the stroke ±{} m",
+                            a.stroke_m
+                        ),
+                    );
+                }
+            }
+        }
+        for (i, [t0, t1]) in ctl.pid_disconnected.iter().copied().enumerate() {
+            let at = format!("controller.pid_disconnected[{i}]");
+            if !t0.is_finite() || !t1.is_finite() {
+                c.push(at, "window times must be finite numbers");
+            } else if t0 < 0.0 || t1 <= t0 {
+                c.push(
+                    at,
+                    format!("a window [t0, t1] needs 0 <= t0 < t1 (got [{t0}, {t1}])"),
+                );
+            }
+        }
+
+        let ch = &s.characteristic;
+        if ch.input_rpm.is_empty() {
+            c.push("characteristic.input_rpm", "must list at least one input speed");
+        }
+        for (i, rpm) in ch.input_rpm.iter().enumerate() {
+            c.positive(&format!("characteristic.input_rpm[{i}]"), *rpm);
+        }
+        if ch.load_torque_nm.len() < 2 {
+            c.push(
+                "characteristic.load_torque_nm",
+                "must list at least two load torques to fit a slope",
+            );
+        }
+        for (i, t) in ch.load_torque_nm.iter().enumerate() {
+            c.non_negative(&format!("characteristic.load_torque_nm[{i}]"), *t);
+        }
+        c.positive("characteristic.run_s", ch.run_s);
+        c.positive("characteristic.average_s", ch.average_s);
+        if ch.average_s > ch.run_s {
+            c.push(
+                "characteristic.average_s",
+                format!("must not exceed characteristic.run_s = {} s", ch.run_s),
+            );
+        }
+
+        // The on-speed initial state (MODEL.md §5) needs every parameter it reads to be sane.
+        if c.errors.is_empty() {
+            check_initial_state(&mut c, s);
+        }
+
+        if c.errors.is_empty() {
+            Ok(ValidScenario { scenario: self })
+        } else {
+            Err(c.errors)
+        }
+    }
+}
+
+/// MODEL.md §5: the drive must be able to start on speed, and the GCU bumplessly.
+fn check_initial_state(c: &mut Checker, s: &Scenario) {
+    let kin = Kinematics::new(s);
+    let n2_0 = crate::profile::Profile::new(&s.engine.n2_rpm).value(0.0);
+    let power_0 = crate::profile::Profile::new(&s.load.power_kw).value(0.0) * 1e3;
+    let init = kin.on_speed_state(n2_0, power_0);
+    let stroke = s.actuator.stroke_m;
+    if !init.actuator_m.is_finite() || init.actuator_m.abs() > stroke {
+        c.push(
+            "engine.n2_rpm[0]",
+            format!(
+                "the drive cannot start on speed: at {:.0} input rpm it needs the actuator at \
+                 {:.2} mm, beyond the stroke ±{:.2} mm",
+                kin.input_rpm(n2_0),
+                init.actuator_m * 1e3,
+                stroke * 1e3
+            ),
+        );
+        return;
+    }
+    if init.pressure_pa.abs() > s.hydraulics.relief_pressure_pa {
+        c.push(
+            "load.power_kw[0]",
+            format!(
+                "the drive cannot start on speed: carrying the initial load needs {:.1} MPa, \
+                 above the relief setting {:.1} MPa",
+                init.pressure_pa * 1e-6,
+                s.hydraulics.relief_pressure_pa * 1e-6
+            ),
+        );
+        return;
+    }
+    let feedforward = FeedforwardMap::new(s, &kin);
+    let integrator = init.actuator_m - feedforward.position_m(kin.input_rpm(n2_0));
+    if integrator.abs() > stroke {
+        c.push(
+            "controller.feedforward",
+            format!(
+                "the PID integrator would have to start at {:.2} mm to hold the on-speed \
+                 position, beyond the stroke ±{:.2} mm",
+                integrator * 1e3,
+                stroke * 1e3
+            ),
+        );
+    }
+}
