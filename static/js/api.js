@@ -1,0 +1,70 @@
+// The HTTP contract of /work/shared/API.md, and nothing else: every call the page makes to
+// the server goes through this module.
+
+const BASE = "/api/v1";
+
+/** An error answer (problem+json): `status`, `title`, `detail`, `errors: [{field, message}]`. */
+export class ApiError extends Error {
+  constructor(status, problem) {
+    super(problem.detail || problem.title || `HTTP ${status}`);
+    this.status = status;
+    this.title = problem.title || `HTTP ${status}`;
+    this.errors = Array.isArray(problem.errors) ? problem.errors : [];
+  }
+}
+
+async function request(method, path, body) {
+  const init = { method, headers: { Accept: "application/json" } };
+  if (body !== undefined) {
+    init.headers["Content-Type"] = "application/json";
+    init.body = JSON.stringify(body);
+  }
+  const response = await fetch(BASE + path, init);
+  if (response.status === 204) return null;
+  const text = await response.text();
+  let parsed = null;
+  try {
+    parsed = text ? JSON.parse(text) : null;
+  } catch {
+    parsed = { detail: text.slice(0, 200) };
+  }
+  if (!response.ok) throw new ApiError(response.status, parsed || {});
+  return parsed;
+}
+
+function query(params) {
+  const entries = Object.entries(params).filter(([, v]) => v !== undefined && v !== null && v !== "");
+  return entries.length ? "?" + new URLSearchParams(entries).toString() : "";
+}
+
+export const presets = () => request("GET", "/presets");
+
+/** `submission` = `{scenario, analysis?, label?}` or `{scenario_id, version?, analysis?, label?}`. */
+export const submitJob = (submission) => request("POST", "/jobs", submission);
+export const listJobs = (params = {}) => request("GET", "/jobs" + query(params));
+export const getJob = (id) => request("GET", `/jobs/${encodeURIComponent(id)}`);
+export const cancelJob = (id) => request("POST", `/jobs/${encodeURIComponent(id)}/cancel`);
+export const deleteJob = (id) => request("DELETE", `/jobs/${encodeURIComponent(id)}`);
+export const characteristic = (id) => request("GET", `/jobs/${encodeURIComponent(id)}/characteristic`);
+
+/** Columnar trace; `opts` = `{channels: [...], from_s, to_s, max_points}`. */
+export function trace(id, opts = {}) {
+  const params = {
+    channels: opts.channels ? opts.channels.join(",") : undefined,
+    from_s: opts.from_s,
+    to_s: opts.to_s,
+    max_points: opts.max_points,
+  };
+  return request("GET", `/jobs/${encodeURIComponent(id)}/trace` + query(params));
+}
+
+export const traceCsvUrl = (id) => `${BASE}/jobs/${encodeURIComponent(id)}/trace.csv`;
+
+export function jobEvents(id) {
+  return new EventSource(`${BASE}/jobs/${encodeURIComponent(id)}/events`);
+}
+
+export const listScenarios = (params = {}) => request("GET", "/scenarios" + query(params));
+export const getScenario = (id) => request("GET", `/scenarios/${encodeURIComponent(id)}`);
+
+export const isTerminal = (status) => status === "succeeded" || status === "failed" || status === "cancelled";

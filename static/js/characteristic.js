@@ -1,0 +1,87 @@
+// A `characteristic` job: output speed against load torque per input speed (the paper's
+// Fig. 8), the simulated points beside the closed-form eq. (10) line of each speed.
+
+import * as api from "./api.js";
+import { h } from "./dom.js";
+import { createPlot, destroyPlots, formatNumber, seriesColour, uPlot, widthOf } from "./plots.js";
+
+export async function renderCharacteristic(body, job) {
+  destroyPlots(["characteristic"]);
+  const target = h("div", { class: "plot" });
+  const table = h("div");
+  body.replaceChildren(
+    h(
+      "div",
+      { class: "characteristic" },
+      h(
+        "section",
+        { class: "card" },
+        h("h3", {}, "Mechanical characteristics (paper Fig. 8)"),
+        h("p", { class: "hint" }, "Dots: simulated steady output speed, GCU off, swash plate held. Dashed: the closed-form slope of eq. (10), drawn through the centroid of each speed's points."),
+        target,
+      ),
+      table,
+    ),
+  );
+  let result;
+  try {
+    result = await api.characteristic(job.id);
+  } catch (e) {
+    target.replaceChildren(h("p", { class: "problems" }, `Could not load the curves: ${e.message}`));
+    return;
+  }
+  const curves = result?.curves || result?.characteristic?.curves || [];
+  const tables = curves.map((c) => {
+    const xs = c.points.map((p) => p[0]);
+    const ys = c.points.map((p) => p[1]);
+    const mx = xs.reduce((a, b) => a + b, 0) / xs.length;
+    const my = ys.reduce((a, b) => a + b, 0) / ys.length;
+    const closed = xs.map((x) => my + c.closed_form_slope_rpm_per_nm * (x - mx));
+    return [xs, ys, closed];
+  });
+  const data = tables.length ? uPlot.join(tables) : [[], []];
+  const series = curves.flatMap((c, i) => [
+    { label: `${formatNumber(c.input_rpm)} rpm`, colour: seriesColour(i), line: false, points: true },
+    { label: `eq. (10), ${formatNumber(c.input_rpm)} rpm`, colour: seriesColour(i), dash: [6, 4], width: 1 },
+  ]);
+  createPlot(target, {
+    name: "characteristic",
+    xLabel: "output torque (N·m)",
+    yLabel: "output speed (rpm)",
+    series,
+    data,
+    width: widthOf(target, 800),
+    height: 420,
+  });
+  table.replaceChildren(
+    h(
+      "section",
+      { class: "card" },
+      h("h3", {}, "Droop slopes"),
+      h(
+        "table",
+        { class: "compact" },
+        h(
+          "thead",
+          {},
+          h("tr", {}, ...["input speed (rpm)", "simulated (rpm/N·m)", "eq. (10) (rpm/N·m)", "difference", "R²"].map((t) => h("th", { scope: "col" }, t))),
+        ),
+        h(
+          "tbody",
+          {},
+          ...curves.map((c) =>
+            h(
+              "tr",
+              {},
+              h("th", { scope: "row", class: "num" }, formatNumber(c.input_rpm)),
+              h("td", { class: "num" }, formatNumber(c.slope_rpm_per_nm)),
+              h("td", { class: "num" }, formatNumber(c.closed_form_slope_rpm_per_nm)),
+              h("td", { class: "num" }, `${((c.slope_rpm_per_nm / c.closed_form_slope_rpm_per_nm - 1) * 100).toFixed(3)} %`),
+              h("td", { class: "num" }, c.r_squared.toFixed(6)),
+            ),
+          ),
+        ),
+      ),
+    ),
+  );
+}

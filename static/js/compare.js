@@ -1,0 +1,161 @@
+// Compare several finished jobs: one channel of each overlaid on one plot, their metrics and
+// verdicts side by side, and the scenario parameters in which they differ.
+
+import * as api from "./api.js";
+import { h, jobTitle } from "./dom.js";
+import { flatten, metricLabel, metricValue, verdictBadge, verdictMargin } from "./metrics.js";
+import { createPlot, destroyPlots, seriesColour, uPlot, widthOf } from "./plots.js";
+
+/** Trace channels of MODEL.md §7 other than time. */
+const CHANNELS = [
+  "frequency_hz", "output_rpm", "input_rpm", "engine_n2_rpm", "swashplate_deg", "actuator_mm",
+  "actuator_cmd_mm", "pressure_mpa", "pump_flow_lpm", "motor_flow_lpm", "leakage_lpm", "motor_rpm",
+  "load_kw", "load_torque_nm", "motor_torque_nm", "input_power_kw", "pid_output_mm", "pid_active",
+];
+
+let channel = "frequency_hz";
+
+export function leaveCompare() {
+  destroyPlots(["compare"]);
+}
+
+export async function renderCompare(container, ids) {
+  leaveCompare();
+  let jobs;
+  try {
+    jobs = await Promise.all(ids.map((id) => api.getJob(id)));
+  } catch (e) {
+    container.replaceChildren(h("div", { class: "card problems" }, h("p", {}, `Could not load the jobs: ${e.message}`)));
+    return;
+  }
+  const usable = jobs.filter((j) => j.status === "succeeded" && j.analysis !== "characteristic");
+  const select = h(
+    "select",
+    { id: "compare-channel", onchange: () => ((channel = select.value), drawPlot()) },
+    ...CHANNELS.map((c) => h("option", { value: c, selected: c === channel }, c)),
+  );
+  const target = h("div", { class: "plot" });
+  const note = h("span", { class: "hint", role: "status" });
+  container.replaceChildren(
+    h(
+      "div",
+      { class: "compare" },
+      h(
+        "section",
+        { class: "card" },
+        h(
+          "div",
+          { class: "job-title-row" },
+          h("h2", {}, `Compare ${jobs.length} jobs`),
+          h("label", { for: "compare-channel" }, "Channel"),
+          select,
+          note,
+        ),
+        usable.length < jobs.length ? h("p", { class: "hint" }, "Jobs that have not succeeded, or characteristic jobs, have no trace to overlay and are left out of the plot.") : null,
+        target,
+      ),
+      h("div", { class: "compare-tables" }, metricsTable(jobs), parameterTable(jobs)),
+    ),
+  );
+
+  async function drawPlot() {
+    destroyPlots(["compare"]);
+    note.textContent = "loading…";
+    const width = widthOf(target, 900);
+    let traces;
+    try {
+      traces = await Promise.all(usable.map((j) => api.trace(j.id, { channels: [channel], max_points: Math.round(width * 2) })));
+    } catch (e) {
+      note.textContent = `Could not load traces: ${e.message}`;
+      return;
+    }
+    note.textContent = "drag to zoom, double-click to reset";
+    const tables = traces.map((t) => [t.columns.time_s, t.columns[channel]]);
+    createPlot(target, {
+      name: "compare",
+      yLabel: channel,
+      series: usable.map((j) => ({ label: jobTitle(j), colour: seriesColour(jobs.indexOf(j)) })),
+      data: tables.length ? uPlot.join(tables) : [[], []],
+      width,
+      height: 300,
+    });
+  }
+  drawPlot();
+}
+
+function jobHeader(jobs) {
+  return h(
+    "tr",
+    {},
+    h("th", { scope: "col" }, ""),
+    ...jobs.map((j, i) => h("th", { scope: "col" }, h("span", { class: "swatch", style: `background:${seriesColour(i)}` }), h("a", { href: `#/jobs/${encodeURIComponent(j.id)}` }, jobTitle(j)))),
+  );
+}
+
+function metricsTable(jobs) {
+  const perJob = jobs.map((j) => new Map(flatten(j.metrics)));
+  const paths = [...new Set(perJob.flatMap((m) => [...m.keys()]))];
+  const verdictNames = [...new Set(jobs.flatMap((j) => (j.verdicts || []).map((v) => v.name)))];
+  return h(
+    "section",
+    { class: "card" },
+    h("h3", {}, "Metrics and verdicts"),
+    h(
+      "div",
+      { class: "table-scroll wide" },
+      h(
+        "table",
+        { class: "compact" },
+        h("thead", {}, jobHeader(jobs)),
+        h(
+          "tbody",
+          {},
+          ...verdictNames.map((name) =>
+            h(
+              "tr",
+              {},
+              h("th", { scope: "row" }, name),
+              ...jobs.map((j) => {
+                const v = (j.verdicts || []).find((x) => x.name === name);
+                return h("td", {}, v ? [verdictBadge(v), " ", verdictMargin(v)] : "–");
+              }),
+            ),
+          ),
+          ...paths.map((path) => {
+            const values = perJob.map((m) => m.get(path));
+            return h("tr", {}, h("th", { scope: "row" }, metricLabel(path)), ...values.map((v) => h("td", { class: "num" }, metricValue(path, v))));
+          }),
+        ),
+      ),
+    ),
+  );
+}
+
+function parameterTable(jobs) {
+  const perJob = jobs.map((j) => new Map(flatten({ analysis: j.analysis, ...j.scenario }).map(([k, v]) => [k, JSON.stringify(v)])));
+  const paths = [...new Set(perJob.flatMap((m) => [...m.keys()]))];
+  const differing = paths.filter((p) => new Set(perJob.map((m) => m.get(p))).size > 1);
+  const showAll = h("input", { type: "checkbox", id: "show-all-params" });
+  const body = h("tbody");
+  const render = () =>
+    body.replaceChildren(
+      ...(showAll.checked ? paths : differing).map((path) => {
+        const differs = differing.includes(path);
+        return h(
+          "tr",
+          { class: differs ? "differs" : "" },
+          h("th", { scope: "row" }, h("code", {}, path)),
+          ...perJob.map((m) => h("td", { class: "num" }, m.get(path) ?? "–")),
+        );
+      }),
+    );
+  showAll.addEventListener("change", render);
+  render();
+  return h(
+    "section",
+    { class: "card" },
+    h("h3", {}, differing.length ? `Parameters that differ (${differing.length})` : "The scenarios are identical"),
+    h("p", { class: "hint" }, showAll, " ", h("label", { for: "show-all-params" }, "show all parameters (differences highlighted)")),
+    h("div", { class: "table-scroll wide" }, h("table", { class: "compact params" }, h("thead", {}, jobHeader(jobs)), body)),
+  );
+}

@@ -1,0 +1,391 @@
+// The scenario editor: start from a preset (or an archived scenario), edit the fields users
+// change most in a form or the whole document as JSON, submit, and show the API's
+// validation errors beside the fields they name.
+
+import * as api from "./api.js";
+import { mountArchivePicker } from "./archive.js";
+import { breakpointTable } from "./breakpoints.js";
+import { clearFieldErrors, h, nextId, showFieldErrors } from "./dom.js";
+import { createPlot, destroyPlots, widthOf } from "./plots.js";
+
+/** What the editor holds between visits: the scenario being edited and how it is shown. */
+const state = {
+  scenario: null,
+  analysis: "transient",
+  label: "",
+  source: "",
+  mode: "form",
+};
+
+let presetsPromise = null;
+const loadPresets = () => (presetsPromise ??= api.presets());
+
+/** Replace what the editor holds (e.g. "edit as new run" from a job). */
+export function loadIntoEditor({ scenario, analysis, label, source }) {
+  state.scenario = structuredClone(scenario);
+  state.analysis = analysis || "transient";
+  state.label = label || "";
+  state.source = source || "";
+}
+
+const get = (obj, path) => path.split(".").reduce((o, k) => (o == null ? undefined : o[k]), obj);
+function set(obj, path, value) {
+  const keys = path.split(".");
+  const last = keys.pop();
+  let o = obj;
+  for (const k of keys) o = o[k] ??= {};
+  o[last] = value;
+}
+
+/** Render the editor into `container`; `onSubmitted(job)` runs after a 202. */
+export async function renderEditor(container, { onSubmitted }) {
+  const presets = await loadPresets();
+  if (!state.scenario) {
+    const first = presets.find((p) => p.name === "b737-mission") || presets[0];
+    applyPreset(first);
+  }
+
+  const problems = h("div", { class: "problems", role: "alert", "aria-live": "assertive" });
+  const formPane = h("div", { class: "form-pane" });
+  const jsonPane = h("div", { class: "json-pane" });
+  const submitButton = h("button", { type: "submit", class: "primary" }, "Run simulation");
+  const submitStatus = h("span", { class: "submit-status", role: "status" });
+
+  function applyPreset(preset) {
+    loadIntoEditor({
+      scenario: preset.scenario,
+      analysis: preset.analysis || "transient",
+      label: preset.name,
+      source: `preset ${preset.name}`,
+    });
+  }
+
+  // Source: preset, archive, analysis, label.
+  const presetSelect = h(
+    "select",
+    {
+      id: "preset",
+      onchange: () => {
+        const preset = presets.find((p) => p.name === presetSelect.value);
+        if (!preset) return;
+        applyPreset(preset);
+        renderBody();
+      },
+    },
+    h("option", { value: "" }, "— choose —"),
+    ...presets.map((p) => h("option", { value: p.name, selected: state.source === `preset ${p.name}` }, p.name)),
+  );
+  const presetDescription = h("p", { class: "hint", id: "preset-description" });
+  const describePreset = () => {
+    const p = presets.find((x) => x.name === presetSelect.value);
+    presetDescription.textContent = p ? p.description : state.source ? `From ${state.source}.` : "";
+  };
+  presetSelect.addEventListener("change", describePreset);
+
+  const archiveSlot = h("div", { class: "field archive-slot", hidden: true });
+  mountArchivePicker(archiveSlot, (picked) => {
+    loadIntoEditor(picked);
+    presetSelect.value = "";
+    renderBody();
+  });
+
+  const analysisSelect = h(
+    "select",
+    { id: "analysis", onchange: () => (state.analysis = analysisSelect.value) },
+    h("option", { value: "transient" }, "transient (trace, metrics, verdicts)"),
+    h("option", { value: "characteristic" }, "characteristic (Fig. 8 curves)"),
+  );
+  const labelInput = h("input", {
+    id: "label",
+    type: "text",
+    maxlength: "120",
+    autocomplete: "off",
+    oninput: () => (state.label = labelInput.value),
+  });
+
+  const modeButtons = ["form", "json"].map((mode) =>
+    h(
+      "button",
+      {
+        type: "button",
+        class: "tab",
+        "aria-pressed": String(state.mode === mode),
+        dataset: { mode },
+        onclick: () => switchMode(mode),
+      },
+      mode === "form" ? "Form" : "Whole scenario as JSON",
+    ),
+  );
+
+  const form = h(
+    "form",
+    { class: "editor", novalidate: true, "aria-labelledby": "editor-title", onsubmit: submit },
+    h(
+      "div",
+      { class: "editor-head card" },
+      h("h2", { id: "editor-title" }, "New run"),
+      h(
+        "div",
+        { class: "source-grid" },
+        h("div", { class: "field" }, h("label", { for: "preset" }, "Preset"), presetSelect),
+        archiveSlot,
+        h("div", { class: "field" }, h("label", { for: "analysis" }, "Analysis"), analysisSelect),
+        h("div", { class: "field" }, h("label", { for: "label" }, "Label"), labelInput),
+        h("div", { class: "submit-area" }, submitButton, submitStatus),
+      ),
+      presetDescription,
+      h("div", { class: "tabs", role: "group", "aria-label": "Edit as" }, ...modeButtons),
+    ),
+    problems,
+    formPane,
+    jsonPane,
+  );
+  container.replaceChildren(form);
+
+  function switchMode(mode) {
+    if (mode === state.mode) return;
+    if (mode === "form") {
+      const parsed = parseJsonPane();
+      if (!parsed) return;
+      state.scenario = parsed;
+    }
+    state.mode = mode;
+    renderBody();
+  }
+
+  function parseJsonPane() {
+    const area = jsonPane.querySelector("textarea");
+    const slot = jsonPane.querySelector(".field-error");
+    try {
+      const parsed = JSON.parse(area.value);
+      if (typeof parsed !== "object" || parsed === null || Array.isArray(parsed)) throw new Error("the scenario must be a JSON object");
+      slot.textContent = "";
+      area.removeAttribute("aria-invalid");
+      return parsed;
+    } catch (e) {
+      slot.textContent = `Not valid JSON: ${e.message}`;
+      area.setAttribute("aria-invalid", "true");
+      area.focus();
+      return null;
+    }
+  }
+
+  function renderBody() {
+    destroyPlots(["preview-n2", "preview-load"]);
+    clearFieldErrors(form);
+    problems.replaceChildren();
+    analysisSelect.value = state.analysis;
+    labelInput.value = state.label;
+    describePreset();
+    for (const b of modeButtons) b.setAttribute("aria-pressed", String(b.dataset.mode === state.mode));
+    formPane.hidden = state.mode !== "form";
+    jsonPane.hidden = state.mode !== "json";
+    if (state.mode === "json") {
+      const errId = nextId("err");
+      jsonPane.replaceChildren(
+        h(
+          "div",
+          { class: "field card", dataset: { field: "scenario" } },
+          h("label", { for: "scenario-json" }, "Scenario (JSON; fields left out take their defaults)"),
+          h("textarea", { id: "scenario-json", spellcheck: "false", rows: "24", "aria-describedby": errId }, JSON.stringify(state.scenario, null, 2)),
+          h("p", { class: "field-error", id: errId, role: "alert" }),
+        ),
+      );
+      formPane.replaceChildren();
+    } else {
+      jsonPane.replaceChildren();
+      renderForm();
+    }
+  }
+
+  function numberField(path, label, hint) {
+    const id = nextId("f");
+    const errId = nextId("err");
+    const input = h("input", {
+      id,
+      type: "number",
+      step: "any",
+      inputmode: "decimal",
+      value: String(get(state.scenario, path) ?? ""),
+      "aria-describedby": errId,
+      oninput: () => {
+        const v = input.valueAsNumber;
+        input.classList.toggle("invalid", !Number.isFinite(v));
+        if (Number.isFinite(v)) {
+          set(state.scenario, path, v);
+          if (path === "duration_s") updatePreviews();
+        }
+      },
+    });
+    return h(
+      "div",
+      { class: "field", dataset: { field: path } },
+      h("label", { for: id }, label),
+      input,
+      hint ? h("span", { class: "hint" }, hint) : null,
+      h("p", { class: "field-error", id: errId, role: "alert" }),
+    );
+  }
+
+  const previews = {};
+  function previewData(points) {
+    const duration = state.scenario.duration_s || 0;
+    const sorted = [...points].filter((p) => p.every(Number.isFinite));
+    if (!sorted.length) return [[0], [null]];
+    const xs = sorted.map((p) => p[0]);
+    const ys = sorted.map((p) => p[1]);
+    // Profiles hold their first value before the first point and their last after the last.
+    if (xs[0] > 0) {
+      xs.unshift(0);
+      ys.unshift(ys[0]);
+    }
+    if (xs[xs.length - 1] < duration) {
+      xs.push(duration);
+      ys.push(ys[ys.length - 1]);
+    }
+    return [xs, ys];
+  }
+  function updatePreviews() {
+    previews.n2?.setData(previewData(get(state.scenario, "engine.n2_rpm") || []));
+    previews.load?.setData(previewData(get(state.scenario, "load.power_kw") || []));
+  }
+
+  function profileCard(key, path, title, valueLabel, yLabel) {
+    const plotTarget = h("div", { class: "preview", "aria-hidden": "true" });
+    const table = breakpointTable({
+      field: path,
+      caption: title,
+      columns: ["t (s)", valueLabel],
+      rowName: "breakpoint",
+      minRows: 1,
+      rows: get(state.scenario, path) || [],
+      newRow: (rows) => {
+        const last = rows[rows.length - 1] || [0, 0];
+        return [last[0] + 1, last[1]];
+      },
+      onChange: (rows) => {
+        set(state.scenario, path, rows);
+        updatePreviews();
+      },
+    });
+    const card = h(
+      "fieldset",
+      { class: "card profile" },
+      h("legend", {}, title),
+      h("div", { class: "profile-grid" }, table.element, plotTarget),
+    );
+    return { card, plotTarget, key, yLabel, title };
+  }
+
+  function renderForm() {
+    const n2 = profileCard("n2", "engine.n2_rpm", "Engine N2 profile", "N2 (rpm)", "N2 (rpm)");
+    const load = profileCard("load", "load.power_kw", "Load profile", "load (kW)", "load (kW)");
+    const windows = breakpointTable({
+      field: "controller.pid_disconnected",
+      caption: "PID-disconnect windows",
+      columns: ["from t0 (s)", "to t1 (s)"],
+      rowName: "window",
+      rows: get(state.scenario, "controller.pid_disconnected") || [],
+      newRow: (rows) => {
+        const last = rows[rows.length - 1];
+        return last ? [last[1] + 1, last[1] + 2] : [1, 2];
+      },
+      onChange: (rows) => set(state.scenario, "controller.pid_disconnected", rows),
+    });
+    formPane.replaceChildren(
+      h(
+        "div",
+        { class: "editor-grid" },
+        h("div", { class: "profiles" }, n2.card, load.card),
+        h(
+          "div",
+          { class: "params" },
+          h(
+            "fieldset",
+            { class: "card" },
+            h("legend", {}, "Run and hydraulics"),
+            numberField("duration_s", "Duration (s)"),
+            numberField("hydraulics.leakage_coefficient", "Leakage coefficient K (m³/(s·Pa))", "default 2e-12; 3× for a worn pump"),
+          ),
+          h(
+            "fieldset",
+            { class: "card pid" },
+            h("legend", {}, "PID governor"),
+            numberField("controller.pid.kp", "kp (m/Hz)"),
+            numberField("controller.pid.ki", "ki (m/(Hz·s))"),
+            numberField("controller.pid.kd", "kd (m·s/Hz)"),
+          ),
+          h(
+            "fieldset",
+            { class: "card" },
+            h("legend", {}, "PID-disconnect windows"),
+            h("p", { class: "hint" }, "The PID is cut out for t0 ≤ t < t1 (paper Fig. 8)."),
+            windows.element,
+          ),
+        ),
+      ),
+    );
+    for (const p of [n2, load]) {
+      previews[p.key] = createPlot(p.plotTarget, {
+        name: `preview-${p.key}`,
+        series: [{ label: p.yLabel }],
+        yLabel: p.yLabel,
+        data: [[0], [null]],
+        width: widthOf(p.plotTarget, 420),
+        height: 150,
+        compact: true,
+      });
+    }
+    updatePreviews();
+  }
+
+  function showProblems(title, errors) {
+    problems.replaceChildren(
+      h("p", {}, h("strong", {}, title)),
+      errors.length ? h("ul", {}, ...errors.map((e) => h("li", {}, e.field ? h("code", {}, e.field) : null, e.field ? " — " : null, e.message))) : null,
+    );
+  }
+
+  async function submit(event) {
+    event.preventDefault();
+    clearFieldErrors(form);
+    problems.replaceChildren();
+    if (state.mode === "json") {
+      const parsed = parseJsonPane();
+      if (!parsed) return;
+      state.scenario = parsed;
+    } else if (form.querySelector("input.invalid")) {
+      showProblems("Some fields do not hold a number.", []);
+      form.querySelector("input.invalid").focus();
+      return;
+    }
+    const submission = { scenario: state.scenario, analysis: state.analysis };
+    if (state.label.trim()) submission.label = state.label.trim();
+    submitButton.disabled = true;
+    submitStatus.textContent = "Submitting…";
+    try {
+      const job = await api.submitJob(submission);
+      submitStatus.textContent = "";
+      onSubmitted(job);
+    } catch (e) {
+      submitStatus.textContent = "";
+      if (!(e instanceof api.ApiError)) {
+        showProblems(`Could not reach the server: ${e.message}`, []);
+        return;
+      }
+      // The API names fields inside the scenario by their path from the scenario root.
+      const errors = e.errors.map((x) => ({ ...x, field: String(x.field || "").replace(/^scenario\./, "") }));
+      const unplaced = state.mode === "form" ? showFieldErrors(formPane, errors) : errors;
+      if (unplaced.length || !errors.length) {
+        showProblems(e.status === 422 ? `The server rejected the scenario (${e.title}).` : `${e.title}: ${e.message}`, unplaced);
+      } else {
+        problems.replaceChildren(h("p", {}, `The server rejected the scenario: ${errors.length} field${errors.length > 1 ? "s" : ""} marked below.`));
+      }
+      if (state.mode === "json") jsonPane.querySelector("textarea")?.setAttribute("aria-invalid", "true");
+    } finally {
+      submitButton.disabled = false;
+    }
+  }
+
+  renderBody();
+}

@@ -1,0 +1,270 @@
+// One job: its state while it runs, then the synchronised plots with bands and markers,
+// metrics, verdicts and disturbances; zooming refetches the window at higher resolution.
+
+import * as api from "./api.js";
+import { renderCharacteristic } from "./characteristic.js";
+import { copyText, formatDuration, formatTime, h, jobTitle, runSeconds } from "./dom.js";
+import { cancel, knownJob, onJobChange, remove, track } from "./jobs.js";
+import { metricRows, verdictList } from "./metrics.js";
+import { createPlot, destroyPlots, formatNumber, registry, widthOf } from "./plots.js";
+
+/** The stacked plots of a transient job, top to bottom. */
+const PANELS = [
+  { name: "frequency", title: "Generator frequency", yLabel: "frequency (Hz)", channels: ["frequency_hz"], labels: ["frequency (Hz)"], height: 200 },
+  { name: "speed", title: "Output and input speed", yLabel: "speed (rpm)", channels: ["output_rpm", "input_rpm"], labels: ["output (rpm)", "CSD input (rpm)"], height: 135 },
+  { name: "swashplate", title: "Swash-plate angle", yLabel: "γ (deg)", channels: ["swashplate_deg"], labels: ["swash plate (deg)"], height: 135 },
+  { name: "pressure", title: "Loop pressure", yLabel: "p (MPa)", channels: ["pressure_mpa"], labels: ["loop pressure (MPa)"], height: 135 },
+  { name: "load", title: "Load", yLabel: "load (kW)", channels: ["load_kw"], labels: ["load (kW)"], height: 135 },
+];
+const PANEL_NAMES = PANELS.map((p) => p.name);
+const CHANNELS = PANELS.flatMap((p) => p.channels);
+
+let teardown = [];
+
+/** Stop whatever the previous job view left running. */
+export function leaveJobView() {
+  for (const f of teardown) f();
+  teardown = [];
+  destroyPlots(PANEL_NAMES);
+}
+
+export async function renderJobView(container, id, { onEdit }) {
+  leaveJobView();
+  let job = knownJob(id);
+  try {
+    job = await api.getJob(id);
+  } catch (e) {
+    container.replaceChildren(
+      h("div", { class: "card" }, h("h2", {}, "Job not found"), h("p", {}, e instanceof api.ApiError && e.status === 404 ? `There is no job ${id}; it may have been deleted.` : `Could not load job ${id}: ${e.message}`)),
+    );
+    return;
+  }
+  track(job);
+  const header = h("div", { class: "job-head card" });
+  const body = h("div", { class: "job-body" });
+  container.replaceChildren(header, body);
+
+  let shownStatus = null;
+  const show = (j) => {
+    job = j;
+    renderHeader(header, job, { onEdit });
+    if (job.status !== shownStatus) {
+      shownStatus = job.status;
+      renderBody(body, job);
+    } else if (!api.isTerminal(job.status)) {
+      const bar = body.querySelector("progress");
+      if (bar) bar.value = job.progress || 0;
+      const pct = body.querySelector(".pct");
+      if (pct) pct.textContent = `${Math.round((job.progress || 0) * 100)} %`;
+    }
+  };
+  show(job);
+  teardown.push(
+    onJobChange((j, { deleted }) => {
+      if (j.id !== id) return;
+      if (deleted) {
+        location.hash = "#/new";
+        return;
+      }
+      show({ ...job, ...j });
+    }),
+  );
+}
+
+function renderHeader(header, job, { onEdit }) {
+  const copied = h("span", { class: "hint", role: "status" });
+  const flash = (text) => {
+    copied.textContent = text;
+    setTimeout(() => (copied.textContent = ""), 2500);
+  };
+  const succeeded = job.status === "succeeded";
+  const transient = job.analysis !== "characteristic";
+  const ran = Number.isFinite(job.duration_s) ? job.duration_s : runSeconds(job);
+  header.replaceChildren(
+    h(
+      "div",
+      { class: "job-title-row" },
+      h("h2", {}, jobTitle(job)),
+      h("span", { class: `badge status-${job.status}` }, job.status),
+      h("span", { class: "hint" }, `${job.analysis || "transient"} · created ${formatTime(job.created_at)} · ran ${formatDuration(ran)} · id `, h("code", {}, job.id)),
+    ),
+    h(
+      "div",
+      { class: "actions" },
+      succeeded && transient ? h("a", { class: "button", href: api.traceCsvUrl(job.id), download: `${job.label || job.id}.csv` }, "Download trace CSV") : null,
+      h("button", { type: "button", onclick: async () => flash((await copyText(JSON.stringify(job.scenario, null, 2))) ? "Scenario JSON copied." : "Copy failed.") }, "Copy scenario JSON"),
+      h("button", { type: "button", onclick: async () => flash((await copyText(location.href)) ? "Link copied." : "Copy failed.") }, "Copy link"),
+      h("button", { type: "button", onclick: () => onEdit(job) }, "Edit as new run"),
+      api.isTerminal(job.status) ? null : h("button", { type: "button", onclick: () => cancel(job.id) }, "Cancel"),
+      h("button", { type: "button", class: "danger", onclick: () => remove(job.id) }, "Delete"),
+      copied,
+    ),
+  );
+}
+
+function renderBody(body, job) {
+  destroyPlots(PANEL_NAMES);
+  if (job.status === "queued" || job.status === "running") {
+    body.replaceChildren(
+      h(
+        "div",
+        { class: "card waiting" },
+        h("p", {}, job.status === "queued" ? "Waiting for a worker…" : "Simulating…", " ", h("span", { class: "pct" }, `${Math.round((job.progress || 0) * 100)} %`)),
+        h("progress", { max: 1, value: job.progress || 0, "aria-label": "job progress" }),
+        h("p", { class: "hint" }, "The results appear here when the job finishes."),
+      ),
+    );
+  } else if (job.status === "failed") {
+    body.replaceChildren(h("div", { class: "card problems" }, h("h3", {}, "The run failed"), h("p", {}, job.error || "No reason given.")));
+  } else if (job.status === "cancelled") {
+    body.replaceChildren(h("div", { class: "card" }, h("p", {}, "This job was cancelled before it finished.")));
+  } else if (job.analysis === "characteristic") {
+    renderCharacteristic(body, job);
+  } else {
+    renderTransient(body, job);
+  }
+}
+
+function decorFor(job, panel) {
+  const scenario = job.scenario || {};
+  const decor = { hbands: [], hlines: [], xspans: [], xlines: [] };
+  const css = getComputedStyle(document.documentElement);
+  const v = (n) => css.getPropertyValue(n).trim();
+  for (const [t0, t1] of scenario.controller?.pid_disconnected || []) decor.xspans.push({ from: t0, to: t1, fill: v("--pid-off") });
+  for (const d of job.disturbances || []) decor.xlines.push({ x: d.time_s, stroke: v("--disturbance"), dash: [2, 3] });
+  for (const verdict of job.verdicts || []) {
+    if (!verdict.passed && Number.isFinite(verdict.first_violation_s)) {
+      decor.xlines.push({ x: verdict.first_violation_s, stroke: v("--fail"), dash: [6, 3], width: 2 });
+    }
+  }
+  if (panel.name === "frequency") {
+    const f = scenario.generator?.frequency_hz || 400;
+    decor.hbands.push({ from: f * 0.98, to: f * 1.02, fill: v("--band") });
+    decor.hlines.push({ y: 393, stroke: v("--mil"), dash: [5, 4] }, { y: 407, stroke: v("--mil"), dash: [5, 4] }, { y: f, stroke: v("--grid-strong"), dash: [] });
+  }
+  return decor;
+}
+
+function renderTransient(body, job) {
+  const plotsCol = h("div", { class: "plots", role: "group", "aria-label": "Trace plots" });
+  const windowNote = h("span", { class: "hint", role: "status" });
+  const duration = job.scenario?.duration_s ?? 0;
+  const view = { from: 0, to: duration, seq: 0 };
+
+  const controls = h(
+    "div",
+    { class: "zoom-controls", role: "toolbar", "aria-label": "Time window" },
+    h("button", { type: "button", class: "small", onclick: () => zoomBy(0.5) }, "Zoom in"),
+    h("button", { type: "button", class: "small", onclick: () => zoomBy(2) }, "Zoom out"),
+    h("button", { type: "button", class: "small", onclick: () => pan(-0.5), "aria-label": "Pan left" }, "◀"),
+    h("button", { type: "button", class: "small", onclick: () => pan(0.5), "aria-label": "Pan right" }, "▶"),
+    h("button", { type: "button", class: "small", onclick: () => load(0, duration) }, "Full range"),
+    windowNote,
+    h("span", { class: "hint legend-key" }, h("span", { class: "key band" }), "±2 % band ", h("span", { class: "key mil" }), "393–407 Hz (MIL-STD-704F) ", h("span", { class: "key fail" }), "first violation ", h("span", { class: "key dist" }), "disturbance ", h("span", { class: "key pid" }), "PID cut out"),
+  );
+  const side = h(
+    "aside",
+    { class: "results", "aria-label": "Metrics and verdicts" },
+    verdictList(job.verdicts || [], (t) => load(Math.max(0, t - 1), Math.min(duration, t + 1))),
+    metricRows(job.metrics || {}),
+    disturbanceTable(job.disturbances || []),
+  );
+  body.replaceChildren(h("div", { class: "transient" }, h("div", { class: "plots-col" }, controls, plotsCol), side));
+
+  const targets = PANELS.map((p) => {
+    const el = h("div", { class: "plot" });
+    plotsCol.append(el);
+    return el;
+  });
+
+  function zoomBy(factor) {
+    const centre = (view.from + view.to) / 2;
+    const half = Math.min(duration / 2, ((view.to - view.from) * factor) / 2);
+    const from = Math.max(0, Math.min(centre - half, duration - 2 * half));
+    load(from, from + 2 * half);
+  }
+  function pan(fraction) {
+    const span = view.to - view.from;
+    const from = Math.max(0, Math.min(duration - span, view.from + fraction * span));
+    load(from, from + span);
+  }
+
+  async function load(from, to) {
+    if (!(to > from)) return;
+    const seq = ++view.seq;
+    const whole = from <= 0 && to >= duration;
+    const width = widthOf(plotsCol, 700);
+    windowNote.textContent = "loading…";
+    let trace;
+    try {
+      trace = await api.trace(job.id, {
+        channels: CHANNELS,
+        from_s: whole ? undefined : from,
+        to_s: whole ? undefined : to,
+        max_points: Math.round(width * 2),
+      });
+    } catch (e) {
+      windowNote.textContent = `Could not load the trace: ${e.message}`;
+      return;
+    }
+    if (seq !== view.seq) return;
+    view.from = from;
+    view.to = to;
+    const time = trace.columns.time_s || [];
+    windowNote.textContent = `${formatNumber(from)}–${formatNumber(to)} s · ${time.length} points`;
+    PANELS.forEach((panel, i) => {
+      const data = [time, ...panel.channels.map((c) => trace.columns[c] || [])];
+      const existing = registry[panel.name];
+      if (existing) {
+        existing.setData(data, false);
+        existing.setScale("x", { min: from, max: to });
+      } else {
+        const f = job.scenario?.generator?.frequency_hz || 400;
+        createPlot(targets[i], {
+          name: panel.name,
+          title: panel.title,
+          xLabel: i === PANELS.length - 1 ? "t (s)" : null,
+          yLabel: panel.yLabel,
+          series: panel.labels.map((label) => ({ label })),
+          data,
+          width,
+          height: panel.height,
+          syncKey: `job-${job.id}`,
+          decor: decorFor(job, panel),
+          yRange: panel.name === "frequency" ? (u, min, max) => [Math.min(min, f * 0.975), Math.max(max, f * 1.025)] : undefined,
+          onZoom: (a, b) => load(Math.max(0, a), Math.min(duration, b)),
+          onReset: () => load(0, duration),
+        }).setScale("x", { min: from, max: to });
+      }
+    });
+  }
+
+  load(0, duration);
+}
+
+function disturbanceTable(disturbances) {
+  if (!disturbances.length) return h("section", { class: "card" }, h("h3", {}, "Disturbances"), h("p", { class: "hint" }, "None."));
+  return h(
+    "section",
+    { class: "card" },
+    h("h3", {}, "Disturbances"),
+    h(
+      "table",
+      { class: "compact" },
+      h("thead", {}, h("tr", {}, h("th", { scope: "col" }, "t (s)"), h("th", { scope: "col" }, "kind"), h("th", { scope: "col" }, "settling"))),
+      h(
+        "tbody",
+        {},
+        ...disturbances.map((d) =>
+          h(
+            "tr",
+            {},
+            h("td", { class: "num" }, formatNumber(d.time_s)),
+            h("td", {}, String(d.kind ?? "")),
+            h("td", { class: d.settled === false ? "fail num" : "num" }, d.settled === false ? "not settled" : formatDuration(d.settling_time_s)),
+          ),
+        ),
+      ),
+    ),
+  );
+}

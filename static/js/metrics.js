@@ -1,0 +1,110 @@
+// Metrics and verdicts as the API reports them (docs/SIM_CORE_API.md), shown for one job or
+// side by side for several. Names not listed here still show, labelled by their key.
+
+import { h } from "./dom.js";
+import { formatNumber } from "./plots.js";
+
+const LABELS = {
+  frequency_min_hz: "frequency min",
+  frequency_max_hz: "frequency max",
+  frequency_mean_hz: "frequency mean",
+  frequency_rms_error_hz: "frequency RMS error",
+  max_deviation_pct: "max deviation",
+  peak_pressure_mpa: "peak |pressure|",
+  max_swashplate_deg: "max |swash plate|",
+  actuator_at_stop_s: "actuator at stop",
+  command_saturated_s: "command saturated",
+  "energy.input_kj": "energy in",
+  "energy.output_kj": "energy out",
+  "energy.losses_kj": "losses",
+  "energy.stored_change_kj": "Δ stored",
+  "energy.residual_kj": "residual",
+  "energy.efficiency": "efficiency",
+};
+
+const UNITS = [
+  ["_hz", "Hz"],
+  ["_pct", "%"],
+  ["_mpa", "MPa"],
+  ["_deg", "°"],
+  ["_kj", "kJ"],
+  ["_rpm", "rpm"],
+  ["_s", "s"],
+];
+
+/** Flatten nested objects to dotted paths: {a: {b: 1}} → [["a.b", 1]]. Arrays stay values. */
+export function flatten(obj, prefix = "", out = []) {
+  for (const [k, v] of Object.entries(obj || {})) {
+    const path = prefix ? `${prefix}.${k}` : k;
+    if (v && typeof v === "object" && !Array.isArray(v)) flatten(v, path, out);
+    else out.push([path, v]);
+  }
+  return out;
+}
+
+export function metricLabel(path) {
+  return LABELS[path] || path.replace(/^energy\./, "energy ").replace(/_(hz|pct|mpa|deg|kj|rpm|s)$/, "").replaceAll("_", " ");
+}
+
+/** A metric value with its unit (efficiency, a fraction, is shown in %). */
+export function metricValue(path, v) {
+  if (typeof v !== "number") return v === null || v === undefined ? "–" : String(v);
+  if (path === "energy.efficiency") return `${(v * 100).toFixed(2)} %`;
+  const unit = UNITS.find(([suffix]) => path.endsWith(suffix));
+  return unit ? `${formatNumber(v)} ${unit[1]}` : formatNumber(v);
+}
+
+export function metricRows(metrics) {
+  const rows = flatten(metrics);
+  return h(
+    "section",
+    { class: "card" },
+    h("h3", {}, "Metrics"),
+    rows.length
+      ? h(
+          "table",
+          { class: "compact metrics" },
+          h("tbody", {}, ...rows.map(([path, v]) => h("tr", {}, h("th", { scope: "row" }, metricLabel(path)), h("td", { class: "num" }, metricValue(path, v))))),
+        )
+      : h("p", { class: "hint" }, "No metrics reported."),
+  );
+}
+
+export function verdictBadge(verdict) {
+  return h("span", { class: `badge ${verdict.passed ? "pass" : "fail"}` }, verdict.passed ? "pass" : "fail");
+}
+
+export function verdictMargin(verdict) {
+  return Number.isFinite(verdict.worst_margin) ? `${formatNumber(verdict.worst_margin)} ${verdict.margin_unit || ""}`.trim() : "–";
+}
+
+/** `onJump(t)` zooms the plots to a violation; null where there is nothing to zoom. */
+export function verdictList(verdicts, onJump) {
+  return h(
+    "section",
+    { class: "card" },
+    h("h3", {}, "Verdicts"),
+    verdicts.length
+      ? h(
+          "ul",
+          { class: "verdicts" },
+          ...verdicts.map((v) =>
+            h(
+              "li",
+              {},
+              h("div", { class: "verdict-head" }, verdictBadge(v), h("strong", {}, v.name)),
+              v.description ? h("p", { class: "hint" }, v.description) : null,
+              h(
+                "p",
+                { class: "verdict-detail" },
+                `worst margin ${verdictMargin(v)}`,
+                Number.isFinite(v.first_violation_s)
+                  ? [" · first violation ", onJump ? h("button", { type: "button", class: "link", onclick: () => onJump(v.first_violation_s), title: "Zoom the plots to this instant" }, `t = ${formatNumber(v.first_violation_s)} s`) : `t = ${formatNumber(v.first_violation_s)} s`]
+                  : null,
+              ),
+            ),
+          ),
+        )
+      : h("p", { class: "hint" }, "No verdicts reported."),
+  );
+}
