@@ -5,7 +5,7 @@
 
 use serde::Serialize;
 
-use crate::drive::Kinematics;
+use crate::drive::{Load, Plant};
 use crate::gcu::FeedforwardMap;
 use crate::scenario::{Breakpoints, Feedforward, Scenario};
 
@@ -139,11 +139,13 @@ impl Scenario {
         let mut c = Checker { errors: Vec::new() };
         let s = &self;
 
-        if c.finite("duration_s", s.duration_s) && !(s.duration_s > 0.0 && s.duration_s <= 3600.0)
-        {
+        if c.finite("duration_s", s.duration_s) && !(s.duration_s > 0.0 && s.duration_s <= 3600.0) {
             c.push(
                 "duration_s",
-                format!("must be greater than 0 s and at most 3600 s (got {})", s.duration_s),
+                format!(
+                    "must be greater than 0 s and at most 3600 s (got {})",
+                    s.duration_s
+                ),
             );
         }
         let step_ok = s.solver.step_s.is_finite() && (1e-7..=1e-3).contains(&s.solver.step_s);
@@ -156,6 +158,8 @@ impl Scenario {
                 ("duration_s", s.duration_s),
                 ("solver.output_interval_s", s.solver.output_interval_s),
                 ("controller.sample_s", s.controller.sample_s),
+                ("characteristic.run_s", s.characteristic.run_s),
+                ("characteristic.average_s", s.characteristic.average_s),
             ];
             for (field, value) in multiples {
                 if value.is_finite() && value > 0.0 && whole_steps(value, h).is_none() {
@@ -281,11 +285,17 @@ impl Scenario {
         c.finite("controller.pid.kp", ctl.pid.kp);
         c.finite("controller.pid.ki", ctl.pid.ki);
         c.finite("controller.pid.kd", ctl.pid.kd);
-        c.non_negative("controller.pid.derivative_filter_s", ctl.pid.derivative_filter_s);
+        c.non_negative(
+            "controller.pid.derivative_filter_s",
+            ctl.pid.derivative_filter_s,
+        );
         if let Feedforward::Table(table) = &ctl.feedforward {
             let field = "controller.feedforward.table";
             if table.table.is_empty() {
-                c.push(field, "must have at least one [input_rpm, actuator_m] point");
+                c.push(
+                    field,
+                    "must have at least one [input_rpm, actuator_m] point",
+                );
             }
             for (i, [rpm, x]) in table.table.iter().copied().enumerate() {
                 let at = format!("{field}[{i}]");
@@ -327,7 +337,10 @@ impl Scenario {
 
         let ch = &s.characteristic;
         if ch.input_rpm.is_empty() {
-            c.push("characteristic.input_rpm", "must list at least one input speed");
+            c.push(
+                "characteristic.input_rpm",
+                "must list at least one input speed",
+            );
         }
         for (i, rpm) in ch.input_rpm.iter().enumerate() {
             c.positive(&format!("characteristic.input_rpm[{i}]"), *rpm);
@@ -365,10 +378,10 @@ impl Scenario {
 
 /// MODEL.md §5: the drive must be able to start on speed, and the GCU bumplessly.
 fn check_initial_state(c: &mut Checker, s: &Scenario) {
-    let kin = Kinematics::new(s);
+    let plant = Plant::new(s);
     let n2_0 = crate::profile::Profile::new(&s.engine.n2_rpm).value(0.0);
     let power_0 = crate::profile::Profile::new(&s.load.power_kw).value(0.0) * 1e3;
-    let init = kin.on_speed_state(n2_0, power_0);
+    let init = plant.on_speed(plant.input_omega(n2_0), Load::Power(power_0));
     let stroke = s.actuator.stroke_m;
     if !init.actuator_m.is_finite() || init.actuator_m.abs() > stroke {
         c.push(
@@ -376,7 +389,7 @@ fn check_initial_state(c: &mut Checker, s: &Scenario) {
             format!(
                 "the drive cannot start on speed: at {:.0} input rpm it needs the actuator at \
                  {:.2} mm, beyond the stroke ±{:.2} mm",
-                kin.input_rpm(n2_0),
+                plant.input_rpm(n2_0),
                 init.actuator_m * 1e3,
                 stroke * 1e3
             ),
@@ -395,8 +408,8 @@ fn check_initial_state(c: &mut Checker, s: &Scenario) {
         );
         return;
     }
-    let feedforward = FeedforwardMap::new(s, &kin);
-    let integrator = init.actuator_m - feedforward.position_m(kin.input_rpm(n2_0));
+    let feedforward = FeedforwardMap::new(s, &plant);
+    let integrator = init.actuator_m - feedforward.position_m(plant.input_rpm(n2_0));
     if integrator.abs() > stroke {
         c.push(
             "controller.feedforward",

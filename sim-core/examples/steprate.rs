@@ -1,0 +1,27 @@
+//! Times the step loop on `b737-mission` with ripple on and off, best of five:
+//! `cargo run --release -p sim-core --example steprate`.
+
+use std::time::Instant;
+
+use sim_core::{NullObserver, preset};
+
+fn main() {
+    for ripple in [true, false] {
+        let mut scenario = preset("b737-mission").expect("preset exists").scenario;
+        scenario.hydraulics.ripple = ripple;
+        let scenario = scenario.validate().expect("valid");
+        let best = (0..5)
+            .map(|_| {
+                let started = Instant::now();
+                sim_core::run(&scenario, &mut NullObserver).expect("runs");
+                started.elapsed().as_secs_f64()
+            })
+            .fold(f64::INFINITY, f64::min);
+        let steps = scenario.scenario().duration_s / scenario.scenario().solver.step_s;
+        println!(
+            "ripple {ripple:<5}  best {best:.3} s  {:.0}x real time  {:.1} ns/step",
+            scenario.scenario().duration_s / best,
+            best / steps * 1e9
+        );
+    }
+}

@@ -1,0 +1,88 @@
+//! The swash-plate servo: a rate-limited first-order lag on the GCU's command, with
+//! mechanical stops at ±stroke; the plate angle is γ = asin(x/arm) (paper Table 1 col. 5).
+
+use crate::scenario::Actuator;
+
+#[derive(Debug, Clone, Copy)]
+pub struct Servo {
+    pub arm: f64,
+    pub stroke: f64,
+    inv_time_constant: f64,
+    max_rate: f64,
+}
+
+impl Servo {
+    pub fn new(a: &Actuator) -> Servo {
+        Servo {
+            arm: a.arm_m,
+            stroke: a.stroke_m,
+            inv_time_constant: 1.0 / a.time_constant_s,
+            max_rate: a.max_rate_m_s,
+        }
+    }
+
+    /// dx/dt: the lag towards the command, rate-limited, and 0 into a stop.
+    #[inline]
+    pub fn rate(&self, x: f64, command: f64) -> f64 {
+        let rate = ((command - x) * self.inv_time_constant).clamp(-self.max_rate, self.max_rate);
+        if (x >= self.stroke && rate > 0.0) || (x <= -self.stroke && rate < 0.0) {
+            0.0
+        } else {
+            rate
+        }
+    }
+
+    /// Keeps the position inside the stops (applied after each step).
+    #[inline]
+    pub fn clamp(&self, x: f64) -> f64 {
+        x.clamp(-self.stroke, self.stroke)
+    }
+
+    /// tan γ for actuator position x.
+    #[inline]
+    pub fn tan_angle(&self, x: f64) -> f64 {
+        let s = (x / self.arm).clamp(-1.0, 1.0);
+        s / (1.0 - s * s).sqrt()
+    }
+
+    /// γ in degrees for actuator position x.
+    pub fn angle_deg(&self, x: f64) -> f64 {
+        (x / self.arm).clamp(-1.0, 1.0).asin().to_degrees()
+    }
+
+    /// The position that sets tan γ: x = arm·sin(atan(tan γ)).
+    pub fn position_for_tan(&self, tan_gamma: f64) -> f64 {
+        self.arm * tan_gamma.atan().sin()
+    }
+
+    /// Whether x rests on a stop (within 1 µm, MODEL.md §8).
+    #[inline]
+    pub fn at_stop(&self, x: f64) -> bool {
+        x.abs() >= self.stroke - 1e-6
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_abs_diff_eq;
+
+    #[test]
+    fn table_1_positions_give_table_1_angles() {
+        // Paper Table 1: −0.001326682 m on the 0.032 m arm is −2.37° (printed truncated:
+        // asin gives −2.376°).
+        let s = Servo::new(&Actuator::default());
+        assert_abs_diff_eq!(s.angle_deg(-0.001326682), -2.37, epsilon = 0.01);
+        let tan = s.tan_angle(-0.001326682);
+        assert_abs_diff_eq!(s.position_for_tan(tan), -0.001326682, epsilon = 1e-15);
+    }
+
+    #[test]
+    fn rate_is_limited_and_stops_hold() {
+        let s = Servo::new(&Actuator::default());
+        assert_eq!(s.rate(0.0, 0.008), 0.05);
+        assert_abs_diff_eq!(s.rate(0.0, 1e-4), 1e-4 / 0.02, epsilon = 1e-15);
+        assert_eq!(s.rate(0.008, 0.01), 0.0);
+        assert!(s.rate(0.008, 0.0) < 0.0);
+    }
+}

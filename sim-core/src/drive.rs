@@ -1,0 +1,363 @@
+//! The differential drive: planetary kinematics, the rotating masses, the loop pressure,
+//! and the state equations of MODEL.md §3 that tie them together.
+
+use std::f64::consts::PI;
+
+use nalgebra::SVector;
+
+use crate::actuator::Servo;
+use crate::hydraulics::{Loop, Ripple};
+use crate::scenario::Scenario;
+
+/// The integrated state: loop pressure p (Pa), motor speed ω_m (rad/s), pump, motor and
+/// output shaft angles θ_p, θ_m, θ_out (rad) and actuator position x (m).
+pub type State = SVector<f64, 6>;
+
+pub const P: usize = 0;
+pub const OMEGA_M: usize = 1;
+pub const THETA_P: usize = 2;
+pub const THETA_M: usize = 3;
+pub const THETA_OUT: usize = 4;
+pub const X: usize = 5;
+
+pub const RPM_PER_RAD_S: f64 = 60.0 / (2.0 * PI);
+
+/// What loads the generator shaft.
+#[derive(Debug, Clone, Copy)]
+pub enum Load {
+    /// Constant electrical power P_L, W: T_L = P_L / max(ω_out, ω_ref/4).
+    Power(f64),
+    /// Constant torque T_L, N·m (the `characteristic` analysis).
+    Torque(f64),
+}
+
+/// The time-dependent inputs at one instant.
+#[derive(Debug, Clone, Copy)]
+pub struct Inputs {
+    /// CSD input speed ω_in, rad/s.
+    pub omega_in: f64,
+    /// Its slope α_in, rad/s².
+    pub alpha_in: f64,
+    pub load: Load,
+    /// The GCU's held actuator command, m.
+    pub x_cmd: f64,
+}
+
+/// Every derived signal at one instant (MODEL.md §3 "Derived signals").
+#[derive(Debug, Clone, Copy)]
+pub struct Signals {
+    pub omega_out: f64,
+    pub omega_p: f64,
+    pub tan_gamma: f64,
+    pub pump_flow: f64,
+    pub motor_flow: f64,
+    pub leakage_flow: f64,
+    pub relief_flow: f64,
+    pub load_torque: f64,
+    /// T_m = D_m·p·r(θ_m), hydraulic, before B_m.
+    pub motor_torque: f64,
+    /// T_in = k_c·T_out + k_p·T_p.
+    pub input_torque: f64,
+}
+
+/// Instantaneous power flows, W, for the energy balance of MODEL.md §8.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Powers {
+    pub input: f64,
+    pub output: f64,
+    pub leakage: f64,
+    pub relief: f64,
+    /// Pump and motor viscous losses.
+    pub viscous: f64,
+    pub windage: f64,
+}
+
+impl Powers {
+    /// `self + k·other`, for RK4 stage weighting.
+    #[inline]
+    pub fn add_scaled(&mut self, other: &Powers, k: f64) {
+        self.input += k * other.input;
+        self.output += k * other.output;
+        self.leakage += k * other.leakage;
+        self.relief += k * other.relief;
+        self.viscous += k * other.viscous;
+        self.windage += k * other.windage;
+    }
+}
+
+/// The on-speed steady state of MODEL.md §5.
+#[derive(Debug, Clone, Copy)]
+pub struct OnSpeed {
+    pub omega_m: f64,
+    pub pressure_pa: f64,
+    pub tan_gamma: f64,
+    pub actuator_m: f64,
+}
+
+/// The drive's constants, derived once from a scenario.
+#[derive(Debug, Clone, Copy)]
+pub struct Plant {
+    pub gearbox_ratio: f64,
+    pub carrier_ratio: f64,
+    pub ring_ratio: f64,
+    pub pump_ratio: f64,
+    pub hydraulics: Loop,
+    pub servo: Servo,
+    pub pump_ripple: Ripple,
+    pub motor_ripple: Ripple,
+    /// ω_ref = 2π·f_ref/(P/2), rad/s.
+    pub omega_ref: f64,
+    pub pole_pairs: f64,
+    pub generator_inertia: f64,
+    pub motor_inertia: f64,
+    pub windage: f64,
+    inv_capacitance: f64,
+    /// 1/(J_m + k_r²·J_g).
+    inv_reflected_inertia: f64,
+    min_load_speed: f64,
+}
+
+impl Plant {
+    pub fn new(s: &Scenario) -> Plant {
+        let g = &s.generator;
+        let pole_pairs = f64::from(g.poles) / 2.0;
+        let omega_ref = 2.0 * PI * g.frequency_hz / pole_pairs;
+        let hydraulics = Loop::new(&s.hydraulics);
+        let k_r = s.drive.ring_ratio;
+        let ripple = Ripple::new(s.hydraulics.pistons, s.hydraulics.ripple);
+        Plant {
+            gearbox_ratio: s.engine.gearbox_ratio,
+            carrier_ratio: s.drive.carrier_ratio,
+            ring_ratio: k_r,
+            pump_ratio: s.drive.pump_ratio,
+            hydraulics,
+            servo: Servo::new(&s.actuator),
+            pump_ripple: ripple,
+            motor_ripple: ripple,
+            omega_ref,
+            pole_pairs,
+            generator_inertia: g.inertia_kgm2,
+            motor_inertia: g.motor_inertia_kgm2,
+            windage: g.windage_nms,
+            inv_capacitance: 1.0 / hydraulics.capacitance,
+            inv_reflected_inertia: 1.0 / (g.motor_inertia_kgm2 + k_r * k_r * g.inertia_kgm2),
+            min_load_speed: 0.25 * omega_ref,
+        }
+    }
+
+    /// CSD input speed for an engine N2, rpm (paper eq. (11)).
+    pub fn input_rpm(&self, n2_rpm: f64) -> f64 {
+        self.gearbox_ratio * n2_rpm
+    }
+
+    /// CSD input speed for an engine N2, rad/s.
+    #[inline]
+    pub fn input_omega(&self, n2_rpm: f64) -> f64 {
+        self.gearbox_ratio * n2_rpm / RPM_PER_RAD_S
+    }
+
+    /// Output speed ω_out = k_c·ω_in + k_r·ω_m.
+    #[inline]
+    pub fn output_omega(&self, omega_in: f64, omega_m: f64) -> f64 {
+        self.carrier_ratio * omega_in + self.ring_ratio * omega_m
+    }
+
+    /// Generator frequency for an output speed, Hz.
+    #[inline]
+    pub fn frequency_hz(&self, omega_out: f64) -> f64 {
+        self.pole_pairs * omega_out / (2.0 * PI)
+    }
+
+    /// The on-speed steady state at input speed ω_in carrying electrical load `load`
+    /// (MODEL.md §5; α_in = 0 and r = 1 assumed).
+    pub fn on_speed(&self, omega_in: f64, load: Load) -> OnSpeed {
+        let h = &self.hydraulics;
+        let omega_m = (self.omega_ref - self.carrier_ratio * omega_in) / self.ring_ratio;
+        let load_torque = self.load_torque(load, self.omega_ref);
+        let pressure_pa = (self.ring_ratio * (load_torque + self.windage * self.omega_ref)
+            + h.motor_viscous * omega_m)
+            / h.motor_displacement;
+        let tan_gamma = (h.motor_displacement * omega_m + h.leakage_coefficient * pressure_pa)
+            / (h.displacement_coefficient * self.pump_ratio * omega_in);
+        OnSpeed {
+            omega_m,
+            pressure_pa,
+            tan_gamma,
+            actuator_m: self.servo.position_for_tan(tan_gamma),
+        }
+    }
+
+    /// The initial state vector for an on-speed start (angles 0).
+    pub fn initial_state(&self, on_speed: &OnSpeed) -> State {
+        State::from([
+            on_speed.pressure_pa,
+            on_speed.omega_m,
+            0.0,
+            0.0,
+            0.0,
+            on_speed.actuator_m,
+        ])
+    }
+
+    #[inline]
+    fn load_torque(&self, load: Load, omega_out: f64) -> f64 {
+        match load {
+            Load::Power(watts) => watts / omega_out.max(self.min_load_speed),
+            Load::Torque(torque) => torque,
+        }
+    }
+
+    /// The state derivative of MODEL.md §3, with the signals and power flows it implies.
+    /// Inlined into the RK4 step so the signals a caller drops cost nothing.
+    #[inline(always)]
+    pub fn derivative(&self, y: &State, u: &Inputs) -> (State, Signals, Powers) {
+        let h = &self.hydraulics;
+        let p = y[P];
+        let omega_m = y[OMEGA_M];
+        let omega_out = self.output_omega(u.omega_in, omega_m);
+        let omega_p = self.pump_ratio * u.omega_in;
+        let tan_gamma = self.servo.tan_angle(y[X]);
+        let pump_displacement = h.displacement_coefficient * tan_gamma;
+        let r_p = self.pump_ripple.factor(y[THETA_P]);
+        let r_m = self.motor_ripple.factor(y[THETA_M]);
+
+        // Flows: eq. (3) for the pump, eq. (4) for the motor, eq. (5) for the leakage.
+        let pump_flow = pump_displacement * omega_p * r_p;
+        let motor_flow = h.motor_displacement * omega_m * r_m;
+        let leakage_flow = h.leakage_coefficient * p;
+        let relief_flow = h.relief_flow(p);
+        let dp = (pump_flow - motor_flow - leakage_flow - relief_flow) * self.inv_capacitance;
+
+        // Torques: eq. (8) with the mean of eq. (9) corrected to D_m·p.
+        let load_torque = self.load_torque(u.load, omega_out);
+        let motor_torque = h.motor_displacement * p * r_m;
+        let k_r = self.ring_ratio;
+        let k_c = self.carrier_ratio;
+        let output_drag =
+            load_torque + self.windage * omega_out + self.generator_inertia * k_c * u.alpha_in;
+        let d_omega_m = (motor_torque - h.motor_viscous * omega_m - k_r * output_drag)
+            * self.inv_reflected_inertia;
+
+        let d_omega_out = k_c * u.alpha_in + k_r * d_omega_m;
+        let output_torque =
+            load_torque + self.windage * omega_out + self.generator_inertia * d_omega_out;
+        let pump_torque = pump_displacement * p * r_p + h.pump_viscous * omega_p;
+        let input_torque = k_c * output_torque + self.pump_ratio * pump_torque;
+
+        let dy = State::from([
+            dp,
+            d_omega_m,
+            omega_p,
+            omega_m,
+            omega_out,
+            self.servo.rate(y[X], u.x_cmd),
+        ]);
+        let signals = Signals {
+            omega_out,
+            omega_p,
+            tan_gamma,
+            pump_flow,
+            motor_flow,
+            leakage_flow,
+            relief_flow,
+            load_torque,
+            motor_torque,
+            input_torque,
+        };
+        let powers = Powers {
+            input: input_torque * u.omega_in,
+            output: load_torque * omega_out,
+            leakage: leakage_flow * p,
+            relief: relief_flow * p,
+            viscous: h.pump_viscous * omega_p * omega_p + h.motor_viscous * omega_m * omega_m,
+            windage: self.windage * omega_out * omega_out,
+        };
+        (dy, signals, powers)
+    }
+
+    /// Energy stored in the rotating masses and the oil, J.
+    pub fn stored_energy(&self, y: &State, omega_in: f64) -> f64 {
+        let omega_out = self.output_omega(omega_in, y[OMEGA_M]);
+        0.5 * self.generator_inertia * omega_out * omega_out
+            + 0.5 * self.motor_inertia * y[OMEGA_M] * y[OMEGA_M]
+            + 0.5 * self.hydraulics.capacitance * y[P] * y[P]
+    }
+
+    /// One classical RK4 step of length h; `start`, `mid` and `end` are the inputs at
+    /// t, t + h/2 and t + h. Returns the RK4-weighted mean power flows over the step.
+    #[inline]
+    pub fn rk4_step(
+        &self,
+        y: &mut State,
+        h: f64,
+        start: &Inputs,
+        mid: &Inputs,
+        end: &Inputs,
+    ) -> Powers {
+        let (k1, _, p1) = self.derivative(y, start);
+        let (k2, _, p2) = self.derivative(&(*y + k1 * (0.5 * h)), mid);
+        let (k3, _, p3) = self.derivative(&(*y + k2 * (0.5 * h)), mid);
+        let (k4, _, p4) = self.derivative(&(*y + k3 * h), end);
+        *y += (k1 + (k2 + k3) * 2.0 + k4) * (h / 6.0);
+        y[THETA_P] = wrap_angle(y[THETA_P]);
+        y[THETA_M] = wrap_angle(y[THETA_M]);
+        y[X] = self.servo.clamp(y[X]);
+        let mut mean = Powers::default();
+        mean.add_scaled(&p1, 1.0 / 6.0);
+        mean.add_scaled(&p2, 2.0 / 6.0);
+        mean.add_scaled(&p3, 2.0 / 6.0);
+        mean.add_scaled(&p4, 1.0 / 6.0);
+        mean
+    }
+}
+
+/// θ in [0, 2π): the ripple needs only the angle within a revolution. A step turns a
+/// shaft by far less than a revolution, so subtracting beats a division.
+#[inline]
+fn wrap_angle(mut theta: f64) -> f64 {
+    const TURN: f64 = 2.0 * PI;
+    while theta >= TURN {
+        theta -= TURN;
+    }
+    while theta < 0.0 {
+        theta += TURN;
+    }
+    theta
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    #[test]
+    fn default_droop_slope_is_the_published_one() {
+        // MODEL.md §3: −k_r²·K/D_m² = −0.1752 rad/s per N·m at the defaults.
+        let plant = Plant::new(&Scenario::default());
+        let d_m = plant.hydraulics.motor_displacement;
+        let slope = -plant.ring_ratio.powi(2) * plant.hydraulics.leakage_coefficient / (d_m * d_m);
+        assert_relative_eq!(slope, -0.1752, max_relative = 1e-3);
+    }
+
+    #[test]
+    fn on_speed_state_is_a_fixed_point_without_ripple() {
+        let mut s = Scenario::default();
+        s.hydraulics.ripple = false;
+        let plant = Plant::new(&s);
+        let omega_in = plant.input_omega(11000.0);
+        let on = plant.on_speed(omega_in, Load::Power(30e3));
+        let y = plant.initial_state(&on);
+        let u = Inputs {
+            omega_in,
+            alpha_in: 0.0,
+            load: Load::Power(30e3),
+            x_cmd: on.actuator_m,
+        };
+        let (dy, signals, _) = plant.derivative(&y, &u);
+        assert_relative_eq!(signals.omega_out, plant.omega_ref, max_relative = 1e-14);
+        // Relative to the flows and torques that balance (about 1e-3 m³/s, 50 N·m).
+        assert!((dy[P] * plant.hydraulics.capacitance).abs() < 1e-15);
+        assert!(dy[OMEGA_M].abs() < 1e-10);
+        assert_eq!(dy[X], 0.0);
+    }
+}

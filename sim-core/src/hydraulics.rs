@@ -1,0 +1,181 @@
+//! The two axial-piston units, the loop between them and its losses (paper eqs. (1)–(8)).
+
+use std::f64::consts::PI;
+
+use crate::scenario::Hydraulics;
+
+/// The N-piston flow and torque pulsation, eq. (8) normalised to mean 1:
+/// r(θ) = (π/N)·Σ max(0, sin(θ + 2πi/N)).
+///
+/// The sum of the positive sines of equally spaced angles is one cosine arc per
+/// sub-period (a geometric sum), so r needs no trigonometry at run time:
+/// r(θ) = amplitude·cos(u), u = (θ mod period) − period/2, with period π/N for odd N
+/// (2N pulses a revolution) and 2π/N for even N.
+#[derive(Debug, Clone, Copy)]
+pub struct Ripple {
+    enabled: bool,
+    period: f64,
+    inv_period: f64,
+    amplitude: f64,
+}
+
+impl Ripple {
+    pub fn new(pistons: u32, enabled: bool) -> Ripple {
+        let n = f64::from(pistons);
+        // Odd N: the count of pistons under pressure alternates between (N±1)/2 every π/N.
+        // Even N: it is always N/2 and the arc repeats every 2π/N.
+        let (period, amplitude) = if pistons % 2 == 1 {
+            (PI / n, (PI / n) / (2.0 * (PI / (2.0 * n)).sin()))
+        } else {
+            (2.0 * PI / n, (PI / n) / (PI / n).sin())
+        };
+        Ripple {
+            enabled,
+            period,
+            inv_period: 1.0 / period,
+            amplitude,
+        }
+    }
+
+    /// r(θ) for any shaft angle θ (rad).
+    #[inline]
+    pub fn factor(&self, theta: f64) -> f64 {
+        if !self.enabled {
+            return 1.0;
+        }
+        let phase = theta - floor(theta * self.inv_period) * self.period;
+        self.amplitude * cos_small(phase - 0.5 * self.period)
+    }
+
+    /// The direct sum of eq. (8), for tests and as the definition.
+    pub fn factor_by_sum(pistons: u32, theta: f64) -> f64 {
+        let n = f64::from(pistons);
+        let sum: f64 = (0..pistons)
+            .map(|i| (theta + 2.0 * PI * f64::from(i) / n).sin().max(0.0))
+            .sum();
+        PI / n * sum
+    }
+}
+
+/// cos(u) for |u| ≤ π/3 by its Taylor series to u^16: error below 1e-15 there.
+#[inline]
+fn cos_small(u: f64) -> f64 {
+    let z = u * u;
+    // Σ (−1)^k z^k/(2k)!, k = 0..8, in Estrin's form: short dependency chains, because
+    // this is the innermost operation of the run. Plain multiply-adds: `mul_add` is a
+    // libm call on the x86-64 baseline without FMA.
+    const C: [f64; 9] = [
+        1.0,
+        -1.0 / 2.0,
+        1.0 / 24.0,
+        -1.0 / 720.0,
+        1.0 / 40320.0,
+        -1.0 / 3628800.0,
+        1.0 / 479001600.0,
+        -1.0 / 87178291200.0,
+        1.0 / 20922789888000.0,
+    ];
+    let z2 = z * z;
+    let z4 = z2 * z2;
+    let low = (C[0] + C[1] * z) + z2 * (C[2] + C[3] * z);
+    let high = (C[4] + C[5] * z) + z2 * (C[6] + C[7] * z);
+    low + z4 * (high + z4 * C[8])
+}
+
+/// floor(q) for |q| < 2^53 by truncation: `f64::floor` is a libm call on the x86-64
+/// baseline (no SSE4.1), and this sits in the innermost loop.
+#[inline]
+fn floor(q: f64) -> f64 {
+    let t = q as i64 as f64;
+    if t > q { t - 1.0 } else { t }
+}
+
+/// The constants of the loop, derived once from the scenario (MODEL.md §2 "Derived").
+#[derive(Debug, Clone, Copy)]
+pub struct Loop {
+    /// Displacement coefficient c = N·S·R/π, m³/rad per unit tan γ (eqs. (1)–(3) in SI).
+    pub displacement_coefficient: f64,
+    /// Motor displacement D_m = c·tan γ_m, m³/rad.
+    pub motor_displacement: f64,
+    /// Hydraulic capacitance C_h = V/β, m³/Pa.
+    pub capacitance: f64,
+    pub leakage_coefficient: f64,
+    pub relief_pressure: f64,
+    pub relief_coefficient: f64,
+    pub pump_viscous: f64,
+    pub motor_viscous: f64,
+}
+
+impl Loop {
+    pub fn new(h: &Hydraulics) -> Loop {
+        let c = f64::from(h.pistons) * h.piston_area_m2 * h.pitch_radius_m / PI;
+        Loop {
+            displacement_coefficient: c,
+            motor_displacement: c * h.motor_angle_deg.to_radians().tan(),
+            capacitance: h.loop_volume_m3 / h.bulk_modulus_pa,
+            leakage_coefficient: h.leakage_coefficient,
+            relief_pressure: h.relief_pressure_pa,
+            relief_coefficient: h.relief_coefficient,
+            pump_viscous: h.pump_viscous_nms,
+            motor_viscous: h.motor_viscous_nms,
+        }
+    }
+
+    /// Cross-port relief flow Q_r, m³/s, signed with p.
+    #[inline]
+    pub fn relief_flow(&self, p: f64) -> f64 {
+        let excess = p.abs() - self.relief_pressure;
+        if excess > 0.0 {
+            self.relief_coefficient * excess * p.signum()
+        } else {
+            0.0
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_abs_diff_eq;
+
+    #[test]
+    fn closed_form_equals_the_sum_of_eq_8() {
+        for pistons in [3, 5, 7, 8, 9, 11] {
+            let r = Ripple::new(pistons, true);
+            for k in 0..2000 {
+                let theta = -7.0 + f64::from(k) * 0.0071;
+                assert_abs_diff_eq!(
+                    r.factor(theta),
+                    Ripple::factor_by_sum(pistons, theta),
+                    epsilon = 1e-13
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn nine_pistons_span_the_published_band() {
+        // MODEL.md §3: 0.98983 to 1.00510, minimum at θ = 0.
+        let r = Ripple::new(9, true);
+        assert_abs_diff_eq!(r.factor(0.0), 0.98983, epsilon = 5e-6);
+        assert_abs_diff_eq!(r.factor(PI / 18.0), 1.00510, epsilon = 5e-6);
+        let mean: f64 = (0..36000)
+            .map(|k| r.factor(f64::from(k) * 2.0 * PI / 36000.0))
+            .sum::<f64>()
+            / 36000.0;
+        // Mean 1 exactly; the 36000-point sampling of its kinks errs by about 3e-9.
+        assert_abs_diff_eq!(mean, 1.0, epsilon = 1e-8);
+    }
+
+    #[test]
+    fn ripple_off_is_one() {
+        assert_eq!(Ripple::new(9, false).factor(1.234), 1.0);
+    }
+
+    #[test]
+    fn default_motor_displaces_21_cm3_per_rev() {
+        let l = Loop::new(&Hydraulics::default());
+        let cm3_per_rev = l.motor_displacement * 2.0 * PI * 1e6;
+        assert_abs_diff_eq!(cm3_per_rev, 21.2, epsilon = 0.1);
+    }
+}

@@ -1,0 +1,480 @@
+//! Metrics, disturbances and verdicts (MODEL.md §8), computed at every step of the run,
+//! not from the decimated trace.
+
+use serde::Serialize;
+
+use crate::drive::Powers;
+use crate::limits::{Limits, limits};
+
+/// What caused a disturbance.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, PartialOrd, Ord)]
+#[serde(rename_all = "snake_case")]
+pub enum DisturbanceKind {
+    /// The engine N2 profile bends (a ramp starts or ends).
+    Engine,
+    /// The load profile steps or bends.
+    Load,
+    /// A `pid_disconnected` window starts.
+    PidDisconnect,
+    /// A `pid_disconnected` window ends.
+    PidReconnect,
+}
+
+/// One disturbance and how the output speed recovered from it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Disturbance {
+    pub time_s: f64,
+    /// Every cause merged into this event (events closer than the GCU period merge).
+    pub causes: Vec<DisturbanceKind>,
+    /// Time from the disturbance to the last instant outside ±2 % of the reference speed
+    /// before the next disturbance (0 if it never left the band); `None` when not settled.
+    pub settling_time_s: Option<f64>,
+    /// False when the band is still violated just before the next disturbance (or the end).
+    pub settled: bool,
+}
+
+/// Energy bookkeeping over the run, kJ (integrated with the RK4 stage weights).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Energy {
+    /// ∫ T_in·ω_in dt, signed.
+    pub input_kj: f64,
+    /// ∫ T_L·ω_out dt, delivered to the electrical load.
+    pub output_kj: f64,
+    pub leakage_kj: f64,
+    pub relief_kj: f64,
+    /// Pump and motor viscous losses.
+    pub viscous_kj: f64,
+    pub windage_kj: f64,
+    pub losses_kj: f64,
+    /// Stored energy (rotating masses, compressed oil) at the end minus at the start.
+    pub stored_change_kj: f64,
+    /// input − output − losses − stored change: the integration error.
+    pub residual_kj: f64,
+    /// output / input.
+    pub efficiency: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Metrics {
+    pub frequency_min_hz: f64,
+    pub frequency_max_hz: f64,
+    pub frequency_mean_hz: f64,
+    pub frequency_rms_error_hz: f64,
+    /// Largest |f − f_ref| as a percentage of f_ref.
+    pub max_deviation_pct: f64,
+    pub peak_pressure_mpa: f64,
+    pub max_swashplate_deg: f64,
+    /// Time the actuator rested on a stop (|x| ≥ stroke − 1 µm), s.
+    pub actuator_at_stop_s: f64,
+    /// Time the GCU's command lay beyond the stroke, s.
+    pub command_saturated_s: f64,
+    pub energy: Energy,
+}
+
+/// A pass/fail judgement against a cited limit.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Verdict {
+    pub name: String,
+    pub passed: bool,
+    /// The first instant (or window start) that broke the limit.
+    pub first_violation_s: Option<f64>,
+    /// The smallest distance to the limit over everything checked (negative: violated);
+    /// `None` when nothing could be checked.
+    pub worst_margin: Option<f64>,
+    pub margin_unit: String,
+    /// How much of the run the verdict actually judged, s.
+    pub checked_s: f64,
+    pub description: String,
+}
+
+/// Tracks the worst margin and the first violation of one verdict.
+#[derive(Debug, Clone, Copy)]
+struct Judge {
+    worst: f64,
+    first_violation: Option<f64>,
+    checked_steps: u64,
+}
+
+impl Judge {
+    fn new() -> Judge {
+        Judge {
+            worst: f64::INFINITY,
+            first_violation: None,
+            checked_steps: 0,
+        }
+    }
+
+    #[inline]
+    fn check(&mut self, margin: f64, t: f64) {
+        self.checked_steps += 1;
+        if margin < self.worst {
+            self.worst = margin;
+        }
+        if margin < 0.0 && self.first_violation.is_none() {
+            self.first_violation = Some(t);
+        }
+    }
+
+    fn verdict(&self, name: &str, unit: &str, checked_s: f64, description: &str) -> Verdict {
+        Verdict {
+            name: name.to_owned(),
+            passed: self.first_violation.is_none(),
+            first_violation_s: self.first_violation,
+            worst_margin: (self.checked_steps > 0).then_some(self.worst),
+            margin_unit: unit.to_owned(),
+            checked_s,
+            description: description.to_owned(),
+        }
+    }
+}
+
+/// Where the run's disturbances and PID cut-outs lie, in whole steps.
+#[derive(Debug, Clone)]
+pub struct Schedule {
+    pub step_s: f64,
+    pub total_steps: u64,
+    /// Sorted, merged disturbances: (step index, time, causes).
+    pub disturbances: Vec<(u64, f64, Vec<DisturbanceKind>)>,
+    /// PID cut-out windows as disjoint, sorted step ranges [start, end).
+    pub cutouts: Vec<(u64, u64)>,
+}
+
+impl Schedule {
+    /// Builds the schedule from raw events (time, cause); events closer than `merge_s`
+    /// merge into the first of them.
+    pub fn new(
+        step_s: f64,
+        total_steps: u64,
+        mut events: Vec<(f64, DisturbanceKind)>,
+        cutouts: &[[f64; 2]],
+        merge_s: f64,
+    ) -> Schedule {
+        let step_of = |t: f64| (t / step_s).round() as u64;
+        events.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let mut disturbances: Vec<(u64, f64, Vec<DisturbanceKind>)> = Vec::new();
+        for (t, kind) in events {
+            match disturbances.last_mut() {
+                Some(last) if t - last.1 < merge_s => {
+                    if !last.2.contains(&kind) {
+                        last.2.push(kind);
+                    }
+                }
+                _ => disturbances.push((step_of(t), t, vec![kind])),
+            }
+        }
+        // Overlapping windows merge, so the cut-outs are disjoint and sorted.
+        let mut ranges: Vec<(u64, u64)> = cutouts
+            .iter()
+            .map(|[t0, t1]| (step_of(*t0), step_of(*t1)))
+            .filter(|(a, b)| b > a)
+            .collect();
+        ranges.sort_unstable();
+        let mut cutouts: Vec<(u64, u64)> = Vec::with_capacity(ranges.len());
+        for (a, b) in ranges {
+            match cutouts.last_mut() {
+                Some(last) if a <= last.1 => last.1 = last.1.max(b),
+                _ => cutouts.push((a, b)),
+            }
+        }
+        Schedule {
+            step_s,
+            total_steps,
+            disturbances,
+            cutouts,
+        }
+    }
+}
+
+/// The per-step observer of the run that produces [`Metrics`], disturbances and verdicts.
+pub struct Monitor {
+    step_s: f64,
+    total_steps: u64,
+    f_ref: f64,
+    omega_ref: f64,
+    stroke: f64,
+    arm: f64,
+    limits: &'static Limits,
+    /// Limits scaled from their 400 Hz nominal to f_ref.
+    scale: f64,
+    speed_band: f64,
+
+    schedule: Schedule,
+    next_disturbance: usize,
+    current: Option<usize>,
+    last_violation_step: Option<u64>,
+    violated_now: bool,
+    disturbances: Vec<Disturbance>,
+
+    freq_min: f64,
+    freq_max: f64,
+    freq_sum: f64,
+    err_sq_sum: f64,
+    max_abs_dev: f64,
+    peak_p: f64,
+    max_abs_x: f64,
+    stop_steps: u64,
+    saturated_steps: u64,
+    steps_seen: u64,
+
+    acceptance: Judge,
+    transient: Judge,
+    steady: Judge,
+    steady_checked_windows: u64,
+    window_boundaries: Vec<u64>,
+    window_skipped: Vec<bool>,
+    window: usize,
+    window_sum: f64,
+    window_count: u64,
+
+    energy: Powers,
+    stored_start: f64,
+}
+
+impl Monitor {
+    pub fn new(
+        schedule: Schedule,
+        f_ref: f64,
+        omega_ref: f64,
+        stroke: f64,
+        arm: f64,
+        stored_start: f64,
+    ) -> Monitor {
+        let limits = limits();
+        let h = schedule.step_s;
+        let duration = schedule.total_steps as f64 * h;
+        let window_s = limits.mil_std_704f_steady_state.window_s.value;
+        // Whole windows only: a partial last window is dropped.
+        let windows = ((duration + 1e-9) / window_s).floor() as usize;
+        let window_boundaries: Vec<u64> = (0..=windows)
+            .map(|k| (k as f64 * window_s / h).round() as u64)
+            .collect();
+        let window_skipped = (0..windows)
+            .map(|k| {
+                let (a, b) = (window_boundaries[k], window_boundaries[k + 1]);
+                let disturbed = schedule
+                    .disturbances
+                    .iter()
+                    .any(|(n, _, _)| (a..b).contains(n));
+                let cut_out = schedule.cutouts.iter().any(|&(s, e)| s < b && e > a);
+                disturbed || cut_out
+            })
+            .collect();
+        Monitor {
+            step_s: h,
+            total_steps: schedule.total_steps,
+            f_ref,
+            omega_ref,
+            stroke,
+            arm,
+            limits,
+            scale: f_ref / limits.nominal_hz.value,
+            speed_band: limits.csd_acceptance.speed_tolerance_pct.value / 100.0 * omega_ref,
+            schedule,
+            next_disturbance: 0,
+            current: None,
+            last_violation_step: None,
+            violated_now: false,
+            disturbances: Vec::new(),
+            freq_min: f64::INFINITY,
+            freq_max: f64::NEG_INFINITY,
+            freq_sum: 0.0,
+            err_sq_sum: 0.0,
+            max_abs_dev: 0.0,
+            peak_p: 0.0,
+            max_abs_x: 0.0,
+            stop_steps: 0,
+            saturated_steps: 0,
+            steps_seen: 0,
+            acceptance: Judge::new(),
+            transient: Judge::new(),
+            steady: Judge::new(),
+            steady_checked_windows: 0,
+            window_boundaries,
+            window_skipped,
+            window: 0,
+            window_sum: 0.0,
+            window_count: 0,
+            energy: Powers::default(),
+            stored_start,
+        }
+    }
+
+    /// Observes the state at step n (after the GCU tick of that step, if any).
+    #[inline]
+    pub fn observe(
+        &mut self,
+        n: u64,
+        omega_out: f64,
+        frequency: f64,
+        pressure: f64,
+        x: f64,
+        command_saturated: bool,
+    ) {
+        let t = n as f64 * self.step_s;
+        while self.next_disturbance < self.schedule.disturbances.len()
+            && self.schedule.disturbances[self.next_disturbance].0 <= n
+        {
+            self.close_disturbance();
+            self.current = Some(self.next_disturbance);
+            self.next_disturbance += 1;
+        }
+
+        // Frequency statistics.
+        self.steps_seen += 1;
+        self.freq_min = self.freq_min.min(frequency);
+        self.freq_max = self.freq_max.max(frequency);
+        self.freq_sum += frequency;
+        let error = frequency - self.f_ref;
+        self.err_sq_sum += error * error;
+        self.max_abs_dev = self.max_abs_dev.max(error.abs());
+        self.peak_p = self.peak_p.max(pressure.abs());
+        self.max_abs_x = self.max_abs_x.max(x.abs());
+        if n < self.total_steps {
+            self.stop_steps += u64::from(x.abs() >= self.stroke - 1e-6);
+            self.saturated_steps += u64::from(command_saturated);
+        }
+
+        // Settling after the current disturbance.
+        let speed_error = (omega_out - self.omega_ref).abs();
+        self.violated_now = speed_error > self.speed_band;
+        if self.violated_now && self.current.is_some() {
+            self.last_violation_step = Some(n);
+        }
+
+        // Verdicts that restart at each disturbance.
+        let since = self
+            .current
+            .map(|d| t - self.schedule.disturbances[d].1)
+            .unwrap_or(f64::INFINITY);
+        let allowance = self.limits.csd_acceptance.settle_allowance_s.value;
+        if since >= allowance - 1e-9 {
+            let margin_pct = (self.speed_band - speed_error) / self.omega_ref * 100.0;
+            self.acceptance.check(margin_pct, t);
+        }
+        let transient_margin = self.transient_margin(since, frequency);
+        self.transient.check(transient_margin, t);
+
+        // Steady-state windows.
+        if self.window + 1 < self.window_boundaries.len() {
+            if n >= self.window_boundaries[self.window + 1] {
+                self.close_window();
+            }
+            if self.window + 1 < self.window_boundaries.len() {
+                self.window_sum += frequency;
+                self.window_count += 1;
+            }
+        }
+    }
+
+    #[inline]
+    fn transient_margin(&self, since: f64, frequency: f64) -> f64 {
+        let t = &self.limits.mil_std_704_transient;
+        if let Some(step) = t.envelope.iter().find(|e| since < e.until_s) {
+            step.deviation_hz * self.scale - (frequency - self.f_ref).abs()
+        } else {
+            (frequency - t.after_low_hz.value * self.scale)
+                .min(t.after_high_hz.value * self.scale - frequency)
+        }
+    }
+
+    fn close_window(&mut self) {
+        let k = self.window;
+        if !self.window_skipped[k] && self.window_count > 0 {
+            let mean = self.window_sum / self.window_count as f64;
+            let band = &self.limits.mil_std_704f_steady_state;
+            let margin =
+                (mean - band.low_hz.value * self.scale).min(band.high_hz.value * self.scale - mean);
+            let start = self.window_boundaries[k] as f64 * self.step_s;
+            self.steady.check(margin, start);
+            self.steady_checked_windows += 1;
+        }
+        self.window += 1;
+        self.window_sum = 0.0;
+        self.window_count = 0;
+    }
+
+    fn close_disturbance(&mut self) {
+        if let Some(d) = self.current {
+            let (_, t_d, causes) = &self.schedule.disturbances[d];
+            let settled = !self.violated_now;
+            let settling = self
+                .last_violation_step
+                .map_or(0.0, |m| (m as f64 * self.step_s - t_d).max(0.0));
+            self.disturbances.push(Disturbance {
+                time_s: *t_d,
+                causes: causes.clone(),
+                settling_time_s: settled.then_some(settling),
+                settled,
+            });
+        }
+        self.last_violation_step = None;
+    }
+
+    /// Adds one step's RK4-weighted mean power flows.
+    #[inline]
+    pub fn add_energy(&mut self, mean_powers: &Powers) {
+        self.energy.add_scaled(mean_powers, self.step_s);
+    }
+
+    /// The metrics, disturbances and verdicts once the last step has been observed.
+    pub fn finish(mut self, stored_end: f64) -> (Metrics, Vec<Disturbance>, Vec<Verdict>) {
+        self.close_disturbance();
+        let h = self.step_s;
+        let e = &self.energy;
+        let losses = e.leakage + e.relief + e.viscous + e.windage;
+        let stored_change = stored_end - self.stored_start;
+        let kj = 1e-3;
+        let energy = Energy {
+            input_kj: e.input * kj,
+            output_kj: e.output * kj,
+            leakage_kj: e.leakage * kj,
+            relief_kj: e.relief * kj,
+            viscous_kj: e.viscous * kj,
+            windage_kj: e.windage * kj,
+            losses_kj: losses * kj,
+            stored_change_kj: stored_change * kj,
+            residual_kj: (e.input - e.output - losses - stored_change) * kj,
+            efficiency: if e.input != 0.0 {
+                e.output / e.input
+            } else {
+                0.0
+            },
+        };
+        let count = self.steps_seen as f64;
+        let metrics = Metrics {
+            frequency_min_hz: self.freq_min,
+            frequency_max_hz: self.freq_max,
+            frequency_mean_hz: self.freq_sum / count,
+            frequency_rms_error_hz: (self.err_sq_sum / count).sqrt(),
+            max_deviation_pct: self.max_abs_dev / self.f_ref * 100.0,
+            peak_pressure_mpa: self.peak_p * 1e-6,
+            max_swashplate_deg: (self.max_abs_x / self.arm).min(1.0).asin().to_degrees(),
+            actuator_at_stop_s: self.stop_steps as f64 * h,
+            command_saturated_s: self.saturated_steps as f64 * h,
+            energy,
+        };
+        let l = self.limits;
+        let window_s = l.mil_std_704f_steady_state.window_s.value;
+        let verdicts = vec![
+            self.acceptance.verdict(
+                "csd_acceptance",
+                "% of reference speed",
+                self.acceptance.checked_steps as f64 * h,
+                &l.csd_acceptance.description,
+            ),
+            self.steady.verdict(
+                "mil_std_704f_steady_state",
+                "Hz",
+                self.steady_checked_windows as f64 * window_s,
+                &l.mil_std_704f_steady_state.description,
+            ),
+            self.transient.verdict(
+                "mil_std_704_transient",
+                "Hz",
+                self.transient.checked_steps as f64 * h,
+                &l.mil_std_704_transient.description,
+            ),
+        ];
+        (metrics, self.disturbances, verdicts)
+    }
+}

@@ -1,0 +1,328 @@
+//! The transient run (MODEL.md §4–§6): fixed-step RK4 on the drive, the GCU ticking every
+//! `controller.sample_s`, trace samples every `solver.output_interval_s`, metrics every step.
+
+use std::f64::consts::PI;
+
+use serde::Serialize;
+
+use crate::drive::{self, Inputs, Load, Plant, RPM_PER_RAD_S, State};
+use crate::gcu::{FeedforwardMap, Pid};
+use crate::metrics::{Disturbance, DisturbanceKind, Metrics, Monitor, Schedule, Verdict};
+use crate::profile::{Cursor, Profile};
+use crate::trace::{TraceRow, idx};
+use crate::validate::{ValidScenario, whole_steps};
+use crate::{Flow, Observer};
+
+/// What a transient run computed.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Outcome {
+    pub metrics: Metrics,
+    pub verdicts: Vec<Verdict>,
+    pub disturbances: Vec<Disturbance>,
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SimError {
+    #[error("numerically unstable at t = {time_s:.6} s: {message}")]
+    Unstable { time_s: f64, message: String },
+    #[error("the run was cancelled")]
+    Cancelled,
+}
+
+/// Progress is reported (and cancellation polled) every this many steps at most.
+const PROGRESS_STEPS: u64 = 4096;
+
+/// How many trace rows a transient run of this scenario emits.
+pub fn sample_count(scenario: &ValidScenario) -> usize {
+    let steps = Steps::new(scenario);
+    (steps.total / steps.output + 1) as usize
+}
+
+/// The run's clock in whole steps.
+struct Steps {
+    h: f64,
+    total: u64,
+    output: u64,
+    gcu: u64,
+}
+
+impl Steps {
+    fn new(scenario: &ValidScenario) -> Steps {
+        let s = scenario.scenario();
+        let h = s.solver.step_s;
+        let whole = |v: f64| whole_steps(v, h).expect("validated as a whole multiple of step_s");
+        Steps {
+            h,
+            total: whole(s.duration_s),
+            output: whole(s.solver.output_interval_s),
+            gcu: whole(s.controller.sample_s),
+        }
+    }
+}
+
+/// The profiles evaluated at one instant.
+struct ProfileInputs<'a> {
+    n2: Cursor<'a>,
+    load: Cursor<'a>,
+}
+
+impl ProfileInputs<'_> {
+    /// (N2 rpm, ω_in, α_in, P_L in W) at t.
+    #[inline]
+    fn at(&mut self, plant: &Plant, t: f64) -> (f64, f64, f64, f64) {
+        let (n2, n2_slope) = self.n2.eval(t);
+        let (kw, _) = self.load.eval(t);
+        (
+            n2,
+            plant.input_omega(n2),
+            plant.input_omega(n2_slope),
+            kw * 1e3,
+        )
+    }
+}
+
+/// Runs the `transient` analysis: trace rows go to the observer, metrics come back.
+pub fn run(scenario: &ValidScenario, observer: &mut impl Observer) -> Result<Outcome, SimError> {
+    let s = scenario.scenario();
+    let plant = Plant::new(s);
+    let steps = Steps::new(scenario);
+    let h = steps.h;
+    let n2_profile = Profile::new(&s.engine.n2_rpm);
+    let load_profile = Profile::new(&s.load.power_kw);
+    let mut profiles = ProfileInputs {
+        n2: n2_profile.cursor(),
+        load: load_profile.cursor(),
+    };
+    let feedforward = FeedforwardMap::new(s, &plant);
+    let stroke = plant.servo.stroke;
+
+    let (n2_0, omega_in_0, _, power_0) = profiles.at(&plant, 0.0);
+    let on_speed = plant.on_speed(omega_in_0, Load::Power(power_0));
+    let mut y = plant.initial_state(&on_speed);
+    let mut x_cmd = on_speed.actuator_m;
+    let mut pid = Pid::new(
+        s,
+        stroke,
+        feedforward.position_m(plant.input_rpm(n2_0)),
+        on_speed.actuator_m,
+    );
+
+    let schedule = disturbance_schedule(scenario, &n2_profile, &load_profile, h, steps.total);
+    let mut cutouts = CutoutCursor::new(schedule.cutouts.clone());
+    pid.active = !cutouts.covers(0);
+    let mut monitor = Monitor::new(
+        schedule,
+        s.generator.frequency_hz,
+        plant.omega_ref,
+        stroke,
+        plant.servo.arm,
+        plant.stored_energy(&y, omega_in_0),
+    );
+    let mut command_saturated = false;
+    let mut theta_out_at_tick = 0.0;
+    let period = s.controller.sample_s;
+    let hz_per_rad = plant.pole_pairs / (2.0 * PI);
+
+    // Profiles at the start of the current step, reused from the end of the previous one.
+    let mut start = profiles.at(&plant, 0.0);
+    let mut until_tick = steps.gcu;
+    let mut until_sample = 0u64;
+    let mut until_progress = PROGRESS_STEPS.min(steps.total.div_ceil(1000).max(1));
+    let progress_every = until_progress;
+
+    for n in 0..=steps.total {
+        let t = n as f64 * h;
+        let (n2, omega_in, alpha_in, power) = start;
+
+        if n > 0 {
+            until_tick -= 1;
+            if until_tick == 0 {
+                until_tick = steps.gcu;
+                // Mean frequency over the last period (MODEL.md §4 step 1).
+                let measured = (y[drive::THETA_OUT] - theta_out_at_tick) / period * hz_per_rad;
+                theta_out_at_tick = y[drive::THETA_OUT];
+                let error = s.generator.frequency_hz - measured;
+                let x_ff = feedforward.position_m(plant.input_rpm(n2));
+                let connected = !cutouts.covers(n);
+                let command = pid.tick(error, x_ff, connected);
+                command_saturated = command.abs() > stroke;
+                x_cmd = command.clamp(-stroke, stroke);
+            }
+        }
+
+        let inputs = Inputs {
+            omega_in,
+            alpha_in,
+            load: Load::Power(power),
+            x_cmd,
+        };
+        if until_sample == 0 {
+            until_sample = steps.output;
+            let row = trace_row(&plant, &y, &inputs, t, n2, power, &pid, x_cmd);
+            observer.sample(&row);
+        }
+        until_sample -= 1;
+
+        let omega_out = plant.output_omega(omega_in, y[drive::OMEGA_M]);
+        monitor.observe(
+            n,
+            omega_out,
+            omega_out * hz_per_rad,
+            y[drive::P],
+            y[drive::X],
+            command_saturated,
+        );
+        if n == steps.total {
+            break;
+        }
+
+        let mid = profiles.at(&plant, t + 0.5 * h);
+        let end = profiles.at(&plant, (n + 1) as f64 * h);
+        let inputs_at = |(_, omega_in, alpha_in, power): (f64, f64, f64, f64)| Inputs {
+            omega_in,
+            alpha_in,
+            load: Load::Power(power),
+            x_cmd,
+        };
+        let powers = plant.rk4_step(&mut y, h, &inputs, &inputs_at(mid), &inputs_at(end));
+        monitor.add_energy(&powers);
+        start = end;
+
+        check_stable(&y, &plant, (n + 1) as f64 * h)?;
+
+        until_progress -= 1;
+        if until_progress == 0 {
+            until_progress = progress_every;
+            if observer.progress((n + 1) as f64 / steps.total as f64) == Flow::Stop {
+                return Err(SimError::Cancelled);
+            }
+        }
+    }
+    observer.progress(1.0);
+
+    let (metrics, disturbances, verdicts) = monitor.finish(plant.stored_energy(&y, start.1));
+    Ok(Outcome {
+        metrics,
+        verdicts,
+        disturbances,
+    })
+}
+
+/// Walks the PID cut-out windows (disjoint, sorted step ranges) with the run's clock.
+struct CutoutCursor {
+    windows: Vec<(u64, u64)>,
+    next: usize,
+}
+
+impl CutoutCursor {
+    fn new(windows: Vec<(u64, u64)>) -> CutoutCursor {
+        CutoutCursor { windows, next: 0 }
+    }
+
+    /// Whether step n lies in a window; n must not decrease between calls.
+    #[inline]
+    fn covers(&mut self, n: u64) -> bool {
+        while self.next < self.windows.len() && self.windows[self.next].1 <= n {
+            self.next += 1;
+        }
+        self.next < self.windows.len() && self.windows[self.next].0 <= n
+    }
+}
+
+/// A non-finite state or a pressure beyond ten relief settings ends the run (MODEL.md §6).
+#[inline]
+pub(crate) fn check_stable(y: &State, plant: &Plant, t: f64) -> Result<(), SimError> {
+    let limit = 10.0 * plant.hydraulics.relief_pressure;
+    if y.iter().all(|v| v.is_finite()) && y[drive::P].abs() <= limit {
+        return Ok(());
+    }
+    let message = if y[drive::P].is_finite() && y[drive::OMEGA_M].is_finite() {
+        format!(
+            "the loop pressure reached {:.0} MPa, ten times the relief setting; the step \
+             (solver.step_s) is likely too large for these parameters, or the PID gains too high",
+            y[drive::P] * 1e-6
+        )
+    } else {
+        "the state became non-finite; the step (solver.step_s) is likely too large for these \
+         parameters, or the PID gains too high"
+            .to_owned()
+    };
+    Err(SimError::Unstable { time_s: t, message })
+}
+
+/// The disturbances of MODEL.md §8 and the PID cut-outs, in steps.
+fn disturbance_schedule(
+    scenario: &ValidScenario,
+    n2: &Profile,
+    load: &Profile,
+    h: f64,
+    total_steps: u64,
+) -> Schedule {
+    let s = scenario.scenario();
+    let duration = total_steps as f64 * h;
+    let mut events: Vec<(f64, DisturbanceKind)> = Vec::new();
+    events.extend(
+        n2.kinks(duration)
+            .into_iter()
+            .map(|t| (t, DisturbanceKind::Engine)),
+    );
+    events.extend(
+        load.kinks(duration)
+            .into_iter()
+            .map(|t| (t, DisturbanceKind::Load)),
+    );
+    for [t0, t1] in &s.controller.pid_disconnected {
+        for (t, kind) in [
+            (*t0, DisturbanceKind::PidDisconnect),
+            (*t1, DisturbanceKind::PidReconnect),
+        ] {
+            if t > 0.0 && t < duration {
+                events.push((t, kind));
+            }
+        }
+    }
+    Schedule::new(
+        h,
+        total_steps,
+        events,
+        &s.controller.pid_disconnected,
+        s.controller.sample_s,
+    )
+}
+
+/// One trace row of MODEL.md §7 at the step point.
+#[allow(clippy::too_many_arguments)]
+fn trace_row(
+    plant: &Plant,
+    y: &State,
+    inputs: &Inputs,
+    t: f64,
+    n2: f64,
+    power: f64,
+    pid: &Pid,
+    x_cmd: f64,
+) -> TraceRow {
+    let (_, sig, _) = plant.derivative(y, inputs);
+    let lpm = 60_000.0;
+    let mut row = [0.0; crate::trace::CHANNEL_COUNT];
+    row[idx::TIME] = t;
+    row[idx::N2] = n2;
+    row[idx::INPUT_RPM] = inputs.omega_in * RPM_PER_RAD_S;
+    row[idx::OUTPUT_RPM] = sig.omega_out * RPM_PER_RAD_S;
+    row[idx::FREQUENCY] = plant.frequency_hz(sig.omega_out);
+    row[idx::SWASHPLATE_DEG] = plant.servo.angle_deg(y[drive::X]);
+    row[idx::ACTUATOR_MM] = y[drive::X] * 1e3;
+    row[idx::ACTUATOR_CMD_MM] = x_cmd * 1e3;
+    row[idx::PRESSURE_MPA] = y[drive::P] * 1e-6;
+    row[idx::PUMP_FLOW] = sig.pump_flow * lpm;
+    row[idx::MOTOR_FLOW] = sig.motor_flow * lpm;
+    row[idx::LEAKAGE] = sig.leakage_flow * lpm;
+    row[idx::MOTOR_RPM] = y[drive::OMEGA_M] * RPM_PER_RAD_S;
+    row[idx::LOAD_KW] = power * 1e-3;
+    row[idx::LOAD_TORQUE] = sig.load_torque;
+    row[idx::MOTOR_TORQUE] = sig.motor_torque;
+    row[idx::INPUT_POWER_KW] = sig.input_torque * inputs.omega_in * 1e-3;
+    row[idx::PID_OUTPUT_MM] = pid.output * 1e3;
+    row[idx::PID_ACTIVE] = if pid.active { 1.0 } else { 0.0 };
+    row
+}
