@@ -1,1 +1,8 @@
-fn main() {}
+use std::process::ExitCode;
+
+use clap::Parser;
+use server::config::Cli;
+
+fn main() -> ExitCode {
+    server::main(Cli::parse())
+}

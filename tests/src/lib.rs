@@ -1,1 +1,197 @@
+//! The shared end-to-end harness: starts the real `csdlab serve` binary on port 0 with a
+//! fresh SQLite file in a temp dir, and hands out its address and an HTTP client.
 
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::OnceLock;
+use std::time::Duration;
+
+/// How long a server may take to print its listening line.
+const START_TIMEOUT: Duration = Duration::from_secs(60);
+
+/// One running `csdlab serve` child process and the temp dir that holds its database.
+pub struct TestServer {
+    pub base_url: String,
+    pub port: u16,
+    pub db_path: PathBuf,
+    args: Vec<String>,
+    child: Option<Child>,
+    dir: tempfile::TempDir,
+}
+
+impl TestServer {
+    /// A server on a fresh database with the default flags.
+    pub async fn start() -> TestServer {
+        TestServer::start_with(&[]).await
+    }
+
+    /// A server on a fresh database with extra `csdlab serve` flags (e.g. `--workers 1`).
+    pub async fn start_with(args: &[&str]) -> TestServer {
+        let dir = tempfile::tempdir().expect("create a temp dir");
+        let db_path = dir.path().join("csdlab.db");
+        let mut server = TestServer {
+            base_url: String::new(),
+            port: 0,
+            db_path,
+            args: args.iter().map(|a| a.to_string()).collect(),
+            child: None,
+            dir,
+        };
+        server.spawn().await;
+        server
+    }
+
+    /// SIGKILL: the process gets no chance to clean up.
+    pub fn kill(&mut self) {
+        if let Some(mut child) = self.child.take() {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+
+    /// SIGTERM, then waits for the process to exit and returns its status.
+    pub async fn terminate(&mut self) -> ExitStatus {
+        let mut child = self.child.take().expect("the server is running");
+        let pid = libc::pid_t::try_from(child.id()).expect("a pid fits pid_t");
+        // SAFETY: kill(2) on our own child's pid has no memory-safety preconditions.
+        unsafe { libc::kill(pid, libc::SIGTERM) };
+        tokio::task::spawn_blocking(move || child.wait().expect("wait for the server"))
+            .await
+            .expect("the wait task")
+    }
+
+    /// Starts the server again on the same database file (a new port); kills it first if
+    /// it is still running.
+    pub async fn restart(&mut self) {
+        self.kill();
+        self.spawn().await;
+    }
+
+    pub fn client(&self) -> reqwest::Client {
+        reqwest::Client::builder()
+            .timeout(Duration::from_secs(120))
+            .build()
+            .expect("build an HTTP client")
+    }
+
+    /// The absolute URL of `path` (which starts with `/`).
+    pub fn url(&self, path: &str) -> String {
+        format!("{}{}", self.base_url, path)
+    }
+
+    /// The server's stderr (its logs) so far.
+    pub fn logs(&self) -> String {
+        std::fs::read_to_string(self.log_path()).unwrap_or_default()
+    }
+
+    fn log_path(&self) -> PathBuf {
+        self.dir.path().join("server.log")
+    }
+
+    async fn spawn(&mut self) {
+        let log = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(self.log_path())
+            .expect("open the server log");
+        let mut child = Command::new(csdlab_bin())
+            .arg("serve")
+            .args(["--listen", "127.0.0.1:0"])
+            .arg("--db")
+            .arg(&self.db_path)
+            .arg("--static-dir")
+            .arg(workspace_root().join("static"))
+            .args(&self.args)
+            .env("RUST_LOG", std::env::var("CSDLAB_TEST_LOG").unwrap_or("info".into()))
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(log)
+            .spawn()
+            .expect("start csdlab serve");
+        let stdout = child.stdout.take().expect("piped stdout");
+        let (tx, rx) = std::sync::mpsc::channel();
+        // The reader keeps draining stdout after the first line so the server never blocks on it.
+        std::thread::spawn(move || {
+            let mut lines = BufReader::new(stdout).lines();
+            if let Some(Ok(line)) = lines.next() {
+                let _ = tx.send(line);
+            }
+            for _ in lines {}
+        });
+        let line = tokio::task::spawn_blocking(move || rx.recv_timeout(START_TIMEOUT))
+            .await
+            .expect("the reader task");
+        let line = match line {
+            Ok(line) => line,
+            Err(_) => {
+                let _ = child.kill();
+                panic!("csdlab serve did not start; its log:\n{}", self.logs());
+            }
+        };
+        let base_url = line
+            .strip_prefix("csdlab listening on ")
+            .unwrap_or_else(|| panic!("unexpected first line from csdlab serve: {line:?}"))
+            .trim()
+            .to_string();
+        self.port = base_url
+            .rsplit(':')
+            .next()
+            .and_then(|p| p.parse().ok())
+            .unwrap_or_else(|| panic!("no port in {base_url:?}"));
+        self.base_url = base_url;
+        self.child = Some(child);
+    }
+}
+
+impl Drop for TestServer {
+    fn drop(&mut self) {
+        self.kill();
+        if std::thread::panicking() {
+            eprintln!("--- csdlab serve log ({}) ---\n{}", self.base_url, self.logs());
+        }
+    }
+}
+
+/// The workspace root (the parent of this package).
+pub fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("tests/ has a parent")
+        .to_path_buf()
+}
+
+/// The `csdlab` binary of the profile this test was built with, built (once per test
+/// process) by cargo so that it is never stale. Cargo releases its build lock before it
+/// runs the tests, so building from here does not deadlock.
+pub fn csdlab_bin() -> PathBuf {
+    static BIN: OnceLock<PathBuf> = OnceLock::new();
+    BIN.get_or_init(|| {
+        // The test executable lives in target/<profile>/deps/.
+        let exe = std::env::current_exe().expect("the test executable's path");
+        let profile_dir = exe
+            .parent()
+            .and_then(Path::parent)
+            .expect("target/<profile>/deps/<test>");
+        let target_dir = profile_dir.parent().expect("target/<profile>");
+        let profile = match profile_dir.file_name().and_then(|n| n.to_str()) {
+            Some("debug") => "dev".to_string(),
+            Some(name) => name.to_string(),
+            None => panic!("no profile directory above {}", exe.display()),
+        };
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let status = Command::new(cargo)
+            .current_dir(workspace_root())
+            .args(["build", "--quiet", "-p", "server", "--bin", "csdlab"])
+            .args(["--profile", &profile])
+            .arg("--target-dir")
+            .arg(target_dir)
+            .status()
+            .expect("run cargo build");
+        assert!(status.success(), "cargo build of csdlab failed");
+        let bin = profile_dir.join(format!("csdlab{}", std::env::consts::EXE_SUFFIX));
+        assert!(bin.exists(), "{} was not built", bin.display());
+        bin
+    })
+    .clone()
+}

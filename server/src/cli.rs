@@ -1,0 +1,143 @@
+//! `csdlab run` and `csdlab presets`.
+
+use std::io::{IsTerminal, Write};
+use std::path::Path;
+use std::process::ExitCode;
+
+use indicatif::{ProgressBar, ProgressStyle};
+use serde_json::json;
+use sim_core::{Analysis, FieldError, Flow, ValidScenario};
+
+use crate::config::RunArgs;
+use crate::runner::{self, Report};
+use crate::trace::{self, Selection};
+
+/// Exit status for input the run cannot accept.
+const EXIT_INVALID_INPUT: u8 = 2;
+/// Exit status for a run that started but failed (unstable, panicked, I/O).
+const EXIT_RUN_FAILED: u8 = 1;
+
+pub fn presets() -> ExitCode {
+    print_json(&serde_json::to_value(sim_core::presets()).expect("presets serialise"));
+    ExitCode::SUCCESS
+}
+
+pub fn run(args: RunArgs) -> ExitCode {
+    let (scenario, analysis) = match resolve(&args) {
+        Ok(resolved) => resolved,
+        Err(errors) => {
+            for error in errors {
+                eprintln!("{error}");
+            }
+            return ExitCode::from(EXIT_INVALID_INPUT);
+        }
+    };
+    let bar = std::io::stderr().is_terminal().then(progress_bar);
+    let result = runner::execute(&scenario, analysis, |fraction| {
+        if let Some(bar) = &bar {
+            bar.set_position((fraction * 1000.0) as u64);
+        }
+        Flow::Continue
+    });
+    if let Some(bar) = &bar {
+        bar.finish_and_clear();
+    }
+    let report = match result {
+        Ok(report) => report,
+        Err(error) => {
+            eprintln!("error: {error}");
+            return ExitCode::from(EXIT_RUN_FAILED);
+        }
+    };
+    let scenario = serde_json::to_value(scenario.scenario()).expect("a scenario serialises");
+    let output = match &report {
+        Report::Transient { outcome, rows } => {
+            if let Some(path) = &args.csv {
+                if let Err(error) = write_csv(path, rows) {
+                    eprintln!("{}: {error}", path.display());
+                    return ExitCode::from(EXIT_RUN_FAILED);
+                }
+            }
+            json!({
+                "scenario": scenario,
+                "analysis": analysis,
+                "metrics": outcome.metrics,
+                "verdicts": outcome.verdicts,
+                "disturbances": outcome.disturbances,
+            })
+        }
+        Report::Characteristic(characteristic) => json!({
+            "scenario": scenario,
+            "analysis": analysis,
+            "characteristic": characteristic,
+        }),
+    };
+    print_json(&output);
+    ExitCode::SUCCESS
+}
+
+/// The validated scenario and the analysis to run, or every problem with the input.
+fn resolve(args: &RunArgs) -> Result<(ValidScenario, Analysis), Vec<FieldError>> {
+    let problem = |field: &str, message: String| {
+        vec![FieldError {
+            field: field.to_string(),
+            message,
+        }]
+    };
+    if let Some(name) = &args.preset {
+        let preset = sim_core::preset(name).ok_or_else(|| {
+            let known: Vec<&str> = sim_core::presets().iter().map(|p| p.name).collect();
+            problem(
+                "preset",
+                format!("unknown preset {name:?}; known: {}", known.join(", ")),
+            )
+        })?;
+        let analysis = args.analysis.map_or(preset.analysis, Analysis::from);
+        return Ok((preset.scenario.validate()?, analysis));
+    }
+    let path = args.scenario.as_deref().expect("clap requires a scenario or --preset");
+    let name = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|e| problem(&name, e.to_string()))?;
+    let value: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| problem(&name, format!("malformed JSON: {e}")))?;
+    let analysis = args.analysis.map_or(Analysis::Transient, Analysis::from);
+    Ok((crate::input::scenario(value)?, analysis))
+}
+
+fn progress_bar() -> ProgressBar {
+    let bar = ProgressBar::new(1000);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {percent:>3}% {elapsed_precise} eta {eta}")
+            .expect("a valid template"),
+    );
+    bar
+}
+
+/// Writes the whole trace with the same header and number format as `/trace.csv`.
+fn write_csv(path: &Path, rows: &[sim_core::TraceRow]) -> std::io::Result<()> {
+    let all = Selection {
+        channels: (0..sim_core::CHANNEL_COUNT).collect(),
+        from_s: f64::NEG_INFINITY,
+        to_s: f64::INFINITY,
+    };
+    let mut file = std::io::BufWriter::new(std::fs::File::create(path)?);
+    let mut line = String::new();
+    trace::csv_header(&all, &mut line);
+    for row in rows {
+        trace::csv_row(row.iter().copied(), &mut line);
+        if line.len() > 1 << 16 {
+            file.write_all(line.as_bytes())?;
+            line.clear();
+        }
+    }
+    file.write_all(line.as_bytes())?;
+    file.flush()
+}
+
+/// Prints the result; a closed stdout (`| head`) is the reader's choice, not an error.
+fn print_json(value: &serde_json::Value) {
+    let mut stdout = std::io::stdout().lock();
+    let _ = serde_json::to_writer_pretty(&mut stdout, value)
+        .map_err(std::io::Error::from)
+        .and_then(|()| writeln!(stdout));
+}

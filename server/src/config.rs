@@ -1,0 +1,92 @@
+//! The command line: `csdlab serve` (the default), `csdlab run`, `csdlab presets`.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+
+#[derive(Debug, Parser)]
+#[command(name = "csdlab", version, about = "Aircraft constant-speed-drive simulation lab")]
+#[command(args_conflicts_with_subcommands = true)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Option<Command>,
+    /// Without a subcommand, csdlab serves with these flags.
+    #[command(flatten)]
+    pub serve: ServeConfig,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run the HTTP job service (the default).
+    Serve(ServeConfig),
+    /// Run one scenario and print the result as JSON.
+    Run(RunArgs),
+    /// Print every preset scenario as JSON.
+    Presets,
+}
+
+/// Settings of `csdlab serve`; every flag also reads an environment variable.
+#[derive(Debug, Clone, Args)]
+pub struct ServeConfig {
+    /// Address to listen on; port 0 picks a free port.
+    #[arg(long, env = "CSDLAB_LISTEN", default_value = "127.0.0.1:8080")]
+    pub listen: SocketAddr,
+    /// SQLite database file, created and migrated on start.
+    #[arg(long, env = "CSDLAB_DB", default_value = "csdlab.db")]
+    pub db: PathBuf,
+    /// Simulations that run at the same time [default: the CPU count].
+    #[arg(long, env = "CSDLAB_WORKERS")]
+    pub workers: Option<usize>,
+    /// Directory of the browser page, served at `/`.
+    #[arg(long, env = "CSDLAB_STATIC_DIR", default_value = "static")]
+    pub static_dir: PathBuf,
+    /// Queued jobs beyond which a submission is refused with 429.
+    #[arg(long, env = "CSDLAB_QUEUE_CAP", default_value_t = 1000)]
+    pub queue_cap: u32,
+    /// Wall time one run may take before it fails, s.
+    #[arg(long, env = "CSDLAB_JOB_TIME_CAP_S", default_value_t = 600.0)]
+    pub job_time_cap_s: f64,
+    /// Test hook: a job labelled `panic` panics inside its run.
+    #[arg(long, env = "CSDLAB_FAULT_INJECTION", hide = true)]
+    pub fault_injection: bool,
+}
+
+impl ServeConfig {
+    pub fn worker_count(&self) -> usize {
+        self.workers
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+            .max(1)
+    }
+}
+
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// Scenario JSON file (partial: defaults fill the rest).
+    #[arg(required_unless_present = "preset", conflicts_with = "preset")]
+    pub scenario: Option<PathBuf>,
+    /// Run a preset instead of a file.
+    #[arg(long)]
+    pub preset: Option<String>,
+    /// Write the trace as CSV to this file (transient runs).
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
+    /// What to compute [default: transient, or the preset's own analysis].
+    #[arg(long)]
+    pub analysis: Option<AnalysisArg>,
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum AnalysisArg {
+    Transient,
+    Characteristic,
+}
+
+impl From<AnalysisArg> for sim_core::Analysis {
+    fn from(arg: AnalysisArg) -> Self {
+        match arg {
+            AnalysisArg::Transient => sim_core::Analysis::Transient,
+            AnalysisArg::Characteristic => sim_core::Analysis::Characteristic,
+        }
+    }
+}

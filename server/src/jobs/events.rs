@@ -1,0 +1,62 @@
+//! Job progress and status changes, pushed to SSE subscribers.
+
+use serde::Serialize;
+use utoipa::ToSchema;
+
+use super::model::{JobRow, JobStatus};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum EventKind {
+    Progress,
+    Status,
+}
+
+impl EventKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            EventKind::Progress => "progress",
+            EventKind::Status => "status",
+        }
+    }
+}
+
+/// The data of one SSE event (`progress` or `status`).
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct JobEvent {
+    #[serde(skip)]
+    pub kind: EventKind,
+    pub id: String,
+    pub status: JobStatus,
+    pub progress: f64,
+    pub error: Option<String>,
+}
+
+impl JobEvent {
+    pub fn status(row: &JobRow) -> JobEvent {
+        JobEvent {
+            kind: EventKind::Status,
+            id: row.id.clone(),
+            status: row.status,
+            progress: row.progress,
+            error: row.error.clone(),
+        }
+    }
+
+    pub fn progress(id: &str, progress: f64) -> JobEvent {
+        JobEvent {
+            kind: EventKind::Progress,
+            id: id.to_string(),
+            status: JobStatus::Running,
+            progress,
+            error: None,
+        }
+    }
+
+    /// The last event a subscriber of this job gets.
+    pub fn is_final(&self) -> bool {
+        self.kind == EventKind::Status && self.status.is_finished()
+    }
+}
+
+/// Events lagging subscribers may miss (they re-read the job then).
+pub const EVENT_BUFFER: usize = 1024;

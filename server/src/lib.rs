@@ -1,0 +1,58 @@
+//! csdlab: the command line and the HTTP job service around `sim-core`.
+//!
+//! Data flows one way: request → validated scenario → job row → worker → `sim_core::run`
+//! → trace and metrics → database → response.
+
+pub mod cli;
+pub mod config;
+pub mod error;
+pub mod input;
+pub mod jobs;
+pub mod ops;
+pub mod runner;
+pub mod startup;
+pub mod telemetry;
+pub mod trace;
+
+use std::process::ExitCode;
+
+use config::{Cli, Command, ServeConfig};
+
+/// Runs the command line.
+pub fn main(cli: Cli) -> ExitCode {
+    match cli.command {
+        Some(Command::Run(args)) => cli::run(args),
+        Some(Command::Presets) => cli::presets(),
+        Some(Command::Serve(config)) => serve(config),
+        None => serve(cli.serve),
+    }
+}
+
+/// `csdlab serve`: prints `csdlab listening on http://IP:PORT` once bound, then serves.
+pub fn serve(config: ServeConfig) -> ExitCode {
+    telemetry::init_logging();
+    let runtime = match tokio::runtime::Runtime::new() {
+        Ok(runtime) => runtime,
+        Err(error) => {
+            tracing::error!(%error, "cannot start the async runtime");
+            return ExitCode::FAILURE;
+        }
+    };
+    runtime.block_on(async {
+        let app = match startup::Application::build(config).await {
+            Ok(app) => app,
+            Err(error) => {
+                tracing::error!(%error, "cannot start");
+                return ExitCode::FAILURE;
+            }
+        };
+        println!("csdlab listening on http://{}", app.local_addr());
+        match app.run_until_stopped().await {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(error) => {
+                tracing::error!(%error, "the server failed");
+                ExitCode::FAILURE
+            }
+        }
+    })
+}

@@ -1,0 +1,175 @@
+//! Traces at rest and on the wire: compact channel-major blocks of little-endian f64 in
+//! SQLite, CSV rows, and the peak-preserving min/max reduction.
+
+use std::fmt::Write as _;
+
+use sim_core::{CHANNEL_COUNT, CHANNELS, TraceRow};
+
+/// Samples per stored block: large enough that a 40 s trace is ten rows, small enough
+/// that streaming one block at a time keeps memory constant.
+pub const CHUNK_SAMPLES: usize = 4096;
+
+/// One stored block of consecutive samples.
+pub struct EncodedChunk {
+    pub first_s: f64,
+    pub last_s: f64,
+    pub samples: usize,
+    pub data: Vec<u8>,
+}
+
+/// Splits a trace into blocks; each block holds every channel's samples in turn.
+pub fn encode(rows: &[TraceRow]) -> Vec<EncodedChunk> {
+    rows.chunks(CHUNK_SAMPLES)
+        .map(|block| {
+            let mut data = Vec::with_capacity(block.len() * CHANNEL_COUNT * 8);
+            for channel in 0..CHANNEL_COUNT {
+                for row in block {
+                    data.extend_from_slice(&row[channel].to_le_bytes());
+                }
+            }
+            EncodedChunk {
+                first_s: block[0][0],
+                last_s: block[block.len() - 1][0],
+                samples: block.len(),
+                data,
+            }
+        })
+        .collect()
+}
+
+/// A stored block, read back.
+pub struct Chunk {
+    samples: usize,
+    data: Vec<u8>,
+}
+
+impl Chunk {
+    /// `None` if the blob does not hold `samples` values for every channel.
+    pub fn new(samples: usize, data: Vec<u8>) -> Option<Chunk> {
+        (data.len() == samples * CHANNEL_COUNT * 8).then_some(Chunk { samples, data })
+    }
+
+    pub fn samples(&self) -> usize {
+        self.samples
+    }
+
+    pub fn value(&self, channel: usize, sample: usize) -> f64 {
+        let at = (channel * self.samples + sample) * 8;
+        f64::from_le_bytes(self.data[at..at + 8].try_into().expect("8 bytes"))
+    }
+}
+
+/// Which channels a client asked for and over which time range.
+#[derive(Debug, Clone)]
+pub struct Selection {
+    /// Channel indices in MODEL.md §7 order; `time_s` (0) always first.
+    pub channels: Vec<usize>,
+    pub from_s: f64,
+    pub to_s: f64,
+}
+
+impl Selection {
+    pub fn contains_time(&self, time_s: f64) -> bool {
+        time_s >= self.from_s && time_s <= self.to_s
+    }
+
+    pub fn names(&self) -> impl Iterator<Item = &'static str> + '_ {
+        self.channels.iter().map(|&c| CHANNELS[c].name)
+    }
+}
+
+/// The CSV header line of the selected channels.
+pub fn csv_header(selection: &Selection, out: &mut String) {
+    let names: Vec<&str> = selection.names().collect();
+    out.push_str(&names.join(","));
+    out.push('\n');
+}
+
+/// One CSV row. `{}` prints the shortest text that reads back as the same f64, so the
+/// CSV and the JSON carry identical numbers.
+pub fn csv_row(values: impl Iterator<Item = f64>, out: &mut String) {
+    for (i, value) in values.enumerate() {
+        if i > 0 {
+            out.push(',');
+        }
+        write!(out, "{value}").expect("writing to a String");
+    }
+    out.push('\n');
+}
+
+/// Reduces columns (the first is time) to at most `max_points` samples, keeping each
+/// channel's extremes: every bucket of consecutive samples yields its minimum and its
+/// maximum in the order they occur, stamped with the bucket's first and last time.
+pub fn min_max_reduce(columns: &[Vec<f64>], max_points: usize) -> Vec<Vec<f64>> {
+    let n = columns.first().map_or(0, Vec::len);
+    if n <= max_points || max_points < 2 {
+        return columns.to_vec();
+    }
+    let buckets = max_points / 2;
+    let bounds = |k: usize| (k * n / buckets, (k + 1) * n / buckets);
+    columns
+        .iter()
+        .enumerate()
+        .map(|(c, column)| {
+            let mut reduced = Vec::with_capacity(buckets * 2);
+            for k in 0..buckets {
+                let (start, end) = bounds(k);
+                let bucket = &column[start..end];
+                if c == 0 {
+                    reduced.extend([bucket[0], bucket[bucket.len() - 1]]);
+                    continue;
+                }
+                let (mut lo, mut hi) = (0, 0);
+                for (i, &v) in bucket.iter().enumerate() {
+                    if v < bucket[lo] {
+                        lo = i;
+                    }
+                    if v > bucket[hi] {
+                        hi = i;
+                    }
+                }
+                let (first, second) = if lo <= hi { (lo, hi) } else { (hi, lo) };
+                reduced.extend([bucket[first], bucket[second]]);
+            }
+            reduced
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_two_sample_spike_survives_reduction_to_1000_points() {
+        let n = 40_001;
+        let time: Vec<f64> = (0..n).map(|i| i as f64 * 1e-3).collect();
+        let mut signal = vec![400.0; n];
+        signal[23_456] = 450.0;
+        signal[23_457] = 450.0;
+        signal[30_000] = 350.0;
+        let reduced = min_max_reduce(&[time, signal], 1000);
+        assert_eq!(reduced[0].len(), 1000);
+        assert!(reduced[1].contains(&450.0));
+        assert!(reduced[1].contains(&350.0));
+        assert!(reduced[0].windows(2).all(|w| w[0] <= w[1]));
+    }
+
+    #[test]
+    fn short_columns_are_returned_whole() {
+        let columns = vec![vec![0.0, 1.0, 2.0], vec![5.0, 6.0, 7.0]];
+        assert_eq!(min_max_reduce(&columns, 10), columns);
+    }
+
+    #[test]
+    fn blocks_round_trip() {
+        let rows: Vec<TraceRow> = (0..5000)
+            .map(|i| std::array::from_fn(|c| i as f64 + c as f64 / 100.0))
+            .collect();
+        let chunks = encode(&rows);
+        assert_eq!(chunks.len(), 2);
+        let second = Chunk::new(chunks[1].samples, chunks[1].data.clone()).unwrap();
+        assert_eq!(second.value(3, 10), rows[CHUNK_SAMPLES + 10][3]);
+        assert_eq!(chunks[1].first_s, rows[CHUNK_SAMPLES][0]);
+    }
+}
