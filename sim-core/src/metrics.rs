@@ -203,7 +203,9 @@ pub struct Monitor {
     current: Option<usize>,
     last_violation_step: Option<u64>,
     violated_now: bool,
-    disturbances: Vec<Disturbance>,
+    /// (settling time, settled) per closed disturbance; preallocated, so the step loop
+    /// does not allocate.
+    recoveries: Vec<(f64, bool)>,
 
     freq_min: f64,
     freq_max: f64,
@@ -259,6 +261,7 @@ impl Monitor {
                 disturbed || cut_out
             })
             .collect();
+        let disturbance_count = schedule.disturbances.len();
         Monitor {
             step_s: h,
             total_steps: schedule.total_steps,
@@ -274,7 +277,7 @@ impl Monitor {
             current: None,
             last_violation_step: None,
             violated_now: false,
-            disturbances: Vec::new(),
+            recoveries: Vec::with_capacity(disturbance_count),
             freq_min: f64::INFINITY,
             freq_max: f64::NEG_INFINITY,
             freq_sum: 0.0,
@@ -395,17 +398,11 @@ impl Monitor {
 
     fn close_disturbance(&mut self) {
         if let Some(d) = self.current {
-            let (_, t_d, causes) = &self.schedule.disturbances[d];
-            let settled = !self.violated_now;
+            let t_d = self.schedule.disturbances[d].1;
             let settling = self
                 .last_violation_step
                 .map_or(0.0, |m| (m as f64 * self.step_s - t_d).max(0.0));
-            self.disturbances.push(Disturbance {
-                time_s: *t_d,
-                causes: causes.clone(),
-                settling_time_s: settled.then_some(settling),
-                settled,
-            });
+            self.recoveries.push((settling, !self.violated_now));
         }
         self.last_violation_step = None;
     }
@@ -419,6 +416,18 @@ impl Monitor {
     /// The metrics, disturbances and verdicts once the last step has been observed.
     pub fn finish(mut self, stored_end: f64) -> (Metrics, Vec<Disturbance>, Vec<Verdict>) {
         self.close_disturbance();
+        let disturbances = self
+            .schedule
+            .disturbances
+            .iter()
+            .zip(&self.recoveries)
+            .map(|((_, time_s, causes), &(settling, settled))| Disturbance {
+                time_s: *time_s,
+                causes: causes.clone(),
+                settling_time_s: settled.then_some(settling),
+                settled,
+            })
+            .collect();
         let h = self.step_s;
         let e = &self.energy;
         let losses = e.leakage + e.relief + e.viscous + e.windage;
@@ -475,6 +484,6 @@ impl Monitor {
                 &l.mil_std_704_transient.description,
             ),
         ];
-        (metrics, self.disturbances, verdicts)
+        (metrics, disturbances, verdicts)
     }
 }

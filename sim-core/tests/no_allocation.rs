@@ -1,0 +1,91 @@
+//! Nothing is allocated inside the step loop: an observer called from inside the loop
+//! reads a counting global allocator.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use sim_core::{Flow, Observer, TraceRow, preset};
+
+struct Counting;
+
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Records the allocation count at the first and the latest callback.
+struct Watch {
+    first: Option<usize>,
+    latest: usize,
+    callbacks: usize,
+}
+
+impl Watch {
+    fn mark(&mut self) {
+        let now = ALLOCATIONS.load(Ordering::Relaxed);
+        self.first.get_or_insert(now);
+        self.latest = now;
+        self.callbacks += 1;
+    }
+}
+
+impl Observer for Watch {
+    fn sample(&mut self, _row: &TraceRow) {
+        self.mark();
+    }
+    fn progress(&mut self, _fraction_done: f64) -> Flow {
+        self.mark();
+        Flow::Continue
+    }
+}
+
+#[test]
+fn the_step_loop_does_not_allocate() {
+    // pid-disconnect: profile breakpoints, load steps, PID cut-outs and disturbances.
+    for name in ["pid-disconnect", "characteristic-table1"] {
+        let p = preset(name).unwrap();
+        let scenario = p.scenario.validate().unwrap();
+        let mut watch = Watch {
+            first: None,
+            latest: 0,
+            callbacks: 0,
+        };
+        match p.analysis {
+            sim_core::Analysis::Transient => {
+                sim_core::run(&scenario, &mut watch).unwrap();
+            }
+            sim_core::Analysis::Characteristic => {
+                // Each curve allocates its list of points once; watch one run's steps.
+                let mut one = scenario.into_scenario();
+                one.characteristic.input_rpm = vec![4300.0];
+                one.characteristic.load_torque_nm = vec![0.0, 80.0];
+                let one = one.validate().unwrap();
+                sim_core::characteristic(&one, &mut watch).unwrap();
+            }
+        }
+        assert!(
+            watch.callbacks > 50,
+            "{name}: {} callbacks",
+            watch.callbacks
+        );
+        assert_eq!(
+            watch.latest,
+            watch.first.unwrap(),
+            "{name}: allocations inside the step loop"
+        );
+    }
+}
