@@ -6,8 +6,9 @@ import { h } from "./dom.js";
 import { createPlot, destroyPlots, formatNumber, seriesColour, uPlot, widthOf } from "./plots.js";
 
 export async function renderCharacteristic(body, job) {
-  destroyPlots(["characteristic"]);
+  destroyPlots(["characteristic", "characteristic-residual"]);
   const target = h("div", { class: "plot" });
+  const residualTarget = h("div", { class: "plot" });
   const table = h("div");
   body.replaceChildren(
     h(
@@ -19,6 +20,9 @@ export async function renderCharacteristic(body, job) {
         h("h3", {}, "Mechanical characteristics (paper Fig. 8)"),
         h("p", { class: "hint" }, "Dots: simulated steady output speed, GCU off, swash plate held. Dashed: the closed-form slope of eq. (10), drawn through the centroid of each speed's points."),
         target,
+        h("h3", {}, "Simulated minus eq. (10) line"),
+        h("p", { class: "hint" }, "The curves of all input speeds nearly coincide (the droop does not depend on the swash-plate angle); their differences from the closed form show here."),
+        residualTarget,
       ),
       table,
     ),
@@ -40,6 +44,7 @@ export async function renderCharacteristic(body, job) {
     return [xs, ys, closed];
   });
   const data = tables.length ? uPlot.join(tables) : [[], []];
+  const residuals = tables.length ? uPlot.join(tables.map(([xs, ys, closed]) => [xs, ys.map((y, i) => y - closed[i])])) : [[], []];
   const series = curves.flatMap((c, i) => [
     { label: `${formatNumber(c.input_rpm)} rpm`, colour: seriesColour(i), line: false, points: true },
     { label: `eq. (10), ${formatNumber(c.input_rpm)} rpm`, colour: seriesColour(i), dash: [6, 4], width: 1 },
@@ -51,7 +56,16 @@ export async function renderCharacteristic(body, job) {
     series,
     data,
     width: widthOf(target, 800),
-    height: 420,
+    height: 360,
+  });
+  createPlot(residualTarget, {
+    name: "characteristic-residual",
+    xLabel: "output torque (N·m)",
+    yLabel: "Δ speed (rpm)",
+    series: curves.map((c, i) => ({ label: `${formatNumber(c.input_rpm)} rpm`, colour: seriesColour(i), points: true, width: 1 })),
+    data: residuals,
+    width: widthOf(residualTarget, 800),
+    height: 200,
   });
   table.replaceChildren(
     h(

@@ -3,7 +3,7 @@
 
 import * as api from "./api.js";
 import { h, jobTitle } from "./dom.js";
-import { flatten, metricLabel, metricValue, verdictBadge, verdictMargin } from "./metrics.js";
+import { flatten, metricLabel, metricValue, orderedMetrics, verdictBadge, verdictMargin } from "./metrics.js";
 import { createPlot, destroyPlots, seriesColour, uPlot, widthOf } from "./plots.js";
 
 /** Trace channels of MODEL.md §7 other than time. */
@@ -93,7 +93,7 @@ function jobHeader(jobs) {
 }
 
 function metricsTable(jobs) {
-  const perJob = jobs.map((j) => new Map(flatten(j.metrics)));
+  const perJob = jobs.map((j) => new Map(orderedMetrics(j.metrics)));
   const paths = [...new Set(perJob.flatMap((m) => [...m.keys()]))];
   const verdictNames = [...new Set(jobs.flatMap((j) => (j.verdicts || []).map((v) => v.name)))];
   return h(

@@ -128,8 +128,9 @@ export function watch(id) {
       if (Number.isFinite(data.progress)) update.progress = data.progress;
       if (typeof data.status === "string") update.status = data.status;
     }
-    const merged = upsert(update);
-    if (api.isTerminal(merged.status)) finish(id);
+    // An ended job is announced once, whole (with its metrics), after `finish` fetches it.
+    if (api.isTerminal(update.status)) finish(id);
+    else upsert(update);
   };
   source.addEventListener("progress", onData);
   source.addEventListener("status", onData);

@@ -44,12 +44,14 @@ export async function renderJobView(container, id, { onEdit }) {
   const body = h("div", { class: "job-body" });
   container.replaceChildren(header, body);
 
-  let shownStatus = null;
+  // The body is redrawn when the status changes or the results arrive, not on progress.
+  let shown = null;
   const show = (j) => {
     job = j;
     renderHeader(header, job, { onEdit });
-    if (job.status !== shownStatus) {
-      shownStatus = job.status;
+    const key = `${job.status}:${Boolean(job.metrics)}`;
+    if (key !== shown) {
+      shown = key;
       renderBody(body, job);
     } else if (!api.isTerminal(job.status)) {
       const bar = body.querySelector("progress");
@@ -260,7 +262,7 @@ function disturbanceTable(disturbances) {
             "tr",
             {},
             h("td", { class: "num" }, formatNumber(d.time_s)),
-            h("td", {}, String(d.kind ?? "")),
+            h("td", {}, (d.causes || [d.kind]).filter(Boolean).join(", ").replaceAll("_", " ")),
             h("td", { class: d.settled === false ? "fail num" : "num" }, d.settled === false ? "not settled" : formatDuration(d.settling_time_s)),
           ),
         ),

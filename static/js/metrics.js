@@ -14,12 +14,16 @@ const LABELS = {
   max_swashplate_deg: "max |swash plate|",
   actuator_at_stop_s: "actuator at stop",
   command_saturated_s: "command saturated",
+  "energy.efficiency": "efficiency",
   "energy.input_kj": "energy in",
   "energy.output_kj": "energy out",
   "energy.losses_kj": "losses",
+  "energy.viscous_kj": "· viscous",
+  "energy.windage_kj": "· windage",
+  "energy.leakage_kj": "· leakage",
+  "energy.relief_kj": "· relief valve",
   "energy.stored_change_kj": "Δ stored",
-  "energy.residual_kj": "residual",
-  "energy.efficiency": "efficiency",
+  "energy.residual_kj": "energy residual",
 };
 
 const UNITS = [
@@ -54,8 +58,18 @@ export function metricValue(path, v) {
   return unit ? `${formatNumber(v)} ${unit[1]}` : formatNumber(v);
 }
 
+/** Known metrics in the order of MODEL.md §8, then any others in the order reported. */
+export function orderedMetrics(metrics) {
+  const order = Object.keys(LABELS);
+  const rank = (path) => (order.includes(path) ? order.indexOf(path) : order.length);
+  return flatten(metrics)
+    .map((row, i) => [row, i])
+    .sort((a, b) => rank(a[0][0]) - rank(b[0][0]) || a[1] - b[1])
+    .map(([row]) => row);
+}
+
 export function metricRows(metrics) {
-  const rows = flatten(metrics);
+  const rows = orderedMetrics(metrics);
   return h(
     "section",
     { class: "card" },
