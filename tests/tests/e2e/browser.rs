@@ -40,7 +40,9 @@ async fn browser() -> Option<Browser> {
             std::env::var("CI").as_deref() != Ok("true"),
             "CI=true but {missing:?} missing: .ci/run must apt-get install chromium chromium-driver"
         );
-        eprintln!("skipped: chromium not installed ({missing:?} missing; apt-get install chromium chromium-driver)");
+        eprintln!(
+            "skipped: chromium not installed ({missing:?} missing; apt-get install chromium chromium-driver)"
+        );
         return None;
     }
     let profile = tempfile::tempdir().expect("a temp dir for the browser profile");
@@ -270,7 +272,10 @@ async fn a_preset_submitted_through_the_form_is_plotted_and_two_runs_overlay() {
         .await
         .expect("the job resource");
     assert_eq!(job["status"], "succeeded");
-    assert_eq!(job["scenario"]["duration_s"], 1.0, "the form's duration was sent");
+    assert_eq!(
+        job["scenario"]["duration_s"], 1.0,
+        "the form's duration was sent"
+    );
     let beside = session
         .execute(
             "return { verdicts: document.querySelectorAll('.results .verdicts li').length, \
@@ -288,6 +293,23 @@ async fn a_preset_submitted_through_the_form_is_plotted_and_two_runs_overlay() {
         "metrics beside the plots: {beside}"
     );
     save_screenshot(session, "job.png").await;
+
+    // Zooming in fetches the middle of the run again (from_s/to_s) at full plot resolution.
+    session
+        .click(&session.find(".zoom-controls button").await)
+        .await;
+    let window = session
+        .wait_for(
+            "the zoomed-in window",
+            HANG_GUARD,
+            "const t = window.csdlab.plots.frequency.data[0]; \
+             return t.length > 0 && t[0] > 0.2 && [t[0], t[t.length - 1], t.length]",
+        )
+        .await;
+    assert!(
+        window[0].as_f64() >= Some(0.24) && window[1].as_f64() <= Some(0.76),
+        "the plot holds the window [0.25, 0.75] s: {window}"
+    );
 
     // The same view in the dark scheme (theme button: auto → light → dark).
     for _ in 0..2 {

@@ -44,7 +44,12 @@ impl ChromeDriver {
         };
         let deadline = Instant::now() + Duration::from_secs(30);
         loop {
-            let ready = match driver.http.get(format!("{}/status", driver.base_url)).send().await {
+            let ready = match driver
+                .http
+                .get(format!("{}/status", driver.base_url))
+                .send()
+                .await
+            {
                 Ok(response) => response
                     .json::<Value>()
                     .await
@@ -54,7 +59,10 @@ impl ChromeDriver {
             if ready {
                 return driver;
             }
-            assert!(Instant::now() < deadline, "chromedriver did not become ready in 30 s");
+            assert!(
+                Instant::now() < deadline,
+                "chromedriver did not become ready in 30 s"
+            );
             tokio::time::sleep(Duration::from_millis(100)).await;
         }
     }
