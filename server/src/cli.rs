@@ -95,7 +95,10 @@ fn resolve(args: &RunArgs) -> Result<(ValidScenario, Analysis), Vec<FieldError>>
         let analysis = args.analysis.map_or(preset.analysis, Analysis::from);
         return Ok((preset.scenario.validate()?, analysis));
     }
-    let path = args.scenario.as_deref().expect("clap requires a scenario or --preset");
+    let path = args
+        .scenario
+        .as_deref()
+        .expect("clap requires a scenario or --preset");
     let name = path.display().to_string();
     let text = std::fs::read_to_string(path).map_err(|e| problem(&name, e.to_string()))?;
     let value: serde_json::Value =

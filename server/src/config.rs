@@ -6,7 +6,11 @@ use std::path::PathBuf;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 
 #[derive(Debug, Parser)]
-#[command(name = "csdlab", version, about = "Aircraft constant-speed-drive simulation lab")]
+#[command(
+    name = "csdlab",
+    version,
+    about = "Aircraft constant-speed-drive simulation lab"
+)]
 #[command(args_conflicts_with_subcommands = true)]
 pub struct Cli {
     #[command(subcommand)]

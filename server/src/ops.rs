@@ -71,7 +71,12 @@ pub async fn metrics(State(state): State<AppState>) -> Result<Response, AppError
         "# HELP csdlab_jobs Jobs in the database by status.\n# TYPE csdlab_jobs gauge"
     );
     for status in JobStatus::ALL {
-        let _ = writeln!(out, "csdlab_jobs{{status=\"{}\"}} {}", status.as_str(), count(status));
+        let _ = writeln!(
+            out,
+            "csdlab_jobs{{status=\"{}\"}} {}",
+            status.as_str(),
+            count(status)
+        );
     }
     let _ = writeln!(
         out,
@@ -80,7 +85,10 @@ pub async fn metrics(State(state): State<AppState>) -> Result<Response, AppError
     );
     state.telemetry.render(&mut out);
     Ok((
-        [(header::CONTENT_TYPE, "text/plain; version=0.0.4; charset=utf-8")],
+        [(
+            header::CONTENT_TYPE,
+            "text/plain; version=0.0.4; charset=utf-8",
+        )],
         out,
     )
         .into_response())
@@ -96,12 +104,25 @@ pub async fn presets() -> Json<serde_json::Value> {
 
 #[derive(OpenApi)]
 #[openapi(
-    info(title = "csdlab", description = "Aircraft constant-speed-drive simulation jobs"),
+    info(
+        title = "csdlab",
+        description = "Aircraft constant-speed-drive simulation jobs"
+    ),
     paths(
-        healthz, readyz, metrics, presets, openapi,
-        jobs::routes::submit, jobs::routes::list, jobs::routes::read, jobs::routes::cancel,
-        jobs::routes::delete, jobs::routes::events,
-        jobs::traces::trace_json, jobs::traces::trace_csv, jobs::traces::characteristic,
+        healthz,
+        readyz,
+        metrics,
+        presets,
+        openapi,
+        jobs::routes::submit,
+        jobs::routes::list,
+        jobs::routes::read,
+        jobs::routes::cancel,
+        jobs::routes::delete,
+        jobs::routes::events,
+        jobs::traces::trace_json,
+        jobs::traces::trace_csv,
+        jobs::traces::characteristic,
     ),
     components(schemas(Problem, crate::error::FieldErrorBody, jobs::events::JobEvent))
 )]

@@ -64,7 +64,9 @@ impl AppState {
     }
 
     fn runs(&self) -> std::sync::MutexGuard<'_, HashMap<String, Arc<RunControl>>> {
-        self.runs.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+        self.runs
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner())
     }
 
     pub fn register_run(&self, id: &str, control: &Arc<RunControl>) {
@@ -127,12 +129,13 @@ impl Application {
         if requeued > 0 {
             tracing::warn!(requeued, "interrupted runs returned to the queue");
         }
-        let listener = TcpListener::bind(config.listen)
-            .await
-            .map_err(|source| StartupError::Bind {
-                addr: config.listen,
-                source,
-            })?;
+        let listener =
+            TcpListener::bind(config.listen)
+                .await
+                .map_err(|source| StartupError::Bind {
+                    addr: config.listen,
+                    source,
+                })?;
         let state = AppState {
             db,
             config: Arc::new(config),
@@ -148,7 +151,9 @@ impl Application {
     }
 
     pub fn local_addr(&self) -> std::net::SocketAddr {
-        self.listener.local_addr().expect("a bound listener has an address")
+        self.listener
+            .local_addr()
+            .expect("a bound listener has an address")
     }
 
     pub fn port(&self) -> u16 {
@@ -207,7 +212,10 @@ pub fn router(state: AppState) -> Router {
         .merge(crate::ops::router())
         .fallback_service(ServeDir::new(&state.config.static_dir))
         .layer(DefaultBodyLimit::max(BODY_LIMIT_BYTES))
-        .layer(middleware::from_fn_with_state(state.clone(), count_requests))
+        .layer(middleware::from_fn_with_state(
+            state.clone(),
+            count_requests,
+        ))
         .layer(TraceLayer::new_for_http())
         .with_state(state)
 }
@@ -219,6 +227,8 @@ async fn not_found() -> AppError {
 async fn count_requests(State(state): State<AppState>, request: Request, next: Next) -> Response {
     let method = request.method().to_string();
     let response = next.run(request).await;
-    state.telemetry.count_request(&method, response.status().as_u16());
+    state
+        .telemetry
+        .count_request(&method, response.status().as_u16());
     response
 }

@@ -9,6 +9,8 @@ use std::time::Duration;
 
 /// How long a server may take to print its listening line.
 const START_TIMEOUT: Duration = Duration::from_secs(60);
+/// A hang guard for waiting on a job, not a speed requirement.
+const JOB_TIMEOUT: Duration = Duration::from_secs(240);
 
 /// One running `csdlab serve` child process and the temp dir that holds its database.
 pub struct TestServer {
@@ -80,6 +82,69 @@ impl TestServer {
         format!("{}{}", self.base_url, path)
     }
 
+    /// POSTs a job and returns the job resource; panics unless the answer is 202.
+    pub async fn submit(&self, body: &serde_json::Value) -> serde_json::Value {
+        let response = self
+            .client()
+            .post(self.url("/api/v1/jobs"))
+            .json(body)
+            .send()
+            .await
+            .expect("POST /api/v1/jobs");
+        let status = response.status();
+        let text = response.text().await.expect("the answer's body");
+        assert_eq!(
+            status,
+            reqwest::StatusCode::ACCEPTED,
+            "submit answered {text}"
+        );
+        serde_json::from_str(&text).expect("a JSON job resource")
+    }
+
+    /// GET /api/v1/jobs/{id}.
+    pub async fn job(&self, id: &str) -> serde_json::Value {
+        self.client()
+            .get(self.url(&format!("/api/v1/jobs/{id}")))
+            .send()
+            .await
+            .expect("GET a job")
+            .json()
+            .await
+            .expect("a JSON job resource")
+    }
+
+    /// Polls job `id` until `done` holds for it; panics after a generous hang guard.
+    pub async fn wait_until(
+        &self,
+        id: &str,
+        what: &str,
+        done: impl Fn(&serde_json::Value) -> bool,
+    ) -> serde_json::Value {
+        let deadline = std::time::Instant::now() + JOB_TIMEOUT;
+        loop {
+            let job = self.job(id).await;
+            if done(&job) {
+                return job;
+            }
+            assert!(
+                std::time::Instant::now() < deadline,
+                "job {id} never became {what}: {job}"
+            );
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    }
+
+    /// Waits until job `id` has succeeded, failed or been cancelled.
+    pub async fn wait_finished(&self, id: &str) -> serde_json::Value {
+        self.wait_until(id, "finished", |job| {
+            matches!(
+                job["status"].as_str(),
+                Some("succeeded" | "failed" | "cancelled")
+            )
+        })
+        .await
+    }
+
     /// The server's stderr (its logs) so far.
     pub fn logs(&self) -> String {
         std::fs::read_to_string(self.log_path()).unwrap_or_default()
@@ -103,7 +168,10 @@ impl TestServer {
             .arg("--static-dir")
             .arg(workspace_root().join("static"))
             .args(&self.args)
-            .env("RUST_LOG", std::env::var("CSDLAB_TEST_LOG").unwrap_or("info".into()))
+            .env(
+                "RUST_LOG",
+                std::env::var("CSDLAB_TEST_LOG").unwrap_or("info".into()),
+            )
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(log)
@@ -148,7 +216,11 @@ impl Drop for TestServer {
     fn drop(&mut self) {
         self.kill();
         if std::thread::panicking() {
-            eprintln!("--- csdlab serve log ({}) ---\n{}", self.base_url, self.logs());
+            eprintln!(
+                "--- csdlab serve log ({}) ---\n{}",
+                self.base_url,
+                self.logs()
+            );
         }
     }
 }

@@ -86,8 +86,15 @@ pub async fn submit(
         None => None,
     };
     let mut errors = Vec::new();
-    if request.label.as_ref().is_some_and(|l| l.chars().count() > MAX_LABEL_CHARS) {
-        errors.push(field_error("label", format!("must be at most {MAX_LABEL_CHARS} characters")));
+    if request
+        .label
+        .as_ref()
+        .is_some_and(|l| l.chars().count() > MAX_LABEL_CHARS)
+    {
+        errors.push(field_error(
+            "label",
+            format!("must be at most {MAX_LABEL_CHARS} characters"),
+        ));
     }
     let scenario = match (request.scenario, request.scenario_id) {
         (Some(document), None) => match crate::input::scenario(document) {
@@ -105,11 +112,17 @@ pub async fn submit(
             None
         }
         (Some(_), Some(_)) => {
-            errors.push(field_error("scenario_id", "give either scenario or scenario_id, not both"));
+            errors.push(field_error(
+                "scenario_id",
+                "give either scenario or scenario_id, not both",
+            ));
             None
         }
         (None, None) => {
-            errors.push(field_error("scenario", "required: the scenario document to run"));
+            errors.push(field_error(
+                "scenario",
+                "required: the scenario document to run",
+            ));
             None
         }
     };
@@ -175,7 +188,9 @@ pub async fn list(
 ) -> Result<Json<JobPage>, AppError> {
     let mut errors = Vec::new();
     let status = query.status.as_deref().and_then(|s| {
-        let found = JobStatus::ALL.into_iter().find(|status| status.as_str() == s);
+        let found = JobStatus::ALL
+            .into_iter()
+            .find(|status| status.as_str() == s);
         if found.is_none() {
             errors.push(field_error("status", format!("unknown status {s:?}")));
         }
@@ -185,7 +200,10 @@ pub async fn list(
         None => DEFAULT_PAGE,
         Some(Ok(n)) if (1..=MAX_PAGE).contains(&n) => n,
         Some(_) => {
-            errors.push(field_error("limit", format!("must be a whole number from 1 to {MAX_PAGE}")));
+            errors.push(field_error(
+                "limit",
+                format!("must be a whole number from 1 to {MAX_PAGE}"),
+            ));
             DEFAULT_PAGE
         }
     };

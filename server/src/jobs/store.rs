@@ -26,7 +26,9 @@ pub enum Insert {
     Created(JobRow),
     /// A job with the same idempotency key exists already.
     Existing(JobRow),
-    QueueFull { queued: i64 },
+    QueueFull {
+        queued: i64,
+    },
 }
 
 /// Inserts a queued job unless the queue holds `queue_cap` jobs or the idempotency key
@@ -69,10 +71,14 @@ pub async fn insert(pool: &SqlitePool, job: NewJob<'_>, queue_cap: u32) -> sqlx:
 }
 
 pub async fn get(pool: &SqlitePool, id: &str) -> sqlx::Result<Option<JobRow>> {
-    sqlx::query_as(concat!("SELECT ", job_columns!(), " FROM jobs WHERE id = ?"))
-        .bind(id)
-        .fetch_optional(pool)
-        .await
+    sqlx::query_as(concat!(
+        "SELECT ",
+        job_columns!(),
+        " FROM jobs WHERE id = ?"
+    ))
+    .bind(id)
+    .fetch_optional(pool)
+    .await
 }
 
 /// Newest first, strictly older than `before_seq`.

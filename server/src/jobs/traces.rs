@@ -147,8 +147,9 @@ async fn read_chunk(state: &AppState, id: &str, index: i64) -> Result<Chunk, App
     let row = store::chunk(&state.db, id, index)
         .await?
         .ok_or_else(|| AppError::NotFound(format!("the trace of job {id} is gone")))?;
-    Chunk::new(row.samples as usize, row.data)
-        .ok_or_else(|| AppError::Internal(format!("trace block {} of job {id} is corrupt", row.chunk)))
+    Chunk::new(row.samples as usize, row.data).ok_or_else(|| {
+        AppError::Internal(format!("trace block {} of job {id} is corrupt", row.chunk))
+    })
 }
 
 /// Serialises pairs as a JSON object whose keys keep their order.
@@ -202,7 +203,12 @@ pub async fn trace_json(
     let channels: Vec<&'static str> = request.selection.names().collect();
     let body = TraceBody {
         units: OrderedMap(
-            request.selection.channels.iter().map(|&c| (CHANNELS[c].name, CHANNELS[c].unit)).collect(),
+            request
+                .selection
+                .channels
+                .iter()
+                .map(|&c| (CHANNELS[c].name, CHANNELS[c].unit))
+                .collect(),
         ),
         points: columns.first().map_or(0, Vec::len),
         columns: OrderedMap(channels.iter().copied().zip(columns).collect()),
@@ -239,10 +245,21 @@ pub async fn trace_csv(
         }
         let _ = sender.send(Ok(Bytes::from(text))).await;
     } else {
-        let indices =
-            store::chunk_indices(&state.db, &id, request.selection.from_s, request.selection.to_s)
-                .await?;
-        tokio::spawn(stream_csv(state, id, indices, request.selection, text, sender));
+        let indices = store::chunk_indices(
+            &state.db,
+            &id,
+            request.selection.from_s,
+            request.selection.to_s,
+        )
+        .await?;
+        tokio::spawn(stream_csv(
+            state,
+            id,
+            indices,
+            request.selection,
+            text,
+            sender,
+        ));
     }
     Ok((
         [(header::CONTENT_TYPE, "text/csv; charset=utf-8")],
@@ -265,7 +282,9 @@ async fn stream_csv(
             Ok(chunk) => chunk,
             Err(error) => {
                 tracing::error!(job = %id, %error, "streaming a trace failed");
-                let _ = sender.send(Err(std::io::Error::other("trace unavailable"))).await;
+                let _ = sender
+                    .send(Err(std::io::Error::other("trace unavailable")))
+                    .await;
                 return;
             }
         };
@@ -278,7 +297,8 @@ async fn stream_csv(
                 &mut text,
             );
             if text.len() >= CSV_PIECE_BYTES {
-                let piece = std::mem::replace(&mut text, String::with_capacity(CSV_PIECE_BYTES * 2));
+                let piece =
+                    std::mem::replace(&mut text, String::with_capacity(CSV_PIECE_BYTES * 2));
                 if sender.send(Ok(Bytes::from(piece))).await.is_err() {
                     return;
                 }

@@ -223,7 +223,9 @@ async fn run(state: &AppState, owner: &str, job: JobRow) {
     };
     match written {
         Ok(true) => {}
-        Ok(false) => tracing::info!(job = %id, "run ended without its lease (cancelled or deleted)"),
+        Ok(false) => {
+            tracing::info!(job = %id, "run ended without its lease (cancelled or deleted)")
+        }
         Err(error) => tracing::error!(job = %id, %error, "storing the run's outcome failed"),
     }
     state.telemetry.observe_run(duration_s);

@@ -1,0 +1,129 @@
+//! Accepted jobs survive `kill -9`, run exactly once to a result, and run in parallel.
+
+use std::collections::HashSet;
+
+use serde_json::{Value, json};
+use sqlx::Connection;
+use tests::TestServer;
+
+use crate::{id_of, short_scenario};
+
+/// Samples of a 40 s trace at 1 ms, and the blocks of 4096 samples they are stored in.
+const SAMPLES: i64 = 40_001;
+const BLOCKS: i64 = 10;
+
+async fn list_all(server: &TestServer) -> Vec<Value> {
+    let page: Value = server
+        .client()
+        .get(server.url("/api/v1/jobs?limit=500"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    page["items"].as_array().unwrap().clone()
+}
+
+#[tokio::test]
+async fn kill_9_mid_run_loses_no_job_and_gives_none_two_results() {
+    let mut server = TestServer::start_with(&["--workers", "2"]).await;
+    let mut ids = Vec::new();
+    for n in 0..20 {
+        let job = json!({ "scenario": { "duration_s": 40 }, "label": format!("job {n}") });
+        ids.push(id_of(&server.submit(&job).await));
+    }
+    // Kill once some jobs are done and a run is well under way but far from done.
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(240);
+    loop {
+        let jobs = list_all(&server).await;
+        let succeeded = jobs.iter().filter(|j| j["status"] == "succeeded").count();
+        let midway = jobs.iter().any(|j| {
+            j["status"] == "running" && (0.05..0.7).contains(&j["progress"].as_f64().unwrap())
+        });
+        if succeeded >= 1 && midway {
+            break;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "no run to interrupt: {jobs:?}"
+        );
+        tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+    }
+    server.kill();
+
+    server.restart().await;
+    for id in &ids {
+        let job = server.wait_finished(id).await;
+        assert_eq!(job["status"], "succeeded", "{job}");
+    }
+    let jobs = list_all(&server).await;
+    assert_eq!(jobs.len(), 20, "no job lost, none added");
+    let attempts: i64 = jobs.iter().map(|j| j["attempts"].as_i64().unwrap()).sum();
+    assert!(
+        attempts > 20,
+        "the interrupted runs ran again from the start"
+    );
+
+    // Every job has exactly one stored trace: all of its blocks, once.
+    let url = format!("sqlite://{}?mode=ro", server.db_path.display());
+    let mut db = sqlx::SqliteConnection::connect(&url).await.unwrap();
+    let rows: Vec<(String, i64, i64, i64)> = sqlx::query_as(
+        "SELECT job_id, count(*), count(DISTINCT chunk), sum(samples) FROM trace_chunks GROUP BY job_id",
+    )
+    .fetch_all(&mut db)
+    .await
+    .unwrap();
+    let traced: HashSet<&str> = rows.iter().map(|(id, ..)| id.as_str()).collect();
+    assert_eq!(
+        traced,
+        ids.iter().map(String::as_str).collect::<HashSet<_>>()
+    );
+    for (id, blocks, distinct, samples) in &rows {
+        assert_eq!(
+            (*blocks, *distinct, *samples),
+            (BLOCKS, BLOCKS, SAMPLES),
+            "job {id}"
+        );
+    }
+    let results: i64 = sqlx::query_scalar(
+        "SELECT count(*) FROM jobs WHERE status = 'succeeded' AND metrics IS NOT NULL",
+    )
+    .fetch_one(&mut db)
+    .await
+    .unwrap();
+    assert_eq!(results, 20);
+}
+
+#[tokio::test]
+async fn fifty_concurrent_submissions_all_complete_with_runs_in_parallel() {
+    let server = TestServer::start_with(&["--workers", "2"]).await;
+    let submissions = (0..50).map(|n| {
+        let server = &server;
+        async move {
+            server
+                .submit(&json!({ "scenario": short_scenario(2.0), "label": format!("burst {n}") }))
+                .await
+        }
+    });
+    let accepted = futures_util::future::join_all(submissions).await;
+    let ids: HashSet<String> = accepted.iter().map(id_of).collect();
+    assert_eq!(ids.len(), 50);
+    let mut runs = Vec::new();
+    for id in &ids {
+        let job = server.wait_finished(id).await;
+        assert_eq!(job["status"], "succeeded", "{job}");
+        assert_eq!(job["attempts"], 1);
+        runs.push((
+            job["started_at"].as_str().unwrap().to_string(),
+            job["finished_at"].as_str().unwrap().to_string(),
+        ));
+    }
+    // RFC 3339 UTC timestamps of one format order as strings.
+    runs.sort();
+    let overlapping = runs.windows(2).any(|pair| pair[1].0 < pair[0].1);
+    assert!(
+        overlapping,
+        "two workers ran jobs at the same time: {runs:?}"
+    );
+}

@@ -1,0 +1,419 @@
+//! The happy paths: submit, poll, trace (JSON and CSV), characteristic, list, delete, SSE.
+
+use std::collections::HashSet;
+
+use futures_util::StreamExt;
+use serde_json::{Value, json};
+use tests::{TestServer, csdlab_bin};
+
+use crate::{CHANNEL_NAMES, id_of, short_scenario};
+
+/// Runs `csdlab run` on `scenario`, writing the CSV; returns (stdout JSON, CSV text).
+fn csdlab_run(scenario: &Value, extra: &[&str]) -> (Value, String) {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("scenario.json");
+    let csv = dir.path().join("trace.csv");
+    std::fs::write(&input, scenario.to_string()).unwrap();
+    let output = std::process::Command::new(csdlab_bin())
+        .arg("run")
+        .arg(&input)
+        .arg("--csv")
+        .arg(&csv)
+        .args(extra)
+        .output()
+        .expect("run csdlab run");
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let result = serde_json::from_slice(&output.stdout).expect("JSON on stdout");
+    (result, std::fs::read_to_string(&csv).unwrap_or_default())
+}
+
+#[tokio::test]
+async fn a_submitted_job_succeeds_and_its_trace_agrees_with_csdlab_run() {
+    let server = TestServer::start().await;
+    let scenario = json!({
+        "duration_s": 0.4,
+        "load": { "power_kw": [[0, 20], [0.1, 20], [0.1, 40]] },
+    });
+    let response = server
+        .client()
+        .post(server.url("/api/v1/jobs"))
+        .json(&json!({ "scenario": scenario, "label": "agree" }))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(response.status(), 202);
+    let location = response.headers()["location"].to_str().unwrap().to_string();
+    let accepted: Value = response.json().await.unwrap();
+    let id = id_of(&accepted);
+    assert_eq!(location, format!("/api/v1/jobs/{id}"));
+    assert_eq!(accepted["status"], "queued");
+    assert_eq!(accepted["label"], "agree");
+    assert_eq!(accepted["analysis"], "transient");
+    assert_eq!(
+        accepted["scenario"]["solver"]["step_s"], 1e-5,
+        "defaults are filled in"
+    );
+
+    let job = server.wait_finished(&id).await;
+    assert_eq!(job["status"], "succeeded", "{job}");
+    assert_eq!(job["progress"], 1.0);
+    assert_eq!(job["attempts"], 1);
+    assert!(job["duration_s"].as_f64().unwrap() > 0.0);
+    assert!(job["started_at"].is_string() && job["finished_at"].is_string());
+
+    let (cli, cli_csv) = csdlab_run(&scenario, &[]);
+    assert_eq!(cli["scenario"], job["scenario"]);
+    assert_eq!(cli["analysis"], "transient");
+    for key in ["metrics", "verdicts", "disturbances"] {
+        assert_eq!(cli[key], job[key], "{key} differ");
+    }
+    assert!(!job["disturbances"].as_array().unwrap().is_empty());
+
+    let http_csv = server
+        .client()
+        .get(server.url(&format!("/api/v1/jobs/{id}/trace.csv")))
+        .send()
+        .await
+        .unwrap();
+    assert!(
+        http_csv.headers()["content-type"]
+            .to_str()
+            .unwrap()
+            .starts_with("text/csv")
+    );
+    let http_csv = http_csv.text().await.unwrap();
+    assert_eq!(
+        http_csv, cli_csv,
+        "the served CSV is byte-for-byte the CLI's"
+    );
+    let mut lines = http_csv.lines();
+    assert_eq!(lines.next().unwrap(), CHANNEL_NAMES.join(","));
+    let rows: Vec<Vec<f64>> = lines
+        .map(|line| line.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), 401);
+
+    let trace: Value = server
+        .client()
+        .get(server.url(&format!("/api/v1/jobs/{id}/trace")))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(trace["points"], 401);
+    assert_eq!(trace["channels"], json!(CHANNEL_NAMES));
+    assert_eq!(trace["units"]["frequency_hz"], "Hz");
+    for (c, name) in CHANNEL_NAMES.iter().enumerate() {
+        let column: Vec<f64> = trace["columns"][name]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        let from_csv: Vec<f64> = rows.iter().map(|row| row[c]).collect();
+        assert_eq!(column, from_csv, "channel {name}: JSON and CSV differ");
+    }
+}
+
+fn column(trace: &Value, name: &str) -> Vec<f64> {
+    trace["columns"][name]
+        .as_array()
+        .unwrap_or_else(|| panic!("no column {name} in {trace}"))
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect()
+}
+
+async fn get_json(server: &TestServer, path: &str) -> Value {
+    let response = server.client().get(server.url(path)).send().await.unwrap();
+    assert_eq!(response.status(), 200, "GET {path}");
+    response.json().await.unwrap()
+}
+
+#[tokio::test]
+async fn trace_queries_select_channels_and_time_and_reduction_keeps_peaks() {
+    let server = TestServer::start().await;
+    // 40 s with a load step: the frequency dips sharply for a few ms at t = 20 s.
+    let scenario = json!({
+        "duration_s": 40,
+        "load": { "power_kw": [[0, 10], [20, 10], [20, 45]] },
+    });
+    let id = id_of(&server.submit(&json!({ "scenario": scenario })).await);
+    assert_eq!(server.wait_finished(&id).await["status"], "succeeded");
+
+    let full = get_json(&server, &format!("/api/v1/jobs/{id}/trace")).await;
+    assert_eq!(full["points"], 40_001);
+    let reduced = get_json(&server, &format!("/api/v1/jobs/{id}/trace?max_points=1000")).await;
+    let points = reduced["points"].as_u64().unwrap();
+    assert!(points <= 1000 && points >= 900, "{points} points");
+    for name in CHANNEL_NAMES {
+        let (all, few) = (column(&full, name), column(&reduced, name));
+        assert_eq!(few.len() as u64, points);
+        let max = |v: &[f64]| v.iter().copied().fold(f64::MIN, f64::max);
+        let min = |v: &[f64]| v.iter().copied().fold(f64::MAX, f64::min);
+        assert_eq!(max(&few), max(&all), "{name}: the peak is kept");
+        assert_eq!(min(&few), min(&all), "{name}: the dip is kept");
+    }
+    let times = column(&reduced, "time_s");
+    assert!(times.windows(2).all(|w| w[0] <= w[1]));
+
+    let window = get_json(
+        &server,
+        &format!(
+            "/api/v1/jobs/{id}/trace?channels=pressure_mpa,frequency_hz&from_s=19.9&to_s=20.1"
+        ),
+    )
+    .await;
+    assert_eq!(
+        window["channels"],
+        json!(["time_s", "frequency_hz", "pressure_mpa"])
+    );
+    let times = column(&window, "time_s");
+    assert_eq!(window["points"], times.len());
+    assert!(
+        times.len() >= 199 && times.len() <= 201,
+        "{} samples",
+        times.len()
+    );
+    assert!(times.iter().all(|&t| (19.9..=20.1).contains(&t)));
+
+    let csv = server
+        .client()
+        .get(server.url(&format!(
+            "/api/v1/jobs/{id}/trace.csv?channels=frequency_hz&from_s=39.99"
+        )))
+        .send()
+        .await
+        .unwrap()
+        .text()
+        .await
+        .unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines[0], "time_s,frequency_hz");
+    assert!(lines.len() >= 10 && lines.len() <= 12, "{csv}");
+    assert_eq!(lines.last().unwrap().split(',').next(), Some("40"));
+}
+
+#[tokio::test]
+async fn a_characteristic_job_has_curves_and_no_trace() {
+    let server = TestServer::start().await;
+    let scenario = json!({
+        "characteristic": { "input_rpm": [6000], "load_torque_nm": [0, 20, 40], "run_s": 1, "average_s": 0.5 },
+    });
+    let job = server
+        .submit(&json!({ "scenario": scenario, "analysis": "characteristic" }))
+        .await;
+    let id = id_of(&job);
+    let job = server.wait_finished(&id).await;
+    assert_eq!(job["status"], "succeeded", "{job}");
+    assert_eq!(job["analysis"], "characteristic");
+
+    let curves = get_json(&server, &format!("/api/v1/jobs/{id}/characteristic")).await;
+    assert_eq!(curves["curves"].as_array().unwrap().len(), 1);
+    assert_eq!(curves["curves"][0]["points"].as_array().unwrap().len(), 3);
+
+    let trace = server
+        .client()
+        .get(server.url(&format!("/api/v1/jobs/{id}/trace")))
+        .send()
+        .await
+        .unwrap();
+    let problem = crate::expect_problem(trace, 409).await;
+    assert!(
+        problem["detail"].as_str().unwrap().contains("no trace"),
+        "{problem}"
+    );
+
+    let (cli, _) = csdlab_run(&scenario, &["--analysis", "characteristic"]);
+    assert_eq!(
+        cli["characteristic"], curves,
+        "the CLI computes the same curves"
+    );
+
+    let transient = id_of(
+        &server
+            .submit(&json!({ "scenario": short_scenario(0.1) }))
+            .await,
+    );
+    server.wait_finished(&transient).await;
+    let response = server
+        .client()
+        .get(server.url(&format!("/api/v1/jobs/{transient}/characteristic")))
+        .send()
+        .await
+        .unwrap();
+    crate::expect_problem(response, 409).await;
+}
+
+#[tokio::test]
+async fn an_idempotency_key_makes_a_retry_return_the_same_job() {
+    let server = TestServer::start().await;
+    let post = || {
+        server
+            .client()
+            .post(server.url("/api/v1/jobs"))
+            .header("Idempotency-Key", "retry-me-1")
+            .json(&json!({ "scenario": short_scenario(0.1) }))
+            .send()
+    };
+    let first: Value = post().await.unwrap().json().await.unwrap();
+    let second = post().await.unwrap();
+    assert_eq!(second.status(), 202);
+    let second: Value = second.json().await.unwrap();
+    assert_eq!(first["id"], second["id"]);
+    let page = get_json(&server, "/api/v1/jobs").await;
+    assert_eq!(page["items"].as_array().unwrap().len(), 1);
+}
+
+#[tokio::test]
+async fn the_job_list_pages_newest_first_and_filters_by_status() {
+    let server = TestServer::start().await;
+    let mut submitted = Vec::new();
+    for _ in 0..7 {
+        submitted.push(id_of(
+            &server
+                .submit(&json!({ "scenario": short_scenario(0.05) }))
+                .await,
+        ));
+    }
+    for id in &submitted {
+        server.wait_finished(id).await;
+    }
+    let mut seen = Vec::new();
+    let mut cursor: Option<String> = None;
+    loop {
+        let path = match &cursor {
+            Some(c) => format!("/api/v1/jobs?limit=3&cursor={c}"),
+            None => "/api/v1/jobs?limit=3".to_string(),
+        };
+        let page = get_json(&server, &path).await;
+        let items = page["items"].as_array().unwrap();
+        assert!(items.len() <= 3);
+        seen.extend(items.iter().map(id_of));
+        match page["next_cursor"].as_str() {
+            Some(next) => cursor = Some(next.to_string()),
+            None => break,
+        }
+    }
+    submitted.reverse();
+    assert_eq!(seen, submitted, "every job once, newest first");
+
+    let succeeded = get_json(&server, "/api/v1/jobs?status=succeeded&limit=500").await;
+    assert_eq!(succeeded["items"].as_array().unwrap().len(), 7);
+    let queued = get_json(&server, "/api/v1/jobs?status=queued").await;
+    assert!(queued["items"].as_array().unwrap().is_empty());
+    assert!(queued["next_cursor"].is_null());
+
+    let bad = server
+        .client()
+        .get(server.url("/api/v1/jobs?status=done&limit=0"))
+        .send()
+        .await
+        .unwrap();
+    let problem = crate::expect_problem(bad, 422).await;
+    let fields: HashSet<String> = crate::error_fields(&problem).into_iter().collect();
+    assert_eq!(
+        fields,
+        HashSet::from(["status".to_string(), "limit".to_string()])
+    );
+}
+
+#[tokio::test]
+async fn a_deleted_job_and_its_trace_are_gone() {
+    let server = TestServer::start().await;
+    let id = id_of(
+        &server
+            .submit(&json!({ "scenario": short_scenario(0.1) }))
+            .await,
+    );
+    server.wait_finished(&id).await;
+    let client = server.client();
+    let deleted = client
+        .delete(server.url(&format!("/api/v1/jobs/{id}")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(deleted.status(), 204);
+    for path in [
+        format!("/api/v1/jobs/{id}"),
+        format!("/api/v1/jobs/{id}/trace.csv"),
+    ] {
+        let response = client.get(server.url(&path)).send().await.unwrap();
+        crate::expect_problem(response, 404).await;
+    }
+    let again = client
+        .delete(server.url(&format!("/api/v1/jobs/{id}")))
+        .send()
+        .await
+        .unwrap();
+    crate::expect_problem(again, 404).await;
+}
+
+/// The (event, data) pairs of a whole SSE stream.
+async fn read_events(server: &TestServer, id: &str) -> Vec<(String, Value)> {
+    let response = server
+        .client()
+        .get(server.url(&format!("/api/v1/jobs/{id}/events")))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(response.status(), 200);
+    assert!(
+        response.headers()["content-type"]
+            .to_str()
+            .unwrap()
+            .starts_with("text/event-stream")
+    );
+    let mut text = String::new();
+    let mut body = response.bytes_stream();
+    while let Some(piece) = body.next().await {
+        text.push_str(&String::from_utf8_lossy(&piece.unwrap()));
+    }
+    text.split("\n\n")
+        .filter_map(|block| {
+            let mut event = None;
+            let mut data = None;
+            for line in block.lines() {
+                if let Some(name) = line.strip_prefix("event: ") {
+                    event = Some(name.to_string());
+                } else if let Some(json) = line.strip_prefix("data: ") {
+                    data = Some(serde_json::from_str(json).unwrap());
+                }
+            }
+            Some((event?, data?))
+        })
+        .collect()
+}
+
+#[tokio::test]
+async fn the_event_stream_reports_progress_and_ends_with_the_final_status() {
+    let server = TestServer::start().await;
+    let id = id_of(
+        &server
+            .submit(&json!({ "scenario": short_scenario(30.0) }))
+            .await,
+    );
+    let events = read_events(&server, &id).await;
+    let (last_kind, last) = events.last().expect("at least one event");
+    assert_eq!(last_kind, "status");
+    assert_eq!(last["status"], "succeeded");
+    assert_eq!(last["id"], id.as_str());
+    let progress: Vec<f64> = events
+        .iter()
+        .filter(|(kind, _)| kind == "progress")
+        .map(|(_, data)| data["progress"].as_f64().unwrap())
+        .collect();
+    assert!(progress.windows(2).all(|w| w[0] <= w[1]), "{progress:?}");
+    assert!(progress.iter().all(|p| (0.0..=1.0).contains(p)));
+
+    // A finished job's stream is its final status, then the end.
+    let again = read_events(&server, &id).await;
+    assert_eq!(again.len(), 1);
+    assert_eq!(again[0].1["status"], "succeeded");
+}

@@ -1,0 +1,79 @@
+//! Cancel and graceful shutdown.
+
+use serde_json::json;
+use tests::TestServer;
+
+use crate::{expect_problem, id_of, long_scenario, short_scenario};
+
+#[tokio::test]
+async fn cancelling_a_running_job_stops_it_and_frees_its_worker() {
+    let server = TestServer::start_with(&["--workers", "1"]).await;
+    let long = id_of(&server.submit(&json!({ "scenario": long_scenario() })).await);
+    server
+        .wait_until(&long, "running with progress", |job| {
+            job["status"] == "running" && job["progress"].as_f64().unwrap() > 0.0
+        })
+        .await;
+    let client = server.client();
+    let cancel = || {
+        client
+            .post(server.url(&format!("/api/v1/jobs/{long}/cancel")))
+            .send()
+    };
+    let response = cancel().await.unwrap();
+    assert_eq!(response.status(), 200);
+    let cancelled: serde_json::Value = response.json().await.unwrap();
+    assert_eq!(cancelled["status"], "cancelled");
+
+    // The only worker is free again: the cancelled run really stopped.
+    let next = id_of(
+        &server
+            .submit(&json!({ "scenario": short_scenario(0.1) }))
+            .await,
+    );
+    assert_eq!(server.wait_finished(&next).await["status"], "succeeded");
+
+    let later = server.job(&long).await;
+    assert_eq!(later["status"], "cancelled");
+    assert_eq!(
+        later["progress"], cancelled["progress"],
+        "no progress after the cancel"
+    );
+    assert!(later["metrics"].is_null());
+
+    assert_eq!(
+        cancel().await.unwrap().status(),
+        200,
+        "cancelling twice is harmless"
+    );
+    let done = client
+        .post(server.url(&format!("/api/v1/jobs/{next}/cancel")))
+        .send()
+        .await
+        .unwrap();
+    expect_problem(done, 409).await;
+}
+
+#[tokio::test]
+async fn sigterm_returns_the_running_job_to_the_queue_and_it_runs_again() {
+    let mut server = TestServer::start_with(&["--workers", "1"]).await;
+    let id = id_of(&server.submit(&json!({ "scenario": long_scenario() })).await);
+    server
+        .wait_until(&id, "running", |job| job["status"] == "running")
+        .await;
+    let status = server.terminate().await;
+    assert!(status.success(), "a graceful shutdown exits 0: {status}");
+    assert!(
+        server.logs().contains("back in the queue"),
+        "{}",
+        server.logs()
+    );
+
+    server.restart().await;
+    let job = server
+        .wait_until(&id, "running its second attempt", |job| {
+            job["status"] == "running" && job["attempts"] == 2
+        })
+        .await;
+    assert!(job["error"].is_null());
+}

@@ -1,0 +1,87 @@
+//! Health, readiness, metrics, OpenAPI, presets and the page.
+
+use serde_json::Value;
+use tests::TestServer;
+
+#[tokio::test]
+async fn operations_endpoints_answer() {
+    let server = TestServer::start().await;
+    let client = server.client();
+    let get = |path: &str| client.get(server.url(path)).send();
+
+    let health = get("/healthz").await.unwrap();
+    assert_eq!(health.status(), 200);
+    let ready = get("/readyz").await.unwrap();
+    assert_eq!(ready.status(), 200);
+
+    let metrics = get("/metrics").await.unwrap().text().await.unwrap();
+    for name in [
+        "csdlab_queue_depth",
+        "csdlab_jobs{status=\"succeeded\"}",
+        "csdlab_job_run_seconds_count",
+        "csdlab_http_requests_total{method=\"GET\",status=\"200\"}",
+    ] {
+        assert!(metrics.contains(name), "{name} missing from\n{metrics}");
+    }
+
+    let openapi: Value = get("/api/v1/openapi.json")
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert!(openapi["openapi"].as_str().unwrap().starts_with("3."));
+    for path in [
+        "/api/v1/jobs",
+        "/api/v1/jobs/{id}",
+        "/api/v1/jobs/{id}/cancel",
+        "/api/v1/jobs/{id}/events",
+        "/api/v1/jobs/{id}/trace",
+        "/api/v1/jobs/{id}/trace.csv",
+        "/api/v1/jobs/{id}/characteristic",
+        "/api/v1/presets",
+        "/healthz",
+        "/readyz",
+        "/metrics",
+    ] {
+        assert!(
+            openapi["paths"][path].is_object(),
+            "{path} is not documented"
+        );
+    }
+    assert!(openapi["components"]["schemas"]["JobResource"].is_object());
+
+    let presets: Value = get("/api/v1/presets").await.unwrap().json().await.unwrap();
+    let names: Vec<&str> = presets
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["name"].as_str().unwrap())
+        .collect();
+    for name in [
+        "b737-mission",
+        "test-stand",
+        "load-steps",
+        "characteristic-table1",
+    ] {
+        assert!(names.contains(&name), "{names:?}");
+    }
+    let b737 = &presets[0];
+    assert!(b737["description"].is_string());
+    assert_eq!(b737["scenario"]["duration_s"], 40.0);
+    assert_eq!(
+        b737["scenario"]["solver"]["step_s"], 1e-5,
+        "complete, defaults filled in"
+    );
+
+    let page = get("/").await.unwrap();
+    if tests::workspace_root().join("static/index.html").exists() {
+        assert_eq!(page.status(), 200);
+        assert!(
+            page.headers()["content-type"]
+                .to_str()
+                .unwrap()
+                .starts_with("text/html")
+        );
+    }
+}
