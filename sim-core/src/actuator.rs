@@ -6,6 +6,7 @@ use crate::scenario::Actuator;
 #[derive(Debug, Clone, Copy)]
 pub struct Servo {
     pub arm: f64,
+    inv_arm: f64,
     pub stroke: f64,
     inv_time_constant: f64,
     max_rate: f64,
@@ -15,6 +16,7 @@ impl Servo {
     pub fn new(a: &Actuator) -> Servo {
         Servo {
             arm: a.arm_m,
+            inv_arm: 1.0 / a.arm_m,
             stroke: a.stroke_m,
             inv_time_constant: 1.0 / a.time_constant_s,
             max_rate: a.max_rate_m_s,
@@ -24,7 +26,9 @@ impl Servo {
     /// dx/dt: the lag towards the command, rate-limited, and 0 into a stop.
     #[inline]
     pub fn rate(&self, x: f64, command: f64) -> f64 {
-        let rate = ((command - x) * self.inv_time_constant).clamp(-self.max_rate, self.max_rate);
+        let rate = ((command - x) * self.inv_time_constant)
+            .min(self.max_rate)
+            .max(-self.max_rate);
         if (x >= self.stroke && rate > 0.0) || (x <= -self.stroke && rate < 0.0) {
             0.0
         } else {
@@ -38,11 +42,13 @@ impl Servo {
         x.clamp(-self.stroke, self.stroke)
     }
 
-    /// tan γ for actuator position x.
+    /// tan γ for actuator position x: sin γ/cos γ, written as √w·(s/w) with w = cos² γ so
+    /// that the square root and the division run side by side (this is in the RK4 stages).
     #[inline]
     pub fn tan_angle(&self, x: f64) -> f64 {
-        let s = (x / self.arm).clamp(-1.0, 1.0);
-        s / (1.0 - s * s).sqrt()
+        let s = (x * self.inv_arm).clamp(-1.0, 1.0);
+        let w = 1.0 - s * s;
+        w.sqrt() * (s / w)
     }
 
     /// γ in degrees for actuator position x.

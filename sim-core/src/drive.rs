@@ -60,29 +60,20 @@ pub struct Signals {
     pub input_torque: f64,
 }
 
-/// Instantaneous power flows, W, for the energy balance of MODEL.md §8.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct Powers {
-    pub input: f64,
-    pub output: f64,
-    pub leakage: f64,
-    pub relief: f64,
-    /// Pump and motor viscous losses.
-    pub viscous: f64,
-    pub windage: f64,
-}
+/// Instantaneous power flows, W, for the energy balance of MODEL.md §8, as one vector
+/// so that the RK4 weighting and the integration are packed operations.
+pub type Powers = SVector<f64, 6>;
 
-impl Powers {
-    /// `self + k·other`, for RK4 stage weighting.
-    #[inline]
-    pub fn add_scaled(&mut self, other: &Powers, k: f64) {
-        self.input += k * other.input;
-        self.output += k * other.output;
-        self.leakage += k * other.leakage;
-        self.relief += k * other.relief;
-        self.viscous += k * other.viscous;
-        self.windage += k * other.windage;
-    }
+/// The entries of [`Powers`].
+pub mod power {
+    pub const INPUT: usize = 0;
+    /// Delivered to the electrical load.
+    pub const OUTPUT: usize = 1;
+    pub const LEAKAGE: usize = 2;
+    pub const RELIEF: usize = 3;
+    /// Pump and motor viscous losses.
+    pub const VISCOUS: usize = 4;
+    pub const WINDAGE: usize = 5;
 }
 
 /// The on-speed steady state of MODEL.md §5.
@@ -103,8 +94,8 @@ pub struct Plant {
     pub pump_ratio: f64,
     pub hydraulics: Loop,
     pub servo: Servo,
-    pub pump_ripple: Ripple,
-    pub motor_ripple: Ripple,
+    /// The pulsation of either unit (both have the same pistons).
+    pub ripple: Ripple,
     /// ω_ref = 2π·f_ref/(P/2), rad/s.
     pub omega_ref: f64,
     pub pole_pairs: f64,
@@ -124,7 +115,6 @@ impl Plant {
         let omega_ref = 2.0 * PI * g.frequency_hz / pole_pairs;
         let hydraulics = Loop::new(&s.hydraulics);
         let k_r = s.drive.ring_ratio;
-        let ripple = Ripple::new(s.hydraulics.pistons, s.hydraulics.ripple);
         Plant {
             gearbox_ratio: s.engine.gearbox_ratio,
             carrier_ratio: s.drive.carrier_ratio,
@@ -132,8 +122,7 @@ impl Plant {
             pump_ratio: s.drive.pump_ratio,
             hydraulics,
             servo: Servo::new(&s.actuator),
-            pump_ripple: ripple,
-            motor_ripple: ripple,
+            ripple: Ripple::new(s.hydraulics.pistons, s.hydraulics.ripple),
             omega_ref,
             pole_pairs,
             generator_inertia: g.inertia_kgm2,
@@ -218,8 +207,7 @@ impl Plant {
         let omega_p = self.pump_ratio * u.omega_in;
         let tan_gamma = self.servo.tan_angle(y[X]);
         let pump_displacement = h.displacement_coefficient * tan_gamma;
-        let r_p = self.pump_ripple.factor(y[THETA_P]);
-        let r_m = self.motor_ripple.factor(y[THETA_M]);
+        let [r_p, r_m] = self.ripple.factors([y[THETA_P], y[THETA_M]]);
 
         // Flows: eq. (3) for the pump, eq. (4) for the motor, eq. (5) for the leakage.
         let pump_flow = pump_displacement * omega_p * r_p;
@@ -264,14 +252,14 @@ impl Plant {
             motor_torque,
             input_torque,
         };
-        let powers = Powers {
-            input: input_torque * u.omega_in,
-            output: load_torque * omega_out,
-            leakage: leakage_flow * p,
-            relief: relief_flow * p,
-            viscous: h.pump_viscous * omega_p * omega_p + h.motor_viscous * omega_m * omega_m,
-            windage: self.windage * omega_out * omega_out,
-        };
+        let powers = Powers::from([
+            input_torque * u.omega_in,
+            load_torque * omega_out,
+            leakage_flow * p,
+            relief_flow * p,
+            h.pump_viscous * omega_p * omega_p + h.motor_viscous * omega_m * omega_m,
+            self.windage * omega_out * omega_out,
+        ]);
         (dy, signals, powers)
     }
 
@@ -302,12 +290,7 @@ impl Plant {
         y[THETA_P] = wrap_angle(y[THETA_P]);
         y[THETA_M] = wrap_angle(y[THETA_M]);
         y[X] = self.servo.clamp(y[X]);
-        let mut mean = Powers::default();
-        mean.add_scaled(&p1, 1.0 / 6.0);
-        mean.add_scaled(&p2, 2.0 / 6.0);
-        mean.add_scaled(&p3, 2.0 / 6.0);
-        mean.add_scaled(&p4, 1.0 / 6.0);
-        mean
+        (p1 + (p2 + p3) * 2.0 + p4) * (1.0 / 6.0)
     }
 }
 

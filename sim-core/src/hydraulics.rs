@@ -40,11 +40,22 @@ impl Ripple {
     /// r(θ) for any shaft angle θ (rad).
     #[inline]
     pub fn factor(&self, theta: f64) -> f64 {
+        self.factors([theta, theta])[0]
+    }
+
+    /// r(θ) for the pump's and the motor's angle at once: the two units are identical, and
+    /// the same operations on two lanes become packed (SIMD) instructions.
+    #[inline(always)]
+    pub fn factors(&self, theta: [f64; 2]) -> [f64; 2] {
         if !self.enabled {
-            return 1.0;
+            return [1.0, 1.0];
         }
-        let phase = theta - floor(theta * self.inv_period) * self.period;
-        self.amplitude * cos_small(phase - 0.5 * self.period)
+        let mut r = [0.0; 2];
+        for lane in 0..2 {
+            let phase = theta[lane] - floor(theta[lane] * self.inv_period) * self.period;
+            r[lane] = self.amplitude * cos_small(phase - 0.5 * self.period);
+        }
+        r
     }
 
     /// The direct sum of eq. (8), for tests and as the definition.
@@ -82,12 +93,14 @@ fn cos_small(u: f64) -> f64 {
     low + z4 * (high + z4 * C[8])
 }
 
-/// floor(q) for |q| < 2^53 by truncation: `f64::floor` is a libm call on the x86-64
-/// baseline (no SSE4.1), and this sits in the innermost loop.
+/// floor(q) for |q| < 2^51: `f64::floor` is a libm call on the x86-64 baseline (no
+/// SSE4.1) and `as i64` saturates with extra compares; adding and taking away 1.5·2^52
+/// rounds to the nearest integer in two instructions.
 #[inline]
 fn floor(q: f64) -> f64 {
-    let t = q as i64 as f64;
-    if t > q { t - 1.0 } else { t }
+    const ROUND: f64 = 6_755_399_441_055_744.0;
+    let r = (q + ROUND) - ROUND;
+    if r > q { r - 1.0 } else { r }
 }
 
 /// The constants of the loop, derived once from the scenario (MODEL.md §2 "Derived").

@@ -3,7 +3,7 @@
 
 use serde::Serialize;
 
-use crate::drive::Powers;
+use crate::drive::{Powers, power};
 use crate::limits::{Limits, limits};
 
 /// What caused a disturbance.
@@ -297,7 +297,7 @@ impl Monitor {
             window: 0,
             window_sum: 0.0,
             window_count: 0,
-            energy: Powers::default(),
+            energy: Powers::zeros(),
             stored_start,
         }
     }
@@ -410,7 +410,7 @@ impl Monitor {
     /// Adds one step's RK4-weighted mean power flows.
     #[inline]
     pub fn add_energy(&mut self, mean_powers: &Powers) {
-        self.energy.add_scaled(mean_powers, self.step_s);
+        self.energy += mean_powers * self.step_s;
     }
 
     /// The metrics, disturbances and verdicts once the last step has been observed.
@@ -430,24 +430,21 @@ impl Monitor {
             .collect();
         let h = self.step_s;
         let e = &self.energy;
-        let losses = e.leakage + e.relief + e.viscous + e.windage;
+        let (input, output) = (e[power::INPUT], e[power::OUTPUT]);
+        let losses = e[power::LEAKAGE] + e[power::RELIEF] + e[power::VISCOUS] + e[power::WINDAGE];
         let stored_change = stored_end - self.stored_start;
         let kj = 1e-3;
         let energy = Energy {
-            input_kj: e.input * kj,
-            output_kj: e.output * kj,
-            leakage_kj: e.leakage * kj,
-            relief_kj: e.relief * kj,
-            viscous_kj: e.viscous * kj,
-            windage_kj: e.windage * kj,
+            input_kj: input * kj,
+            output_kj: output * kj,
+            leakage_kj: e[power::LEAKAGE] * kj,
+            relief_kj: e[power::RELIEF] * kj,
+            viscous_kj: e[power::VISCOUS] * kj,
+            windage_kj: e[power::WINDAGE] * kj,
             losses_kj: losses * kj,
             stored_change_kj: stored_change * kj,
-            residual_kj: (e.input - e.output - losses - stored_change) * kj,
-            efficiency: if e.input != 0.0 {
-                e.output / e.input
-            } else {
-                0.0
-            },
+            residual_kj: (input - output - losses - stored_change) * kj,
+            efficiency: if input != 0.0 { output / input } else { 0.0 },
         };
         let count = self.steps_seen as f64;
         let metrics = Metrics {

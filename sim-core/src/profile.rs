@@ -59,10 +59,17 @@ impl Profile {
 
     /// A cursor for evaluation at non-decreasing times in constant amortised cost.
     pub fn cursor(&self) -> Cursor<'_> {
-        Cursor {
+        let mut cursor = Cursor {
             profile: self,
             segment: None,
-        }
+            from: f64::INFINITY,
+            until: f64::NEG_INFINITY,
+            origin: 0.0,
+            base: 0.0,
+            slope: 0.0,
+        };
+        cursor.seek(f64::NEG_INFINITY);
+        cursor
     }
 
     /// The breakpoint times (with repeats at steps).
@@ -96,22 +103,35 @@ impl Profile {
     }
 }
 
-/// Evaluates a [`Profile`] at times that mostly increase, without searching.
+/// Evaluates a [`Profile`] at times that mostly increase, without searching: it keeps
+/// the segment that applies on [from, until) as a line, so an evaluation inside it is a
+/// compare and a multiply-add, whatever the number of breakpoints.
 #[derive(Debug, Clone)]
 pub struct Cursor<'a> {
     profile: &'a Profile,
     segment: Option<usize>,
+    from: f64,
+    until: f64,
+    origin: f64,
+    base: f64,
+    slope: f64,
 }
 
 impl Cursor<'_> {
     /// Value and slope at `t`: the slope is that of the segment containing `t`.
-    #[inline]
+    #[inline(always)]
     pub fn eval(&mut self, t: f64) -> (f64, f64) {
+        if !(t >= self.from && t < self.until) {
+            self.seek(t);
+        }
+        (self.base + self.slope * (t - self.origin), self.slope)
+    }
+
+    /// Moves to the segment containing `t`: forwards by walking, backwards by searching.
+    #[inline(never)]
+    fn seek(&mut self, t: f64) {
         let times = &self.profile.times;
-        let behind = match self.segment {
-            Some(i) => t < times[i],
-            None => false,
-        };
+        let behind = self.segment.is_some_and(|i| t < times[i]);
         if behind {
             self.segment = self.profile.segment(t);
         } else {
@@ -121,7 +141,19 @@ impl Cursor<'_> {
             }
             self.segment = next.checked_sub(1);
         }
-        self.profile.at(self.segment, t)
+        let values = &self.profile.values;
+        let last = times.len() - 1;
+        (self.from, self.until, self.origin, self.base, self.slope) = match self.segment {
+            None => (f64::NEG_INFINITY, times[0], 0.0, values[0], 0.0),
+            Some(i) if i == last => (times[i], f64::INFINITY, 0.0, values[i], 0.0),
+            Some(i) => (
+                times[i],
+                times[i + 1],
+                times[i],
+                values[i],
+                self.profile.slopes[i],
+            ),
+        };
     }
 }
 
