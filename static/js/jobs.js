@@ -198,9 +198,10 @@ function render(job) {
 }
 
 function meta(job) {
-  const parts = [job.analysis || "transient"];
+  const parts = [];
   const simulated = job.scenario?.duration_s;
-  if (job.analysis !== "characteristic" && Number.isFinite(simulated)) parts.push(`${simulated} s simulated`);
+  if (job.analysis === "characteristic") parts.push("characteristic");
+  else if (Number.isFinite(simulated)) parts.push(`${simulated} s sim.`);
   if (job.status === "running" && Number.isFinite(job.progress)) parts.push(`${Math.round(job.progress * 100)} %`);
   const ran = Number.isFinite(job.duration_s) ? job.duration_s : runSeconds(job);
   if (ran !== null && ran !== undefined) parts.push(`ran ${formatDuration(ran)}`);
@@ -231,11 +232,12 @@ function buildItem(job) {
   return h(
     "li",
     { dataset: { id } },
-    h("div", { class: "job-row" }, box, h("a", { class: "job-title", href: `#/jobs/${encodeURIComponent(id)}` }), h("span", { class: "badge" })),
+    h("div", { class: "job-row" }, box, h("a", { class: "job-title", href: `#/jobs/${encodeURIComponent(id)}` })),
     h("progress", { max: 1, value: 0 }),
     h(
       "div",
       { class: "job-row" },
+      h("span", { class: "badge" }),
       h("span", { class: "meta" }),
       h("button", { type: "button", class: "small cancel", onclick: () => cancel(id) }, "Cancel"),
       h("button", { type: "button", class: "small danger", onclick: () => remove(id), "aria-label": `Delete ${jobTitle(job)}` }, "Delete"),

@@ -117,7 +117,7 @@ export function createPlot(target, spec) {
       y: spec.yRange ? { range: spec.yRange } : {},
     },
     series,
-    axes: [axis(xLabel, xLabel ? {} : { labelSize: 0 }), axis(spec.yLabel, { size: 60 })],
+    axes: [axis(xLabel, xLabel ? {} : { labelSize: 0, size: 32 }), axis(spec.yLabel, { size: 60 })],
     legend: { show: !spec.compact, live: true },
     cursor: {
       sync: spec.syncKey ? { key: spec.syncKey, setSeries: false } : undefined,
