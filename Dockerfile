@@ -1,0 +1,31 @@
+# csdlab: the job service and its page. Build: docker build -t csdlab .
+# Run:   docker run -p 8080:8080 -v csdlab-data:/data csdlab
+
+FROM rust:1-bookworm AS build
+WORKDIR /src
+COPY Cargo.toml Cargo.lock ./
+COPY sim-core sim-core
+COPY server server
+COPY tests tests
+COPY migrations migrations
+RUN cargo build --release --locked -p server --bin csdlab
+
+FROM debian:bookworm-slim
+RUN groupadd --system csdlab \
+    && useradd --system --gid csdlab --home-dir /app --shell /usr/sbin/nologin csdlab \
+    && mkdir -p /data \
+    && chown csdlab:csdlab /data
+WORKDIR /app
+COPY --from=build /src/target/release/csdlab /usr/local/bin/csdlab
+COPY static /app/static
+ENV CSDLAB_LISTEN=0.0.0.0:8080 \
+    CSDLAB_DB=/data/csdlab.db \
+    CSDLAB_STATIC_DIR=/app/static \
+    RUST_LOG=info
+VOLUME /data
+EXPOSE 8080
+USER csdlab
+# SIGTERM (docker stop) makes csdlab return running jobs to the queue before it exits.
+STOPSIGNAL SIGTERM
+ENTRYPOINT ["/usr/local/bin/csdlab"]
+CMD ["serve"]
