@@ -11,8 +11,8 @@ COPY migrations migrations
 RUN cargo build --release --locked -p server --bin csdlab
 
 FROM debian:bookworm-slim
-RUN groupadd --system csdlab \
-    && useradd --system --gid csdlab --home-dir /app --shell /usr/sbin/nologin csdlab \
+RUN groupadd --system --gid 10001 csdlab \
+    && useradd --system --uid 10001 --gid csdlab --home-dir /app --shell /usr/sbin/nologin csdlab \
     && mkdir -p /data \
     && chown csdlab:csdlab /data
 WORKDIR /app
@@ -24,7 +24,8 @@ ENV CSDLAB_LISTEN=0.0.0.0:8080 \
     RUST_LOG=info
 VOLUME /data
 EXPOSE 8080
-USER csdlab
+# The csdlab user, by number so that the host can resolve it.
+USER 10001:10001
 # SIGTERM (docker stop) makes csdlab return running jobs to the queue before it exits.
 STOPSIGNAL SIGTERM
 ENTRYPOINT ["/usr/local/bin/csdlab"]
