@@ -142,7 +142,9 @@ function decorFor(job, panel) {
   if (panel.name === "frequency") {
     const f = scenario.generator?.frequency_hz || 400;
     decor.hbands.push({ from: f * 0.98, to: f * 1.02, fill: v("--band") });
-    decor.hlines.push({ y: 393, stroke: v("--mil"), dash: [5, 4] }, { y: 407, stroke: v("--mil"), dash: [5, 4] }, { y: f, stroke: v("--grid-strong"), dash: [] });
+    // The MIL-STD-704F band is 393–407 Hz for 400 Hz systems; sim-core scales its limits with f_ref.
+    const mil = (hz) => (hz * f) / 400;
+    decor.hlines.push({ y: mil(393), stroke: v("--mil"), dash: [5, 4] }, { y: mil(407), stroke: v("--mil"), dash: [5, 4] }, { y: f, stroke: v("--grid-strong"), dash: [] });
   }
   return decor;
 }

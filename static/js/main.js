@@ -87,5 +87,6 @@ addEventListener("resize", () => {
 initJobs(document.getElementById("jobs"), {
   onCompare: (ids) => (location.hash = `#/compare/${ids.map(encodeURIComponent).join(",")}`),
 });
-addEventListener("hashchange", route);
+// After navigation the keyboard continues in the new content, not in the link just used.
+addEventListener("hashchange", () => route().then(() => view.contains(document.activeElement) || view.focus({ preventScroll: true })));
 route();

@@ -112,6 +112,7 @@ export function verdictList(verdicts, onJump) {
                 "p",
                 { class: "verdict-detail" },
                 `worst margin ${verdictMargin(v)}`,
+                Number.isFinite(v.checked_s) ? ` · judged ${formatNumber(v.checked_s)} s` : null,
                 Number.isFinite(v.first_violation_s)
                   ? [" · first violation ", onJump ? h("button", { type: "button", class: "link", onclick: () => onJump(v.first_violation_s), title: "Zoom the plots to this instant" }, `t = ${formatNumber(v.first_violation_s)} s`) : `t = ${formatNumber(v.first_violation_s)} s`]
                   : null,
