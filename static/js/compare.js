@@ -54,7 +54,7 @@ export async function renderCompare(container, ids) {
         usable.length < jobs.length ? h("p", { class: "hint" }, "Jobs that have not succeeded, or characteristic jobs, have no trace to overlay and are left out of the plot.") : null,
         target,
       ),
-      h("div", { class: "compare-tables" }, metricsTable(jobs), parameterTable(jobs)),
+      h("div", { class: jobs.length > 2 ? "compare-tables many" : "compare-tables" }, metricsTable(jobs), parameterTable(jobs)),
     ),
   );
 
