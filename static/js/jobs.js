@@ -29,10 +29,6 @@ function announce(job, extra = {}) {
   document.dispatchEvent(new CustomEvent(EVENT, { detail: { job, ...extra } }));
 }
 
-export function knownJob(id) {
-  return jobs.get(id);
-}
-
 /** Mark the job the main view shows. */
 export function setCurrent(id) {
   currentId = id;
@@ -61,7 +57,7 @@ export function initJobs(container, { onCompare }) {
 }
 
 /** Reload the newest jobs from the server and keep streams on the running ones. */
-export async function refresh() {
+async function refresh() {
   let page;
   try {
     page = await api.listJobs({ limit: 50 });
@@ -109,7 +105,7 @@ function forget(id) {
 }
 
 /** Follow a job's events; the job the user is looking at always gets a stream. */
-export function watch(id) {
+function watch(id) {
   const job = jobs.get(id);
   if (streams.has(id) || (job && api.isTerminal(job.status))) return;
   if (streams.size >= MAX_STREAMS && id !== currentId) return;

@@ -4,7 +4,7 @@
 import * as api from "./api.js";
 import { renderCharacteristic } from "./characteristic.js";
 import { copyText, formatDuration, formatTime, h, jobTitle, runSeconds } from "./dom.js";
-import { cancel, knownJob, onJobChange, remove, track } from "./jobs.js";
+import { cancel, onJobChange, remove, track } from "./jobs.js";
 import { metricRows, verdictList } from "./metrics.js";
 import { createPlot, destroyPlots, formatNumber, registry, widthOf } from "./plots.js";
 
@@ -30,7 +30,7 @@ export function leaveJobView() {
 
 export async function renderJobView(container, id, { onEdit }) {
   leaveJobView();
-  let job = knownJob(id);
+  let job;
   try {
     job = await api.getJob(id);
   } catch (e) {
