@@ -52,11 +52,11 @@ pub fn run(args: RunArgs) -> ExitCode {
     let scenario = serde_json::to_value(scenario.scenario()).expect("a scenario serialises");
     let output = match &report {
         Report::Transient { outcome, rows } => {
-            if let Some(path) = &args.csv {
-                if let Err(error) = write_csv(path, rows) {
-                    eprintln!("{}: {error}", path.display());
-                    return ExitCode::from(EXIT_RUN_FAILED);
-                }
+            if let Some(path) = &args.csv
+                && let Err(error) = write_csv(path, rows)
+            {
+                eprintln!("{}: {error}", path.display());
+                return ExitCode::from(EXIT_RUN_FAILED);
             }
             json!({
                 "scenario": scenario,

@@ -151,7 +151,7 @@ async fn trace_queries_select_channels_and_time_and_reduction_keeps_peaks() {
     assert_eq!(full["points"], 40_001);
     let reduced = get_json(&server, &format!("/api/v1/jobs/{id}/trace?max_points=1000")).await;
     let points = reduced["points"].as_u64().unwrap();
-    assert!(points <= 1000 && points >= 900, "{points} points");
+    assert!((900..=1000).contains(&points), "{points} points");
     for name in CHANNEL_NAMES {
         let (all, few) = (column(&full, name), column(&reduced, name));
         assert_eq!(few.len() as u64, points);

@@ -1,0 +1,199 @@
+//! A small load generator for the csdlab service (BENCHMARKS.md, section "Server").
+//! It only talks to the URL it is given, which must be a server on this machine.
+//!
+//! ```text
+//! cargo run --release -p server --example loadgen -- --url http://127.0.0.1:8080 post --rate 200 --seconds 10
+//! cargo run --release -p server --example loadgen -- --url http://127.0.0.1:8080 throughput --jobs 200
+//! cargo run --release -p server --example loadgen -- --url http://127.0.0.1:8080 trace --repeat 50
+//! ```
+
+use std::time::{Duration, Instant};
+
+use clap::{Parser, Subcommand};
+use serde_json::{Value, json};
+
+#[derive(Parser)]
+struct Args {
+    /// The server, on loopback.
+    #[arg(long, default_value = "http://127.0.0.1:8080")]
+    url: String,
+    #[command(subcommand)]
+    bench: Bench,
+}
+
+#[derive(Subcommand)]
+enum Bench {
+    /// POST /api/v1/jobs at a fixed rate; reports the latency distribution.
+    Post {
+        #[arg(long, default_value_t = 100.0)]
+        rate: f64,
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+    },
+    /// Submits short jobs at once and waits for all; reports jobs per second.
+    Throughput {
+        #[arg(long, default_value_t = 200)]
+        jobs: usize,
+        /// Simulated seconds per job.
+        #[arg(long, default_value_t = 1.0)]
+        duration_s: f64,
+    },
+    /// Runs `b737-mission` once, then times its CSV and its reduced JSON trace.
+    Trace {
+        #[arg(long, default_value_t = 30)]
+        repeat: usize,
+    },
+}
+
+fn percentile(sorted: &[Duration], p: f64) -> Duration {
+    sorted[((sorted.len() - 1) as f64 * p).round() as usize]
+}
+
+fn report(name: &str, mut samples: Vec<Duration>) {
+    samples.sort();
+    println!(
+        "{name}: n={} p50={:.2?} p90={:.2?} p99={:.2?} max={:.2?}",
+        samples.len(),
+        percentile(&samples, 0.5),
+        percentile(&samples, 0.9),
+        percentile(&samples, 0.99),
+        samples[samples.len() - 1],
+    );
+}
+
+async fn submit(client: &reqwest::Client, url: &str, body: &Value) -> Value {
+    let response = client
+        .post(format!("{url}/api/v1/jobs"))
+        .json(body)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(response.status(), 202, "{}", response.text().await.unwrap());
+    response.json().await.unwrap()
+}
+
+async fn wait_finished(client: &reqwest::Client, url: &str, id: &str) -> Value {
+    loop {
+        let job: Value = client
+            .get(format!("{url}/api/v1/jobs/{id}"))
+            .send()
+            .await
+            .unwrap()
+            .json()
+            .await
+            .unwrap();
+        if matches!(
+            job["status"].as_str(),
+            Some("succeeded" | "failed" | "cancelled")
+        ) {
+            return job;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
+#[tokio::main]
+async fn main() {
+    let args = Args::parse();
+    let client = reqwest::Client::new();
+    let url = args.url.trim_end_matches('/').to_string();
+    match args.bench {
+        Bench::Post { rate, seconds } => {
+            let body = json!({ "scenario": { "duration_s": 0.01 } });
+            let count = (rate * seconds) as usize;
+            let period = Duration::from_secs_f64(1.0 / rate);
+            let start = Instant::now();
+            let mut tasks = Vec::with_capacity(count);
+            for n in 0..count {
+                // Open loop: requests leave on schedule whether or not earlier ones returned.
+                tokio::time::sleep_until((start + period * n as u32).into()).await;
+                let (client, url, body) = (client.clone(), url.clone(), body.clone());
+                tasks.push(tokio::spawn(async move {
+                    let sent = Instant::now();
+                    submit(&client, &url, &body).await;
+                    sent.elapsed()
+                }));
+            }
+            let mut latencies = Vec::with_capacity(count);
+            for task in tasks {
+                latencies.push(task.await.unwrap());
+            }
+            println!("POST /api/v1/jobs at {rate}/s for {seconds} s");
+            report("latency", latencies);
+        }
+        Bench::Throughput { jobs, duration_s } => {
+            let body = json!({ "scenario": { "duration_s": duration_s } });
+            let start = Instant::now();
+            let mut ids = Vec::with_capacity(jobs);
+            for _ in 0..jobs {
+                ids.push(
+                    submit(&client, &url, &body).await["id"]
+                        .as_str()
+                        .unwrap()
+                        .to_string(),
+                );
+            }
+            let mut compute_s = 0.0;
+            for id in &ids {
+                let job = wait_finished(&client, &url, id).await;
+                assert_eq!(job["status"], "succeeded");
+                compute_s += job["duration_s"].as_f64().unwrap();
+            }
+            let wall = start.elapsed().as_secs_f64();
+            println!(
+                "{jobs} jobs of {duration_s} simulated s: {wall:.2} s wall, {:.1} jobs/s, \
+                 mean run {:.1} ms",
+                jobs as f64 / wall,
+                compute_s / jobs as f64 * 1e3
+            );
+        }
+        Bench::Trace { repeat } => {
+            let presets: Value = client
+                .get(format!("{url}/api/v1/presets"))
+                .send()
+                .await
+                .unwrap()
+                .json()
+                .await
+                .unwrap();
+            let b737 = presets
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|p| p["name"] == "b737-mission")
+                .unwrap();
+            let job = submit(&client, &url, &json!({ "scenario": b737["scenario"] })).await;
+            let id = job["id"].as_str().unwrap();
+            let job = wait_finished(&client, &url, id).await;
+            println!(
+                "b737-mission computed in {:.3} s",
+                job["duration_s"].as_f64().unwrap()
+            );
+            for (name, path) in [
+                ("trace.csv", format!("/api/v1/jobs/{id}/trace.csv")),
+                (
+                    "trace?max_points=2000",
+                    format!("/api/v1/jobs/{id}/trace?max_points=2000"),
+                ),
+            ] {
+                let mut times = Vec::with_capacity(repeat);
+                let mut bytes = 0;
+                for _ in 0..repeat {
+                    let sent = Instant::now();
+                    let body = client
+                        .get(format!("{url}{path}"))
+                        .send()
+                        .await
+                        .unwrap()
+                        .bytes()
+                        .await
+                        .unwrap();
+                    times.push(sent.elapsed());
+                    bytes = body.len();
+                }
+                println!("{name}: {bytes} bytes");
+                report(name, times);
+            }
+        }
+    }
+}
