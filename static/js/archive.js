@@ -1,6 +1,7 @@
 // The scenario-archive picker (API "Scenario archive", issue 5). Kept apart from the editor so
 // the archive can grow here: the editor only hands over a slot and takes back
-// `{scenario, label, source}`. Where the server has no archive (404), the slot stays hidden.
+// `{scenario, label, source, archived: {scenario_id, version}}`. Where the server has no
+// archive (404), the slot stays hidden.
 
 import * as api from "./api.js";
 import { h } from "./dom.js";
@@ -19,7 +20,10 @@ export async function mountArchivePicker(slot, onPick) {
     "select",
     { id: "archive" },
     h("option", { value: "" }, items.length ? "— choose —" : "(archive is empty)"),
-    ...items.map((s) => h("option", { value: s.id }, s.version ? `${s.name} (v${s.version})` : s.name)),
+    ...items.map((s) => {
+      const version = s.latest_version ?? s.version;
+      return h("option", { value: s.id }, version ? `${s.name} (v${version})` : s.name);
+    }),
   );
   const error = h("p", { class: "field-error", role: "alert" });
   select.addEventListener("change", async () => {
@@ -31,6 +35,7 @@ export async function mountArchivePicker(slot, onPick) {
         scenario: doc.scenario,
         label: doc.name,
         source: `archive ${doc.name}${doc.version ? ` v${doc.version}` : ""}`,
+        archived: { scenario_id: doc.id, version: doc.version },
       });
     } catch (e) {
       error.textContent = `Could not load it: ${e.message}`;

@@ -14,18 +14,24 @@ const state = {
   analysis: "transient",
   label: "",
   source: "",
+  archived: null,
   mode: "form",
 };
 
 let presetsPromise = null;
 const loadPresets = () => (presetsPromise ??= api.presets());
 
-/** Replace what the editor holds (e.g. "edit as new run" from a job). */
-export function loadIntoEditor({ scenario, analysis, label, source }) {
+/**
+ * Replace what the editor holds (e.g. "edit as new run" from a job). `archived` =
+ * `{scenario_id, version}` when the scenario comes from the archive: submitted unchanged,
+ * the job then points at that version instead of carrying a copy.
+ */
+export function loadIntoEditor({ scenario, analysis, label, source, archived }) {
   state.scenario = structuredClone(scenario);
   state.analysis = analysis || "transient";
   state.label = label || "";
   state.source = source || "";
+  state.archived = archived ? { ...archived, document: JSON.stringify(scenario) } : null;
 }
 
 const get = (obj, path) => path.split(".").reduce((o, k) => (o == null ? undefined : o[k]), obj);
@@ -92,8 +98,8 @@ export async function renderEditor(container, { onSubmitted }) {
   const analysisSelect = h(
     "select",
     { id: "analysis", onchange: () => (state.analysis = analysisSelect.value) },
-    h("option", { value: "transient" }, "transient (trace, metrics, verdicts)"),
-    h("option", { value: "characteristic" }, "characteristic (Fig. 8 curves)"),
+    h("option", { value: "transient" }, "transient run"),
+    h("option", { value: "characteristic" }, "characteristic (Fig. 8)"),
   );
   const labelInput = h("input", {
     id: "label",
@@ -359,7 +365,11 @@ export async function renderEditor(container, { onSubmitted }) {
       form.querySelector("input.invalid").focus();
       return;
     }
-    const submission = { scenario: state.scenario, analysis: state.analysis };
+    const { archived } = state;
+    const submission =
+      archived && JSON.stringify(state.scenario) === archived.document
+        ? { scenario_id: archived.scenario_id, version: archived.version, analysis: state.analysis }
+        : { scenario: state.scenario, analysis: state.analysis };
     if (state.label.trim()) submission.label = state.label.trim();
     submitButton.disabled = true;
     submitStatus.textContent = "Submitting…";
