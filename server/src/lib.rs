@@ -10,6 +10,7 @@ pub mod input;
 pub mod jobs;
 pub mod ops;
 pub mod runner;
+pub mod scenarios;
 pub mod startup;
 pub mod telemetry;
 pub mod trace;

@@ -11,6 +11,7 @@ use utoipa::OpenApi;
 
 use crate::error::{AppError, Problem};
 use crate::jobs::{self, model::JobStatus};
+use crate::scenarios;
 use crate::startup::AppState;
 
 /// Routes at the root: `/healthz`, `/readyz`, `/metrics`.
@@ -106,7 +107,10 @@ pub async fn presets() -> Json<serde_json::Value> {
 #[openapi(
     info(
         title = "csdlab",
-        description = "Aircraft constant-speed-drive simulation jobs"
+        description = "Aircraft constant-speed-drive simulation jobs and the team-shared \
+                       scenario archive. csdlab has no accounts yet: an archived version's \
+                       `author` is a label (the body's `author`, else the `X-Csdlab-User` \
+                       header, else \"anonymous\"), not an authenticated identity."
     ),
     paths(
         healthz,
@@ -123,6 +127,17 @@ pub async fn presets() -> Json<serde_json::Value> {
         jobs::traces::trace_json,
         jobs::traces::trace_csv,
         jobs::traces::characteristic,
+        scenarios::routes::create,
+        scenarios::routes::list,
+        scenarios::routes::read,
+        scenarios::routes::update,
+        scenarios::routes::delete,
+        scenarios::routes::versions,
+        scenarios::routes::version,
+        scenarios::routes::versions_diff,
+        scenarios::routes::jobs_diff,
+        scenarios::routes::export,
+        scenarios::routes::import,
     ),
     components(schemas(Problem, crate::error::FieldErrorBody, jobs::events::JobEvent))
 )]

@@ -205,6 +205,7 @@ async fn stop_on_signal(shutdown: CancellationToken) {
 /// The whole service: the API, the operations endpoints, the page at `/`.
 pub fn router(state: AppState) -> Router {
     let api = crate::jobs::router()
+        .merge(crate::scenarios::router())
         .merge(crate::ops::api_router())
         .fallback(not_found);
     Router::new()

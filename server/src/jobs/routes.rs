@@ -96,6 +96,11 @@ pub async fn submit(
             format!("must be at most {MAX_LABEL_CHARS} characters"),
         ));
     }
+    if request.version.is_some() && request.scenario_id.is_none() {
+        errors.push(field_error("version", "only with scenario_id"));
+    }
+    // The archived scenario and version this job runs, if it runs one.
+    let mut archived = None;
     let scenario = match (request.scenario, request.scenario_id) {
         (Some(document), None) => match crate::input::scenario(document) {
             Ok(valid) => Some(valid),
@@ -104,12 +109,17 @@ pub async fn submit(
                 None
             }
         },
-        (None, Some(_)) => {
-            errors.push(field_error(
-                "scenario_id",
-                "the scenario archive is not available yet; send the scenario document",
-            ));
-            None
+        (None, Some(scenario_id)) => {
+            match crate::scenarios::routes::to_run(&state, &scenario_id, request.version).await? {
+                Ok((valid, version)) => {
+                    archived = Some((scenario_id, version));
+                    Some(valid)
+                }
+                Err(archive_errors) => {
+                    errors.extend(archive_errors);
+                    None
+                }
+            }
         }
         (Some(_), Some(_)) => {
             errors.push(field_error(
@@ -136,6 +146,8 @@ pub async fn submit(
         analysis: analysis_name(request.analysis),
         label: request.label.as_deref(),
         scenario: &document,
+        scenario_id: archived.as_ref().map(|(id, _)| id.as_str()),
+        scenario_version: archived.as_ref().map(|(_, version)| *version),
         idempotency_key: key,
     };
     match store::insert(&state.db, job, state.config.queue_cap).await? {

@@ -19,6 +19,9 @@ pub struct NewJob<'a> {
     pub analysis: &'a str,
     pub label: Option<&'a str>,
     pub scenario: &'a str,
+    /// The archived scenario and version it runs, if it came from the archive.
+    pub scenario_id: Option<&'a str>,
+    pub scenario_version: Option<i64>,
     pub idempotency_key: Option<&'a str>,
 }
 
@@ -55,14 +58,16 @@ pub async fn insert(pool: &SqlitePool, job: NewJob<'_>, queue_cap: u32) -> sqlx:
         return Ok(Insert::QueueFull { queued });
     }
     let row: JobRow = sqlx::query_as(concat!(
-        "INSERT INTO jobs (id, status, analysis, label, scenario, idempotency_key) \
-         VALUES (?, 'queued', ?, ?, ?, ?) RETURNING ",
+        "INSERT INTO jobs (id, status, analysis, label, scenario, scenario_id, \
+         scenario_version, idempotency_key) VALUES (?, 'queued', ?, ?, ?, ?, ?, ?) RETURNING ",
         job_columns!()
     ))
     .bind(job.id)
     .bind(job.analysis)
     .bind(job.label)
     .bind(job.scenario)
+    .bind(job.scenario_id)
+    .bind(job.scenario_version)
     .bind(job.idempotency_key)
     .fetch_one(&mut *tx)
     .await?;

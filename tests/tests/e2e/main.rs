@@ -8,6 +8,7 @@ mod errors;
 mod jobs;
 mod lifecycle;
 mod ops;
+mod scenarios;
 
 use serde_json::{Value, json};
 
