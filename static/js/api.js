@@ -66,5 +66,15 @@ export function jobEvents(id) {
 
 export const listScenarios = (params = {}) => request("GET", "/scenarios" + query(params));
 export const getScenario = (id) => request("GET", `/scenarios/${encodeURIComponent(id)}`);
+/** `body` = `{name, description?, tags?, author?, scenario}`; PUT answers `changed: false` for a no-op. */
+export const createScenario = (body) => request("POST", "/scenarios", body);
+export const updateScenario = (id, body) => request("PUT", `/scenarios/${encodeURIComponent(id)}`, body);
+export const deleteScenario = (id) => request("DELETE", `/scenarios/${encodeURIComponent(id)}`);
+export const scenarioVersions = (id) => request("GET", `/scenarios/${encodeURIComponent(id)}/versions`);
+export const scenarioVersion = (id, n) => request("GET", `/scenarios/${encodeURIComponent(id)}/versions/${n}`);
+export const versionDiff = (id, a, b) => request("GET", `/scenarios/${encodeURIComponent(id)}/versions/${a}/diff/${b}`);
+export const jobsDiff = (a, b) => request("GET", "/scenarios/diff" + query({ a_job: a, b_job: b }));
+export const scenarioExportUrl = (id) => `${BASE}/scenarios/${encodeURIComponent(id)}/export`;
+export const importScenario = (file, rename) => request("POST", "/scenarios/import" + query({ rename }), file);
 
 export const isTerminal = (status) => status === "succeeded" || status === "failed" || status === "cancelled";

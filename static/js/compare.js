@@ -2,6 +2,7 @@
 // verdicts side by side, and the scenario parameters in which they differ.
 
 import * as api from "./api.js";
+import { differingPaths } from "./archive.js";
 import { h, jobTitle } from "./dom.js";
 import { flatten, metricLabel, metricValue, orderedMetrics, verdictBadge, verdictMargin } from "./metrics.js";
 import { createPlot, destroyPlots, seriesColour, uPlot, widthOf } from "./plots.js";
@@ -28,6 +29,7 @@ export async function renderCompare(container, ids) {
     container.replaceChildren(h("div", { class: "card problems" }, h("p", {}, `Could not load the jobs: ${e.message}`)));
     return;
   }
+  const serverDiff = await differingPaths(jobs);
   const usable = jobs.filter((j) => j.status === "succeeded" && j.analysis !== "characteristic");
   const select = h(
     "select",
@@ -54,7 +56,7 @@ export async function renderCompare(container, ids) {
         usable.length < jobs.length ? h("p", { class: "hint" }, "Jobs that have not succeeded, or characteristic jobs, have no trace to overlay and are left out of the plot.") : null,
         target,
       ),
-      h("div", { class: jobs.length > 2 ? "compare-tables many" : "compare-tables" }, metricsTable(jobs), parameterTable(jobs)),
+      h("div", { class: jobs.length > 2 ? "compare-tables many" : "compare-tables" }, metricsTable(jobs), parameterTable(jobs, serverDiff)),
     ),
   );
 
@@ -131,10 +133,14 @@ function metricsTable(jobs) {
   );
 }
 
-function parameterTable(jobs) {
+/** `serverDiff`: the scenario paths the server's diff names (null: compare here). */
+function parameterTable(jobs, serverDiff) {
   const perJob = jobs.map((j) => new Map(flatten({ analysis: j.analysis, ...j.scenario }).map(([k, v]) => [k, JSON.stringify(v)])));
   const paths = [...new Set(perJob.flatMap((m) => [...m.keys()]))];
-  const differing = paths.filter((p) => new Set(perJob.map((m) => m.get(p))).size > 1);
+  const differsHere = (p) => new Set(perJob.map((m) => m.get(p))).size > 1;
+  // The feedforward table is one path to the server; the analysis is not in the scenario.
+  const named = (p) => p === "analysis" ? differsHere(p) : [...serverDiff].some((s) => p === s || p.startsWith(`${s}.`));
+  const differing = paths.filter(serverDiff ? named : differsHere);
   const showAll = h("input", { type: "checkbox", id: "show-all-params" });
   const body = h("tbody");
   const render = () =>

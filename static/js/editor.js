@@ -89,11 +89,18 @@ export async function renderEditor(container, { onSubmitted }) {
   presetSelect.addEventListener("change", describePreset);
 
   const archiveSlot = h("div", { class: "field archive-slot", hidden: true });
-  mountArchivePicker(archiveSlot, (picked) => {
-    loadIntoEditor(picked);
-    presetSelect.value = "";
-    renderBody();
-  });
+  mountArchivePicker(
+    archiveSlot,
+    (picked) => {
+      loadIntoEditor(picked);
+      presetSelect.value = "";
+      renderBody();
+    },
+    () => {
+      const scenario = state.mode === "json" ? parseJsonPane() : state.scenario;
+      return scenario && { scenario, analysis: state.analysis, archived: state.archived };
+    },
+  );
 
   const analysisSelect = h(
     "select",

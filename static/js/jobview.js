@@ -2,6 +2,7 @@
 // metrics, verdicts and disturbances; zooming refetches the window at higher resolution.
 
 import * as api from "./api.js";
+import { runAgainButton, scenarioLink } from "./archive.js";
 import { renderCharacteristic } from "./characteristic.js";
 import { copyText, formatDuration, formatTime, h, jobTitle, runSeconds } from "./dom.js";
 import { cancel, onJobChange, remove, track } from "./jobs.js";
@@ -89,6 +90,7 @@ function renderHeader(header, job, { onEdit }) {
       h("h2", {}, jobTitle(job)),
       h("span", { class: `badge status-${job.status}` }, job.status),
       h("span", { class: "hint" }, `${job.analysis || "transient"} · created ${formatTime(job.created_at)} · ran ${formatDuration(ran)} · id `, h("code", {}, job.id)),
+      scenarioLink(job),
     ),
     h(
       "div",
@@ -97,6 +99,7 @@ function renderHeader(header, job, { onEdit }) {
       h("button", { type: "button", onclick: async () => flash((await copyText(JSON.stringify(job.scenario, null, 2))) ? "Scenario JSON copied." : "Copy failed.") }, "Copy scenario JSON"),
       h("button", { type: "button", onclick: async () => flash((await copyText(location.href)) ? "Link copied." : "Copy failed.") }, "Copy link"),
       h("button", { type: "button", onclick: () => onEdit(job) }, "Edit as new run"),
+      runAgainButton(job),
       api.isTerminal(job.status) ? null : h("button", { type: "button", onclick: () => cancel(job.id) }, "Cancel"),
       h("button", { type: "button", class: "danger", onclick: () => remove(job.id) }, "Delete"),
       copied,

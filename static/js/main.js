@@ -2,7 +2,9 @@
 //   #/new                 the scenario editor
 //   #/jobs/{id}           one job (link to it by URL)
 //   #/compare/{id},{id}   several jobs overlaid
+//   #/archive[/{id}]      the scenario archive, one archived scenario
 
+import { renderArchive } from "./archive.js";
 import { loadIntoEditor, renderEditor } from "./editor.js";
 import { leaveCompare, renderCompare } from "./compare.js";
 import { initJobs, setCurrent, track } from "./jobs.js";
@@ -21,9 +23,11 @@ async function route() {
   destroyPlots();
   const job = hash.match(/^#\/jobs\/([^/?#]+)$/);
   const compare = hash.match(/^#\/compare\/([^/?#]+)$/);
+  const archive = hash.match(/^#\/archive(?:\/([^/?#]+))?$/);
   setCurrent(job ? decodeURIComponent(job[1]) : null);
   document.querySelectorAll(".topbar nav a").forEach((a) => {
-    if (a.getAttribute("href") === "#/new" && !job && !compare) a.setAttribute("aria-current", "page");
+    const here = archive ? "#/archive" : !job && !compare ? "#/new" : null;
+    if (a.getAttribute("href") === here) a.setAttribute("aria-current", "page");
     else a.removeAttribute("aria-current");
   });
   try {
@@ -31,6 +35,13 @@ async function route() {
       await renderJobView(view, decodeURIComponent(job[1]), {
         onEdit: (j) => {
           loadIntoEditor({ scenario: j.scenario, analysis: j.analysis, label: j.label ? `${j.label} (edited)` : "", source: `job ${j.id}` });
+          location.hash = "#/new";
+        },
+      });
+    } else if (archive) {
+      await renderArchive(view, archive[1] ? decodeURIComponent(archive[1]) : null, {
+        onLoad: (picked) => {
+          loadIntoEditor(picked);
           location.hash = "#/new";
         },
       });
