@@ -92,6 +92,19 @@ async fn wait_finished(client: &reqwest::Client, url: &str, id: &str) -> Value {
     }
 }
 
+/// Seconds since midnight of an RFC 3339 UTC timestamp (a run never spans midnight here).
+fn seconds_of_day(timestamp: &Value) -> f64 {
+    let time = timestamp
+        .as_str()
+        .unwrap()
+        .split('T')
+        .nth(1)
+        .unwrap()
+        .trim_end_matches('Z');
+    let parts: Vec<f64> = time.split(':').map(|p| p.parse().unwrap()).collect();
+    parts[0] * 3600.0 + parts[1] * 60.0 + parts[2]
+}
+
 #[tokio::main]
 async fn main() {
     let args = Args::parse();
@@ -110,20 +123,29 @@ async fn main() {
                 let (client, url, body) = (client.clone(), url.clone(), body.clone());
                 tasks.push(tokio::spawn(async move {
                     let sent = Instant::now();
-                    submit(&client, &url, &body).await;
-                    sent.elapsed()
+                    let response = client
+                        .post(format!("{url}/api/v1/jobs"))
+                        .json(&body)
+                        .send()
+                        .await;
+                    (
+                        sent.elapsed(),
+                        response.map(|r| r.status().as_u16()).unwrap_or(0),
+                    )
                 }));
             }
             let mut latencies = Vec::with_capacity(count);
+            let mut refused = 0;
             for task in tasks {
-                latencies.push(task.await.unwrap());
+                let (latency, status) = task.await.unwrap();
+                latencies.push(latency);
+                refused += usize::from(status != 202);
             }
-            println!("POST /api/v1/jobs at {rate}/s for {seconds} s");
+            println!("POST /api/v1/jobs at {rate}/s for {seconds} s: {refused} not accepted");
             report("latency", latencies);
         }
         Bench::Throughput { jobs, duration_s } => {
             let body = json!({ "scenario": { "duration_s": duration_s } });
-            let start = Instant::now();
             let mut ids = Vec::with_capacity(jobs);
             for _ in 0..jobs {
                 ids.push(
@@ -133,17 +155,20 @@ async fn main() {
                         .to_string(),
                 );
             }
-            let mut compute_s = 0.0;
+            // The server's own timestamps bound the work: first start to last finish.
+            let (mut first_start, mut last_finish, mut compute_s) = (f64::MAX, f64::MIN, 0.0);
             for id in &ids {
                 let job = wait_finished(&client, &url, id).await;
                 assert_eq!(job["status"], "succeeded");
+                first_start = first_start.min(seconds_of_day(&job["started_at"]));
+                last_finish = last_finish.max(seconds_of_day(&job["finished_at"]));
                 compute_s += job["duration_s"].as_f64().unwrap();
             }
-            let wall = start.elapsed().as_secs_f64();
+            let busy = last_finish - first_start;
             println!(
-                "{jobs} jobs of {duration_s} simulated s: {wall:.2} s wall, {:.1} jobs/s, \
-                 mean run {:.1} ms",
-                jobs as f64 / wall,
+                "{jobs} jobs of {duration_s} simulated s: {busy:.2} s from first start to last \
+                 finish, {:.1} jobs/s, mean run {:.1} ms",
+                jobs as f64 / busy,
                 compute_s / jobs as f64 * 1e3
             );
         }

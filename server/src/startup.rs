@@ -90,7 +90,11 @@ impl AppState {
 }
 
 /// Opens (creating it if needed) and migrates the database: WAL, a busy timeout, and a
-/// full sync at commit so that an accepted job survives a crash.
+/// full sync at commit so that an accepted job survives a crash, even of the machine.
+///
+/// One connection: SQLite has one writer anyway, and waiting in the pool's fair async
+/// queue beats SQLite's busy handler, whose sleeps gave POST a 1 s tail under load.
+/// Nothing may hold a transaction while it queries the pool.
 pub async fn connect(config: &ServeConfig) -> Result<SqlitePool, StartupError> {
     let options = SqliteConnectOptions::new()
         .filename(&config.db)
@@ -100,7 +104,7 @@ pub async fn connect(config: &ServeConfig) -> Result<SqlitePool, StartupError> {
         .busy_timeout(BUSY_TIMEOUT)
         .foreign_keys(true);
     let pool = SqlitePoolOptions::new()
-        .max_connections(8)
+        .max_connections(1)
         .connect_with(options)
         .await
         .map_err(|source| StartupError::Database {
