@@ -170,8 +170,10 @@ async fn run(state: &AppState, owner: &str, job: JobRow) {
     let run_control = Arc::clone(&control);
     let mut handle =
         tokio::task::spawn_blocking(move || compute(&job, &run_control, fault_injection));
-    let mut tick =
-        tokio::time::interval_at(tokio::time::Instant::now() + PROGRESS_PERIOD, PROGRESS_PERIOD);
+    let mut tick = tokio::time::interval_at(
+        tokio::time::Instant::now() + PROGRESS_PERIOD,
+        PROGRESS_PERIOD,
+    );
     let mut reported = 0.0;
     let joined = loop {
         tokio::select! {
