@@ -1,7 +1,7 @@
 //! Every error answer is RFC 9457 problem+json; the [`AppError`] enum decides which.
 
-use axum::extract::{FromRequest, Request};
-use axum::http::{HeaderValue, StatusCode, header};
+use axum::extract::{FromRequest, FromRequestParts, Query, Request};
+use axum::http::{HeaderValue, StatusCode, header, request::Parts};
 use axum::response::{IntoResponse, Response};
 use serde::Serialize;
 use serde::de::DeserializeOwned;
@@ -20,6 +20,8 @@ pub enum AppError {
     NotFound(String),
     #[error("{0}")]
     Conflict(String),
+    #[error("this resource does not answer that method")]
+    MethodNotAllowed,
     #[error("the job queue is full ({queued} jobs queued)")]
     QueueFull { queued: i64 },
     #[error("the database is busy")]
@@ -59,6 +61,7 @@ impl AppError {
             AppError::PayloadTooLarge { .. } => StatusCode::PAYLOAD_TOO_LARGE,
             AppError::NotFound(_) => StatusCode::NOT_FOUND,
             AppError::Conflict(_) => StatusCode::CONFLICT,
+            AppError::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
             AppError::QueueFull { .. } => StatusCode::TOO_MANY_REQUESTS,
             AppError::Busy => StatusCode::SERVICE_UNAVAILABLE,
             AppError::Database(_) | AppError::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
@@ -72,11 +75,21 @@ impl AppError {
             AppError::PayloadTooLarge { .. } => "payload-too-large",
             AppError::NotFound(_) => "not-found",
             AppError::Conflict(_) => "conflict",
+            AppError::MethodNotAllowed => "method-not-allowed",
             AppError::QueueFull { .. } => "queue-full",
             AppError::Busy => "busy",
             AppError::Database(_) | AppError::Internal(_) => "internal-error",
         }
     }
+}
+
+/// The message a panic was raised with.
+pub fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
+    payload
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| payload.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "a panic without a message".to_string())
 }
 
 /// The problem+json body (RFC 9457).
@@ -166,5 +179,19 @@ impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for ApiJson<T> {
         crate::input::from_value(value)
             .map(ApiJson)
             .map_err(|error| AppError::Invalid(vec![error]))
+    }
+}
+
+/// Query parameters whose rejection (a repeated or malformed parameter) is a 422 problem.
+pub struct ApiQuery<T>(pub T);
+
+impl<S: Send + Sync, T: DeserializeOwned> FromRequestParts<S> for ApiQuery<T> {
+    type Rejection = AppError;
+
+    async fn from_request_parts(parts: &mut Parts, state: &S) -> Result<Self, AppError> {
+        Query::from_request_parts(parts, state)
+            .await
+            .map(|Query(query)| ApiQuery(query))
+            .map_err(|rejection| AppError::invalid("query", rejection.body_text()))
     }
 }

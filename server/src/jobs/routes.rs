@@ -3,7 +3,7 @@
 use std::convert::Infallible;
 use std::time::Duration;
 
-use axum::extract::{Path, Query, State};
+use axum::extract::{Path, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
@@ -20,7 +20,7 @@ use super::model::{JobPage, JobResource, JobRow, JobStatus, SubmitJob, analysis_
 use super::store::{self, Insert, NewJob};
 use super::traces;
 use super::worker::StopReason;
-use crate::error::{ApiJson, AppError, Problem};
+use crate::error::{ApiJson, ApiQuery, AppError, Problem};
 use crate::startup::AppState;
 
 /// Longest accepted label, characters.
@@ -196,7 +196,7 @@ pub struct ListQuery {
     responses((status = 200, body = JobPage), (status = 422, body = Problem)))]
 pub async fn list(
     State(state): State<AppState>,
-    Query(query): Query<ListQuery>,
+    ApiQuery(query): ApiQuery<ListQuery>,
 ) -> Result<Json<JobPage>, AppError> {
     let mut errors = Vec::new();
     let status = query.status.as_deref().and_then(|s| {

@@ -1,7 +1,7 @@
 //! `/trace` (columnar JSON), `/trace.csv` (streamed) and `/characteristic`.
 
 use axum::body::{Body, Bytes};
-use axum::extract::{Path, Query, State};
+use axum::extract::{Path, State};
 use axum::http::header;
 use axum::response::{IntoResponse, Response};
 use serde::ser::{SerializeMap, Serializer};
@@ -13,7 +13,7 @@ use utoipa::{IntoParams, ToSchema};
 use super::model::{JobRow, JobStatus};
 use super::routes::find;
 use super::store;
-use crate::error::{AppError, Problem};
+use crate::error::{ApiQuery, AppError, Problem};
 use crate::startup::AppState;
 use crate::trace::{self, Chunk, Selection};
 
@@ -192,7 +192,7 @@ pub struct TraceBody {
 pub async fn trace_json(
     State(state): State<AppState>,
     Path(id): Path<String>,
-    Query(query): Query<TraceQuery>,
+    ApiQuery(query): ApiQuery<TraceQuery>,
 ) -> Result<Response, AppError> {
     let request = query.parse()?;
     traced_job(&state, &id).await?;
@@ -229,7 +229,7 @@ pub async fn trace_json(
 pub async fn trace_csv(
     State(state): State<AppState>,
     Path(id): Path<String>,
-    Query(query): Query<TraceQuery>,
+    ApiQuery(query): ApiQuery<TraceQuery>,
 ) -> Result<Response, AppError> {
     let request = query.parse()?;
     traced_job(&state, &id).await?;

@@ -149,14 +149,6 @@ fn compute(job: &JobRow, control: &RunControl, fault_injection: bool) -> Result<
     }
 }
 
-fn panic_message(payload: Box<dyn std::any::Any + Send>) -> String {
-    payload
-        .downcast_ref::<&str>()
-        .map(|s| s.to_string())
-        .or_else(|| payload.downcast_ref::<String>().cloned())
-        .unwrap_or_else(|| "a panic without a message".to_string())
-}
-
 async fn run(state: &AppState, owner: &str, job: JobRow) {
     let id = job.id.clone();
     tracing::info!(job = %id, attempt = job.attempts, analysis = %job.analysis, "run started");
@@ -204,7 +196,10 @@ async fn run(state: &AppState, owner: &str, job: JobRow) {
     let computed = match joined {
         Ok(result) => result,
         Err(error) => Err(match error.try_into_panic() {
-            Ok(payload) => format!("the simulation panicked: {}", panic_message(payload)),
+            Ok(payload) => format!(
+                "the simulation panicked: {}",
+                crate::error::panic_message(payload.as_ref())
+            ),
             Err(error) => format!("the simulation thread failed: {error}"),
         }),
     };
