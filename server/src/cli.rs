@@ -10,7 +10,7 @@ use sim_core::{Analysis, FieldError, Flow, ValidScenario};
 
 use crate::config::RunArgs;
 use crate::runner::{self, Report};
-use crate::trace::{self, Selection};
+use crate::trace::{self, Chunk, EncodedChunk, Selection};
 
 /// Exit status for input the run cannot accept.
 const EXIT_INVALID_INPUT: u8 = 2;
@@ -50,10 +50,10 @@ pub fn run(args: RunArgs) -> ExitCode {
         }
     };
     let scenario = serde_json::to_value(scenario.scenario()).expect("a scenario serialises");
-    let output = match &report {
-        Report::Transient { outcome, rows } => {
+    let output = match report {
+        Report::Transient { outcome, trace } => {
             if let Some(path) = &args.csv
-                && let Err(error) = write_csv(path, rows)
+                && let Err(error) = write_csv(path, trace)
             {
                 eprintln!("{}: {error}", path.display());
                 return ExitCode::from(EXIT_RUN_FAILED);
@@ -117,23 +117,17 @@ fn progress_bar() -> ProgressBar {
 }
 
 /// Writes the whole trace with the same header and number format as `/trace.csv`.
-fn write_csv(path: &Path, rows: &[sim_core::TraceRow]) -> std::io::Result<()> {
-    let all = Selection {
-        channels: (0..sim_core::CHANNEL_COUNT).collect(),
-        from_s: f64::NEG_INFINITY,
-        to_s: f64::INFINITY,
-    };
+fn write_csv(path: &Path, trace: Vec<EncodedChunk>) -> std::io::Result<()> {
+    let all = Selection::everything();
     let mut file = std::io::BufWriter::new(std::fs::File::create(path)?);
-    let mut line = String::new();
-    trace::csv_header(&all, &mut line);
-    for row in rows {
-        trace::csv_row(row.iter().copied(), &mut line);
-        if line.len() > 1 << 16 {
-            file.write_all(line.as_bytes())?;
-            line.clear();
-        }
+    let mut text = String::new();
+    trace::csv_header(&all, &mut text);
+    for block in trace {
+        let block = Chunk::from(block);
+        block.csv_rows(&all, 0..block.samples(), &mut text);
+        file.write_all(text.as_bytes())?;
+        text.clear();
     }
-    file.write_all(line.as_bytes())?;
     file.flush()
 }
 

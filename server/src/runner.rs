@@ -4,24 +4,27 @@ use sim_core::{
     Analysis, Characteristic, Flow, Observer, Outcome, SimError, TraceRow, ValidScenario,
 };
 
+use crate::trace::{EncodedChunk, TraceBlocks};
+
 /// What a finished run produced.
 pub enum Report {
     Transient {
         outcome: Outcome,
-        rows: Vec<TraceRow>,
+        /// The trace in its stored form.
+        trace: Vec<EncodedChunk>,
     },
     Characteristic(Characteristic),
 }
 
-/// Keeps every trace row and hands progress to a callback that may stop the run.
+/// Keeps the trace and hands progress to a callback that may stop the run.
 struct Recorder<F> {
-    rows: Vec<TraceRow>,
+    trace: TraceBlocks,
     on_progress: F,
 }
 
 impl<F: FnMut(f64) -> Flow> Observer for Recorder<F> {
     fn sample(&mut self, row: &TraceRow) {
-        self.rows.push(*row);
+        self.trace.push(row);
     }
 
     fn progress(&mut self, fraction_done: f64) -> Flow {
@@ -35,23 +38,19 @@ pub fn execute(
     analysis: Analysis,
     on_progress: impl FnMut(f64) -> Flow,
 ) -> Result<Report, SimError> {
+    let mut recorder = Recorder {
+        trace: TraceBlocks::default(),
+        on_progress,
+    };
     match analysis {
         Analysis::Transient => {
-            let mut recorder = Recorder {
-                rows: Vec::with_capacity(sim_core::sim::sample_count(scenario)),
-                on_progress,
-            };
             let outcome = sim_core::run(scenario, &mut recorder)?;
             Ok(Report::Transient {
                 outcome,
-                rows: recorder.rows,
+                trace: recorder.trace.finish(),
             })
         }
         Analysis::Characteristic => {
-            let mut recorder = Recorder {
-                rows: Vec::new(),
-                on_progress,
-            };
             sim_core::characteristic(scenario, &mut recorder).map(Report::Characteristic)
         }
     }

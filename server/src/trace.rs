@@ -2,6 +2,7 @@
 //! SQLite, CSV rows, and the peak-preserving min/max reduction.
 
 use std::fmt::Write as _;
+use std::ops::Range;
 
 use sim_core::{CHANNEL_COUNT, CHANNELS, TraceRow};
 
@@ -17,24 +18,50 @@ pub struct EncodedChunk {
     pub data: Vec<u8>,
 }
 
-/// Splits a trace into blocks; each block holds every channel's samples in turn.
-pub fn encode(rows: &[TraceRow]) -> Vec<EncodedChunk> {
-    rows.chunks(CHUNK_SAMPLES)
-        .map(|block| {
-            let mut data = Vec::with_capacity(block.len() * CHANNEL_COUNT * 8);
-            for channel in 0..CHANNEL_COUNT {
-                for row in block {
-                    data.extend_from_slice(&row[channel].to_le_bytes());
-                }
+/// Builds a trace's stored blocks sample by sample, so that a run holds its trace once,
+/// already in the stored form.
+#[derive(Default)]
+pub struct TraceBlocks {
+    done: Vec<EncodedChunk>,
+    block: Vec<TraceRow>,
+}
+
+impl TraceBlocks {
+    pub fn push(&mut self, row: &TraceRow) {
+        if self.block.capacity() == 0 {
+            self.block.reserve_exact(CHUNK_SAMPLES);
+        }
+        self.block.push(*row);
+        if self.block.len() == CHUNK_SAMPLES {
+            self.seal();
+        }
+    }
+
+    /// Every block, the last one possibly short.
+    pub fn finish(mut self) -> Vec<EncodedChunk> {
+        self.seal();
+        self.done
+    }
+
+    /// Encodes the open block channel after channel.
+    fn seal(&mut self) {
+        let (Some(first), Some(last)) = (self.block.first(), self.block.last()) else {
+            return;
+        };
+        let mut data = Vec::with_capacity(self.block.len() * CHANNEL_COUNT * 8);
+        for channel in 0..CHANNEL_COUNT {
+            for row in &self.block {
+                data.extend_from_slice(&row[channel].to_le_bytes());
             }
-            EncodedChunk {
-                first_s: block[0][0],
-                last_s: block[block.len() - 1][0],
-                samples: block.len(),
-                data,
-            }
-        })
-        .collect()
+        }
+        self.done.push(EncodedChunk {
+            first_s: first[0],
+            last_s: last[0],
+            samples: self.block.len(),
+            data,
+        });
+        self.block.clear();
+    }
 }
 
 /// A stored block, read back.
@@ -57,6 +84,27 @@ impl Chunk {
         let at = (channel * self.samples + sample) * 8;
         f64::from_le_bytes(self.data[at..at + 8].try_into().expect("8 bytes"))
     }
+
+    /// Appends the CSV rows of the selected samples among `samples` of this block.
+    pub fn csv_rows(&self, selection: &Selection, samples: Range<usize>, out: &mut String) {
+        for sample in samples {
+            if selection.contains_time(self.value(0, sample)) {
+                csv_row(
+                    selection.channels.iter().map(|&c| self.value(c, sample)),
+                    out,
+                );
+            }
+        }
+    }
+}
+
+impl From<EncodedChunk> for Chunk {
+    fn from(encoded: EncodedChunk) -> Self {
+        Chunk {
+            samples: encoded.samples,
+            data: encoded.data,
+        }
+    }
 }
 
 /// Which channels a client asked for and over which time range.
@@ -69,6 +117,15 @@ pub struct Selection {
 }
 
 impl Selection {
+    /// Every channel, every sample.
+    pub fn everything() -> Selection {
+        Selection {
+            channels: (0..CHANNEL_COUNT).collect(),
+            from_s: f64::MIN,
+            to_s: f64::MAX,
+        }
+    }
+
     pub fn contains_time(&self, time_s: f64) -> bool {
         time_s >= self.from_s && time_s <= self.to_s
     }
@@ -218,10 +275,14 @@ mod tests {
         let rows: Vec<TraceRow> = (0..5000)
             .map(|i| std::array::from_fn(|c| i as f64 + c as f64 / 100.0))
             .collect();
-        let chunks = encode(&rows);
+        let mut blocks = TraceBlocks::default();
+        rows.iter().for_each(|row| blocks.push(row));
+        let chunks = blocks.finish();
         assert_eq!(chunks.len(), 2);
+        assert_eq!(chunks[1].samples, 5000 - CHUNK_SAMPLES);
         let second = Chunk::new(chunks[1].samples, chunks[1].data.clone()).unwrap();
         assert_eq!(second.value(3, 10), rows[CHUNK_SAMPLES + 10][3]);
         assert_eq!(chunks[1].first_s, rows[CHUNK_SAMPLES][0]);
+        assert_eq!(chunks[1].last_s, rows[4999][0]);
     }
 }

@@ -17,8 +17,10 @@ use crate::error::{ApiQuery, AppError, Problem};
 use crate::startup::AppState;
 use crate::trace::{self, Chunk, Selection};
 
-/// CSV text is sent in pieces of about this many bytes.
+/// CSV text is sent in pieces of about this many bytes, formatted this many samples at a
+/// time (about 60 kB with every channel).
 const CSV_PIECE_BYTES: usize = 64 * 1024;
+const CSV_PIECE_SAMPLES: usize = 256;
 
 #[derive(Debug, Deserialize, IntoParams)]
 #[into_params(parameter_in = Query)]
@@ -288,14 +290,9 @@ async fn stream_csv(
                 return;
             }
         };
-        for sample in 0..chunk.samples() {
-            if !selection.contains_time(chunk.value(0, sample)) {
-                continue;
-            }
-            trace::csv_row(
-                selection.channels.iter().map(|&c| chunk.value(c, sample)),
-                &mut text,
-            );
+        for start in (0..chunk.samples()).step_by(CSV_PIECE_SAMPLES) {
+            let end = (start + CSV_PIECE_SAMPLES).min(chunk.samples());
+            chunk.csv_rows(&selection, start..end, &mut text);
             if text.len() >= CSV_PIECE_BYTES {
                 let piece =
                     std::mem::replace(&mut text, String::with_capacity(CSV_PIECE_BYTES * 2));

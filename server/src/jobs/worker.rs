@@ -13,7 +13,7 @@ use super::model::JobRow;
 use super::store::{self, Finish};
 use crate::runner::{self, Report};
 use crate::startup::AppState;
-use crate::trace::{self, EncodedChunk};
+use crate::trace::EncodedChunk;
 
 /// How long a claimed job stays ours without a heartbeat.
 const LEASE_MS: i64 = 10_000;
@@ -135,11 +135,11 @@ fn compute(job: &JobRow, control: &RunControl, fault_injection: bool) -> Result<
         panic!("fault injection: job {} asked to panic", job.id);
     }
     match runner::execute(&scenario, analysis, |fraction| control.report(fraction)) {
-        Ok(Report::Transient { outcome, rows }) => Ok(Computed::Transient {
+        Ok(Report::Transient { outcome, trace }) => Ok(Computed::Transient {
             metrics: to_json(&outcome.metrics),
             verdicts: to_json(&outcome.verdicts),
             disturbances: to_json(&outcome.disturbances),
-            chunks: trace::encode(&rows),
+            chunks: trace,
         }),
         Ok(Report::Characteristic(characteristic)) => {
             Ok(Computed::Characteristic(to_json(&characteristic)))
