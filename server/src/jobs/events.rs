@@ -9,6 +9,8 @@ use super::model::{JobRow, JobStatus};
 pub enum EventKind {
     Progress,
     Status,
+    /// The job is gone: its streams end without a further event.
+    Deleted,
 }
 
 impl EventKind {
@@ -16,6 +18,7 @@ impl EventKind {
         match self {
             EventKind::Progress => "progress",
             EventKind::Status => "status",
+            EventKind::Deleted => "deleted",
         }
     }
 }
@@ -48,6 +51,16 @@ impl JobEvent {
             id: id.to_string(),
             status: JobStatus::Running,
             progress,
+            error: None,
+        }
+    }
+
+    pub fn deleted(id: &str) -> JobEvent {
+        JobEvent {
+            kind: EventKind::Deleted,
+            id: id.to_string(),
+            status: JobStatus::Cancelled,
+            progress: 0.0,
             error: None,
         }
     }

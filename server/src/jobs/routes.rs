@@ -15,7 +15,7 @@ use serde::Deserialize;
 use tokio::sync::broadcast::error::RecvError;
 use utoipa::IntoParams;
 
-use super::events::JobEvent;
+use super::events::{EventKind, JobEvent};
 use super::model::{JobPage, JobResource, JobRow, JobStatus, SubmitJob, analysis_name};
 use super::store::{self, Insert, NewJob};
 use super::traces;
@@ -282,6 +282,7 @@ pub async fn delete(
         return Err(AppError::NotFound(format!("there is no job {id}")));
     }
     state.stop_run(&id, StopReason::Cancelled);
+    state.publish(JobEvent::deleted(&id));
     Ok(StatusCode::NO_CONTENT)
 }
 
@@ -315,6 +316,9 @@ pub async fn events(
                         received = receiver.recv() => received,
                     };
                     let event = match received {
+                        Ok(event) if event.id == id && event.kind == EventKind::Deleted => {
+                            return None;
+                        }
                         Ok(event) if event.id == id => event,
                         Ok(_) => continue,
                         // Missed events: the job's current state stands in for them.

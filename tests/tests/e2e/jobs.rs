@@ -355,8 +355,13 @@ async fn a_deleted_job_and_its_trace_are_gone() {
     crate::expect_problem(again, 404).await;
 }
 
-/// The (event, data) pairs of a whole SSE stream.
-async fn read_events(server: &TestServer, id: &str) -> Vec<(String, Value)> {
+/// The (event, data) pairs of a job's whole SSE stream.
+pub async fn read_events(server: &TestServer, id: &str) -> Vec<(String, Value)> {
+    collect_events(open_events(server, id).await).await
+}
+
+/// Opens a job's SSE stream (its headers have arrived).
+pub async fn open_events(server: &TestServer, id: &str) -> reqwest::Response {
     let response = server
         .client()
         .get(server.url(&format!("/api/v1/jobs/{id}/events")))
@@ -370,6 +375,11 @@ async fn read_events(server: &TestServer, id: &str) -> Vec<(String, Value)> {
             .unwrap()
             .starts_with("text/event-stream")
     );
+    response
+}
+
+/// Reads an SSE stream to its end into (event, data) pairs.
+pub async fn collect_events(response: reqwest::Response) -> Vec<(String, Value)> {
     let mut text = String::new();
     let mut body = response.bytes_stream();
     while let Some(piece) = body.next().await {

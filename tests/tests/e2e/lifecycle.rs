@@ -77,3 +77,38 @@ async fn sigterm_returns_the_running_job_to_the_queue_and_it_runs_again() {
         .await;
     assert!(job["error"].is_null());
 }
+
+#[tokio::test]
+async fn deleting_a_running_job_stops_it_and_ends_its_event_stream() {
+    let server = TestServer::start_with(&["--workers", "1"]).await;
+    let long = id_of(&server.submit(&json!({ "scenario": long_scenario() })).await);
+    server
+        .wait_until(&long, "running", |job| job["status"] == "running")
+        .await;
+    let stream = crate::jobs::open_events(&server, &long).await;
+    let deleted = server
+        .client()
+        .delete(server.url(&format!("/api/v1/jobs/{long}")))
+        .send()
+        .await
+        .unwrap();
+    let events = tokio::time::timeout(
+        std::time::Duration::from_secs(60),
+        crate::jobs::collect_events(stream),
+    )
+    .await
+    .expect("the event stream of a deleted job ends");
+    assert_eq!(deleted.status(), 204);
+    assert!(
+        events
+            .iter()
+            .all(|(kind, _)| kind == "status" || kind == "progress")
+    );
+
+    let next = id_of(
+        &server
+            .submit(&json!({ "scenario": short_scenario(0.1) }))
+            .await,
+    );
+    assert_eq!(server.wait_finished(&next).await["status"], "succeeded");
+}
