@@ -85,15 +85,30 @@ impl Chunk {
         f64::from_le_bytes(self.data[at..at + 8].try_into().expect("8 bytes"))
     }
 
-    /// Appends the CSV rows of the selected samples among `samples` of this block.
+    /// One channel's values over a range of samples.
+    pub fn column(&self, channel: usize, samples: Range<usize>) -> impl Iterator<Item = f64> + '_ {
+        let start = (channel * self.samples + samples.start) * 8;
+        let end = (channel * self.samples + samples.end) * 8;
+        self.data[start..end]
+            .chunks_exact(8)
+            .map(|bytes| f64::from_le_bytes(bytes.try_into().expect("8 bytes")))
+    }
+
+    /// The samples whose time lies in the selection's range (time only grows).
+    pub fn samples_within(&self, selection: &Selection) -> Range<usize> {
+        let time: Vec<f64> = self.column(0, 0..self.samples).collect();
+        let first = time.partition_point(|&t| t < selection.from_s);
+        let end = time.partition_point(|&t| t <= selection.to_s);
+        first..end.max(first)
+    }
+
+    /// Appends the CSV rows of `samples` of this block, the selected channels only.
     pub fn csv_rows(&self, selection: &Selection, samples: Range<usize>, out: &mut String) {
         for sample in samples {
-            if selection.contains_time(self.value(0, sample)) {
-                csv_row(
-                    selection.channels.iter().map(|&c| self.value(c, sample)),
-                    out,
-                );
-            }
+            csv_row(
+                selection.channels.iter().map(|&c| self.value(c, sample)),
+                out,
+            );
         }
     }
 }
@@ -124,10 +139,6 @@ impl Selection {
             from_s: f64::MIN,
             to_s: f64::MAX,
         }
-    }
-
-    pub fn contains_time(&self, time_s: f64) -> bool {
-        time_s >= self.from_s && time_s <= self.to_s
     }
 
     pub fn names(&self) -> impl Iterator<Item = &'static str> + '_ {
@@ -284,5 +295,15 @@ mod tests {
         assert_eq!(second.value(3, 10), rows[CHUNK_SAMPLES + 10][3]);
         assert_eq!(chunks[1].first_s, rows[CHUNK_SAMPLES][0]);
         assert_eq!(chunks[1].last_s, rows[4999][0]);
+        let window = Selection {
+            channels: vec![0, 3],
+            from_s: 4100.0,
+            to_s: 4110.5,
+        };
+        let samples = second.samples_within(&window);
+        assert_eq!(samples, 4100 - CHUNK_SAMPLES..4111 - CHUNK_SAMPLES);
+        let column: Vec<f64> = second.column(3, samples).collect();
+        assert_eq!(column.first(), Some(&rows[4100][3]));
+        assert_eq!(column.len(), 11);
     }
 }

@@ -324,6 +324,24 @@ pub async fn chunk_indices(
     .await
 }
 
+/// The trace blocks that overlap `[from_s, to_s]`, in order, in one read.
+pub async fn chunks_within(
+    pool: &SqlitePool,
+    id: &str,
+    from_s: f64,
+    to_s: f64,
+) -> sqlx::Result<Vec<ChunkRow>> {
+    sqlx::query_as(
+        "SELECT chunk, samples, data FROM trace_chunks \
+         WHERE job_id = ? AND last_s >= ? AND first_s <= ? ORDER BY chunk",
+    )
+    .bind(id)
+    .bind(from_s)
+    .bind(to_s)
+    .fetch_all(pool)
+    .await
+}
+
 pub async fn chunk(pool: &SqlitePool, id: &str, index: i64) -> sqlx::Result<Option<ChunkRow>> {
     sqlx::query_as("SELECT chunk, samples, data FROM trace_chunks WHERE job_id = ? AND chunk = ?")
         .bind(id)

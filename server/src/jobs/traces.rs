@@ -130,16 +130,14 @@ async fn load_columns(
     id: &str,
     selection: &Selection,
 ) -> Result<Vec<Vec<f64>>, AppError> {
-    let mut columns = vec![Vec::new(); selection.channels.len()];
-    let indices = store::chunk_indices(&state.db, id, selection.from_s, selection.to_s).await?;
-    for index in indices {
-        let chunk = read_chunk(state, id, index).await?;
-        for sample in 0..chunk.samples() {
-            if selection.contains_time(chunk.value(0, sample)) {
-                for (column, &channel) in columns.iter_mut().zip(&selection.channels) {
-                    column.push(chunk.value(channel, sample));
-                }
-            }
+    let rows = store::chunks_within(&state.db, id, selection.from_s, selection.to_s).await?;
+    let total = rows.iter().map(|row| row.samples as usize).sum();
+    let mut columns = vec![Vec::with_capacity(total); selection.channels.len()];
+    for row in rows {
+        let chunk = to_chunk(id, row)?;
+        let samples = chunk.samples_within(selection);
+        for (column, &channel) in columns.iter_mut().zip(&selection.channels) {
+            column.extend(chunk.column(channel, samples.clone()));
         }
     }
     Ok(columns)
@@ -149,6 +147,10 @@ async fn read_chunk(state: &AppState, id: &str, index: i64) -> Result<Chunk, App
     let row = store::chunk(&state.db, id, index)
         .await?
         .ok_or_else(|| AppError::NotFound(format!("the trace of job {id} is gone")))?;
+    to_chunk(id, row)
+}
+
+fn to_chunk(id: &str, row: store::ChunkRow) -> Result<Chunk, AppError> {
     Chunk::new(row.samples as usize, row.data).ok_or_else(|| {
         AppError::Internal(format!("trace block {} of job {id} is corrupt", row.chunk))
     })
@@ -290,8 +292,9 @@ async fn stream_csv(
                 return;
             }
         };
-        for start in (0..chunk.samples()).step_by(CSV_PIECE_SAMPLES) {
-            let end = (start + CSV_PIECE_SAMPLES).min(chunk.samples());
+        let samples = chunk.samples_within(&selection);
+        for start in samples.clone().step_by(CSV_PIECE_SAMPLES) {
+            let end = (start + CSV_PIECE_SAMPLES).min(samples.end);
             chunk.csv_rows(&selection, start..end, &mut text);
             if text.len() >= CSV_PIECE_BYTES {
                 let piece =
