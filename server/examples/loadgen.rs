@@ -92,6 +92,18 @@ async fn wait_finished(client: &reqwest::Client, url: &str, id: &str) -> Value {
     }
 }
 
+async fn any_with_status(client: &reqwest::Client, url: &str, status: &str) -> bool {
+    let page: Value = client
+        .get(format!("{url}/api/v1/jobs?status={status}&limit=1"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    !page["items"].as_array().unwrap().is_empty()
+}
+
 /// Seconds since midnight of an RFC 3339 UTC timestamp (a run never spans midnight here).
 fn seconds_of_day(timestamp: &Value) -> f64 {
     let time = timestamp
@@ -154,6 +166,12 @@ async fn main() {
                         .unwrap()
                         .to_string(),
                 );
+            }
+            // Poll lightly (the client shares the machine), then read every job once.
+            while any_with_status(&client, &url, "queued").await
+                || any_with_status(&client, &url, "running").await
+            {
+                tokio::time::sleep(Duration::from_millis(100)).await;
             }
             // The server's own timestamps bound the work: first start to last finish.
             let (mut first_start, mut last_finish, mut compute_s) = (f64::MAX, f64::MIN, 0.0);
