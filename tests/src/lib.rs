@@ -254,7 +254,9 @@ pub fn csdlab_bin() -> PathBuf {
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
         let status = Command::new(cargo)
             .current_dir(workspace_root())
-            .args(["build", "--quiet", "-p", "server", "--bin", "csdlab"])
+            // --workspace unifies features as `cargo test --workspace` does, so this
+            // reuses the test build's artifacts instead of compiling another set.
+            .args(["build", "--quiet", "--workspace", "--bin", "csdlab"])
             .args(["--profile", &profile])
             .arg("--target-dir")
             .arg(target_dir)
