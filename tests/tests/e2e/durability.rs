@@ -8,9 +8,12 @@ use tests::TestServer;
 
 use crate::{id_of, short_scenario};
 
-/// Samples of a 40 s trace at 1 ms, and the blocks of 4096 samples they are stored in.
-const SAMPLES: i64 = 40_001;
-const BLOCKS: i64 = 10;
+/// Simulated seconds per job: long enough that a run reports progress (every 250 ms)
+/// before it ends, even on a machine a few times faster than this one.
+const DURATION_S: i64 = 100;
+/// Samples of its trace at 1 ms, and the blocks of 4096 samples they are stored in.
+const SAMPLES: i64 = DURATION_S * 1000 + 1;
+const BLOCKS: i64 = (SAMPLES + 4095) / 4096;
 
 async fn list_all(server: &TestServer) -> Vec<Value> {
     let page: Value = server
@@ -30,7 +33,7 @@ async fn kill_9_mid_run_loses_no_job_and_gives_none_two_results() {
     let mut server = TestServer::start_with(&["--workers", "2"]).await;
     let mut ids = Vec::new();
     for n in 0..20 {
-        let job = json!({ "scenario": { "duration_s": 40 }, "label": format!("job {n}") });
+        let job = json!({ "scenario": { "duration_s": DURATION_S }, "label": format!("job {n}") });
         ids.push(id_of(&server.submit(&job).await));
     }
     // Kill once some jobs are done and a run is well under way but far from done.
@@ -39,7 +42,7 @@ async fn kill_9_mid_run_loses_no_job_and_gives_none_two_results() {
         let jobs = list_all(&server).await;
         let succeeded = jobs.iter().filter(|j| j["status"] == "succeeded").count();
         let midway = jobs.iter().any(|j| {
-            j["status"] == "running" && (0.05..0.7).contains(&j["progress"].as_f64().unwrap())
+            j["status"] == "running" && (0.01..0.9).contains(&j["progress"].as_f64().unwrap())
         });
         if succeeded >= 1 && midway {
             break;
