@@ -349,3 +349,82 @@ pub async fn chunk(pool: &SqlitePool, id: &str, index: i64) -> sqlx::Result<Opti
         .fetch_optional(pool)
         .await
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::trace::TraceBlocks;
+
+    async fn database() -> SqlitePool {
+        let pool = sqlx::sqlite::SqlitePoolOptions::new()
+            .max_connections(1)
+            .connect("sqlite::memory:")
+            .await
+            .unwrap();
+        sqlx::migrate!("../migrations").run(&pool).await.unwrap();
+        pool
+    }
+
+    fn trace() -> Vec<EncodedChunk> {
+        let mut blocks = TraceBlocks::default();
+        for i in 0..10 {
+            blocks.push(&[f64::from(i); sim_core::CHANNEL_COUNT]);
+        }
+        blocks.finish()
+    }
+
+    async fn finish_transient(pool: &SqlitePool, owner: &str) -> bool {
+        let chunks = trace();
+        let outcome = Finish::Transient {
+            metrics: "{}",
+            verdicts: "[]",
+            disturbances: "[]",
+            chunks: &chunks,
+        };
+        finish(pool, "job-1", owner, 1.0, outcome).await.unwrap()
+    }
+
+    #[tokio::test]
+    async fn an_attempt_that_lost_its_lease_writes_nothing() {
+        let pool = database().await;
+        let job = NewJob {
+            id: "job-1",
+            analysis: "transient",
+            label: None,
+            scenario: "{}",
+            scenario_id: None,
+            scenario_version: None,
+            idempotency_key: None,
+        };
+        assert!(matches!(
+            insert(&pool, job, 10).await.unwrap(),
+            Insert::Created(_)
+        ));
+        // The first attempt's lease has already run out when the second claims the job.
+        let first = claim(&pool, "zombie", -1).await.unwrap().unwrap();
+        let second = claim(&pool, "live", 60_000).await.unwrap().unwrap();
+        assert_eq!((first.attempts, second.attempts), (1, 2));
+        assert!(
+            !heartbeat(&pool, "job-1", "zombie", 0.5, 60_000)
+                .await
+                .unwrap()
+        );
+
+        assert!(
+            !finish_transient(&pool, "zombie").await,
+            "the zombie writes nothing"
+        );
+        assert!(finish_transient(&pool, "live").await);
+        assert!(
+            !finish_transient(&pool, "live").await,
+            "a job has one result"
+        );
+        let blocks: i64 = sqlx::query_scalar("SELECT count(*) FROM trace_chunks")
+            .fetch_one(&pool)
+            .await
+            .unwrap();
+        assert_eq!(blocks, 1);
+        let row = get(&pool, "job-1").await.unwrap().unwrap();
+        assert_eq!((row.status, row.attempts), (JobStatus::Succeeded, 2));
+    }
+}
