@@ -9,6 +9,7 @@ pub mod error;
 pub mod input;
 pub mod jobs;
 pub mod ops;
+pub mod page;
 pub mod runner;
 pub mod scenarios;
 pub mod startup;

@@ -101,16 +101,16 @@ impl TestServer {
         serde_json::from_str(&text).expect("a JSON job resource")
     }
 
+    /// GET `path`, which must answer 200 with JSON.
+    pub async fn get_json(&self, path: &str) -> serde_json::Value {
+        let response = self.client().get(self.url(path)).send().await.expect("GET");
+        assert_eq!(response.status(), 200, "GET {path}");
+        response.json().await.expect("a JSON body")
+    }
+
     /// GET /api/v1/jobs/{id}.
     pub async fn job(&self, id: &str) -> serde_json::Value {
-        self.client()
-            .get(self.url(&format!("/api/v1/jobs/{id}")))
-            .send()
-            .await
-            .expect("GET a job")
-            .json()
-            .await
-            .expect("a JSON job resource")
+        self.get_json(&format!("/api/v1/jobs/{id}")).await
     }
 
     /// Polls job `id` until `done` holds for it; panics after a generous hang guard.

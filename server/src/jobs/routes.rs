@@ -12,6 +12,7 @@ use axum::{Json, Router};
 use futures_util::Stream;
 use futures_util::stream::{self, StreamExt};
 use serde::Deserialize;
+use sim_core::FieldError;
 use tokio::sync::broadcast::error::RecvError;
 use utoipa::IntoParams;
 
@@ -21,6 +22,7 @@ use super::store::{self, Insert, NewJob};
 use super::traces;
 use super::worker::StopReason;
 use crate::error::{ApiJson, ApiQuery, AppError, Problem};
+use crate::page::PageRequest;
 use crate::startup::AppState;
 
 /// Longest accepted label, characters.
@@ -91,13 +93,13 @@ pub async fn submit(
         .as_ref()
         .is_some_and(|l| l.chars().count() > MAX_LABEL_CHARS)
     {
-        errors.push(field_error(
+        errors.push(FieldError::new(
             "label",
             format!("must be at most {MAX_LABEL_CHARS} characters"),
         ));
     }
     if request.version.is_some() && request.scenario_id.is_none() {
-        errors.push(field_error("version", "only with scenario_id"));
+        errors.push(FieldError::new("version", "only with scenario_id"));
     }
     // The archived scenario and version this job runs, if it runs one.
     let mut archived = None;
@@ -122,14 +124,14 @@ pub async fn submit(
             }
         }
         (Some(_), Some(_)) => {
-            errors.push(field_error(
+            errors.push(FieldError::new(
                 "scenario_id",
                 "give either scenario or scenario_id, not both",
             ));
             None
         }
         (None, None) => {
-            errors.push(field_error(
+            errors.push(FieldError::new(
                 "scenario",
                 "required: the scenario document to run",
             ));
@@ -159,13 +161,6 @@ pub async fn submit(
         }
         Insert::Existing(row) => Ok(accepted(&row)),
         Insert::QueueFull { queued } => Err(AppError::QueueFull { queued }),
-    }
-}
-
-fn field_error(field: &str, message: impl Into<String>) -> sim_core::FieldError {
-    sim_core::FieldError {
-        field: field.to_string(),
-        message: message.into(),
     }
 }
 
@@ -204,40 +199,22 @@ pub async fn list(
             .into_iter()
             .find(|status| status.as_str() == s);
         if found.is_none() {
-            errors.push(field_error("status", format!("unknown status {s:?}")));
+            errors.push(FieldError::new("status", format!("unknown status {s:?}")));
         }
         found
     });
-    let limit = match query.limit.as_deref().map(str::parse::<i64>) {
-        None => DEFAULT_PAGE,
-        Some(Ok(n)) if (1..=MAX_PAGE).contains(&n) => n,
-        Some(_) => {
-            errors.push(field_error(
-                "limit",
-                format!("must be a whole number from 1 to {MAX_PAGE}"),
-            ));
-            DEFAULT_PAGE
-        }
-    };
-    let cursor = match query.cursor.as_deref().map(str::parse::<i64>) {
-        None => None,
-        Some(Ok(seq)) => Some(seq),
-        Some(Err(_)) => {
-            errors.push(field_error("cursor", "not a cursor this server handed out"));
-            None
-        }
-    };
+    let page = PageRequest::parse(
+        query.limit.as_deref(),
+        query.cursor.as_deref(),
+        DEFAULT_PAGE,
+        MAX_PAGE,
+        &mut errors,
+    );
     if !errors.is_empty() {
         return Err(AppError::Invalid(errors));
     }
-    // One row more than asked tells whether there is a next page.
-    let mut rows = store::list(&state.db, status, cursor, limit + 1).await?;
-    let next_cursor = if rows.len() as i64 > limit {
-        rows.truncate(limit as usize);
-        rows.last().map(|row| row.seq.to_string())
-    } else {
-        None
-    };
+    let mut rows = store::list(&state.db, status, page.cursor, page.fetch()).await?;
+    let next_cursor = page.next_cursor(&mut rows, |row| row.seq);
     Ok(Json(JobPage {
         items: rows.iter().map(JobResource::from).collect(),
         next_cursor,

@@ -106,18 +106,29 @@ impl TraceQuery {
     }
 }
 
-/// The job, if it is a transient job that has succeeded; 409 otherwise.
-async fn traced_job(state: &AppState, id: &str) -> Result<JobRow, AppError> {
+/// The job, if it ran `analysis` and has succeeded; otherwise 409 saying where its results
+/// are, or that they are not there yet.
+async fn finished_job(state: &AppState, id: &str, analysis: &str) -> Result<JobRow, AppError> {
     let row = find(state, id).await?;
-    if row.analysis != "transient" {
+    if row.analysis != analysis {
+        let instead = if row.analysis == "transient" {
+            "its results are its trace and metrics".to_owned()
+        } else {
+            format!("it has no trace; see /api/v1/jobs/{id}/characteristic")
+        };
         return Err(AppError::Conflict(format!(
-            "job {id} is a {} analysis, which has no trace; see /api/v1/jobs/{id}/characteristic",
+            "job {id} is a {} analysis; {instead}",
             row.analysis
         )));
     }
     if row.status != JobStatus::Succeeded {
+        let results = if analysis == "transient" {
+            "trace"
+        } else {
+            "characteristic"
+        };
         return Err(AppError::Conflict(format!(
-            "job {id} is {}; its trace is available once it has succeeded",
+            "job {id} is {}; its {results} is available once it has succeeded",
             row.status.as_str()
         )));
     }
@@ -199,7 +210,7 @@ pub async fn trace_json(
     ApiQuery(query): ApiQuery<TraceQuery>,
 ) -> Result<Response, AppError> {
     let request = query.parse()?;
-    traced_job(&state, &id).await?;
+    finished_job(&state, &id, "transient").await?;
     let mut columns = load_columns(&state, &id, &request.selection).await?;
     if let Some(max_points) = request.max_points {
         columns = trace::min_max_reduce(&columns, max_points);
@@ -236,7 +247,7 @@ pub async fn trace_csv(
     ApiQuery(query): ApiQuery<TraceQuery>,
 ) -> Result<Response, AppError> {
     let request = query.parse()?;
-    traced_job(&state, &id).await?;
+    finished_job(&state, &id, "transient").await?;
     let (sender, receiver) = tokio::sync::mpsc::channel::<Result<Bytes, std::io::Error>>(4);
     let mut text = String::with_capacity(CSV_PIECE_BYTES * 2);
     trace::csv_header(&request.selection, &mut text);
@@ -320,19 +331,7 @@ pub async fn characteristic(
     State(state): State<AppState>,
     Path(id): Path<String>,
 ) -> Result<Response, AppError> {
-    let row = find(&state, &id).await?;
-    if row.analysis != "characteristic" {
-        return Err(AppError::Conflict(format!(
-            "job {id} is a {} analysis; its results are its trace and metrics",
-            row.analysis
-        )));
-    }
-    if row.status != JobStatus::Succeeded {
-        return Err(AppError::Conflict(format!(
-            "job {id} is {}; its characteristic is available once it has succeeded",
-            row.status.as_str()
-        )));
-    }
+    finished_job(&state, &id, "characteristic").await?;
     let text = store::characteristic(&state.db, &id)
         .await?
         .ok_or_else(|| AppError::Internal(format!("job {id} succeeded without its curves")))?;

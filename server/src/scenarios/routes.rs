@@ -17,6 +17,7 @@ use super::model::{
 };
 use super::store::{self, NewVersion, Write};
 use crate::error::{ApiJson, AppError, Problem};
+use crate::page::PageRequest;
 use crate::startup::AppState;
 
 const DEFAULT_PAGE: i64 = 20;
@@ -36,13 +37,6 @@ pub fn router() -> Router<AppState> {
         .route("/scenarios/{id}/versions/{version}", get(version))
         .route("/scenarios/{id}/versions/{a}/diff/{b}", get(versions_diff))
         .route("/scenarios/{id}/export", get(export))
-}
-
-fn field_error(field: &str, message: impl Into<String>) -> FieldError {
-    FieldError {
-        field: field.to_string(),
-        message: message.into(),
-    }
 }
 
 /// The author for a write that names none: the `X-Csdlab-User` header, else "anonymous".
@@ -73,7 +67,7 @@ fn resolve(
             "" => "scenario",
             nested => nested.trim_end_matches('.'),
         };
-        errors.push(field_error(field, "required: the scenario document"));
+        errors.push(FieldError::new(field, "required: the scenario document"));
         return None;
     };
     match crate::input::scenario(document) {
@@ -236,7 +230,7 @@ pub async fn list(
     let mut errors = Vec::new();
     let text = query.q.as_deref().map(str::trim).filter(|q| !q.is_empty());
     if text.is_some_and(|q| q.chars().count() > MAX_QUERY_CHARS) {
-        errors.push(field_error(
+        errors.push(FieldError::new(
             "q",
             format!("must be at most {MAX_QUERY_CHARS} characters"),
         ));
@@ -246,36 +240,18 @@ pub async fn list(
         .as_deref()
         .map(str::trim)
         .filter(|t| !t.is_empty());
-    let limit = match query.limit.as_deref().map(str::parse::<i64>) {
-        None => DEFAULT_PAGE,
-        Some(Ok(n)) if (1..=MAX_PAGE).contains(&n) => n,
-        Some(_) => {
-            errors.push(field_error(
-                "limit",
-                format!("must be a whole number from 1 to {MAX_PAGE}"),
-            ));
-            DEFAULT_PAGE
-        }
-    };
-    let cursor = match query.cursor.as_deref().map(str::parse::<i64>) {
-        None => None,
-        Some(Ok(touched)) => Some(touched),
-        Some(Err(_)) => {
-            errors.push(field_error("cursor", "not a cursor this server handed out"));
-            None
-        }
-    };
+    let page = PageRequest::parse(
+        query.limit.as_deref(),
+        query.cursor.as_deref(),
+        DEFAULT_PAGE,
+        MAX_PAGE,
+        &mut errors,
+    );
     if !errors.is_empty() {
         return Err(AppError::Invalid(errors));
     }
-    // One row more than asked tells whether there is a next page.
-    let mut rows = store::list(&state.db, text, tag, cursor, limit + 1).await?;
-    let next_cursor = if rows.len() as i64 > limit {
-        rows.truncate(limit as usize);
-        rows.last().map(|row| row.touched.to_string())
-    } else {
-        None
-    };
+    let mut rows = store::list(&state.db, text, tag, page.cursor, page.fetch()).await?;
+    let next_cursor = page.next_cursor(&mut rows, |row| row.touched);
     Ok(Json(ScenarioPage {
         items: rows.iter().map(ScenarioSummary::from).collect(),
         next_cursor,
@@ -395,8 +371,8 @@ pub async fn jobs_diff(
 ) -> Result<Json<Diff>, AppError> {
     let (Some(a), Some(b)) = (query.a_job, query.b_job) else {
         return Err(AppError::Invalid(vec![
-            field_error("a_job", "required: two job ids, a_job and b_job"),
-            field_error("b_job", "required: two job ids, a_job and b_job"),
+            FieldError::new("a_job", "required: two job ids, a_job and b_job"),
+            FieldError::new("b_job", "required: two job ids, a_job and b_job"),
         ]));
     };
     let a = crate::jobs::routes::find(&state, &a).await?;
@@ -528,27 +504,33 @@ pub struct ImportQuery {
 fn checked_import(file: ExportFile, rename: Option<String>) -> Result<Vec<NewVersion>, AppError> {
     let mut errors = Vec::new();
     if file.format.as_deref() != Some(EXPORT_FORMAT) {
-        errors.push(field_error("format", format!("must be {EXPORT_FORMAT:?}")));
+        errors.push(FieldError::new(
+            "format",
+            format!("must be {EXPORT_FORMAT:?}"),
+        ));
     }
     if file.format_version != Some(EXPORT_FORMAT_VERSION) {
-        errors.push(field_error(
+        errors.push(FieldError::new(
             "format_version",
             format!("must be {EXPORT_FORMAT_VERSION}; this server reads no other"),
         ));
     }
     if file.scenario.is_none() {
-        errors.push(field_error(
+        errors.push(FieldError::new(
             "scenario",
             "required: the scenario's current name, tags and author",
         ));
     }
     let rename = rename.map(|name| name.trim().to_string());
     if let Some(problem) = rename.as_deref().and_then(name_problem) {
-        errors.push(field_error("rename", problem));
+        errors.push(FieldError::new("rename", problem));
     }
     let versions = file.versions.unwrap_or_default();
     if versions.is_empty() {
-        errors.push(field_error("versions", "required: at least one version"));
+        errors.push(FieldError::new(
+            "versions",
+            "required: at least one version",
+        ));
     }
     let count = versions.len();
     let mut checked = Vec::with_capacity(count);
@@ -556,14 +538,14 @@ fn checked_import(file: ExportFile, rename: Option<String>) -> Result<Vec<NewVer
         let prefix = format!("versions[{index}].");
         let expected = index as i64 + 1;
         if version.version != Some(expected) {
-            errors.push(field_error(
+            errors.push(FieldError::new(
                 &format!("{prefix}version"),
                 format!("must be {expected}: versions are numbered 1, 2, 3… oldest first"),
             ));
         }
         let created_at = version.created_at.filter(|at| is_timestamp(at));
         if created_at.is_none() {
-            errors.push(field_error(
+            errors.push(FieldError::new(
                 &format!("{prefix}created_at"),
                 "required: an RFC 3339 UTC timestamp like 2025-01-31T12:00:00.000Z",
             ));
@@ -573,7 +555,7 @@ fn checked_import(file: ExportFile, rename: Option<String>) -> Result<Vec<NewVer
             _ => version.name,
         };
         if version.author.is_none() {
-            errors.push(field_error(
+            errors.push(FieldError::new(
                 &format!("{prefix}author"),
                 "required: who wrote this version",
             ));
@@ -649,14 +631,14 @@ pub async fn to_run(
     version: Option<i64>,
 ) -> Result<Result<(ValidScenario, i64), Vec<FieldError>>, AppError> {
     let Some(scenario) = store::get(&state.db, id).await? else {
-        return Ok(Err(vec![field_error(
+        return Ok(Err(vec![FieldError::new(
             "scenario_id",
             format!("there is no archived scenario {id}"),
         )]));
     };
     let number = version.unwrap_or(scenario.latest_version);
     let Some(row) = store::version(&state.db, id, number).await? else {
-        return Ok(Err(vec![field_error(
+        return Ok(Err(vec![FieldError::new(
             "version",
             format!(
                 "scenario {id} has no version {number}; its versions are 1 to {}",

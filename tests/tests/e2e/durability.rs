@@ -16,15 +16,7 @@ const SAMPLES: i64 = DURATION_S * 1000 + 1;
 const BLOCKS: i64 = (SAMPLES + 4095) / 4096;
 
 async fn list_all(server: &TestServer) -> Vec<Value> {
-    let page: Value = server
-        .client()
-        .get(server.url("/api/v1/jobs?limit=500"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let page = server.get_json("/api/v1/jobs?limit=500").await;
     page["items"].as_array().unwrap().clone()
 }
 

@@ -130,12 +130,6 @@ fn column(trace: &Value, name: &str) -> Vec<f64> {
         .collect()
 }
 
-async fn get_json(server: &TestServer, path: &str) -> Value {
-    let response = server.client().get(server.url(path)).send().await.unwrap();
-    assert_eq!(response.status(), 200, "GET {path}");
-    response.json().await.unwrap()
-}
-
 #[tokio::test]
 async fn trace_queries_select_channels_and_time_and_reduction_keeps_peaks() {
     let server = TestServer::start().await;
@@ -147,9 +141,11 @@ async fn trace_queries_select_channels_and_time_and_reduction_keeps_peaks() {
     let id = id_of(&server.submit(&json!({ "scenario": scenario })).await);
     assert_eq!(server.wait_finished(&id).await["status"], "succeeded");
 
-    let full = get_json(&server, &format!("/api/v1/jobs/{id}/trace")).await;
+    let full = server.get_json(&format!("/api/v1/jobs/{id}/trace")).await;
     assert_eq!(full["points"], 40_001);
-    let reduced = get_json(&server, &format!("/api/v1/jobs/{id}/trace?max_points=1000")).await;
+    let reduced = server
+        .get_json(&format!("/api/v1/jobs/{id}/trace?max_points=1000"))
+        .await;
     let points = reduced["points"].as_u64().unwrap();
     assert!((900..=1000).contains(&points), "{points} points");
     for name in CHANNEL_NAMES {
@@ -163,13 +159,11 @@ async fn trace_queries_select_channels_and_time_and_reduction_keeps_peaks() {
     let times = column(&reduced, "time_s");
     assert!(times.windows(2).all(|w| w[0] <= w[1]));
 
-    let window = get_json(
-        &server,
-        &format!(
+    let window = server
+        .get_json(&format!(
             "/api/v1/jobs/{id}/trace?channels=pressure_mpa,frequency_hz&from_s=19.9&to_s=20.1"
-        ),
-    )
-    .await;
+        ))
+        .await;
     assert_eq!(
         window["channels"],
         json!(["time_s", "frequency_hz", "pressure_mpa"])
@@ -214,7 +208,9 @@ async fn a_characteristic_job_has_curves_and_no_trace() {
     assert_eq!(job["status"], "succeeded", "{job}");
     assert_eq!(job["analysis"], "characteristic");
 
-    let curves = get_json(&server, &format!("/api/v1/jobs/{id}/characteristic")).await;
+    let curves = server
+        .get_json(&format!("/api/v1/jobs/{id}/characteristic"))
+        .await;
     assert_eq!(curves["curves"].as_array().unwrap().len(), 1);
     assert_eq!(curves["curves"][0]["points"].as_array().unwrap().len(), 3);
 
@@ -267,7 +263,7 @@ async fn an_idempotency_key_makes_a_retry_return_the_same_job() {
     assert_eq!(second.status(), 202);
     let second: Value = second.json().await.unwrap();
     assert_eq!(first["id"], second["id"]);
-    let page = get_json(&server, "/api/v1/jobs").await;
+    let page = server.get_json("/api/v1/jobs").await;
     assert_eq!(page["items"].as_array().unwrap().len(), 1);
 }
 
@@ -292,7 +288,7 @@ async fn the_job_list_pages_newest_first_and_filters_by_status() {
             Some(c) => format!("/api/v1/jobs?limit=3&cursor={c}"),
             None => "/api/v1/jobs?limit=3".to_string(),
         };
-        let page = get_json(&server, &path).await;
+        let page = server.get_json(&path).await;
         let items = page["items"].as_array().unwrap();
         assert!(items.len() <= 3);
         seen.extend(items.iter().map(id_of));
@@ -304,9 +300,11 @@ async fn the_job_list_pages_newest_first_and_filters_by_status() {
     submitted.reverse();
     assert_eq!(seen, submitted, "every job once, newest first");
 
-    let succeeded = get_json(&server, "/api/v1/jobs?status=succeeded&limit=500").await;
+    let succeeded = server
+        .get_json("/api/v1/jobs?status=succeeded&limit=500")
+        .await;
     assert_eq!(succeeded["items"].as_array().unwrap().len(), 7);
-    let queued = get_json(&server, "/api/v1/jobs?status=queued").await;
+    let queued = server.get_json("/api/v1/jobs?status=queued").await;
     assert!(queued["items"].as_array().unwrap().is_empty());
     assert!(queued["next_cursor"].is_null());
 
