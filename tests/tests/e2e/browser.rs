@@ -19,9 +19,6 @@ const CHROMIUM: &str = "/usr/bin/chromium";
 const CHROMEDRIVER: &str = "/usr/bin/chromedriver";
 /// Only a guard against hangs: the runs are 1 s scenarios.
 const HANG_GUARD: Duration = Duration::from_secs(180);
-/// The page without the scenario archive (issue 5) asks for it once and hides the picker;
-/// Chromium logs that 404 as a network error.
-const ARCHIVE_PROBE: (&str, u16) = ("/api/v1/scenarios", 404);
 
 /// A browser on a fresh profile; `None` (after saying so) when Chromium is not installed.
 struct Browser {
@@ -180,7 +177,7 @@ async fn page_loads_cleanly_and_shows_the_apis_validation_message_beside_the_fie
     let server = TestServer::start().await;
 
     open_editor(session, &server).await;
-    let errors = console_errors(session.browser_log().await, &server, &[ARCHIVE_PROBE]);
+    let errors = console_errors(session.browser_log().await, &server, &[]);
     assert!(errors.is_empty(), "console errors on load: {errors:#?}");
 
     // What the API says about a negative leakage coefficient, asked directly.
@@ -231,7 +228,7 @@ async fn page_loads_cleanly_and_shows_the_apis_validation_message_beside_the_fie
     let errors = console_errors(
         session.browser_log().await,
         &server,
-        &[ARCHIVE_PROBE, ("/api/v1/jobs", 422)],
+        &[("/api/v1/jobs", 422)],
     );
     assert!(errors.is_empty(), "console errors: {errors:#?}");
     browser.session.close().await;
@@ -389,7 +386,7 @@ async fn a_preset_submitted_through_the_form_is_plotted_and_two_runs_overlay() {
     );
     save_screenshot(session, "compare.png").await;
 
-    let errors = console_errors(session.browser_log().await, &server, &[ARCHIVE_PROBE]);
+    let errors = console_errors(session.browser_log().await, &server, &[]);
     assert!(errors.is_empty(), "console errors: {errors:#?}");
     browser.session.close().await;
 }
