@@ -539,14 +539,14 @@ fn checked_import(file: ExportFile, rename: Option<String>) -> Result<Vec<NewVer
         let expected = index as i64 + 1;
         if version.version != Some(expected) {
             errors.push(FieldError::new(
-                &format!("{prefix}version"),
+                format!("{prefix}version"),
                 format!("must be {expected}: versions are numbered 1, 2, 3… oldest first"),
             ));
         }
         let created_at = version.created_at.filter(|at| is_timestamp(at));
         if created_at.is_none() {
             errors.push(FieldError::new(
-                &format!("{prefix}created_at"),
+                format!("{prefix}created_at"),
                 "required: an RFC 3339 UTC timestamp like 2025-01-31T12:00:00.000Z",
             ));
         }
@@ -556,7 +556,7 @@ fn checked_import(file: ExportFile, rename: Option<String>) -> Result<Vec<NewVer
         };
         if version.author.is_none() {
             errors.push(FieldError::new(
-                &format!("{prefix}author"),
+                format!("{prefix}author"),
                 "required: who wrote this version",
             ));
         }
