@@ -47,12 +47,9 @@ pub struct Inputs {
 #[derive(Debug, Clone, Copy)]
 pub struct Signals {
     pub omega_out: f64,
-    pub omega_p: f64,
-    pub tan_gamma: f64,
     pub pump_flow: f64,
     pub motor_flow: f64,
     pub leakage_flow: f64,
-    pub relief_flow: f64,
     pub load_torque: f64,
     /// T_m = D_m·p·r(θ_m), hydraulic, before B_m.
     pub motor_torque: f64,
@@ -242,12 +239,9 @@ impl Plant {
         ]);
         let signals = Signals {
             omega_out,
-            omega_p,
-            tan_gamma,
             pump_flow,
             motor_flow,
             leakage_flow,
-            relief_flow,
             load_torque,
             motor_torque,
             input_torque,

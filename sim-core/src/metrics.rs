@@ -3,6 +3,7 @@
 
 use serde::Serialize;
 
+use crate::actuator::Servo;
 use crate::drive::{Powers, power};
 use crate::limits::{Limits, limits};
 
@@ -191,8 +192,7 @@ pub struct Monitor {
     total_steps: u64,
     f_ref: f64,
     omega_ref: f64,
-    stroke: f64,
-    arm: f64,
+    servo: Servo,
     limits: &'static Limits,
     /// Limits scaled from their 400 Hz nominal to f_ref.
     scale: f64,
@@ -237,8 +237,7 @@ impl Monitor {
         schedule: Schedule,
         f_ref: f64,
         omega_ref: f64,
-        stroke: f64,
-        arm: f64,
+        servo: Servo,
         stored_start: f64,
     ) -> Monitor {
         let limits = limits();
@@ -267,8 +266,7 @@ impl Monitor {
             total_steps: schedule.total_steps,
             f_ref,
             omega_ref,
-            stroke,
-            arm,
+            servo,
             limits,
             scale: f_ref / limits.nominal_hz.value,
             speed_band: limits.csd_acceptance.speed_tolerance_pct.value / 100.0 * omega_ref,
@@ -333,7 +331,7 @@ impl Monitor {
         self.peak_p = self.peak_p.max(pressure.abs());
         self.max_abs_x = self.max_abs_x.max(x.abs());
         if n < self.total_steps {
-            self.stop_steps += u64::from(x.abs() >= self.stroke - 1e-6);
+            self.stop_steps += u64::from(self.servo.at_stop(x));
             self.saturated_steps += u64::from(command_saturated);
         }
 
@@ -454,7 +452,7 @@ impl Monitor {
             frequency_rms_error_hz: (self.err_sq_sum / count).sqrt(),
             max_deviation_pct: self.max_abs_dev / self.f_ref * 100.0,
             peak_pressure_mpa: self.peak_p * 1e-6,
-            max_swashplate_deg: (self.max_abs_x / self.arm).min(1.0).asin().to_degrees(),
+            max_swashplate_deg: self.servo.angle_deg(self.max_abs_x),
             actuator_at_stop_s: self.stop_steps as f64 * h,
             command_saturated_s: self.saturated_steps as f64 * h,
             energy,

@@ -72,11 +72,6 @@ impl Profile {
         cursor
     }
 
-    /// The breakpoint times (with repeats at steps).
-    pub fn times(&self) -> &[f64] {
-        &self.times
-    }
-
     /// The times strictly inside `(0, end)` at which the value jumps or the slope changes:
     /// the disturbances this profile causes (MODEL.md §8).
     pub fn kinks(&self, end: f64) -> Vec<f64> {

@@ -114,8 +114,7 @@ pub fn run(scenario: &ValidScenario, observer: &mut impl Observer) -> Result<Out
         schedule,
         s.generator.frequency_hz,
         plant.omega_ref,
-        stroke,
-        plant.servo.arm,
+        plant.servo,
         plant.stored_energy(&y, omega_in_0),
     );
     let mut command_saturated = false;
