@@ -1,6 +1,7 @@
 //! The swash-plate servo: a rate-limited first-order lag on the GCU's command, with
 //! mechanical stops at ±stroke; the plate angle is γ = asin(x/arm) (paper Table 1 col. 5).
 
+use crate::compare::limit;
 use crate::scenario::Actuator;
 
 #[derive(Debug, Clone, Copy)]
@@ -26,9 +27,7 @@ impl Servo {
     /// dx/dt: the lag towards the command, rate-limited, and 0 into a stop.
     #[inline]
     pub fn rate(&self, x: f64, command: f64) -> f64 {
-        let rate = ((command - x) * self.inv_time_constant)
-            .min(self.max_rate)
-            .max(-self.max_rate);
+        let rate = limit((command - x) * self.inv_time_constant, self.max_rate);
         if (x >= self.stroke && rate > 0.0) || (x <= -self.stroke && rate < 0.0) {
             0.0
         } else {
@@ -46,7 +45,7 @@ impl Servo {
     /// that the square root and the division run side by side (this is in the RK4 stages).
     #[inline]
     pub fn tan_angle(&self, x: f64) -> f64 {
-        let s = (x * self.inv_arm).clamp(-1.0, 1.0);
+        let s = limit(x * self.inv_arm, 1.0);
         let w = 1.0 - s * s;
         w.sqrt() * (s / w)
     }

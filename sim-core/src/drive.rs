@@ -6,6 +6,7 @@ use std::f64::consts::PI;
 use nalgebra::SVector;
 
 use crate::actuator::Servo;
+use crate::compare::larger;
 use crate::hydraulics::{Loop, Ripple};
 use crate::scenario::Scenario;
 
@@ -188,7 +189,7 @@ impl Plant {
     #[inline]
     fn load_torque(&self, load: Load, omega_out: f64) -> f64 {
         match load {
-            Load::Power(watts) => watts / omega_out.max(self.min_load_speed),
+            Load::Power(watts) => watts / larger(omega_out, self.min_load_speed),
             Load::Torque(torque) => torque,
         }
     }

@@ -16,6 +16,7 @@ pub struct Ripple {
     enabled: bool,
     period: f64,
     inv_period: f64,
+    half_period: f64,
     amplitude: f64,
 }
 
@@ -33,6 +34,7 @@ impl Ripple {
             enabled,
             period,
             inv_period: 1.0 / period,
+            half_period: 0.5 * period,
             amplitude,
         }
     }
@@ -53,7 +55,7 @@ impl Ripple {
         let mut r = [0.0; 2];
         for lane in 0..2 {
             let phase = theta[lane] - floor(theta[lane] * self.inv_period) * self.period;
-            r[lane] = self.amplitude * cos_small(phase - 0.5 * self.period);
+            r[lane] = self.amplitude * cos_small(phase - self.half_period);
         }
         r
     }

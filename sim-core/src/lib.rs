@@ -13,6 +13,7 @@
 
 pub mod actuator;
 pub mod characteristic;
+mod compare;
 pub mod drive;
 pub mod gcu;
 pub mod hydraulics;

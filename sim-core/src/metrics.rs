@@ -4,6 +4,7 @@
 use serde::Serialize;
 
 use crate::actuator::Servo;
+use crate::compare::{larger, smaller};
 use crate::drive::{Powers, power};
 use crate::limits::{Limits, limits};
 
@@ -322,14 +323,14 @@ impl Monitor {
 
         // Frequency statistics.
         self.steps_seen += 1;
-        self.freq_min = self.freq_min.min(frequency);
-        self.freq_max = self.freq_max.max(frequency);
+        self.freq_min = smaller(self.freq_min, frequency);
+        self.freq_max = larger(self.freq_max, frequency);
         self.freq_sum += frequency;
         let error = frequency - self.f_ref;
         self.err_sq_sum += error * error;
-        self.max_abs_dev = self.max_abs_dev.max(error.abs());
-        self.peak_p = self.peak_p.max(pressure.abs());
-        self.max_abs_x = self.max_abs_x.max(x.abs());
+        self.max_abs_dev = larger(self.max_abs_dev, error.abs());
+        self.peak_p = larger(self.peak_p, pressure.abs());
+        self.max_abs_x = larger(self.max_abs_x, x.abs());
         if n < self.total_steps {
             self.stop_steps += u64::from(self.servo.at_stop(x));
             self.saturated_steps += u64::from(command_saturated);
@@ -373,8 +374,10 @@ impl Monitor {
         if let Some(step) = t.envelope.iter().find(|e| since < e.until_s) {
             step.deviation_hz * self.scale - (frequency - self.f_ref).abs()
         } else {
-            (frequency - t.after_low_hz.value * self.scale)
-                .min(t.after_high_hz.value * self.scale - frequency)
+            smaller(
+                frequency - t.after_low_hz.value * self.scale,
+                t.after_high_hz.value * self.scale - frequency,
+            )
         }
     }
 
