@@ -1,25 +1,34 @@
 //! Nothing is allocated inside the step loop: an observer called from inside the loop
-//! reads a counting global allocator.
+//! reads a counting global allocator. The count is per thread, so what the test harness's
+//! own threads allocate meanwhile does not count against the run.
 
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::cell::Cell;
 
 use sim_core::{Flow, Observer, TraceRow, preset};
 
 struct Counting;
 
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+thread_local! {
+    // A const-initialised Cell: reading or bumping it never allocates.
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn count_one() {
+    // After the thread's locals are torn down there is nothing left to count.
+    let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
+}
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count_one();
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count_one();
         unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
@@ -36,7 +45,7 @@ struct Watch {
 
 impl Watch {
     fn mark(&mut self) {
-        let now = ALLOCATIONS.load(Ordering::Relaxed);
+        let now = ALLOCATIONS.with(Cell::get);
         self.first.get_or_insert(now);
         self.latest = now;
         self.callbacks += 1;
