@@ -4,7 +4,7 @@ use std::convert::Infallible;
 use std::time::Duration;
 
 use axum::extract::{Path, State};
-use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
+use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
@@ -51,11 +51,12 @@ pub async fn find(state: &AppState, id: &str) -> Result<JobRow, AppError> {
 
 fn accepted(row: &JobRow) -> Response {
     let location = format!("/api/v1/jobs/{}", row.id);
-    let mut response = (StatusCode::ACCEPTED, Json(JobResource::from(row))).into_response();
-    if let Ok(location) = HeaderValue::from_str(&location) {
-        response.headers_mut().insert(header::LOCATION, location);
-    }
-    response
+    (
+        StatusCode::ACCEPTED,
+        [(header::LOCATION, location)],
+        Json(JobResource::from(row)),
+    )
+        .into_response()
 }
 
 /// Submit a scenario to run.

@@ -126,15 +126,11 @@ fn no_scenario(id: &str) -> AppError {
 fn written(row: &VersionRow, status: StatusCode, changed: bool) -> Response {
     let mut resource = ScenarioVersion::new(row, row.version);
     resource.changed = Some(changed);
-    let mut response = (status, Json(resource)).into_response();
     let location = format!(
         "/api/v1/scenarios/{}/versions/{}",
         row.scenario_id, row.version
     );
-    if let Ok(location) = HeaderValue::from_str(&location) {
-        response.headers_mut().insert(header::LOCATION, location);
-    }
-    response
+    (status, [(header::LOCATION, location)], Json(resource)).into_response()
 }
 
 /// Archive a new scenario (version 1).
