@@ -101,9 +101,14 @@ impl TestServer {
         serde_json::from_str(&text).expect("a JSON job resource")
     }
 
+    /// GET `path`, whatever it answers.
+    pub async fn get(&self, path: &str) -> reqwest::Response {
+        self.client().get(self.url(path)).send().await.expect("GET")
+    }
+
     /// GET `path`, which must answer 200 with JSON.
     pub async fn get_json(&self, path: &str) -> serde_json::Value {
-        let response = self.client().get(self.url(path)).send().await.expect("GET");
+        let response = self.get(path).await;
         assert_eq!(response.status(), 200, "GET {path}");
         response.json().await.expect("a JSON body")
     }

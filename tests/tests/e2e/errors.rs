@@ -148,12 +148,7 @@ async fn a_full_queue_answers_429_with_retry_after_and_unfinished_traces_409() {
     expect_problem(refused, 429).await;
 
     for id in [&running, &queued] {
-        let response = server
-            .client()
-            .get(server.url(&format!("/api/v1/jobs/{id}/trace")))
-            .send()
-            .await
-            .unwrap();
+        let response = server.get(&format!("/api/v1/jobs/{id}/trace")).await;
         let problem = expect_problem(response, 409).await;
         let detail = problem["detail"].as_str().unwrap();
         assert!(
@@ -210,15 +205,7 @@ async fn unstable_runs_time_caps_and_panics_fail_only_their_own_job() {
 
     assert_eq!(server.wait_finished(&fine).await["status"], "succeeded");
 
-    let metrics = server
-        .client()
-        .get(server.url("/metrics"))
-        .send()
-        .await
-        .unwrap()
-        .text()
-        .await
-        .unwrap();
+    let metrics = server.get("/metrics").await.text().await.unwrap();
     assert!(
         !metrics.contains("status=\"500\""),
         "no request answered 500:\n{metrics}"

@@ -73,12 +73,7 @@ async fn a_submitted_job_succeeds_and_its_trace_agrees_with_csdlab_run() {
     }
     assert!(!job["disturbances"].as_array().unwrap().is_empty());
 
-    let http_csv = server
-        .client()
-        .get(server.url(&format!("/api/v1/jobs/{id}/trace.csv")))
-        .send()
-        .await
-        .unwrap();
+    let http_csv = server.get(&format!("/api/v1/jobs/{id}/trace.csv")).await;
     assert!(
         http_csv.headers()["content-type"]
             .to_str()
@@ -98,11 +93,8 @@ async fn a_submitted_job_succeeds_and_its_trace_agrees_with_csdlab_run() {
     assert_eq!(rows.len(), 401);
 
     let trace: Value = server
-        .client()
-        .get(server.url(&format!("/api/v1/jobs/{id}/trace")))
-        .send()
+        .get(&format!("/api/v1/jobs/{id}/trace"))
         .await
-        .unwrap()
         .json()
         .await
         .unwrap();
@@ -178,13 +170,10 @@ async fn trace_queries_select_channels_and_time_and_reduction_keeps_peaks() {
     assert!(times.iter().all(|&t| (19.9..=20.1).contains(&t)));
 
     let csv = server
-        .client()
-        .get(server.url(&format!(
+        .get(&format!(
             "/api/v1/jobs/{id}/trace.csv?channels=frequency_hz&from_s=39.99"
-        )))
-        .send()
+        ))
         .await
-        .unwrap()
         .text()
         .await
         .unwrap();
@@ -214,12 +203,7 @@ async fn a_characteristic_job_has_curves_and_no_trace() {
     assert_eq!(curves["curves"].as_array().unwrap().len(), 1);
     assert_eq!(curves["curves"][0]["points"].as_array().unwrap().len(), 3);
 
-    let trace = server
-        .client()
-        .get(server.url(&format!("/api/v1/jobs/{id}/trace")))
-        .send()
-        .await
-        .unwrap();
+    let trace = server.get(&format!("/api/v1/jobs/{id}/trace")).await;
     let problem = crate::expect_problem(trace, 409).await;
     assert!(
         problem["detail"].as_str().unwrap().contains("no trace"),
@@ -239,11 +223,8 @@ async fn a_characteristic_job_has_curves_and_no_trace() {
     );
     server.wait_finished(&transient).await;
     let response = server
-        .client()
-        .get(server.url(&format!("/api/v1/jobs/{transient}/characteristic")))
-        .send()
-        .await
-        .unwrap();
+        .get(&format!("/api/v1/jobs/{transient}/characteristic"))
+        .await;
     crate::expect_problem(response, 409).await;
 }
 
@@ -308,12 +289,7 @@ async fn the_job_list_pages_newest_first_and_filters_by_status() {
     assert!(queued["items"].as_array().unwrap().is_empty());
     assert!(queued["next_cursor"].is_null());
 
-    let bad = server
-        .client()
-        .get(server.url("/api/v1/jobs?status=done&limit=0"))
-        .send()
-        .await
-        .unwrap();
+    let bad = server.get("/api/v1/jobs?status=done&limit=0").await;
     let problem = crate::expect_problem(bad, 422).await;
     let fields: HashSet<String> = crate::error_fields(&problem).into_iter().collect();
     assert_eq!(
@@ -360,12 +336,7 @@ pub async fn read_events(server: &TestServer, id: &str) -> Vec<(String, Value)> 
 
 /// Opens a job's SSE stream (its headers have arrived).
 pub async fn open_events(server: &TestServer, id: &str) -> reqwest::Response {
-    let response = server
-        .client()
-        .get(server.url(&format!("/api/v1/jobs/{id}/events")))
-        .send()
-        .await
-        .unwrap();
+    let response = server.get(&format!("/api/v1/jobs/{id}/events")).await;
     assert_eq!(response.status(), 200);
     assert!(
         response.headers()["content-type"]

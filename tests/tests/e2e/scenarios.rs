@@ -34,10 +34,6 @@ async fn post_to(server: &TestServer, path: &str, body: Value) -> reqwest::Respo
     send(server, reqwest::Method::POST, path, Some(&body)).await
 }
 
-async fn get(server: &TestServer, path: &str) -> reqwest::Response {
-    send(server, reqwest::Method::GET, path, None).await
-}
-
 /// Reads a JSON answer, asserting its status first.
 async fn expect_json(response: reqwest::Response, status: u16) -> Value {
     let actual = response.status().as_u16();
@@ -72,7 +68,7 @@ async fn list_all(server: &TestServer, query: &str, limit: usize) -> Vec<String>
         if let Some(cursor) = &cursor {
             path.push_str(&format!("&cursor={cursor}"));
         }
-        let page = expect_json(get(server, &path).await, 200).await;
+        let page = expect_json(server.get(&path).await, 200).await;
         let items = page["items"].as_array().unwrap();
         assert!(
             items.len() <= limit,
@@ -164,7 +160,9 @@ async fn create_and_two_updates_give_three_readable_runnable_versions() {
     );
 
     let history = expect_json(
-        get(&server, &format!("/api/v1/scenarios/{id}/versions")).await,
+        server
+            .get(&format!("/api/v1/scenarios/{id}/versions"))
+            .await,
         200,
     )
     .await;
@@ -180,7 +178,7 @@ async fn create_and_two_updates_give_three_readable_runnable_versions() {
         "worn pump, high leakage"
     );
 
-    let latest = expect_json(get(&server, &format!("/api/v1/scenarios/{id}")).await, 200).await;
+    let latest = expect_json(server.get(&format!("/api/v1/scenarios/{id}")).await, 200).await;
     assert_eq!(latest["version"], 3);
     assert_eq!(latest["name"], "Leaky pump, new PID");
 
@@ -188,11 +186,9 @@ async fn create_and_two_updates_give_three_readable_runnable_versions() {
     let mut jobs = Vec::new();
     for (number, leakage, kp) in expected {
         let version = expect_json(
-            get(
-                &server,
-                &format!("/api/v1/scenarios/{id}/versions/{number}"),
-            )
-            .await,
+            server
+                .get(&format!("/api/v1/scenarios/{id}/versions/{number}"))
+                .await,
             200,
         )
         .await;
@@ -283,7 +279,7 @@ async fn search_and_tag_filter_find_exactly_the_expected_scenarios_across_pages(
     assert!(list_all(&server, "tag=nothing", 2).await.is_empty());
 
     // A new version moves a scenario to the front.
-    let leaky = expect_json(get(&server, "/api/v1/scenarios?q=leaky").await, 200).await;
+    let leaky = expect_json(server.get("/api/v1/scenarios?q=leaky").await, 200).await;
     let id = id_of(&leaky["items"][0]);
     expect_json(
         put(
@@ -301,7 +297,7 @@ async fn search_and_tag_filter_find_exactly_the_expected_scenarios_across_pages(
 
     for bad in ["limit=0", "limit=101", "cursor=abc"] {
         let problem =
-            expect_problem(get(&server, &format!("/api/v1/scenarios?{bad}")).await, 422).await;
+            expect_problem(server.get(&format!("/api/v1/scenarios?{bad}")).await, 422).await;
         assert_eq!(error_fields(&problem), [bad.split('=').next().unwrap()]);
     }
 }
@@ -330,11 +326,9 @@ async fn a_diff_names_exactly_the_changed_fields() {
     .await;
 
     let diff = expect_json(
-        get(
-            &server,
-            &format!("/api/v1/scenarios/{id}/versions/1/diff/2"),
-        )
-        .await,
+        server
+            .get(&format!("/api/v1/scenarios/{id}/versions/1/diff/2"))
+            .await,
         200,
     )
     .await;
@@ -348,11 +342,9 @@ async fn a_diff_names_exactly_the_changed_fields() {
         "only the changed leaves, in document order"
     );
     let reverse = expect_json(
-        get(
-            &server,
-            &format!("/api/v1/scenarios/{id}/versions/2/diff/1"),
-        )
-        .await,
+        server
+            .get(&format!("/api/v1/scenarios/{id}/versions/2/diff/1"))
+            .await,
         200,
     )
     .await;
@@ -361,21 +353,17 @@ async fn a_diff_names_exactly_the_changed_fields() {
         json!({ "path": "hydraulics.leakage_coefficient", "a": 6e-12, "b": 4e-12 })
     );
     let none = expect_json(
-        get(
-            &server,
-            &format!("/api/v1/scenarios/{id}/versions/2/diff/2"),
-        )
-        .await,
+        server
+            .get(&format!("/api/v1/scenarios/{id}/versions/2/diff/2"))
+            .await,
         200,
     )
     .await;
     assert_eq!(none, json!({ "changes": [] }));
     expect_problem(
-        get(
-            &server,
-            &format!("/api/v1/scenarios/{id}/versions/1/diff/3"),
-        )
-        .await,
+        server
+            .get(&format!("/api/v1/scenarios/{id}/versions/1/diff/3"))
+            .await,
         404,
     )
     .await;
@@ -392,19 +380,20 @@ async fn a_diff_names_exactly_the_changed_fields() {
         id_of(&a),
         id_of(&b)
     );
-    let jobs = expect_json(get(&server, &path).await, 200).await;
+    let jobs = expect_json(server.get(&path).await, 200).await;
     assert_eq!(
         jobs,
         json!({ "changes": [{ "path": "controller.pid.kp", "a": 2e-6, "b": 3e-6 }] })
     );
-    let missing = expect_problem(get(&server, "/api/v1/scenarios/diff?a_job=x").await, 422).await;
+    let missing = expect_problem(server.get("/api/v1/scenarios/diff?a_job=x").await, 422).await;
     assert_eq!(error_fields(&missing), ["a_job", "b_job"]);
     expect_problem(
-        get(
-            &server,
-            &format!("/api/v1/scenarios/diff?a_job={}&b_job=nope", id_of(&a)),
-        )
-        .await,
+        server
+            .get(&format!(
+                "/api/v1/scenarios/diff?a_job={}&b_job=nope",
+                id_of(&a)
+            ))
+            .await,
         404,
     )
     .await;
@@ -429,7 +418,7 @@ async fn export_then_import_into_a_fresh_database_reproduces_the_history() {
         });
         expect_json(put(&source, &id, &body).await, 201).await;
     }
-    let response = get(&source, &format!("/api/v1/scenarios/{id}/export")).await;
+    let response = source.get(&format!("/api/v1/scenarios/{id}/export")).await;
     let disposition = response.headers()["content-disposition"]
         .to_str()
         .unwrap()
@@ -460,12 +449,16 @@ async fn export_then_import_into_a_fresh_database_reproduces_the_history() {
 
     assert_eq!(
         expect_json(
-            get(&source, &format!("/api/v1/scenarios/{id}/versions")).await,
+            source
+                .get(&format!("/api/v1/scenarios/{id}/versions"))
+                .await,
             200
         )
         .await,
         expect_json(
-            get(&target, &format!("/api/v1/scenarios/{new_id}/versions")).await,
+            target
+                .get(&format!("/api/v1/scenarios/{new_id}/versions"))
+                .await,
             200
         )
         .await,
@@ -473,12 +466,16 @@ async fn export_then_import_into_a_fresh_database_reproduces_the_history() {
     );
     for n in 1..=3 {
         let mut a = expect_json(
-            get(&source, &format!("/api/v1/scenarios/{id}/versions/{n}")).await,
+            source
+                .get(&format!("/api/v1/scenarios/{id}/versions/{n}"))
+                .await,
             200,
         )
         .await;
         let mut b = expect_json(
-            get(&target, &format!("/api/v1/scenarios/{new_id}/versions/{n}")).await,
+            target
+                .get(&format!("/api/v1/scenarios/{new_id}/versions/{n}"))
+                .await,
             200,
         )
         .await;
@@ -492,12 +489,14 @@ async fn export_then_import_into_a_fresh_database_reproduces_the_history() {
         item
     };
     assert_eq!(
-        summary(expect_json(get(&source, "/api/v1/scenarios").await, 200).await),
-        summary(expect_json(get(&target, "/api/v1/scenarios").await, 200).await),
+        summary(expect_json(source.get("/api/v1/scenarios").await, 200).await),
+        summary(expect_json(target.get("/api/v1/scenarios").await, 200).await),
         "the listing agrees: name, author, timestamps, latest version"
     );
     let export_again = expect_json(
-        get(&target, &format!("/api/v1/scenarios/{new_id}/export")).await,
+        target
+            .get(&format!("/api/v1/scenarios/{new_id}/export"))
+            .await,
         200,
     )
     .await;
@@ -653,15 +652,17 @@ async fn bad_input_is_refused_as_problem_json_and_nothing_is_stored() {
     .await;
 
     // Unknown scenarios and versions.
-    expect_problem(get(&server, "/api/v1/scenarios/nope").await, 404).await;
-    expect_problem(get(&server, "/api/v1/scenarios/nope/versions").await, 404).await;
+    expect_problem(server.get("/api/v1/scenarios/nope").await, 404).await;
+    expect_problem(server.get("/api/v1/scenarios/nope/versions").await, 404).await;
     expect_problem(
         put(&server, "nope", &json!({ "name": "X", "scenario": {} })).await,
         404,
     )
     .await;
     let missing = expect_problem(
-        get(&server, &format!("/api/v1/scenarios/{id}/versions/2")).await,
+        server
+            .get(&format!("/api/v1/scenarios/{id}/versions/2"))
+            .await,
         404,
     )
     .await;
@@ -670,7 +671,9 @@ async fn bad_input_is_refused_as_problem_json_and_nothing_is_stored() {
         "{missing}"
     );
     expect_problem(
-        get(&server, &format!("/api/v1/scenarios/{id}/versions/one")).await,
+        server
+            .get(&format!("/api/v1/scenarios/{id}/versions/one"))
+            .await,
         404,
     )
     .await;
@@ -689,7 +692,7 @@ async fn bad_input_is_refused_as_problem_json_and_nothing_is_stored() {
 
     // An import file with one bad version stores nothing at all.
     let mut file = expect_json(
-        get(&server, &format!("/api/v1/scenarios/{id}/export")).await,
+        server.get(&format!("/api/v1/scenarios/{id}/export")).await,
         200,
     )
     .await;
@@ -747,12 +750,14 @@ async fn bad_input_is_refused_as_problem_json_and_nothing_is_stored() {
         "nothing else was stored"
     );
     let history = expect_json(
-        get(&server, &format!("/api/v1/scenarios/{id}/versions")).await,
+        server
+            .get(&format!("/api/v1/scenarios/{id}/versions"))
+            .await,
         200,
     )
     .await;
     assert_eq!(history["items"].as_array().unwrap().len(), 1);
-    let all_jobs = expect_json(get(&server, "/api/v1/jobs").await, 200).await;
+    let all_jobs = expect_json(server.get("/api/v1/jobs").await, 200).await;
     assert!(
         all_jobs["items"].as_array().unwrap().is_empty(),
         "no job was queued"
@@ -780,9 +785,11 @@ async fn deleting_a_scenario_keeps_the_jobs_that_ran_it() {
     )
     .await;
     assert_eq!(deleted.status(), 204);
-    expect_problem(get(&server, &format!("/api/v1/scenarios/{id}")).await, 404).await;
+    expect_problem(server.get(&format!("/api/v1/scenarios/{id}")).await, 404).await;
     expect_problem(
-        get(&server, &format!("/api/v1/scenarios/{id}/versions/1")).await,
+        server
+            .get(&format!("/api/v1/scenarios/{id}/versions/1"))
+            .await,
         404,
     )
     .await;
@@ -814,7 +821,7 @@ async fn deleting_a_scenario_keeps_the_jobs_that_ran_it() {
 #[tokio::test]
 async fn the_openapi_document_describes_the_archive() {
     let server = TestServer::start().await;
-    let doc = expect_json(get(&server, "/api/v1/openapi.json").await, 200).await;
+    let doc = expect_json(server.get("/api/v1/openapi.json").await, 200).await;
     for path in [
         "/api/v1/scenarios",
         "/api/v1/scenarios/{id}",
