@@ -19,6 +19,12 @@ fn column(rows: &[TraceRow], name: &str) -> Vec<f64> {
     rows.iter().map(|r| r[i]).collect()
 }
 
+/// The outcome of a preset's transient run, trace not kept.
+fn run_preset(name: &str) -> sim_core::Outcome {
+    let scenario = valid(preset(name).expect("preset exists").scenario);
+    sim_core::run(&scenario, &mut NullObserver).expect("run succeeds")
+}
+
 fn trace(s: &ValidScenario) -> Vec<TraceRow> {
     let mut rec = TraceRecorder::default();
     sim_core::run(s, &mut rec).expect("run succeeds");
@@ -166,11 +172,7 @@ fn halving_the_step_changes_no_preset_by_a_hundredth_of_a_hertz() {
 
 #[test]
 fn energy_balances_on_the_b737_mission() {
-    let outcome = sim_core::run(
-        &valid(preset("b737-mission").unwrap().scenario),
-        &mut NullObserver,
-    )
-    .unwrap();
+    let outcome = run_preset("b737-mission");
     let e = &outcome.metrics.energy;
     let balance = e.input_kj - e.output_kj - e.losses_kj - e.stored_change_kj;
     // Issue 2: within 0.5 % of the input energy (MODEL.md expects ~1e-9).
@@ -194,12 +196,7 @@ fn energy_balances_on_the_b737_mission() {
 #[test]
 fn presets_reproduce_the_independently_checked_figures() {
     // MODEL.md §10: b737-mission spans 390.7–409.2 Hz; load-steps dips to about 384 Hz.
-    let m = sim_core::run(
-        &valid(preset("b737-mission").unwrap().scenario),
-        &mut NullObserver,
-    )
-    .unwrap()
-    .metrics;
+    let m = run_preset("b737-mission").metrics;
     assert!(
         (m.frequency_min_hz - 390.7).abs() < 0.3,
         "{}",
@@ -210,11 +207,7 @@ fn presets_reproduce_the_independently_checked_figures() {
         "{}",
         m.frequency_max_hz
     );
-    let steps = sim_core::run(
-        &valid(preset("load-steps").unwrap().scenario),
-        &mut NullObserver,
-    )
-    .unwrap();
+    let steps = run_preset("load-steps");
     assert!((steps.metrics.frequency_min_hz - 384.0).abs() < 1.0);
     // Back within ±2 % in about 0.05 s after the 10 → 45 kW step at 5 s.
     let step = steps
