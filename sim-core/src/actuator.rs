@@ -2,6 +2,7 @@
 //! mechanical stops at ±stroke; the plate angle is γ = asin(x/arm) (paper Table 1 col. 5).
 
 use crate::compare::limit;
+use crate::lanes::f64x2;
 use crate::scenario::Actuator;
 
 #[derive(Debug, Clone, Copy)]
@@ -38,7 +39,7 @@ impl Servo {
     /// Keeps the position inside the stops (applied after each step).
     #[inline]
     pub fn clamp(&self, x: f64) -> f64 {
-        x.clamp(-self.stroke, self.stroke)
+        limit(x, self.stroke)
     }
 
     /// tan γ for actuator position x: sin γ/cos γ, written as √w·(s/w) with w = cos² γ so
@@ -47,6 +48,34 @@ impl Servo {
     pub fn tan_angle(&self, x: f64) -> f64 {
         let s = limit(x * self.inv_arm, 1.0);
         let w = 1.0 - s * s;
+        w.sqrt() * (s / w)
+    }
+
+    /// The four RK4 stage positions and rates over a step of length h from x1, with the
+    /// held commands at the step's start, middle and end. dx/dt depends only on x and the
+    /// command, so the actuator's stages run apart from the rest of the state.
+    #[inline(always)]
+    pub fn stages(&self, x1: f64, command: [f64; 3], h: f64) -> ([f64; 4], [f64; 4]) {
+        let half = 0.5 * h;
+        let v1 = self.rate(x1, command[0]);
+        let x2 = x1 + half * v1;
+        let v2 = self.rate(x2, command[1]);
+        let x3 = x1 + half * v2;
+        let v3 = self.rate(x3, command[1]);
+        let x4 = x1 + h * v3;
+        let v4 = self.rate(x4, command[2]);
+        ([x1, x2, x3, x4], [v1, v2, v3, v4])
+    }
+
+    /// tan γ at two positions at once, as packed operations: [`Servo::tan_angle`] lane by
+    /// lane.
+    #[inline(always)]
+    pub fn tan_angles(&self, x: f64x2) -> f64x2 {
+        let one = f64x2::ONE;
+        let s = (x * f64x2::splat(self.inv_arm))
+            .fast_min(one)
+            .fast_max(-one);
+        let w = one - s * s;
         w.sqrt() * (s / w)
     }
 

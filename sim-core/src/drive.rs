@@ -8,6 +8,7 @@ use nalgebra::SVector;
 use crate::actuator::Servo;
 use crate::compare::larger;
 use crate::hydraulics::{Loop, Ripple};
+use crate::lanes::pair;
 use crate::scenario::Scenario;
 
 /// The integrated state: loop pressure p (Pa), motor speed ω_m (rad/s), pump, motor and
@@ -103,6 +104,8 @@ pub struct Plant {
     inv_capacitance: f64,
     /// 1/(J_m + k_r²·J_g).
     inv_reflected_inertia: f64,
+    /// (B_m + k_r²·B_g)/J: how ω_m's own friction and the windage slow it.
+    omega_m_damping: f64,
     min_load_speed: f64,
 }
 
@@ -128,6 +131,8 @@ impl Plant {
             windage: g.windage_nms,
             inv_capacitance: 1.0 / hydraulics.capacitance,
             inv_reflected_inertia: 1.0 / (g.motor_inertia_kgm2 + k_r * k_r * g.inertia_kgm2),
+            omega_m_damping: (s.hydraulics.motor_viscous_nms + k_r * k_r * g.windage_nms)
+                / (g.motor_inertia_kgm2 + k_r * k_r * g.inertia_kgm2),
             min_load_speed: 0.25 * omega_ref,
         }
     }
@@ -194,9 +199,8 @@ impl Plant {
         }
     }
 
-    /// The state derivative of MODEL.md §3, with the signals and power flows it implies.
-    /// Inlined into the RK4 step so the signals a caller drops cost nothing.
-    #[inline(always)]
+    /// The state derivative of MODEL.md §3, with the signals and power flows it implies:
+    /// the definition the RK4 step is tested against, and the trace rows' signals.
     pub fn derivative(&self, y: &State, u: &Inputs) -> (State, Signals, Powers) {
         let h = &self.hydraulics;
         let p = y[P];
@@ -205,7 +209,10 @@ impl Plant {
         let omega_p = self.pump_ratio * u.omega_in;
         let tan_gamma = self.servo.tan_angle(y[X]);
         let pump_displacement = h.displacement_coefficient * tan_gamma;
-        let [r_p, r_m] = self.ripple.factors([y[THETA_P], y[THETA_M]]);
+        let (r_p, r_m) = (
+            self.ripple.factor(y[THETA_P]),
+            self.ripple.factor(y[THETA_M]),
+        );
 
         // Flows: eq. (3) for the pump, eq. (4) for the motor, eq. (5) for the leakage.
         let pump_flow = pump_displacement * omega_p * r_p;
@@ -266,9 +273,22 @@ impl Plant {
             + 0.5 * self.hydraulics.capacitance * y[P] * y[P]
     }
 
-    /// One classical RK4 step of length h; `start`, `mid` and `end` are the inputs at
-    /// t, t + h/2 and t + h. Returns the RK4-weighted mean power flows over the step.
-    #[inline]
+    /// One classical RK4 step of length h on [`Plant::derivative`]; `start`, `mid` and
+    /// `end` are the inputs at t, t + h/2 and t + h. Returns the RK4-weighted mean power
+    /// flows over the step. θ_p and θ_m are kept modulo the ripple period.
+    ///
+    /// The same equations as `derivative`, arranged for speed (the test
+    /// `fast_step_is_rk4_on_the_derivative` holds it to that):
+    /// - The actuator and the pump angle do not depend on the rest of the state (dx/dt
+    ///   needs only x and the held command, dθ_p/dt only the input speed), so their four
+    ///   stage values, and the plate angles and pump ripple they give, come first and
+    ///   two at a time as packed operations; so do the motor ripple of stages 1 and 2,
+    ///   and of stage k + 1 beside the pump's once ω_m of stage k is known.
+    /// - Through the stages runs one long dependency: ω_out → T_L = P_L/ω_out → dω_m/dt
+    ///   → the next stage's ω_out. It is kept to a division, a multiply and a subtract:
+    ///   the next stage's ω_m and ω_out are formed as (everything else) − c·(1/ω_out).
+    /// - The relief valve and the low-speed load limit are rare branches, out of line.
+    #[inline(always)]
     pub fn rk4_step(
         &self,
         y: &mut State,
@@ -277,30 +297,214 @@ impl Plant {
         mid: &Inputs,
         end: &Inputs,
     ) -> Powers {
-        let (k1, _, p1) = self.derivative(y, start);
-        let (k2, _, p2) = self.derivative(&(*y + k1 * (0.5 * h)), mid);
-        let (k3, _, p3) = self.derivative(&(*y + k2 * (0.5 * h)), mid);
-        let (k4, _, p4) = self.derivative(&(*y + k3 * h), end);
-        *y += (k1 + (k2 + k3) * 2.0 + k4) * (h / 6.0);
-        y[THETA_P] = wrap_angle(y[THETA_P]);
-        y[THETA_M] = wrap_angle(y[THETA_M]);
-        y[X] = self.servo.clamp(y[X]);
-        (p1 + (p2 + p3) * 2.0 + p4) * (1.0 / 6.0)
+        let half = 0.5 * h;
+        let (s, m, e) = (self.point(start), self.point(mid), self.point(end));
+        let ripple = &self.ripple;
+        let c = self.hydraulics.displacement_coefficient;
+        let k_r = self.ring_ratio;
+
+        let ([x1, x2, x3, x4], v) = self
+            .servo
+            .stages(y[X], [start.x_cmd, mid.x_cmd, end.x_cmd], h);
+        let [tan1, tan2] = self.servo.tan_angles(pair(x1, x2)).to_array();
+        let [tan3, tan4] = self.servo.tan_angles(pair(x3, x4)).to_array();
+
+        let (p1, w1, theta_p, theta_m) = (y[P], y[OMEGA_M], y[THETA_P], y[THETA_M]);
+        let [rp1, rp2] = ripple
+            .factors(pair(theta_p, theta_p + half * s.omega_p))
+            .to_array();
+        let [rm1, rm2] = ripple
+            .factors(pair(theta_m, theta_m + half * w1))
+            .to_array();
+
+        // ω_out of stage 1 and the part of every later stage's ω_out known now.
+        let o1 = s.carrier_speed + k_r * w1;
+        let k1 = self.stage(p1, w1, o1, rm1, c * tan1 * rp1, &s);
+        let (p2, w2, o2) = self.advance(p1, w1, m.carrier_speed, half, &k1, &s);
+        let [rm3, rp3] = ripple
+            .factors(pair(theta_m + half * w2, theta_p + half * m.omega_p))
+            .to_array();
+        let k2 = self.stage(p2, w2, o2, rm2, c * tan2 * rp2, &m);
+        let (p3, w3, o3) = self.advance(p1, w1, m.carrier_speed, half, &k2, &m);
+        let [rm4, rp4] = ripple
+            .factors(pair(theta_m + h * w3, theta_p + h * m.omega_p))
+            .to_array();
+        let k3 = self.stage(p3, w3, o3, rm3, c * tan3 * rp3, &m);
+        let (p4, w4, o4) = self.advance(p1, w1, e.carrier_speed, h, &k3, &m);
+        let k4 = self.stage(p4, w4, o4, rm4, c * tan4 * rp4, &e);
+
+        let sixth = h / 6.0;
+        let weighted = |a: f64, b: f64, c: f64, d: f64| sixth * ((a + d) + 2.0 * (b + c));
+        let stages = [&k1, &k2, &k3, &k4];
+        let sum = |f: fn(&Stage) -> f64| {
+            let [a, b, c, d] = stages.map(f);
+            (a + d) + 2.0 * (b + c)
+        };
+        y[P] = p1 + sixth * sum(|k| k.dp);
+        y[OMEGA_M] = w1 + sixth * sum(|k| k.d_omega_m);
+        y[THETA_P] = ripple.wrap(theta_p + sixth * ((s.omega_p + e.omega_p) + 4.0 * m.omega_p));
+        y[THETA_M] = ripple.wrap(theta_m + weighted(w1, w2, w3, w4));
+        y[THETA_OUT] += weighted(o1, o2, o3, o4);
+        y[X] = self.servo.clamp(x1 + weighted(v[0], v[1], v[2], v[3]));
+
+        let pump_viscous =
+            (s.pump_viscous_power + e.pump_viscous_power) + 4.0 * m.pump_viscous_power;
+        Powers::from([
+            sum(|k| k.input) + pump_viscous,
+            sum(|k| k.output),
+            sum(|k| k.leakage),
+            sum(|k| k.relief),
+            sum(|k| k.viscous) + pump_viscous,
+            sum(|k| k.windage),
+        ]) * (1.0 / 6.0)
+    }
+
+    /// The input-only quantities at one stage time.
+    #[inline(always)]
+    fn point(&self, u: &Inputs) -> Point {
+        let omega_p = self.pump_ratio * u.omega_in;
+        let carrier_speed = self.carrier_ratio * u.omega_in;
+        let inertial_torque = self.generator_inertia * self.carrier_ratio * u.alpha_in;
+        let (load_power, load_torque) = match u.load {
+            Load::Power(watts) => (watts, 0.0),
+            Load::Torque(torque) => (0.0, torque),
+        };
+        let k = self.ring_ratio * self.inv_reflected_inertia;
+        Point {
+            omega_p,
+            carrier_speed,
+            inertial_torque,
+            load_power,
+            load_torque,
+            drag_rate: k * ((self.windage * carrier_speed + inertial_torque) + load_torque),
+            load_rate: k * load_power,
+            pump_viscous_power: self.hydraulics.pump_viscous * omega_p * omega_p,
+        }
+    }
+
+    /// One stage's rates at (p, ω_m) with ω_out = o, the motor ripple r_m and the pump
+    /// displacement c·tan γ·r_p: the equations of [`Plant::derivative`], with
+    /// dω_m/dt = g − load_rate/ω_out.
+    #[inline(always)]
+    fn stage(
+        &self,
+        p: f64,
+        omega_m: f64,
+        o: f64,
+        r_m: f64,
+        pump_displacement: f64,
+        u: &Point,
+    ) -> Stage {
+        let h = &self.hydraulics;
+        let inv_o = if o > self.min_load_speed {
+            1.0 / o
+        } else {
+            self.inv_load_speed(o)
+        };
+        let motor_displacement = h.motor_displacement * r_m;
+        let pump_flow = pump_displacement * u.omega_p;
+        let leakage_flow = h.leakage_coefficient * p;
+        let relief_flow = if p.abs() > h.relief_pressure {
+            h.relief_flow_beyond(p)
+        } else {
+            0.0
+        };
+        let dp = (((pump_flow - relief_flow) - leakage_flow) - motor_displacement * omega_m)
+            * self.inv_capacitance;
+        // (T_m − B_m·ω_m − k_r·(B_g·ω_out + J_g·k_c·α_in + T_L,torque))/J, with
+        // ω_out = k_c·ω_in + k_r·ω_m; the power load's k_r·P_L/(J·ω_out) comes off after.
+        let g = ((motor_displacement * self.inv_reflected_inertia) * p
+            - self.omega_m_damping * omega_m)
+            - u.drag_rate;
+        let d_omega_m = g - u.load_rate * inv_o;
+
+        let load_torque = u.load_power * inv_o + u.load_torque;
+        let windage_torque = self.windage * o;
+        let output_torque = ((windage_torque + u.inertial_torque) + load_torque)
+            + self.generator_inertia * self.ring_ratio * d_omega_m;
+        let motor_viscous_torque = h.motor_viscous * omega_m;
+        Stage {
+            dp,
+            d_omega_m,
+            g,
+            inv_o,
+            input: output_torque * u.carrier_speed + pump_flow * p,
+            output: load_torque * o,
+            leakage: leakage_flow * p,
+            relief: relief_flow * p,
+            viscous: motor_viscous_torque * omega_m,
+            windage: windage_torque * o,
+        }
+    }
+
+    /// The next stage's p, ω_m and ω_out, a·h on from the step's start along stage k's
+    /// rates; `carrier_speed` is k_c·ω_in at the next stage's time.
+    #[inline(always)]
+    fn advance(
+        &self,
+        p1: f64,
+        w1: f64,
+        carrier_speed: f64,
+        a: f64,
+        k: &Stage,
+        u: &Point,
+    ) -> (f64, f64, f64) {
+        let k_r = self.ring_ratio;
+        let load_step = a * u.load_rate;
+        let w_rest = w1 + a * k.g;
+        let o_rest = (carrier_speed + k_r * w1) + (k_r * a) * k.g;
+        (
+            p1 + a * k.dp,
+            w_rest - load_step * k.inv_o,
+            o_rest - (k_r * load_step) * k.inv_o,
+        )
+    }
+
+    /// 1/max(ω_out, ω_ref/4): below a quarter of the reference speed the power load
+    /// is limited (MODEL.md §3).
+    #[cold]
+    #[inline(never)]
+    fn inv_load_speed(&self, o: f64) -> f64 {
+        1.0 / larger(o, self.min_load_speed)
     }
 }
 
-/// θ in [0, 2π): the ripple needs only the angle within a revolution. A step turns a
-/// shaft by far less than a revolution, so subtracting beats a division.
-#[inline]
-fn wrap_angle(mut theta: f64) -> f64 {
-    const TURN: f64 = 2.0 * PI;
-    while theta >= TURN {
-        theta -= TURN;
-    }
-    while theta < 0.0 {
-        theta += TURN;
-    }
-    theta
+/// The input-only quantities at one stage time.
+#[derive(Clone, Copy)]
+struct Point {
+    /// ω_p = k_p·ω_in.
+    omega_p: f64,
+    /// k_c·ω_in.
+    carrier_speed: f64,
+    /// J_g·k_c·α_in.
+    inertial_torque: f64,
+    /// P_L for a power load, else 0.
+    load_power: f64,
+    /// T_L for a torque load, else 0.
+    load_torque: f64,
+    /// k_r·(B_g·k_c·ω_in + J_g·k_c·α_in + T_L,torque)/J.
+    drag_rate: f64,
+    /// k_r·P_L/J.
+    load_rate: f64,
+    /// B_p·ω_p².
+    pump_viscous_power: f64,
+}
+
+/// One stage's rates and power flows.
+#[derive(Clone, Copy)]
+struct Stage {
+    dp: f64,
+    d_omega_m: f64,
+    /// dω_m/dt without the power load's part.
+    g: f64,
+    /// 1/max(ω_out, ω_ref/4).
+    inv_o: f64,
+    input: f64,
+    output: f64,
+    leakage: f64,
+    relief: f64,
+    viscous: f64,
+    windage: f64,
 }
 
 #[cfg(test)]
@@ -315,6 +519,86 @@ mod tests {
         let d_m = plant.hydraulics.motor_displacement;
         let slope = -plant.ring_ratio.powi(2) * plant.hydraulics.leakage_coefficient / (d_m * d_m);
         assert_relative_eq!(slope, -0.1752, max_relative = 1e-3);
+    }
+
+    /// The textbook RK4 step on `derivative`, angles unwrapped.
+    fn reference_step(plant: &Plant, y: &State, h: f64, u: [&Inputs; 3]) -> (State, Powers) {
+        let (k1, _, p1) = plant.derivative(y, u[0]);
+        let (k2, _, p2) = plant.derivative(&(y + k1 * (0.5 * h)), u[1]);
+        let (k3, _, p3) = plant.derivative(&(y + k2 * (0.5 * h)), u[1]);
+        let (k4, _, p4) = plant.derivative(&(y + k3 * h), u[2]);
+        let mut next = y + (k1 + (k2 + k3) * 2.0 + k4) * (h / 6.0);
+        next[X] = next[X].clamp(-plant.servo.stroke, plant.servo.stroke);
+        (next, (p1 + (p2 + p3) * 2.0 + p4) * (1.0 / 6.0))
+    }
+
+    #[test]
+    fn fast_step_is_rk4_on_the_derivative() {
+        // Ordinary operation, and every rare branch of the fast step: relief open, the
+        // output below a quarter of its speed, the actuator rate-limited and at a stop,
+        // a torque load, ripple off.
+        let cases: [(&str, f64, f64, f64, f64, Load, bool); 7] = [
+            ("ordinary", 1.0, 1.0, 1.0, 0.0, Load::Power(30e3), true),
+            ("relief", 1.6, 1.0, 1.0, 0.0, Load::Power(30e3), true),
+            ("slow output", 1.0, 0.2, 1.0, 0.0, Load::Power(30e3), true),
+            ("rate limit", 1.0, 1.0, 3.0, 0.0, Load::Power(30e3), true),
+            ("at stop", 1.0, 1.0, 1.0, 1.0, Load::Power(30e3), true),
+            ("torque load", 1.0, 1.0, 1.0, 0.0, Load::Torque(40.0), true),
+            ("ripple off", 1.0, 1.0, 1.0, 0.0, Load::Power(30e3), false),
+        ];
+        for (name, p_scale, w_out_scale, cmd_scale, stop, load, ripple) in cases {
+            let mut s = Scenario::default();
+            s.hydraulics.ripple = ripple;
+            let plant = Plant::new(&s);
+            let omega_in = plant.input_omega(11000.0);
+            let on = plant.on_speed(omega_in, Load::Power(30e3));
+            let mut y = plant.initial_state(&on);
+            y[P] = on.pressure_pa * p_scale * if p_scale > 1.0 { 16.0 } else { 1.0 };
+            // ω_m for an output speed of w_out_scale·ω_ref.
+            y[OMEGA_M] =
+                (w_out_scale * plant.omega_ref - plant.carrier_ratio * omega_in) / plant.ring_ratio;
+            y[THETA_P] = 0.17;
+            y[THETA_M] = 0.3;
+            y[X] = if stop > 0.0 {
+                plant.servo.stroke
+            } else {
+                on.actuator_m
+            };
+            let x_cmd = if stop > 0.0 {
+                plant.servo.stroke * 1.5
+            } else {
+                on.actuator_m * cmd_scale
+            };
+            let at = |dt: f64| Inputs {
+                omega_in: omega_in + 300.0 * dt,
+                alpha_in: 300.0,
+                load,
+                x_cmd,
+            };
+            let h = 1e-5;
+            let (start, mid, end) = (at(0.0), at(0.5 * h), at(h));
+            let (expected, expected_powers) = reference_step(&plant, &y, h, [&start, &mid, &end]);
+            let mut fast = y;
+            let powers = plant.rk4_step(&mut fast, h, &start, &mid, &end);
+            for (i, (a, b)) in fast.iter().zip(expected.iter()).enumerate() {
+                let scale = b.abs().max(1e-3);
+                let diff = if i == THETA_P || i == THETA_M {
+                    // The fast step keeps angles modulo the ripple period.
+                    let period = plant.ripple.period();
+                    let d = (a - b).rem_euclid(period);
+                    d.min(period - d)
+                } else {
+                    (a - b).abs()
+                };
+                assert!(diff <= 1e-12 * scale, "{name}: state {i}: {a} against {b}");
+            }
+            for (i, (a, b)) in powers.iter().zip(expected_powers.iter()).enumerate() {
+                assert!(
+                    (a - b).abs() <= 1e-12 * b.abs().max(1.0),
+                    "{name}: power {i}: {a} against {b}"
+                );
+            }
+        }
     }
 
     #[test]

@@ -2,6 +2,7 @@
 
 use std::f64::consts::PI;
 
+use crate::lanes::{f64x2, pair};
 use crate::scenario::Hydraulics;
 
 /// The N-piston flow and torque pulsation, eq. (8) normalised to mean 1:
@@ -18,6 +19,11 @@ pub struct Ripple {
     inv_period: f64,
     half_period: f64,
     amplitude: f64,
+    /// amplitude·(−1)^k/(2k)!: the series of `cos_small`, scaled.
+    coefficients: [f64; 9],
+    /// Whether the series to u^10 is already exact to the last bit over the half
+    /// period (odd N ≥ 7, even N ≥ 14): the packed evaluation then stops there.
+    short_series: bool,
 }
 
 impl Ripple {
@@ -36,28 +42,83 @@ impl Ripple {
             inv_period: 1.0 / period,
             half_period: 0.5 * period,
             amplitude,
+            coefficients: COS_TAYLOR.map(|c| amplitude * c),
+            // The first term left out, u^12/12!, below 2^-53 of the amplitude.
+            short_series: (0.5 * period).powi(12) / 479_001_600.0 < f64::EPSILON / 2.0,
         }
+    }
+
+    /// The angle after which r repeats, rad.
+    pub fn period(&self) -> f64 {
+        self.period
     }
 
     /// r(θ) for any shaft angle θ (rad).
     #[inline]
     pub fn factor(&self, theta: f64) -> f64 {
-        self.factors([theta, theta])[0]
+        if !self.enabled {
+            return 1.0;
+        }
+        let phase = theta - floor(theta * self.inv_period) * self.period;
+        self.amplitude * cos_small(phase - self.half_period)
     }
 
-    /// r(θ) for the pump's and the motor's angle at once: the two units are identical, and
-    /// the same operations on two lanes become packed (SIMD) instructions.
+    /// θ modulo the period, in [0, period): the angle the RK4 step keeps for each unit,
+    /// since r depends on nothing else. One compare when θ is within a period of that
+    /// range, as it is after a step.
     #[inline(always)]
-    pub fn factors(&self, theta: [f64; 2]) -> [f64; 2] {
+    pub fn wrap(&self, theta: f64) -> f64 {
+        let p = self.period;
+        if theta >= p {
+            if theta - p < p {
+                return theta - p;
+            }
+        } else if theta >= 0.0 {
+            return theta;
+        } else if theta + p >= 0.0 {
+            return theta + p;
+        }
+        self.reduce(theta)
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn reduce(&self, theta: f64) -> f64 {
+        let phase = theta - floor(theta * self.inv_period) * self.period;
+        if phase < self.period { phase } else { 0.0 }
+    }
+
+    /// r at two angles at once, as packed (SIMD) operations; cheapest for angles within
+    /// a period of [0, period), which is where the step evaluates it.
+    #[inline(always)]
+    pub fn factors(&self, theta: f64x2) -> f64x2 {
         if !self.enabled {
-            return [1.0, 1.0];
+            return f64x2::ONE;
         }
-        let mut r = [0.0; 2];
-        for lane in 0..2 {
-            let phase = theta[lane] - floor(theta[lane] * self.inv_period) * self.period;
-            r[lane] = self.amplitude * cos_small(phase - self.half_period);
+        let half = f64x2::splat(self.half_period);
+        let mut u = theta - half;
+        if (u.simd_ge(half) | u.simd_lt(-half)).any() {
+            u = self.centred(theta);
         }
-        r
+        let c = self.coefficients.map(f64x2::splat);
+        let z = u * u;
+        let z2 = z * z;
+        let z4 = z2 * z2;
+        let low = (c[0] + c[1] * z) + z2 * (c[2] + c[3] * z);
+        let mid = c[4] + c[5] * z;
+        if self.short_series {
+            low + z4 * mid
+        } else {
+            low + z4 * ((mid + z2 * (c[6] + c[7] * z)) + z4 * c[8])
+        }
+    }
+
+    /// θ − period/2 reduced to [−period/2, period/2), lane by lane.
+    #[cold]
+    #[inline(never)]
+    fn centred(&self, theta: f64x2) -> f64x2 {
+        let [a, b] = theta.to_array();
+        pair(self.reduce(a), self.reduce(b)) - f64x2::splat(self.half_period)
     }
 
     /// The direct sum of eq. (8), for tests and as the definition.
@@ -70,6 +131,19 @@ impl Ripple {
     }
 }
 
+/// (−1)^k/(2k)!, k = 0..8.
+const COS_TAYLOR: [f64; 9] = [
+    1.0,
+    -1.0 / 2.0,
+    1.0 / 24.0,
+    -1.0 / 720.0,
+    1.0 / 40320.0,
+    -1.0 / 3628800.0,
+    1.0 / 479001600.0,
+    -1.0 / 87178291200.0,
+    1.0 / 20922789888000.0,
+];
+
 /// cos(u) for |u| ≤ π/3 by its Taylor series to u^16: error below 1e-15 there.
 #[inline]
 fn cos_small(u: f64) -> f64 {
@@ -77,17 +151,7 @@ fn cos_small(u: f64) -> f64 {
     // Σ (−1)^k z^k/(2k)!, k = 0..8, in Estrin's form: short dependency chains, because
     // this is the innermost operation of the run. Plain multiply-adds: `mul_add` is a
     // libm call on the x86-64 baseline without FMA.
-    const C: [f64; 9] = [
-        1.0,
-        -1.0 / 2.0,
-        1.0 / 24.0,
-        -1.0 / 720.0,
-        1.0 / 40320.0,
-        -1.0 / 3628800.0,
-        1.0 / 479001600.0,
-        -1.0 / 87178291200.0,
-        1.0 / 20922789888000.0,
-    ];
+    const C: [f64; 9] = COS_TAYLOR;
     let z2 = z * z;
     let z4 = z2 * z2;
     let low = (C[0] + C[1] * z) + z2 * (C[2] + C[3] * z);
@@ -137,6 +201,13 @@ impl Loop {
     }
 
     /// Cross-port relief flow Q_r, m³/s, signed with p.
+    /// The relief flow when |p| is above the setting (out of line: it rarely is).
+    #[cold]
+    #[inline(never)]
+    pub fn relief_flow_beyond(&self, p: f64) -> f64 {
+        self.relief_flow(p)
+    }
+
     #[inline]
     pub fn relief_flow(&self, p: f64) -> f64 {
         let excess = p.abs() - self.relief_pressure;
@@ -164,6 +235,28 @@ mod tests {
                     Ripple::factor_by_sum(pistons, theta),
                     epsilon = 1e-13
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn packed_factors_equal_the_sum_of_eq_8() {
+        for pistons in [3, 4, 5, 6, 7, 8, 9, 11, 13, 14] {
+            let r = Ripple::new(pistons, true);
+            for k in 0..2000 {
+                // Angles in [0, period) and up to a period outside, as the step uses them,
+                // and far outside.
+                let theta =
+                    -1.5 * r.period + f64::from(k) * 0.0011 + if k > 1900 { 40.0 } else { 0.0 };
+                let [a, b] = r.factors(pair(theta, theta + 0.003)).to_array();
+                assert_abs_diff_eq!(a, Ripple::factor_by_sum(pistons, theta), epsilon = 1e-13);
+                assert_abs_diff_eq!(
+                    b,
+                    Ripple::factor_by_sum(pistons, theta + 0.003),
+                    epsilon = 1e-13
+                );
+                // Packed and scalar agree to rounding, the short series included.
+                assert_abs_diff_eq!(a, r.factor(theta), epsilon = 1e-15);
             }
         }
     }
