@@ -8,7 +8,7 @@ use nalgebra::SVector;
 use crate::actuator::Servo;
 use crate::compare::larger;
 use crate::hydraulics::{Loop, Ripple};
-use crate::lanes::pair;
+use crate::lanes::{f64x2, pair};
 use crate::scenario::Scenario;
 
 /// The integrated state: loop pressure p (Pa), motor speed ω_m (rad/s), pump, motor and
@@ -287,7 +287,11 @@ impl Plant {
     /// - Through the stages runs one long dependency: ω_out → T_L = P_L/ω_out → dω_m/dt
     ///   → the next stage's ω_out. It is kept to a division, a multiply and a subtract:
     ///   the next stage's ω_m and ω_out are formed as (everything else) − c·(1/ω_out).
-    /// - The relief valve and the low-speed load limit are rare branches, out of line.
+    /// - The relief valve and the low-speed load limit are rare branches; there is no
+    ///   call in the step, not even on them (every call makes the compiler keep the
+    ///   step's values in memory around it, on the common path too).
+    /// - The RK4 sums are kept as the stages go, in packed pairs, so a stage's values
+    ///   die with it.
     #[inline(always)]
     pub fn rk4_step(
         &self,
@@ -298,93 +302,82 @@ impl Plant {
         end: &Inputs,
     ) -> Powers {
         let half = 0.5 * h;
-        let (s, m, e) = (self.point(start), self.point(mid), self.point(end));
+        let sixth = h / 6.0;
         let ripple = &self.ripple;
         let c = self.hydraulics.displacement_coefficient;
         let k_r = self.ring_ratio;
 
+        // The actuator's stages, and with them its step, first: nothing else feeds them.
         let ([x1, x2, x3, x4], v) = self
             .servo
             .stages(y[X], [start.x_cmd, mid.x_cmd, end.x_cmd], h);
-        let [tan1, tan2] = self.servo.tan_angles(pair(x1, x2)).to_array();
+        y[X] = self
+            .servo
+            .clamp(x1 + sixth * ((v[0] + v[3]) + 2.0 * (v[1] + v[2])));
+        let c_tan12 = f64x2::splat(c) * self.servo.tan_angles(pair(x1, x2));
         let [tan3, tan4] = self.servo.tan_angles(pair(x3, x4)).to_array();
 
         let (p1, w1, theta_p, theta_m) = (y[P], y[OMEGA_M], y[THETA_P], y[THETA_M]);
-        let [rp1, rp2] = ripple
-            .factors(pair(theta_p, theta_p + half * s.omega_p))
-            .to_array();
+        let (omega_p_start, omega_p_mid, omega_p_end) = (
+            self.pump_ratio * start.omega_in,
+            self.pump_ratio * mid.omega_in,
+            self.pump_ratio * end.omega_in,
+        );
+        let [pd1, pd2] =
+            (c_tan12 * ripple.factors(pair(theta_p, theta_p + half * omega_p_start))).to_array();
         let [rm1, rm2] = ripple
             .factors(pair(theta_m, theta_m + half * w1))
             .to_array();
+        y[THETA_P] =
+            ripple.wrap(theta_p + sixth * ((omega_p_start + omega_p_end) + 4.0 * omega_p_mid));
 
-        // ω_out of stage 1 and the part of every later stage's ω_out known now.
-        let o1 = s.carrier_speed + k_r * w1;
-        let k1 = self.stage(p1, w1, o1, rm1, c * tan1 * rp1, &s);
-        let (p2, w2, o2) = self.advance(p1, w1, m.carrier_speed, half, &k1, &s);
+        let mut sums = Sums::default();
+        let o1 = self.carrier_ratio * start.omega_in + k_r * w1;
+        let k1 = self.stage(p1, w1, o1, rm1, pd1, start);
+        sums.add(&k1, w1, o1, 1.0);
+        let (p2, w2, o2) = self.advance(p1, w1, mid, half, &k1);
         let [rm3, rp3] = ripple
-            .factors(pair(theta_m + half * w2, theta_p + half * m.omega_p))
+            .factors(pair(theta_m + half * w2, theta_p + half * omega_p_mid))
             .to_array();
-        let k2 = self.stage(p2, w2, o2, rm2, c * tan2 * rp2, &m);
-        let (p3, w3, o3) = self.advance(p1, w1, m.carrier_speed, half, &k2, &m);
+        let k2 = self.stage(p2, w2, o2, rm2, pd2, mid);
+        sums.add(&k2, w2, o2, 2.0);
+        let (p3, w3, o3) = self.advance(p1, w1, mid, half, &k2);
         let [rm4, rp4] = ripple
-            .factors(pair(theta_m + h * w3, theta_p + h * m.omega_p))
+            .factors(pair(theta_m + h * w3, theta_p + h * omega_p_mid))
             .to_array();
-        let k3 = self.stage(p3, w3, o3, rm3, c * tan3 * rp3, &m);
-        let (p4, w4, o4) = self.advance(p1, w1, e.carrier_speed, h, &k3, &m);
-        let k4 = self.stage(p4, w4, o4, rm4, c * tan4 * rp4, &e);
+        let k3 = self.stage(p3, w3, o3, rm3, c * tan3 * rp3, mid);
+        sums.add(&k3, w3, o3, 2.0);
+        let (p4, w4, o4) = self.advance(p1, w1, end, h, &k3);
+        let k4 = self.stage(p4, w4, o4, rm4, c * tan4 * rp4, end);
+        sums.add(&k4, w4, o4, 1.0);
 
-        let sixth = h / 6.0;
-        let weighted = |a: f64, b: f64, c: f64, d: f64| sixth * ((a + d) + 2.0 * (b + c));
-        let stages = [&k1, &k2, &k3, &k4];
-        let sum = |f: fn(&Stage) -> f64| {
-            let [a, b, c, d] = stages.map(f);
-            (a + d) + 2.0 * (b + c)
-        };
-        y[P] = p1 + sixth * sum(|k| k.dp);
-        y[OMEGA_M] = w1 + sixth * sum(|k| k.d_omega_m);
-        y[THETA_P] = ripple.wrap(theta_p + sixth * ((s.omega_p + e.omega_p) + 4.0 * m.omega_p));
-        y[THETA_M] = ripple.wrap(theta_m + weighted(w1, w2, w3, w4));
-        y[THETA_OUT] += weighted(o1, o2, o3, o4);
-        y[X] = self.servo.clamp(x1 + weighted(v[0], v[1], v[2], v[3]));
+        let [dp, d_omega_m] = sums.rates.to_array();
+        let [omega_m, omega_out] = sums.speeds.to_array();
+        y[P] = p1 + sixth * dp;
+        y[OMEGA_M] = w1 + sixth * d_omega_m;
+        y[THETA_M] = ripple.wrap(theta_m + sixth * omega_m);
+        y[THETA_OUT] += sixth * omega_out;
 
-        let pump_viscous =
-            (s.pump_viscous_power + e.pump_viscous_power) + 4.0 * m.pump_viscous_power;
+        let b_p = self.hydraulics.pump_viscous;
+        let pump_viscous = b_p
+            * ((omega_p_start * omega_p_start + omega_p_end * omega_p_end)
+                + 4.0 * (omega_p_mid * omega_p_mid));
+        let [input, output] = sums.powers[0].to_array();
+        let [leakage, viscous] = sums.powers[1].to_array();
+        let [relief, windage] = sums.powers[2].to_array();
         Powers::from([
-            sum(|k| k.input) + pump_viscous,
-            sum(|k| k.output),
-            sum(|k| k.leakage),
-            sum(|k| k.relief),
-            sum(|k| k.viscous) + pump_viscous,
-            sum(|k| k.windage),
+            input + pump_viscous,
+            output,
+            leakage,
+            relief,
+            viscous + pump_viscous,
+            windage,
         ]) * (1.0 / 6.0)
     }
 
-    /// The input-only quantities at one stage time.
-    #[inline(always)]
-    fn point(&self, u: &Inputs) -> Point {
-        let omega_p = self.pump_ratio * u.omega_in;
-        let carrier_speed = self.carrier_ratio * u.omega_in;
-        let inertial_torque = self.generator_inertia * self.carrier_ratio * u.alpha_in;
-        let (load_power, load_torque) = match u.load {
-            Load::Power(watts) => (watts, 0.0),
-            Load::Torque(torque) => (0.0, torque),
-        };
-        let k = self.ring_ratio * self.inv_reflected_inertia;
-        Point {
-            omega_p,
-            carrier_speed,
-            inertial_torque,
-            load_power,
-            load_torque,
-            drag_rate: k * ((self.windage * carrier_speed + inertial_torque) + load_torque),
-            load_rate: k * load_power,
-            pump_viscous_power: self.hydraulics.pump_viscous * omega_p * omega_p,
-        }
-    }
-
-    /// One stage's rates at (p, ω_m) with ω_out = o, the motor ripple r_m and the pump
-    /// displacement c·tan γ·r_p: the equations of [`Plant::derivative`], with
-    /// dω_m/dt = g − load_rate/ω_out.
+    /// One stage's rates and power flows at (p, ω_m) with ω_out = o, the motor ripple
+    /// r_m and the pump displacement c·tan γ·r_p: the equations of
+    /// [`Plant::derivative`], with dω_m/dt = g − (k_r·P_L/J)/ω_out.
     #[inline(always)]
     fn stage(
         &self,
@@ -393,7 +386,7 @@ impl Plant {
         o: f64,
         r_m: f64,
         pump_displacement: f64,
-        u: &Point,
+        u: &Inputs,
     ) -> Stage {
         let h = &self.hydraulics;
         let inv_o = if o > self.min_load_speed {
@@ -402,10 +395,10 @@ impl Plant {
             self.inv_load_speed(o)
         };
         let motor_displacement = h.motor_displacement * r_m;
-        let pump_flow = pump_displacement * u.omega_p;
+        let pump_flow = pump_displacement * (self.pump_ratio * u.omega_in);
         let leakage_flow = h.leakage_coefficient * p;
         let relief_flow = if p.abs() > h.relief_pressure {
-            h.relief_flow_beyond(p)
+            h.relief_flow(p)
         } else {
             0.0
         };
@@ -413,98 +406,106 @@ impl Plant {
             * self.inv_capacitance;
         // (T_m − B_m·ω_m − k_r·(B_g·ω_out + J_g·k_c·α_in + T_L,torque))/J, with
         // ω_out = k_c·ω_in + k_r·ω_m; the power load's k_r·P_L/(J·ω_out) comes off after.
+        let carrier_speed = self.carrier_ratio * u.omega_in;
+        let inertial_torque = self.generator_inertia * self.carrier_ratio * u.alpha_in;
+        let (load_power, fixed_torque) = self.load_parts(u.load);
         let g = ((motor_displacement * self.inv_reflected_inertia) * p
             - self.omega_m_damping * omega_m)
-            - u.drag_rate;
-        let d_omega_m = g - u.load_rate * inv_o;
+            - self.ring_ratio
+                * self.inv_reflected_inertia
+                * ((self.windage * carrier_speed + inertial_torque) + fixed_torque);
+        let d_omega_m = g - self.load_rate(u.load) * inv_o;
 
-        let load_torque = u.load_power * inv_o + u.load_torque;
+        let load_torque = load_power * inv_o + fixed_torque;
         let windage_torque = self.windage * o;
-        let output_torque = ((windage_torque + u.inertial_torque) + load_torque)
+        let output_torque = ((windage_torque + inertial_torque) + load_torque)
             + self.generator_inertia * self.ring_ratio * d_omega_m;
         let motor_viscous_torque = h.motor_viscous * omega_m;
         Stage {
-            dp,
-            d_omega_m,
+            rates: pair(dp, d_omega_m),
             g,
             inv_o,
-            input: output_torque * u.carrier_speed + pump_flow * p,
-            output: load_torque * o,
-            leakage: leakage_flow * p,
-            relief: relief_flow * p,
-            viscous: motor_viscous_torque * omega_m,
-            windage: windage_torque * o,
+            powers: [
+                pair(output_torque, load_torque) * pair(carrier_speed, o)
+                    + pair(pump_flow * p, 0.0),
+                pair(leakage_flow, motor_viscous_torque) * pair(p, omega_m),
+                pair(relief_flow, windage_torque) * pair(p, o),
+            ],
         }
     }
 
-    /// The next stage's p, ω_m and ω_out, a·h on from the step's start along stage k's
-    /// rates; `carrier_speed` is k_c·ω_in at the next stage's time.
+    /// (P_L, 0) for a power load, (0, T_L) for a torque load.
     #[inline(always)]
-    fn advance(
-        &self,
-        p1: f64,
-        w1: f64,
-        carrier_speed: f64,
-        a: f64,
-        k: &Stage,
-        u: &Point,
-    ) -> (f64, f64, f64) {
+    fn load_parts(&self, load: Load) -> (f64, f64) {
+        match load {
+            Load::Power(watts) => (watts, 0.0),
+            Load::Torque(torque) => (0.0, torque),
+        }
+    }
+
+    /// k_r·P_L/J, the power load's pull on ω_m per 1/ω_out.
+    #[inline(always)]
+    fn load_rate(&self, load: Load) -> f64 {
+        self.ring_ratio * self.inv_reflected_inertia * self.load_parts(load).0
+    }
+
+    /// The next stage's p, ω_m and ω_out, a·h on from the step's start along stage k's
+    /// rates; `u` are the next stage's inputs.
+    #[inline(always)]
+    fn advance(&self, p1: f64, w1: f64, u: &Inputs, a: f64, k: &Stage) -> (f64, f64, f64) {
         let k_r = self.ring_ratio;
-        let load_step = a * u.load_rate;
+        let load_step = a * self.load_rate(u.load);
+        let [dp, _] = k.rates.to_array();
         let w_rest = w1 + a * k.g;
-        let o_rest = (carrier_speed + k_r * w1) + (k_r * a) * k.g;
+        let o_rest = (self.carrier_ratio * u.omega_in + k_r * w1) + (k_r * a) * k.g;
         (
-            p1 + a * k.dp,
+            p1 + a * dp,
             w_rest - load_step * k.inv_o,
             o_rest - (k_r * load_step) * k.inv_o,
         )
     }
 
     /// 1/max(ω_out, ω_ref/4): below a quarter of the reference speed the power load
-    /// is limited (MODEL.md §3).
-    #[cold]
-    #[inline(never)]
+    /// is limited (MODEL.md §3). Inline on purpose, as are the other rare branches.
+    #[inline(always)]
     fn inv_load_speed(&self, o: f64) -> f64 {
         1.0 / larger(o, self.min_load_speed)
     }
 }
 
-/// The input-only quantities at one stage time.
-#[derive(Clone, Copy)]
-struct Point {
-    /// ω_p = k_p·ω_in.
-    omega_p: f64,
-    /// k_c·ω_in.
-    carrier_speed: f64,
-    /// J_g·k_c·α_in.
-    inertial_torque: f64,
-    /// P_L for a power load, else 0.
-    load_power: f64,
-    /// T_L for a torque load, else 0.
-    load_torque: f64,
-    /// k_r·(B_g·k_c·ω_in + J_g·k_c·α_in + T_L,torque)/J.
-    drag_rate: f64,
-    /// k_r·P_L/J.
-    load_rate: f64,
-    /// B_p·ω_p².
-    pump_viscous_power: f64,
-}
-
 /// One stage's rates and power flows.
 #[derive(Clone, Copy)]
 struct Stage {
-    dp: f64,
-    d_omega_m: f64,
+    /// (dp/dt, dω_m/dt).
+    rates: f64x2,
     /// dω_m/dt without the power load's part.
     g: f64,
     /// 1/max(ω_out, ω_ref/4).
     inv_o: f64,
-    input: f64,
-    output: f64,
-    leakage: f64,
-    relief: f64,
-    viscous: f64,
-    windage: f64,
+    /// (input, output), (leakage, motor viscous), (relief, windage), W.
+    powers: [f64x2; 3],
+}
+
+/// The RK4 sums Σ w_k·(stage k's value), w = 1, 2, 2, 1, kept as the stages go.
+#[derive(Default)]
+struct Sums {
+    /// Of (dp/dt, dω_m/dt).
+    rates: f64x2,
+    /// Of (ω_m, ω_out): dθ_m/dt and dθ_out/dt.
+    speeds: f64x2,
+    powers: [f64x2; 3],
+}
+
+impl Sums {
+    #[inline(always)]
+    fn add(&mut self, k: &Stage, omega_m: f64, omega_out: f64, weight: f64) {
+        let w = f64x2::splat(weight);
+        self.rates += w * k.rates;
+        self.speeds += w * pair(omega_m, omega_out);
+        let [a, b, c] = k.powers;
+        let [sa, sb, sc] = self.powers;
+        self.powers = [sa + w * a, sb + w * b, sc + w * c];
+    }
 }
 
 #[cfg(test)]

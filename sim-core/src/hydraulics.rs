@@ -81,8 +81,7 @@ impl Ripple {
         self.reduce(theta)
     }
 
-    #[cold]
-    #[inline(never)]
+    #[inline(always)]
     fn reduce(&self, theta: f64) -> f64 {
         let phase = theta - floor(theta * self.inv_period) * self.period;
         if phase < self.period { phase } else { 0.0 }
@@ -114,8 +113,7 @@ impl Ripple {
     }
 
     /// θ − period/2 reduced to [−period/2, period/2), lane by lane.
-    #[cold]
-    #[inline(never)]
+    #[inline(always)]
     fn centred(&self, theta: f64x2) -> f64x2 {
         let [a, b] = theta.to_array();
         pair(self.reduce(a), self.reduce(b)) - f64x2::splat(self.half_period)
@@ -201,13 +199,6 @@ impl Loop {
     }
 
     /// Cross-port relief flow Q_r, m³/s, signed with p.
-    /// The relief flow when |p| is above the setting (out of line: it rarely is).
-    #[cold]
-    #[inline(never)]
-    pub fn relief_flow_beyond(&self, p: f64) -> f64 {
-        self.relief_flow(p)
-    }
-
     #[inline]
     pub fn relief_flow(&self, p: f64) -> f64 {
         let excess = p.abs() - self.relief_pressure;
