@@ -2,7 +2,7 @@
 //! a discrete PID on the measured generator frequency, commanding the swash-plate servo.
 
 use crate::drive::{Plant, RPM_PER_RAD_S};
-use crate::profile::Profile;
+use crate::profile::{Lookup, Profile};
 use crate::scenario::{Feedforward, Scenario};
 
 /// Input speeds of the `"auto"` table, rpm: 25 points from 3000 to 9000.
@@ -30,6 +30,28 @@ impl FeedforwardMap {
     pub fn position_m(&self, input_rpm: f64) -> f64 {
         self.table.as_ref().map_or(0.0, |t| t.value(input_rpm))
     }
+
+    /// [`FeedforwardMap::position_m`] for a run, which looks up slowly varying speeds: it
+    /// remembers the table segment between calls instead of searching every tick.
+    pub fn lookup(&self) -> FeedforwardLookup<'_> {
+        FeedforwardLookup {
+            table: self.table.as_ref().map(Profile::lookup),
+        }
+    }
+}
+
+/// A [`FeedforwardMap`] with the memory of a [`Lookup`]; the same values, bit for bit.
+#[derive(Debug, Clone)]
+pub struct FeedforwardLookup<'a> {
+    table: Option<Lookup<'a>>,
+}
+
+impl FeedforwardLookup<'_> {
+    /// The feedforward position for an input speed, m.
+    #[inline]
+    pub fn position_m(&mut self, input_rpm: f64) -> f64 {
+        self.table.as_mut().map_or(0.0, |t| t.value(input_rpm))
+    }
 }
 
 /// The no-load, leakage-free inverse of the kinematics:
@@ -55,10 +77,11 @@ fn auto_table(plant: &Plant) -> Vec<[f64; 2]> {
 #[derive(Debug, Clone, Copy)]
 pub struct Pid {
     kp: f64,
-    ki: f64,
-    kd: f64,
-    filter_s: f64,
-    period_s: f64,
+    /// The tick's constant factors, computed once exactly as the tick would compute
+    /// them (so the results are the same bits): T_f/(T_f + T_c), K_d/(T_f + T_c), K_i·T_c.
+    derivative_decay: f64,
+    derivative_gain: f64,
+    integral_gain: f64,
     stroke: f64,
     /// e_{k−1}, Hz.
     pub last_error: f64,
@@ -75,12 +98,13 @@ impl Pid {
     /// The PID before its first tick: bumpless, so that x_ff + u_0 = x_0.
     pub fn new(s: &Scenario, stroke: f64, x_ff0: f64, x0: f64) -> Pid {
         let pid = &s.controller.pid;
+        let period_s = s.controller.sample_s;
+        let tf_tc = pid.derivative_filter_s + period_s;
         Pid {
             kp: pid.kp,
-            ki: pid.ki,
-            kd: pid.kd,
-            filter_s: pid.derivative_filter_s,
-            period_s: s.controller.sample_s,
+            derivative_decay: pid.derivative_filter_s / tf_tc,
+            derivative_gain: pid.kd / tf_tc,
+            integral_gain: pid.ki * period_s,
             stroke,
             last_error: 0.0,
             integrator: x0 - x_ff0,
@@ -95,11 +119,10 @@ impl Pid {
     #[inline]
     pub fn tick(&mut self, error: f64, x_ff: f64, connected: bool) -> f64 {
         if connected {
-            let tf_tc = self.filter_s + self.period_s;
-            self.derivative = self.filter_s / tf_tc * self.derivative
-                + self.kd / tf_tc * (error - self.last_error);
+            self.derivative = self.derivative_decay * self.derivative
+                + self.derivative_gain * (error - self.last_error);
             // Conditional integration: no winding further into a saturated command.
-            let candidate = self.integrator + self.ki * self.period_s * error;
+            let candidate = self.integrator + self.integral_gain * error;
             let command = x_ff + self.kp * error + candidate + self.derivative;
             let winds_up =
                 (command > self.stroke && error > 0.0) || (command < -self.stroke && error < 0.0);

@@ -93,7 +93,8 @@ pub struct Verdict {
 #[derive(Debug, Clone, Copy)]
 struct Judge {
     worst: f64,
-    first_violation: Option<f64>,
+    /// The step of the first violation (its time is computed once, at the end).
+    first_violation: Option<u64>,
     checked_steps: u64,
 }
 
@@ -106,22 +107,36 @@ impl Judge {
         }
     }
 
-    #[inline]
-    fn check(&mut self, margin: f64, t: f64) {
+    /// Judges one margin at step n (or at the window starting at step n).
+    #[inline(always)]
+    fn check(&mut self, margin: f64, n: u64) {
         self.checked_steps += 1;
+        self.check_uncounted(margin, n);
+    }
+
+    /// [`Judge::check`] for the step loop, which counts the checked steps by phase.
+    #[inline(always)]
+    fn check_uncounted(&mut self, margin: f64, n: u64) {
         if margin < self.worst {
             self.worst = margin;
         }
         if margin < 0.0 && self.first_violation.is_none() {
-            self.first_violation = Some(t);
+            self.first_violation = Some(n);
         }
     }
 
-    fn verdict(&self, name: &str, unit: &str, checked_s: f64, description: &str) -> Verdict {
+    fn verdict(
+        &self,
+        step_s: f64,
+        name: &str,
+        unit: &str,
+        checked_s: f64,
+        description: &str,
+    ) -> Verdict {
         Verdict {
             name: name.to_owned(),
             passed: self.first_violation.is_none(),
-            first_violation_s: self.first_violation,
+            first_violation_s: self.first_violation.map(|n| n as f64 * step_s),
             worst_margin: (self.checked_steps > 0).then_some(self.worst),
             margin_unit: unit.to_owned(),
             checked_s,
@@ -187,7 +202,21 @@ impl Schedule {
     }
 }
 
+/// What the transient verdict holds the frequency to in the current phase.
+#[derive(Debug, Clone, Copy)]
+enum TransientBound {
+    /// Within an envelope step after a disturbance: |f − f_ref| at most this many Hz.
+    Envelope(f64),
+    /// Past the envelope, or before any disturbance: the steady-state band.
+    Band,
+}
+
 /// The per-step observer of the run that produces [`Metrics`], disturbances and verdicts.
+///
+/// Which disturbance is current, which verdicts apply, which window is open and with
+/// which bounds change only at a few steps of the run, all known in advance. They are
+/// worked out at those steps ([`Monitor::change_phase`]) and kept in fields, so the
+/// common step is a compare against `next_change` and the running sums and extremes.
 pub struct Monitor {
     step_s: f64,
     total_steps: u64,
@@ -198,6 +227,11 @@ pub struct Monitor {
     /// Limits scaled from their 400 Hz nominal to f_ref.
     scale: f64,
     speed_band: f64,
+    /// |x| from which the actuator rests on a stop (`Servo::at_stop`).
+    stop_from: f64,
+    /// The steady-state band after the transient envelope, scaled to f_ref.
+    band_low: f64,
+    band_high: f64,
 
     schedule: Schedule,
     next_disturbance: usize,
@@ -208,6 +242,22 @@ pub struct Monitor {
     /// does not allocate.
     recoveries: Vec<(f64, bool)>,
 
+    /// The first step at which the phase below may change, and the step it began.
+    next_change: u64,
+    phase_start: u64,
+    /// Whether the stop and saturation times count this step (all but the last point).
+    counting: bool,
+    /// Whether the acceptance check applies (the settle allowance has passed).
+    accepting: bool,
+    /// The largest speed error over the accepting steps. The acceptance margin
+    /// (band − error)/ω_ref·100 falls with the error, rounding included, so the worst
+    /// margin is that of the largest error, computed once at the end; and a margin is
+    /// negative exactly when the error exceeds the band, which is `violated_now`.
+    accept_max_error: f64,
+    transient_bound: TransientBound,
+    /// Whether a steady-state window is open.
+    in_window: bool,
+
     freq_min: f64,
     freq_max: f64,
     freq_sum: f64,
@@ -217,7 +267,8 @@ pub struct Monitor {
     max_abs_x: f64,
     stop_steps: u64,
     saturated_steps: u64,
-    steps_seen: u64,
+    /// The step since which the GCU's command has been beyond the stroke, if it is.
+    saturated_since: Option<u64>,
 
     acceptance: Judge,
     transient: Judge,
@@ -262,6 +313,8 @@ impl Monitor {
             })
             .collect();
         let disturbance_count = schedule.disturbances.len();
+        let scale = f_ref / limits.nominal_hz.value;
+        let transient = &limits.mil_std_704_transient;
         Monitor {
             step_s: h,
             total_steps: schedule.total_steps,
@@ -269,14 +322,25 @@ impl Monitor {
             omega_ref,
             servo,
             limits,
-            scale: f_ref / limits.nominal_hz.value,
+            scale,
             speed_band: limits.csd_acceptance.speed_tolerance_pct.value / 100.0 * omega_ref,
+            stop_from: servo.stroke - 1e-6,
+            band_low: transient.after_low_hz.value * scale,
+            band_high: transient.after_high_hz.value * scale,
             schedule,
             next_disturbance: 0,
             current: None,
             last_violation_step: None,
             violated_now: false,
             recoveries: Vec::with_capacity(disturbance_count),
+            // The phase is worked out at the first step.
+            next_change: 0,
+            phase_start: 0,
+            counting: false,
+            accepting: false,
+            accept_max_error: f64::NEG_INFINITY,
+            transient_bound: TransientBound::Band,
+            in_window: false,
             freq_min: f64::INFINITY,
             freq_max: f64::NEG_INFINITY,
             freq_sum: 0.0,
@@ -286,7 +350,7 @@ impl Monitor {
             max_abs_x: 0.0,
             stop_steps: 0,
             saturated_steps: 0,
-            steps_seen: 0,
+            saturated_since: None,
             acceptance: Judge::new(),
             transient: Judge::new(),
             steady: Judge::new(),
@@ -301,39 +365,39 @@ impl Monitor {
         }
     }
 
-    /// Observes the state at step n (after the GCU tick of that step, if any).
+    /// Whether the GCU's command lies beyond the stroke from step n on (called at each
+    /// tick: the command holds until the next one).
     #[inline]
-    pub fn observe(
-        &mut self,
-        n: u64,
-        omega_out: f64,
-        frequency: f64,
-        pressure: f64,
-        x: f64,
-        command_saturated: bool,
-    ) {
-        let t = n as f64 * self.step_s;
-        while self.next_disturbance < self.schedule.disturbances.len()
-            && self.schedule.disturbances[self.next_disturbance].0 <= n
-        {
-            self.close_disturbance();
-            self.current = Some(self.next_disturbance);
-            self.next_disturbance += 1;
+    pub fn command_saturated(&mut self, n: u64, saturated: bool) {
+        if let Some(since) = self.saturated_since.take() {
+            self.saturated_steps += n - since;
+        }
+        if saturated {
+            self.saturated_since = Some(n);
+        }
+    }
+
+    /// Observes the state at step n (after the GCU tick of that step, if any); n goes
+    /// from 0 to total_steps, up by one per call.
+    #[inline]
+    pub fn observe(&mut self, n: u64, omega_out: f64, frequency: f64, pressure: f64, x: f64) {
+        if n == self.next_change {
+            self.change_phase(n);
         }
 
         // Frequency statistics.
-        self.steps_seen += 1;
         self.freq_min = smaller(self.freq_min, frequency);
         self.freq_max = larger(self.freq_max, frequency);
         self.freq_sum += frequency;
         let error = frequency - self.f_ref;
         self.err_sq_sum += error * error;
-        self.max_abs_dev = larger(self.max_abs_dev, error.abs());
+        let abs_error = error.abs();
+        self.max_abs_dev = larger(self.max_abs_dev, abs_error);
         self.peak_p = larger(self.peak_p, pressure.abs());
-        self.max_abs_x = larger(self.max_abs_x, x.abs());
-        if n < self.total_steps {
-            self.stop_steps += u64::from(self.servo.at_stop(x));
-            self.saturated_steps += u64::from(command_saturated);
+        let abs_x = x.abs();
+        self.max_abs_x = larger(self.max_abs_x, abs_x);
+        if self.counting {
+            self.stop_steps += u64::from(abs_x >= self.stop_from);
         }
 
         // Settling after the current disturbance.
@@ -344,41 +408,109 @@ impl Monitor {
         }
 
         // Verdicts that restart at each disturbance.
-        let since = self
-            .current
-            .map(|d| t - self.schedule.disturbances[d].1)
-            .unwrap_or(f64::INFINITY);
-        let allowance = self.limits.csd_acceptance.settle_allowance_s.value;
-        if since >= allowance - 1e-9 {
-            let margin_pct = (self.speed_band - speed_error) / self.omega_ref * 100.0;
-            self.acceptance.check(margin_pct, t);
+        if self.accepting {
+            self.accept_max_error = larger(speed_error, self.accept_max_error);
+            if self.violated_now && self.acceptance.first_violation.is_none() {
+                self.acceptance.first_violation = Some(n);
+            }
         }
-        let transient_margin = self.transient_margin(since, frequency);
-        self.transient.check(transient_margin, t);
+        let transient_margin = match self.transient_bound {
+            TransientBound::Envelope(deviation) => deviation - abs_error,
+            TransientBound::Band => smaller(frequency - self.band_low, self.band_high - frequency),
+        };
+        self.transient.check_uncounted(transient_margin, n);
 
         // Steady-state windows.
-        if self.window + 1 < self.window_boundaries.len() {
-            if n >= self.window_boundaries[self.window + 1] {
-                self.close_window();
-            }
-            if self.window + 1 < self.window_boundaries.len() {
-                self.window_sum += frequency;
-                self.window_count += 1;
-            }
+        if self.in_window {
+            self.window_sum += frequency;
         }
     }
 
-    #[inline]
-    fn transient_margin(&self, since: f64, frequency: f64) -> f64 {
-        let t = &self.limits.mil_std_704_transient;
-        if let Some(step) = t.envelope.iter().find(|e| since < e.until_s) {
-            step.deviation_hz * self.scale - (frequency - self.f_ref).abs()
-        } else {
-            smaller(
-                frequency - t.after_low_hz.value * self.scale,
-                t.after_high_hz.value * self.scale - frequency,
-            )
+    /// Brings the phase up to step n, where something may change: a disturbance starts, a
+    /// window ends, the settle allowance or an envelope step runs out, or the run ends.
+    /// Works out the step of the next such change.
+    #[inline(never)]
+    fn change_phase(&mut self, n: u64) {
+        self.count_phase(n);
+        while self.next_disturbance < self.schedule.disturbances.len()
+            && self.schedule.disturbances[self.next_disturbance].0 <= n
+        {
+            self.close_disturbance();
+            self.current = Some(self.next_disturbance);
+            self.next_disturbance += 1;
         }
+        let disturbances = &self.schedule.disturbances;
+        let mut next = u64::MAX;
+        if let Some(&(step, _, _)) = disturbances.get(self.next_disturbance) {
+            next = next.min(step);
+        }
+
+        if self.window + 1 < self.window_boundaries.len()
+            && n >= self.window_boundaries[self.window + 1]
+        {
+            self.close_window();
+        }
+        self.in_window = self.window + 1 < self.window_boundaries.len();
+        if self.in_window {
+            next = next.min(self.window_boundaries[self.window + 1]);
+        }
+
+        self.counting = n < self.total_steps;
+        if self.counting {
+            next = next.min(self.total_steps);
+        }
+
+        // The time since the current disturbance decides the verdicts' phase; it only
+        // grows, so each phase lasts until `since` reaches the threshold that ends it.
+        let t = n as f64 * self.step_s;
+        let current = self.current.map(|d| self.schedule.disturbances[d].1);
+        let since = current.map(|t_d| t - t_d).unwrap_or(f64::INFINITY);
+        let allowance = self.limits.csd_acceptance.settle_allowance_s.value - 1e-9;
+        self.accepting = since >= allowance;
+        let envelope = &self.limits.mil_std_704_transient.envelope;
+        let step = envelope.iter().find(|e| since < e.until_s);
+        self.transient_bound = match step {
+            Some(e) => TransientBound::Envelope(e.deviation_hz * self.scale),
+            None => TransientBound::Band,
+        };
+        if let Some(t_d) = current {
+            if !self.accepting {
+                next = next.min(self.first_step_since(t_d, allowance, n));
+            }
+            if let Some(e) = step {
+                next = next.min(self.first_step_since(t_d, e.until_s, n));
+            }
+        }
+        self.next_change = next.max(n + 1);
+    }
+
+    /// Counts the steps of the phase that ends before step n.
+    fn count_phase(&mut self, n: u64) {
+        let steps = n - self.phase_start;
+        if self.accepting {
+            self.acceptance.checked_steps += steps;
+        }
+        if self.in_window {
+            self.window_count += steps;
+        }
+        self.transient.checked_steps += steps;
+        self.phase_start = n;
+    }
+
+    /// The first step after n at which `since` (step time − t_d, exactly as the phase
+    /// computes it) reaches `threshold`, or total_steps + 1 if none in the run does.
+    fn first_step_since(&self, t_d: f64, threshold: f64, n: u64) -> u64 {
+        let reached = |m: u64| m as f64 * self.step_s - t_d >= threshold;
+        // An estimate (`as` saturates), then exact steps: `since` never decreases with m.
+        let estimate = ((t_d + threshold) / self.step_s).ceil() as u64;
+        let mut m = estimate.clamp(n + 1, self.total_steps + 1);
+        while m > n + 1 && reached(m - 1) {
+            m -= 1;
+        }
+        while m <= self.total_steps && !reached(m) {
+            m += 1;
+        }
+        m
     }
 
     fn close_window(&mut self) {
@@ -388,8 +520,7 @@ impl Monitor {
             let band = &self.limits.mil_std_704f_steady_state;
             let margin =
                 (mean - band.low_hz.value * self.scale).min(band.high_hz.value * self.scale - mean);
-            let start = self.window_boundaries[k] as f64 * self.step_s;
-            self.steady.check(margin, start);
+            self.steady.check(margin, self.window_boundaries[k]);
             self.steady_checked_windows += 1;
         }
         self.window += 1;
@@ -414,8 +545,13 @@ impl Monitor {
         self.energy += mean_powers * self.step_s;
     }
 
-    /// The metrics, disturbances and verdicts once the last step has been observed.
+    /// The metrics, disturbances and verdicts once every step 0..=total_steps has been
+    /// observed (the counts of checked steps and the mean are derived from that).
     pub fn finish(mut self, stored_end: f64) -> (Metrics, Vec<Disturbance>, Vec<Verdict>) {
+        let total = self.total_steps;
+        self.count_phase(total + 1);
+        self.command_saturated(total, false);
+        self.acceptance.worst = (self.speed_band - self.accept_max_error) / self.omega_ref * 100.0;
         self.close_disturbance();
         let disturbances = self
             .schedule
@@ -447,7 +583,7 @@ impl Monitor {
             residual_kj: (input - output - losses - stored_change) * kj,
             efficiency: if input != 0.0 { output / input } else { 0.0 },
         };
-        let count = self.steps_seen as f64;
+        let count = (total + 1) as f64;
         let metrics = Metrics {
             frequency_min_hz: self.freq_min,
             frequency_max_hz: self.freq_max,
@@ -464,18 +600,21 @@ impl Monitor {
         let window_s = l.mil_std_704f_steady_state.window_s.value;
         let verdicts = vec![
             self.acceptance.verdict(
+                h,
                 "csd_acceptance",
                 "% of reference speed",
                 self.acceptance.checked_steps as f64 * h,
                 &l.csd_acceptance.description,
             ),
             self.steady.verdict(
+                h,
                 "mil_std_704f_steady_state",
                 "Hz",
                 self.steady_checked_windows as f64 * window_s,
                 &l.mil_std_704f_steady_state.description,
             ),
             self.transient.verdict(
+                h,
                 "mil_std_704_transient",
                 "Hz",
                 self.transient.checked_steps as f64 * h,

@@ -57,6 +57,26 @@ impl Profile {
         }
     }
 
+    /// Whether `segment` is what [`Profile::segment`] would find for `t`, without searching.
+    /// The tests negate the search's own predicate `ti <= t`, so a NaN `t` agrees too.
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
+    #[inline]
+    fn in_segment(&self, segment: Option<usize>, t: f64) -> bool {
+        let times = &self.times;
+        match segment {
+            None => !(times[0] <= t),
+            Some(i) => times[i] <= t && times.get(i + 1).is_none_or(|&next| !(next <= t)),
+        }
+    }
+
+    /// Random access that remembers the segment of the previous call (see [`Lookup`]).
+    pub fn lookup(&self) -> Lookup<'_> {
+        Lookup {
+            profile: self,
+            segment: None,
+        }
+    }
+
     /// A cursor for evaluation at non-decreasing times in constant amortised cost.
     pub fn cursor(&self) -> Cursor<'_> {
         let mut cursor = Cursor {
@@ -119,6 +139,24 @@ impl Cursor<'_> {
         if !(t >= self.from && t < self.until) {
             self.seek(t);
         }
+        self.line(t)
+    }
+
+    /// Value and slope at t0 and at t1 ≥ t0 (the middle and the end of a step): when both
+    /// lie in the current segment, which is nearly always, one range check serves both.
+    #[inline(always)]
+    pub fn eval_pair(&mut self, t0: f64, t1: f64) -> ((f64, f64), (f64, f64)) {
+        debug_assert!(t0 <= t1);
+        if t0 >= self.from && t1 < self.until {
+            (self.line(t0), self.line(t1))
+        } else {
+            (self.eval(t0), self.eval(t1))
+        }
+    }
+
+    /// The current segment's line at t.
+    #[inline(always)]
+    fn line(&self, t: f64) -> (f64, f64) {
         (self.base + self.slope * (t - self.origin), self.slope)
     }
 
@@ -149,6 +187,26 @@ impl Cursor<'_> {
                 self.profile.slopes[i],
             ),
         };
+    }
+}
+
+/// [`Profile::value`] with memory: it first tries the segment of the previous call, so
+/// arguments that wander slowly (the GCU's feedforward input speed) skip the binary
+/// search. The value is computed by the same expression, so it is bit-identical.
+#[derive(Debug, Clone)]
+pub struct Lookup<'a> {
+    profile: &'a Profile,
+    segment: Option<usize>,
+}
+
+impl Lookup<'_> {
+    /// The value at `t`, exactly as [`Profile::value`] gives it.
+    #[inline]
+    pub fn value(&mut self, t: f64) -> f64 {
+        if !self.profile.in_segment(self.segment, t) {
+            self.segment = self.profile.segment(t);
+        }
+        self.profile.at(self.segment, t).0
     }
 }
 
@@ -207,6 +265,29 @@ mod tests {
             let mut c = p.cursor();
             for t in probes {
                 prop_assert_eq!(c.eval(t).0, p.value(t));
+            }
+        }
+
+        /// A lookup agrees bit for bit with random access, in any order of arguments.
+        #[test]
+        fn lookup_matches_random_access(
+            mut times in proptest::collection::vec(0.0f64..10.0, 1..12),
+            values in proptest::collection::vec(-100.0f64..100.0, 12),
+            probes in proptest::collection::vec(-1.0f64..11.0, 1..50),
+        ) {
+            times.sort_by(f64::total_cmp);
+            // Repeated times make steps, which the lookup must handle like the search.
+            if times.len() > 3 {
+                times[2] = times[1];
+            }
+            let points: Vec<[f64; 2]> = times.iter().zip(&values).map(|(&t, &v)| [t, v]).collect();
+            let p = Profile::new(&points);
+            let mut lookup = p.lookup();
+            let mut probes = probes;
+            probes.extend(times.iter().copied());
+            probes.push(f64::NAN);
+            for t in probes {
+                prop_assert_eq!(lookup.value(t).to_bits(), p.value(t).to_bits());
             }
         }
 

@@ -60,24 +60,91 @@ impl Steps {
     }
 }
 
+/// The engine profile as the drive sees it: N2 and the CSD input speed and its slope.
+struct EngineInput<'a> {
+    n2: Cursor<'a>,
+    gearbox_ratio: f64,
+    /// The N2 slope of the last evaluation and α_in converted from it: the slope is
+    /// constant along a segment, so its conversion is computed once per segment.
+    slope: f64,
+    alpha_in: f64,
+}
+
+impl EngineInput<'_> {
+    /// (N2 rpm, ω_in, α_in) at t, converted as [`Plant::input_omega`] converts.
+    #[inline(always)]
+    fn at(&mut self, t: f64) -> (f64, f64, f64) {
+        let (n2, slope) = self.n2.eval(t);
+        (n2, self.omega(n2), self.alpha(slope))
+    }
+
+    /// [`EngineInput::at`] at t0 and t1 ≥ t0.
+    #[inline(always)]
+    fn pair(&mut self, t0: f64, t1: f64) -> [(f64, f64, f64); 2] {
+        let ((n2_0, slope_0), (n2_1, slope_1)) = self.n2.eval_pair(t0, t1);
+        let alpha_0 = self.alpha(slope_0);
+        let alpha_1 = self.alpha(slope_1);
+        [
+            (n2_0, self.omega(n2_0), alpha_0),
+            (n2_1, self.omega(n2_1), alpha_1),
+        ]
+    }
+
+    /// α_in for an N2 slope, converted once per slope.
+    #[inline(always)]
+    fn alpha(&mut self, slope: f64) -> f64 {
+        if slope.to_bits() != self.slope.to_bits() {
+            self.slope = slope;
+            self.alpha_in = self.omega(slope);
+        }
+        self.alpha_in
+    }
+
+    #[inline(always)]
+    fn omega(&self, rpm: f64) -> f64 {
+        self.gearbox_ratio * rpm / RPM_PER_RAD_S
+    }
+}
+
 /// The profiles evaluated at one instant.
 struct ProfileInputs<'a> {
-    n2: Cursor<'a>,
+    engine: EngineInput<'a>,
     load: Cursor<'a>,
 }
 
 impl ProfileInputs<'_> {
     /// (N2 rpm, ω_in, α_in, P_L in W) at t.
-    #[inline]
-    fn at(&mut self, plant: &Plant, t: f64) -> (f64, f64, f64, f64) {
-        let (n2, n2_slope) = self.n2.eval(t);
+    #[inline(always)]
+    fn at(&mut self, t: f64) -> (f64, f64, f64, f64) {
+        let (n2, omega_in, alpha_in) = self.engine.at(t);
         let (kw, _) = self.load.eval(t);
-        (
-            n2,
-            plant.input_omega(n2),
-            plant.input_omega(n2_slope),
-            kw * 1e3,
-        )
+        (n2, omega_in, alpha_in, kw * 1e3)
+    }
+
+    /// [`ProfileInputs::at`] at the middle and at the end of a step.
+    #[inline(always)]
+    fn step(&mut self, t_mid: f64, t_end: f64) -> [(f64, f64, f64, f64); 2] {
+        let [(n2_m, omega_m, alpha_m), (n2_e, omega_e, alpha_e)] = self.engine.pair(t_mid, t_end);
+        let ((kw_m, _), (kw_e, _)) = self.load.eval_pair(t_mid, t_end);
+        [
+            (n2_m, omega_m, alpha_m, kw_m * 1e3),
+            (n2_e, omega_e, alpha_e, kw_e * 1e3),
+        ]
+    }
+}
+
+/// The steps at which the loop does more than integrate: GCU ticks, trace samples and
+/// progress reports. The loop compares the step with `next` alone.
+struct Events {
+    next: u64,
+    tick: u64,
+    sample: u64,
+    progress: u64,
+}
+
+impl Events {
+    fn update(&mut self) {
+        self.next = self.tick.min(self.sample).min(self.progress);
     }
 }
 
@@ -90,13 +157,19 @@ pub fn run(scenario: &ValidScenario, observer: &mut impl Observer) -> Result<Out
     let n2_profile = Profile::new(&s.engine.n2_rpm);
     let load_profile = Profile::new(&s.load.power_kw);
     let mut profiles = ProfileInputs {
-        n2: n2_profile.cursor(),
+        engine: EngineInput {
+            n2: n2_profile.cursor(),
+            gearbox_ratio: plant.gearbox_ratio,
+            slope: 0.0,
+            alpha_in: plant.input_omega(0.0),
+        },
         load: load_profile.cursor(),
     };
-    let feedforward = FeedforwardMap::new(s, &plant);
+    let feedforward_map = FeedforwardMap::new(s, &plant);
+    let mut feedforward = feedforward_map.lookup();
     let stroke = plant.servo.stroke;
 
-    let (n2_0, omega_in_0, _, power_0) = profiles.at(&plant, 0.0);
+    let (n2_0, omega_in_0, _, power_0) = profiles.at(0.0);
     let on_speed = plant.on_speed(omega_in_0, Load::Power(power_0));
     let mut y = plant.initial_state(&on_speed);
     let mut x_cmd = on_speed.actuator_m;
@@ -117,26 +190,44 @@ pub fn run(scenario: &ValidScenario, observer: &mut impl Observer) -> Result<Out
         plant.servo,
         plant.stored_energy(&y, omega_in_0),
     );
-    let mut command_saturated = false;
     let mut theta_out_at_tick = 0.0;
     let period = s.controller.sample_s;
     let hz_per_rad = plant.pole_pairs / (2.0 * PI);
+    let pressure_limit = 10.0 * plant.hydraulics.relief_pressure;
 
     // Profiles at the start of the current step, reused from the end of the previous one.
-    let mut start = profiles.at(&plant, 0.0);
-    let mut until_tick = steps.gcu;
-    let mut until_sample = 0u64;
-    let mut until_progress = PROGRESS_STEPS.min(steps.total.div_ceil(1000).max(1));
-    let progress_every = until_progress;
+    let mut start = profiles.at(0.0);
+    // Progress is reported after every `progress_every` steps, before the next step's
+    // tick; the first tick is at step `gcu` and the first sample at step 0.
+    let progress_every = PROGRESS_STEPS.min(steps.total.div_ceil(1000).max(1));
+    let mut events = Events {
+        next: 0,
+        tick: steps.gcu,
+        sample: 0,
+        progress: progress_every,
+    };
+    events.update();
+    let mut t = 0.0;
+    let mut steps_done = 0.0;
 
     for n in 0..=steps.total {
-        let t = n as f64 * h;
         let (n2, omega_in, alpha_in, power) = start;
+        let inputs = Inputs {
+            omega_in,
+            alpha_in,
+            load: Load::Power(power),
+            x_cmd,
+        };
 
-        if n > 0 {
-            until_tick -= 1;
-            if until_tick == 0 {
-                until_tick = steps.gcu;
+        if n == events.next {
+            if n == events.progress {
+                events.progress += progress_every;
+                if observer.progress(n as f64 / steps.total as f64) == Flow::Stop {
+                    return Err(SimError::Cancelled);
+                }
+            }
+            if n == events.tick {
+                events.tick += steps.gcu;
                 // Mean frequency over the last period (MODEL.md §4 step 1).
                 let measured = (y[drive::THETA_OUT] - theta_out_at_tick) / period * hz_per_rad;
                 theta_out_at_tick = y[drive::THETA_OUT];
@@ -144,23 +235,18 @@ pub fn run(scenario: &ValidScenario, observer: &mut impl Observer) -> Result<Out
                 let x_ff = feedforward.position_m(plant.input_rpm(n2));
                 let connected = !cutouts.covers(n);
                 let command = pid.tick(error, x_ff, connected);
-                command_saturated = command.abs() > stroke;
+                monitor.command_saturated(n, command.abs() > stroke);
                 x_cmd = command.clamp(-stroke, stroke);
             }
+            if n == events.sample {
+                events.sample += steps.output;
+                let inputs = Inputs { x_cmd, ..inputs };
+                let row = trace_row(&plant, &y, &inputs, t, n2, power, &pid, x_cmd);
+                observer.sample(&row);
+            }
+            events.update();
         }
-
-        let inputs = Inputs {
-            omega_in,
-            alpha_in,
-            load: Load::Power(power),
-            x_cmd,
-        };
-        if until_sample == 0 {
-            until_sample = steps.output;
-            let row = trace_row(&plant, &y, &inputs, t, n2, power, &pid, x_cmd);
-            observer.sample(&row);
-        }
-        until_sample -= 1;
+        let inputs = Inputs { x_cmd, ..inputs };
 
         let omega_out = plant.output_omega(omega_in, y[drive::OMEGA_M]);
         monitor.observe(
@@ -169,14 +255,16 @@ pub fn run(scenario: &ValidScenario, observer: &mut impl Observer) -> Result<Out
             omega_out * hz_per_rad,
             y[drive::P],
             y[drive::X],
-            command_saturated,
         );
         if n == steps.total {
             break;
         }
 
-        let mid = profiles.at(&plant, t + 0.5 * h);
-        let end = profiles.at(&plant, (n + 1) as f64 * h);
+        // (n + 1) as f64, counted in floating point: exact (integers below 2⁵³), and
+        // cheaper than converting a u64.
+        steps_done += 1.0;
+        let t_end = steps_done * h;
+        let [mid, end] = profiles.step(t + 0.5 * h, t_end);
         let inputs_at = |(_, omega_in, alpha_in, power): (f64, f64, f64, f64)| Inputs {
             omega_in,
             alpha_in,
@@ -186,15 +274,10 @@ pub fn run(scenario: &ValidScenario, observer: &mut impl Observer) -> Result<Out
         let powers = plant.rk4_step(&mut y, h, &inputs, &inputs_at(mid), &inputs_at(end));
         monitor.add_energy(&powers);
         start = end;
+        t = t_end;
 
-        check_stable(&y, &plant, (n + 1) as f64 * h)?;
-
-        until_progress -= 1;
-        if until_progress == 0 {
-            until_progress = progress_every;
-            if observer.progress((n + 1) as f64 / steps.total as f64) == Flow::Stop {
-                return Err(SimError::Cancelled);
-            }
+        if !is_stable(&y, pressure_limit) {
+            return Err(unstable(&y, t_end));
         }
     }
     observer.progress(1.0);
@@ -231,10 +314,31 @@ impl CutoutCursor {
 /// A non-finite state or a pressure beyond ten relief settings ends the run (MODEL.md §6).
 #[inline]
 pub(crate) fn check_stable(y: &State, plant: &Plant, t: f64) -> Result<(), SimError> {
-    let limit = 10.0 * plant.hydraulics.relief_pressure;
-    if y.iter().all(|v| v.is_finite()) && y[drive::P].abs() <= limit {
-        return Ok(());
+    if is_stable(y, 10.0 * plant.hydraulics.relief_pressure) {
+        Ok(())
+    } else {
+        Err(unstable(y, t))
     }
+}
+
+/// Whether every state variable is finite and |p| ≤ limit. Every step asks, so this is
+/// one branch: v − v is 0 for a finite v and NaN otherwise, and a sum of zeros is 0
+/// while any NaN makes it NaN.
+#[allow(clippy::eq_op)] // v − v is the finiteness test
+#[inline(always)]
+fn is_stable(y: &State, limit: f64) -> bool {
+    // p needs no finiteness test of its own: |p| ≤ limit fails for ±∞ and NaN.
+    let others_finite = (0..y.len())
+        .filter(|&i| i != drive::P)
+        .fold(0.0, |sum, i| sum + (y[i] - y[i]))
+        == 0.0;
+    others_finite & (y[drive::P].abs() <= limit)
+}
+
+/// The error for an unstable state at t (cold: the run ends here).
+#[cold]
+#[inline(never)]
+fn unstable(y: &State, t: f64) -> SimError {
     let message = if y[drive::P].is_finite() && y[drive::OMEGA_M].is_finite() {
         format!(
             "the loop pressure reached {:.0} MPa, ten times the relief setting; the step \
@@ -246,7 +350,7 @@ pub(crate) fn check_stable(y: &State, plant: &Plant, t: f64) -> Result<(), SimEr
          parameters, or the PID gains too high"
             .to_owned()
     };
-    Err(SimError::Unstable { time_s: t, message })
+    SimError::Unstable { time_s: t, message }
 }
 
 /// The disturbances of MODEL.md §8 and the PID cut-outs, in steps.
