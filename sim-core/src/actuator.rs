@@ -2,7 +2,7 @@
 //! mechanical stops at ±stroke; the plate angle is γ = asin(x/arm) (paper Table 1 col. 5).
 
 use crate::compare::limit;
-use crate::lanes::f64x2;
+use crate::lanes::{f64x2, pair};
 use crate::scenario::Actuator;
 
 #[derive(Debug, Clone, Copy)]
@@ -57,6 +57,33 @@ impl Servo {
     #[inline(always)]
     pub fn stages(&self, x1: f64, command: [f64; 3], h: f64) -> ([f64; 4], [f64; 4]) {
         let half = 0.5 * h;
+        let free = |x: f64, command: f64| (command - x) * self.inv_time_constant;
+        let v1 = free(x1, command[0]);
+        let x2 = x1 + half * v1;
+        let v2 = free(x2, command[1]);
+        let x3 = x1 + half * v2;
+        let v3 = free(x3, command[1]);
+        let x4 = x1 + h * v3;
+        let v4 = free(x4, command[2]);
+        // Away from the rate limit and the stops `rate` is exactly the free lag (the same
+        // operations, so the same bits), and the four checks are cheaper than its limits.
+        let stroke = f64x2::splat(self.stroke);
+        let max_rate = f64x2::splat(self.max_rate);
+        let inside = pair(x1, x2).abs().simd_lt(stroke)
+            & pair(x3, x4).abs().simd_lt(stroke)
+            & pair(v1, v2).abs().simd_le(max_rate)
+            & pair(v3, v4).abs().simd_le(max_rate);
+        if inside.all() {
+            ([x1, x2, x3, x4], [v1, v2, v3, v4])
+        } else {
+            self.limited(x1, command, h)
+        }
+    }
+
+    /// The stages with [`Servo::rate`]'s limit and stops.
+    #[inline(always)]
+    fn limited(&self, x1: f64, command: [f64; 3], h: f64) -> ([f64; 4], [f64; 4]) {
+        let half = 0.5 * h;
         let v1 = self.rate(x1, command[0]);
         let x2 = x1 + half * v1;
         let v2 = self.rate(x2, command[1]);
@@ -109,6 +136,25 @@ mod tests {
         assert_abs_diff_eq!(s.angle_deg(-0.001326682), -2.37, epsilon = 0.01);
         let tan = s.tan_angle(-0.001326682);
         assert_abs_diff_eq!(s.position_for_tan(tan), -0.001326682, epsilon = 1e-15);
+    }
+
+    #[test]
+    fn stages_are_the_rate_limited_stages_bit_for_bit() {
+        let s = Servo::new(&Actuator::default());
+        let h = 1e-5;
+        // Free lag, rate-limited, at a stop pushing on, at a stop pulling off.
+        for (x1, command) in [
+            (1e-3, 1.2e-3),
+            (0.0, 6e-3),
+            (s.stroke, 0.01),
+            (s.stroke, 0.0),
+        ] {
+            let command = [command, command, command * 1.01];
+            let (x, v) = s.stages(x1, command, h);
+            let (x_ref, v_ref) = s.limited(x1, command, h);
+            assert_eq!(x.map(f64::to_bits), x_ref.map(f64::to_bits));
+            assert_eq!(v.map(f64::to_bits), v_ref.map(f64::to_bits));
+        }
     }
 
     #[test]
