@@ -314,6 +314,8 @@ impl Plant {
         y[X] = self
             .servo
             .clamp(x1 + sixth * ((v[0] + v[3]) + 2.0 * (v[1] + v[2])));
+        // c·tan γ of stages 1 and 2 (the pump displacement before its ripple), and tan γ
+        // of stages 3 and 4, whose pump ripple pairs with the motor's further down.
         let c_tan12 = f64x2::splat(c) * self.servo.tan_angles(pair(x1, x2));
         let [tan3, tan4] = self.servo.tan_angles(pair(x3, x4)).to_array();
 
