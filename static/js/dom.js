@@ -115,8 +115,9 @@ export function formatTime(iso) {
   return d.toLocaleString(undefined, { month: "short", day: "numeric", hour: "2-digit", minute: "2-digit", second: "2-digit" });
 }
 
-/** Wall-clock run time of a job, from its timestamps. */
+/** Wall-clock run time of a job: the server's `duration_s` once reported, else from its timestamps. */
 export function runSeconds(job) {
+  if (Number.isFinite(job.duration_s)) return job.duration_s;
   if (!job.started_at) return null;
   const end = job.finished_at ? new Date(job.finished_at) : new Date();
   return (end - new Date(job.started_at)) / 1000;

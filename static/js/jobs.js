@@ -199,7 +199,7 @@ function meta(job) {
   if (job.analysis === "characteristic") parts.push("characteristic");
   else if (Number.isFinite(simulated)) parts.push(`${simulated} s sim.`);
   if (job.status === "running" && Number.isFinite(job.progress)) parts.push(`${Math.round(job.progress * 100)} %`);
-  const ran = Number.isFinite(job.duration_s) ? job.duration_s : runSeconds(job);
+  const ran = runSeconds(job);
   if (ran !== null && ran !== undefined) parts.push(`ran ${formatDuration(ran)}`);
   return parts.join(" · ");
 }

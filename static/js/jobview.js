@@ -82,7 +82,7 @@ function renderHeader(header, job, { onEdit }) {
   };
   const succeeded = job.status === "succeeded";
   const transient = job.analysis !== "characteristic";
-  const ran = Number.isFinite(job.duration_s) ? job.duration_s : runSeconds(job);
+  const ran = runSeconds(job);
   header.replaceChildren(
     h(
       "div",
