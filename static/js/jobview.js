@@ -7,7 +7,7 @@ import { renderCharacteristic } from "./characteristic.js";
 import { copyText, formatDuration, formatTime, h, jobTitle, runSeconds } from "./dom.js";
 import { cancel, onJobChange, remove, track } from "./jobs.js";
 import { metricRows, verdictList } from "./metrics.js";
-import { createPlot, destroyPlots, formatNumber, registry, widthOf } from "./plots.js";
+import { createPlot, cssVar, destroyPlots, formatNumber, registry, widthOf } from "./plots.js";
 
 /** The stacked plots of a transient job, top to bottom. */
 const PANELS = [
@@ -133,21 +133,19 @@ function renderBody(body, job) {
 function decorFor(job, panel) {
   const scenario = job.scenario || {};
   const decor = { hbands: [], hlines: [], xspans: [], xlines: [] };
-  const css = getComputedStyle(document.documentElement);
-  const v = (n) => css.getPropertyValue(n).trim();
-  for (const [t0, t1] of scenario.controller?.pid_disconnected || []) decor.xspans.push({ from: t0, to: t1, fill: v("--pid-off") });
-  for (const d of job.disturbances || []) decor.xlines.push({ x: d.time_s, stroke: v("--disturbance"), dash: [2, 3] });
+  for (const [t0, t1] of scenario.controller?.pid_disconnected || []) decor.xspans.push({ from: t0, to: t1, fill: cssVar("--pid-off") });
+  for (const d of job.disturbances || []) decor.xlines.push({ x: d.time_s, stroke: cssVar("--disturbance"), dash: [2, 3] });
   for (const verdict of job.verdicts || []) {
     if (!verdict.passed && Number.isFinite(verdict.first_violation_s)) {
-      decor.xlines.push({ x: verdict.first_violation_s, stroke: v("--fail"), dash: [6, 3], width: 2 });
+      decor.xlines.push({ x: verdict.first_violation_s, stroke: cssVar("--fail"), dash: [6, 3], width: 2 });
     }
   }
   if (panel.name === "frequency") {
     const f = scenario.generator?.frequency_hz || 400;
-    decor.hbands.push({ from: f * 0.98, to: f * 1.02, fill: v("--band") });
+    decor.hbands.push({ from: f * 0.98, to: f * 1.02, fill: cssVar("--band") });
     // The MIL-STD-704F band is 393–407 Hz for 400 Hz systems; sim-core scales its limits with f_ref.
     const mil = (hz) => (hz * f) / 400;
-    decor.hlines.push({ y: mil(393), stroke: v("--mil"), dash: [5, 4] }, { y: mil(407), stroke: v("--mil"), dash: [5, 4] }, { y: f, stroke: v("--grid-strong"), dash: [] });
+    decor.hlines.push({ y: mil(393), stroke: cssVar("--mil"), dash: [5, 4] }, { y: mil(407), stroke: cssVar("--mil"), dash: [5, 4] }, { y: f, stroke: cssVar("--grid-strong"), dash: [] });
   }
   return decor;
 }

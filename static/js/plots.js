@@ -8,7 +8,8 @@ export { uPlot };
 /** Every live plot by name: the test hook reads `window.csdlab.plots.frequency.data`. */
 export const registry = {};
 
-function cssVar(name) {
+/** The value of a CSS custom property of the scheme in force (app.css). */
+export function cssVar(name) {
   return getComputedStyle(document.documentElement).getPropertyValue(name).trim();
 }
 
