@@ -130,6 +130,9 @@ function renderBody(body, job) {
   }
 }
 
+/** The generator's reference frequency the bands and the frequency axis are drawn about. */
+const nominalHz = (job) => job.scenario?.generator?.frequency_hz || 400;
+
 function decorFor(job, panel) {
   const scenario = job.scenario || {};
   const decor = { hbands: [], hlines: [], xspans: [], xlines: [] };
@@ -141,7 +144,7 @@ function decorFor(job, panel) {
     }
   }
   if (panel.name === "frequency") {
-    const f = scenario.generator?.frequency_hz || 400;
+    const f = nominalHz(job);
     decor.hbands.push({ from: f * 0.98, to: f * 1.02, fill: cssVar("--band") });
     // The MIL-STD-704F band is 393–407 Hz for 400 Hz systems; sim-core scales its limits with f_ref.
     const mil = (hz) => (hz * f) / 400;
@@ -224,7 +227,7 @@ function renderTransient(body, job) {
         existing.setData(data, false);
         existing.setScale("x", { min: from, max: to });
       } else {
-        const f = job.scenario?.generator?.frequency_hz || 400;
+        const f = nominalHz(job);
         createPlot(targets[i], {
           name: panel.name,
           title: panel.title,
