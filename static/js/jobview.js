@@ -20,6 +20,9 @@ const PANELS = [
 const PANEL_NAMES = PANELS.map((p) => p.name);
 const CHANNELS = PANELS.flatMap((p) => p.channels);
 
+/** A job's progress as the waiting card shows it. */
+const percent = (job) => `${Math.round((job.progress || 0) * 100)} %`;
+
 let teardown = [];
 
 /** Stop whatever the previous job view left running. */
@@ -58,7 +61,7 @@ export async function renderJobView(container, id, { onEdit }) {
       const bar = body.querySelector("progress");
       if (bar) bar.value = job.progress || 0;
       const pct = body.querySelector(".pct");
-      if (pct) pct.textContent = `${Math.round((job.progress || 0) * 100)} %`;
+      if (pct) pct.textContent = percent(job);
     }
   };
   show(job);
@@ -114,7 +117,7 @@ function renderBody(body, job) {
       h(
         "div",
         { class: "card waiting" },
-        h("p", {}, job.status === "queued" ? "Waiting for a worker…" : "Simulating…", " ", h("span", { class: "pct" }, `${Math.round((job.progress || 0) * 100)} %`)),
+        h("p", {}, job.status === "queued" ? "Waiting for a worker…" : "Simulating…", " ", h("span", { class: "pct" }, percent(job))),
         h("progress", { max: 1, value: job.progress || 0, "aria-label": "job progress" }),
         h("p", { class: "hint" }, "The results appear here when the job finishes."),
       ),
