@@ -4,7 +4,7 @@
 // borrow: a link to the archived version a job ran, "run again", and the jobs' diff.
 
 import * as api from "./api.js";
-import { formatTime, h, jobTitle, nextId } from "./dom.js";
+import { errorItems, formatTime, h, jobTitle, nextId } from "./dom.js";
 import { track } from "./jobs.js";
 
 const PAGE = 20;
@@ -33,7 +33,7 @@ function errorList(error) {
     "div",
     {},
     h("p", {}, h("strong", {}, error.message)),
-    error.errors?.length ? h("ul", {}, ...error.errors.map((e) => h("li", {}, e.field ? [h("code", {}, e.field), " — "] : null, e.message))) : null,
+    errorItems(error.errors),
   );
 }
 

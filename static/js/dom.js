@@ -101,6 +101,12 @@ export function showFieldErrors(root, errors) {
   return unplaced;
 }
 
+/** A list of API errors `[{field?, message}]` for a general problems box; null when there are none. */
+export function errorItems(errors) {
+  if (!errors?.length) return null;
+  return h("ul", {}, ...errors.map((e) => h("li", {}, e.field ? [h("code", {}, e.field), " — "] : null, e.message)));
+}
+
 export function formatDuration(seconds) {
   if (seconds === null || seconds === undefined || !Number.isFinite(seconds)) return "–";
   if (seconds < 1) return `${Math.round(seconds * 1000)} ms`;

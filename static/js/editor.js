@@ -5,7 +5,7 @@
 import * as api from "./api.js";
 import { mountArchivePicker } from "./archive.js";
 import { breakpointTable } from "./breakpoints.js";
-import { clearFieldErrors, h, nextId, showFieldErrors } from "./dom.js";
+import { clearFieldErrors, errorItems, h, nextId, showFieldErrors } from "./dom.js";
 import { createPlot, destroyPlots, widthOf } from "./plots.js";
 
 /** What the editor holds between visits: the scenario being edited and how it is shown. */
@@ -355,7 +355,7 @@ export async function renderEditor(container, { onSubmitted }) {
   function showProblems(title, errors) {
     problems.replaceChildren(
       h("p", {}, h("strong", {}, title)),
-      errors.length ? h("ul", {}, ...errors.map((e) => h("li", {}, e.field ? h("code", {}, e.field) : null, e.field ? " — " : null, e.message))) : null,
+      errorItems(errors),
     );
   }
 
