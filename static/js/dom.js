@@ -86,10 +86,7 @@ export function showFieldErrors(root, errors) {
       const slot = target.querySelector(":scope > .field-error") || target.querySelector(".field-error");
       if (slot) {
         slot.textContent = slot.textContent ? `${slot.textContent}; ${message}` : message;
-        for (const input of inputs) {
-          input.setAttribute("aria-invalid", "true");
-          if (slot.id) input.setAttribute("aria-describedby", slot.id);
-        }
+        if (slot.id) for (const input of inputs) input.setAttribute("aria-describedby", slot.id);
       } else {
         unplaced.push(error);
       }
