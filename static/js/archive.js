@@ -4,7 +4,7 @@
 // borrow: a link to the archived version a job ran, "run again", and the jobs' diff.
 
 import * as api from "./api.js";
-import { errorItems, formatTime, h, jobTitle, nextId } from "./dom.js";
+import { errorItems, formatTime, h, jobHref, jobTitle, nextId } from "./dom.js";
 import { track } from "./jobs.js";
 
 const PAGE = 20;
@@ -41,7 +41,7 @@ function errorList(error) {
 async function runAndShow(submission) {
   const job = await api.submitJob(submission);
   track(job);
-  location.hash = `#/jobs/${encodeURIComponent(job.id)}`;
+  location.hash = jobHref(job.id);
 }
 
 /**

@@ -3,7 +3,7 @@
 
 import * as api from "./api.js";
 import { differingPaths } from "./archive.js";
-import { h, jobTitle } from "./dom.js";
+import { h, jobHref, jobTitle } from "./dom.js";
 import { flatten, metricLabel, metricValue, orderedMetrics, verdictBadge, verdictMargin } from "./metrics.js";
 import { createPlot, destroyPlots, seriesColour, uPlot, widthOf } from "./plots.js";
 
@@ -90,7 +90,7 @@ function jobHeader(jobs) {
     "tr",
     {},
     h("th", { scope: "col" }, ""),
-    ...jobs.map((j, i) => h("th", { scope: "col" }, h("span", { class: "swatch", style: `background:${seriesColour(i)}` }), h("a", { href: `#/jobs/${encodeURIComponent(j.id)}` }, jobTitle(j)))),
+    ...jobs.map((j, i) => h("th", { scope: "col" }, h("span", { class: "swatch", style: `background:${seriesColour(i)}` }), h("a", { href: jobHref(j.id) }, jobTitle(j)))),
   );
 }
 

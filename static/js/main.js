@@ -5,6 +5,7 @@
 //   #/archive[/{id}]      the scenario archive, one archived scenario
 
 import { renderArchive } from "./archive.js";
+import { jobHref } from "./dom.js";
 import { loadIntoEditor, renderEditor } from "./editor.js";
 import { leaveCompare, renderCompare } from "./compare.js";
 import { initJobs, setCurrent, track } from "./jobs.js";
@@ -51,7 +52,7 @@ async function route() {
       await renderEditor(view, {
         onSubmitted: (j) => {
           track(j);
-          location.hash = `#/jobs/${encodeURIComponent(j.id)}`;
+          location.hash = jobHref(j.id);
         },
       });
     }
