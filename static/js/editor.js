@@ -263,7 +263,7 @@ export async function renderEditor(container, { onSubmitted }) {
     previews.load?.setData(previewData(get(state.scenario, "load.power_kw") || []));
   }
 
-  function profileCard(key, path, title, valueLabel, yLabel) {
+  function profileCard(key, path, title, valueLabel) {
     const plotTarget = h("div", { class: "preview", "aria-hidden": "true" });
     const table = breakpointTable({
       field: path,
@@ -287,12 +287,12 @@ export async function renderEditor(container, { onSubmitted }) {
       h("legend", {}, title),
       h("div", { class: "profile-grid" }, table.element, plotTarget),
     );
-    return { card, plotTarget, key, yLabel, title };
+    return { card, plotTarget, key, valueLabel };
   }
 
   function renderForm() {
-    const n2 = profileCard("n2", "engine.n2_rpm", "Engine N2 profile", "N2 (rpm)", "N2 (rpm)");
-    const load = profileCard("load", "load.power_kw", "Load profile", "load (kW)", "load (kW)");
+    const n2 = profileCard("n2", "engine.n2_rpm", "Engine N2 profile", "N2 (rpm)");
+    const load = profileCard("load", "load.power_kw", "Load profile", "load (kW)");
     const windows = breakpointTable({
       field: "controller.pid_disconnected",
       caption: "PID-disconnect windows",
@@ -341,8 +341,8 @@ export async function renderEditor(container, { onSubmitted }) {
     for (const p of [n2, load]) {
       previews[p.key] = createPlot(p.plotTarget, {
         name: `preview-${p.key}`,
-        series: [{ label: p.yLabel }],
-        yLabel: p.yLabel,
+        series: [{ label: p.valueLabel }],
+        yLabel: p.valueLabel,
         data: [[0], [null]],
         width: widthOf(p.plotTarget, 420),
         height: 150,
