@@ -85,6 +85,9 @@ export async function renderCompare(container, ids) {
   drawPlot();
 }
 
+/** The keys of all `maps`, each once, in first-seen order. */
+const unionOfKeys = (maps) => [...new Set(maps.flatMap((m) => [...m.keys()]))];
+
 function jobHeader(jobs) {
   return h(
     "tr",
@@ -96,7 +99,7 @@ function jobHeader(jobs) {
 
 function metricsTable(jobs) {
   const perJob = jobs.map((j) => new Map(orderedMetrics(j.metrics)));
-  const paths = [...new Set(perJob.flatMap((m) => [...m.keys()]))];
+  const paths = unionOfKeys(perJob);
   const verdictNames = [...new Set(jobs.flatMap((j) => (j.verdicts || []).map((v) => v.name)))];
   return h(
     "section",
@@ -136,7 +139,7 @@ function metricsTable(jobs) {
 /** `serverDiff`: the scenario paths the server's diff names (null: compare here). */
 function parameterTable(jobs, serverDiff) {
   const perJob = jobs.map((j) => new Map(flatten({ analysis: j.analysis, ...j.scenario }).map(([k, v]) => [k, JSON.stringify(v)])));
-  const paths = [...new Set(perJob.flatMap((m) => [...m.keys()]))];
+  const paths = unionOfKeys(perJob);
   const differsHere = (p) => new Set(perJob.map((m) => m.get(p))).size > 1;
   // The feedforward table is one path to the server; the analysis is not in the scenario.
   const named = (p) => p === "analysis" ? differsHere(p) : [...serverDiff].some((s) => p === s || p.startsWith(`${s}.`));
