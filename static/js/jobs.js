@@ -104,6 +104,12 @@ function forget(id) {
   emptyNote.hidden = jobs.size > 0;
 }
 
+/** A job that is gone from the server: drop it and tell the views showing it. */
+function forgetDeleted(id) {
+  forget(id);
+  announce({ id }, { deleted: true });
+}
+
 /** Follow a job's events; the job the user is looking at always gets a stream. */
 function watch(id) {
   const job = jobs.get(id);
@@ -145,8 +151,7 @@ async function finish(id) {
     upsert(await api.getJob(id));
   } catch (e) {
     if (e instanceof api.ApiError && e.status === 404) {
-      forget(id);
-      announce({ id }, { deleted: true });
+      forgetDeleted(id);
     }
   }
   schedule();
@@ -260,6 +265,5 @@ export async function remove(id) {
       return;
     }
   }
-  forget(id);
-  announce({ id }, { deleted: true });
+  forgetDeleted(id);
 }
