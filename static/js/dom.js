@@ -98,6 +98,11 @@ export function showFieldErrors(root, errors) {
   return unplaced;
 }
 
+/** A titled card (`section.card` with an h3) holding `content`, or `emptyText` as a hint when it is null. */
+export function titledCard(title, content, emptyText) {
+  return h("section", { class: "card" }, h("h3", {}, title), content ?? h("p", { class: "hint" }, emptyText));
+}
+
 /** A list of API errors `[{field?, message}]` for a general problems box; null when there are none. */
 export function errorItems(errors) {
   if (!errors?.length) return null;

@@ -4,7 +4,7 @@
 import * as api from "./api.js";
 import { runAgainButton, scenarioLink } from "./archive.js";
 import { renderCharacteristic } from "./characteristic.js";
-import { copyText, formatDuration, formatTime, h, jobTitle, runSeconds } from "./dom.js";
+import { copyText, formatDuration, formatTime, h, jobTitle, runSeconds, titledCard } from "./dom.js";
 import { cancel, onJobChange, remove, track } from "./jobs.js";
 import { metricRows, verdictList } from "./metrics.js";
 import { createPlot, cssVar, destroyPlots, formatNumber, registry, widthOf } from "./plots.js";
@@ -254,11 +254,9 @@ function renderTransient(body, job) {
 }
 
 function disturbanceTable(disturbances) {
-  if (!disturbances.length) return h("section", { class: "card" }, h("h3", {}, "Disturbances"), h("p", { class: "hint" }, "None."));
-  return h(
-    "section",
-    { class: "card" },
-    h("h3", {}, "Disturbances"),
+  if (!disturbances.length) return titledCard("Disturbances", null, "None.");
+  return titledCard(
+    "Disturbances",
     h(
       "table",
       { class: "compact" },

@@ -1,7 +1,7 @@
 // Metrics and verdicts as the API reports them (docs/SIM_CORE_API.md), shown for one job or
 // side by side for several. Names not listed here still show, labelled by their key.
 
-import { h } from "./dom.js";
+import { h, titledCard } from "./dom.js";
 import { formatNumber } from "./plots.js";
 
 const LABELS = {
@@ -70,17 +70,16 @@ export function orderedMetrics(metrics) {
 
 export function metricRows(metrics) {
   const rows = orderedMetrics(metrics);
-  return h(
-    "section",
-    { class: "card" },
-    h("h3", {}, "Metrics"),
+  return titledCard(
+    "Metrics",
     rows.length
       ? h(
           "table",
           { class: "compact metrics" },
           h("tbody", {}, ...rows.map(([path, v]) => h("tr", {}, h("th", { scope: "row" }, metricLabel(path)), h("td", { class: "num" }, metricValue(path, v))))),
         )
-      : h("p", { class: "hint" }, "No metrics reported."),
+      : null,
+    "No metrics reported.",
   );
 }
 
@@ -94,10 +93,8 @@ export function verdictMargin(verdict) {
 
 /** `onJump(t)` zooms the plots to a violation; null where there is nothing to zoom. */
 export function verdictList(verdicts, onJump) {
-  return h(
-    "section",
-    { class: "card" },
-    h("h3", {}, "Verdicts"),
+  return titledCard(
+    "Verdicts",
     verdicts.length
       ? h(
           "ul",
@@ -120,6 +117,7 @@ export function verdictList(verdicts, onJump) {
             ),
           ),
         )
-      : h("p", { class: "hint" }, "No verdicts reported."),
+      : null,
+    "No verdicts reported.",
   );
 }
