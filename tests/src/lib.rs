@@ -109,8 +109,10 @@ impl TestServer {
     /// GET `path`, which must answer 200 with JSON.
     pub async fn get_json(&self, path: &str) -> serde_json::Value {
         let response = self.get(path).await;
-        assert_eq!(response.status(), 200, "GET {path}");
-        response.json().await.expect("a JSON body")
+        let status = response.status();
+        let text = response.text().await.expect("the answer's body");
+        assert_eq!(status, 200, "GET {path} answered {text}");
+        serde_json::from_str(&text).expect("a JSON body")
     }
 
     /// GET /api/v1/jobs/{id}.
