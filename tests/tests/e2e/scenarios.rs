@@ -43,19 +43,21 @@ async fn expect_json(response: reqwest::Response, status: u16) -> Value {
 }
 
 async fn create(server: &TestServer, body: &Value) -> Value {
-    let response = send(
-        server,
-        reqwest::Method::POST,
-        "/api/v1/scenarios",
-        Some(body),
+    expect_json(
+        post_to(server, "/api/v1/scenarios", body.clone()).await,
+        201,
     )
-    .await;
-    expect_json(response, 201).await
+    .await
 }
 
 async fn put(server: &TestServer, id: &str, body: &Value) -> reqwest::Response {
     let path = format!("/api/v1/scenarios/{id}");
     send(server, reqwest::Method::PUT, &path, Some(body)).await
+}
+
+async fn delete(server: &TestServer, id: &str) -> reqwest::Response {
+    let path = format!("/api/v1/scenarios/{id}");
+    send(server, reqwest::Method::DELETE, &path, None).await
 }
 
 /// Every page of `GET /api/v1/scenarios?{query}` (with `limit`), names in order.
@@ -68,7 +70,7 @@ async fn list_all(server: &TestServer, query: &str, limit: usize) -> Vec<String>
         if let Some(cursor) = &cursor {
             path.push_str(&format!("&cursor={cursor}"));
         }
-        let page = expect_json(server.get(&path).await, 200).await;
+        let page = server.get_json(&path).await;
         let items = page["items"].as_array().unwrap();
         assert!(
             items.len() <= limit,
@@ -159,13 +161,9 @@ async fn create_and_two_updates_give_three_readable_runnable_versions() {
         (Some(3), Some(false))
     );
 
-    let history = expect_json(
-        server
-            .get(&format!("/api/v1/scenarios/{id}/versions"))
-            .await,
-        200,
-    )
-    .await;
+    let history = server
+        .get_json(&format!("/api/v1/scenarios/{id}/versions"))
+        .await;
     let numbers: Vec<i64> = history["items"]
         .as_array()
         .unwrap()
@@ -178,20 +176,16 @@ async fn create_and_two_updates_give_three_readable_runnable_versions() {
         "worn pump, high leakage"
     );
 
-    let latest = expect_json(server.get(&format!("/api/v1/scenarios/{id}")).await, 200).await;
+    let latest = server.get_json(&format!("/api/v1/scenarios/{id}")).await;
     assert_eq!(latest["version"], 3);
     assert_eq!(latest["name"], "Leaky pump, new PID");
 
     let expected = [(1, 4e-12, 2e-6), (2, 6e-12, 2e-6), (3, 6e-12, 3e-6)];
     let mut jobs = Vec::new();
     for (number, leakage, kp) in expected {
-        let version = expect_json(
-            server
-                .get(&format!("/api/v1/scenarios/{id}/versions/{number}"))
-                .await,
-            200,
-        )
-        .await;
+        let version = server
+            .get_json(&format!("/api/v1/scenarios/{id}/versions/{number}"))
+            .await;
         assert_eq!(version["version"], number);
         assert_eq!(version["latest_version"], 3);
         assert_eq!(
@@ -279,7 +273,7 @@ async fn search_and_tag_filter_find_exactly_the_expected_scenarios_across_pages(
     assert!(list_all(&server, "tag=nothing", 2).await.is_empty());
 
     // A new version moves a scenario to the front.
-    let leaky = expect_json(server.get("/api/v1/scenarios?q=leaky").await, 200).await;
+    let leaky = server.get_json("/api/v1/scenarios?q=leaky").await;
     let id = id_of(&leaky["items"][0]);
     expect_json(
         put(
@@ -325,13 +319,9 @@ async fn a_diff_names_exactly_the_changed_fields() {
     )
     .await;
 
-    let diff = expect_json(
-        server
-            .get(&format!("/api/v1/scenarios/{id}/versions/1/diff/2"))
-            .await,
-        200,
-    )
-    .await;
+    let diff = server
+        .get_json(&format!("/api/v1/scenarios/{id}/versions/1/diff/2"))
+        .await;
     assert_eq!(
         diff,
         json!({ "changes": [
@@ -341,24 +331,16 @@ async fn a_diff_names_exactly_the_changed_fields() {
         ]}),
         "only the changed leaves, in document order"
     );
-    let reverse = expect_json(
-        server
-            .get(&format!("/api/v1/scenarios/{id}/versions/2/diff/1"))
-            .await,
-        200,
-    )
-    .await;
+    let reverse = server
+        .get_json(&format!("/api/v1/scenarios/{id}/versions/2/diff/1"))
+        .await;
     assert_eq!(
         reverse["changes"][1],
         json!({ "path": "hydraulics.leakage_coefficient", "a": 6e-12, "b": 4e-12 })
     );
-    let none = expect_json(
-        server
-            .get(&format!("/api/v1/scenarios/{id}/versions/2/diff/2"))
-            .await,
-        200,
-    )
-    .await;
+    let none = server
+        .get_json(&format!("/api/v1/scenarios/{id}/versions/2/diff/2"))
+        .await;
     assert_eq!(none, json!({ "changes": [] }));
     expect_problem(
         server
@@ -380,7 +362,7 @@ async fn a_diff_names_exactly_the_changed_fields() {
         id_of(&a),
         id_of(&b)
     );
-    let jobs = expect_json(server.get(&path).await, 200).await;
+    let jobs = server.get_json(&path).await;
     assert_eq!(
         jobs,
         json!({ "changes": [{ "path": "controller.pid.kp", "a": 2e-6, "b": 3e-6 }] })
@@ -434,13 +416,7 @@ async fn export_then_import_into_a_fresh_database_reproduces_the_history() {
 
     let target = TestServer::start().await;
     let imported = expect_json(
-        send(
-            &target,
-            reqwest::Method::POST,
-            "/api/v1/scenarios/import",
-            Some(&file),
-        )
-        .await,
+        post_to(&target, "/api/v1/scenarios/import", file.clone()).await,
         201,
     )
     .await;
@@ -448,37 +424,21 @@ async fn export_then_import_into_a_fresh_database_reproduces_the_history() {
     assert_eq!(imported["version"], 3);
 
     assert_eq!(
-        expect_json(
-            source
-                .get(&format!("/api/v1/scenarios/{id}/versions"))
-                .await,
-            200
-        )
-        .await,
-        expect_json(
-            target
-                .get(&format!("/api/v1/scenarios/{new_id}/versions"))
-                .await,
-            200
-        )
-        .await,
+        source
+            .get_json(&format!("/api/v1/scenarios/{id}/versions"))
+            .await,
+        target
+            .get_json(&format!("/api/v1/scenarios/{new_id}/versions"))
+            .await,
         "the same history: numbers, names, tags, authors, timestamps"
     );
     for n in 1..=3 {
-        let mut a = expect_json(
-            source
-                .get(&format!("/api/v1/scenarios/{id}/versions/{n}"))
-                .await,
-            200,
-        )
-        .await;
-        let mut b = expect_json(
-            target
-                .get(&format!("/api/v1/scenarios/{new_id}/versions/{n}"))
-                .await,
-            200,
-        )
-        .await;
+        let mut a = source
+            .get_json(&format!("/api/v1/scenarios/{id}/versions/{n}"))
+            .await;
+        let mut b = target
+            .get_json(&format!("/api/v1/scenarios/{new_id}/versions/{n}"))
+            .await;
         a["id"] = Value::Null;
         b["id"] = Value::Null;
         assert_eq!(a, b, "version {n} is the same after the round trip");
@@ -489,17 +449,13 @@ async fn export_then_import_into_a_fresh_database_reproduces_the_history() {
         item
     };
     assert_eq!(
-        summary(expect_json(source.get("/api/v1/scenarios").await, 200).await),
-        summary(expect_json(target.get("/api/v1/scenarios").await, 200).await),
+        summary(source.get_json("/api/v1/scenarios").await),
+        summary(target.get_json("/api/v1/scenarios").await),
         "the listing agrees: name, author, timestamps, latest version"
     );
-    let export_again = expect_json(
-        target
-            .get(&format!("/api/v1/scenarios/{new_id}/export"))
-            .await,
-        200,
-    )
-    .await;
+    let export_again = target
+        .get_json(&format!("/api/v1/scenarios/{new_id}/export"))
+        .await;
     assert_eq!(
         export_again, file,
         "the imported scenario exports the same file"
@@ -507,13 +463,7 @@ async fn export_then_import_into_a_fresh_database_reproduces_the_history() {
 
     // A second import of the same file clashes by name unless renamed.
     let clash = expect_problem(
-        send(
-            &target,
-            reqwest::Method::POST,
-            "/api/v1/scenarios/import",
-            Some(&file),
-        )
-        .await,
+        post_to(&target, "/api/v1/scenarios/import", file.clone()).await,
         409,
     )
     .await;
@@ -522,11 +472,10 @@ async fn export_then_import_into_a_fresh_database_reproduces_the_history() {
         "{clash}"
     );
     let renamed = expect_json(
-        send(
+        post_to(
             &target,
-            reqwest::Method::POST,
             "/api/v1/scenarios/import?rename=Travelling%202",
-            Some(&file),
+            file.clone(),
         )
         .await,
         201,
@@ -691,32 +640,22 @@ async fn bad_input_is_refused_as_problem_json_and_nothing_is_stored() {
     assert_eq!(error_fields(&both), ["scenario_id"]);
 
     // An import file with one bad version stores nothing at all.
-    let mut file = expect_json(
-        server.get(&format!("/api/v1/scenarios/{id}/export")).await,
-        200,
-    )
-    .await;
+    let mut file = server
+        .get_json(&format!("/api/v1/scenarios/{id}/export"))
+        .await;
     let mut second = file["versions"][0].clone();
     second["version"] = json!(2);
     second["scenario"]["hydraulics"]["leakage_coefficient"] = json!(-1);
     file["versions"].as_array_mut().unwrap().push(second);
     let rename = "/api/v1/scenarios/import?rename=Imported";
-    let bad_file = expect_problem(
-        send(&server, reqwest::Method::POST, rename, Some(&file)).await,
-        422,
-    )
-    .await;
+    let bad_file = expect_problem(post_to(&server, rename, file.clone()).await, 422).await;
     assert_eq!(
         error_fields(&bad_file),
         ["versions[1].scenario.hydraulics.leakage_coefficient"]
     );
     file["format_version"] = json!(2);
     file["versions"][1]["version"] = json!(5);
-    let bad_file = expect_problem(
-        send(&server, reqwest::Method::POST, rename, Some(&file)).await,
-        422,
-    )
-    .await;
+    let bad_file = expect_problem(post_to(&server, rename, file.clone()).await, 422).await;
     assert_eq!(
         error_fields(&bad_file),
         [
@@ -726,14 +665,13 @@ async fn bad_input_is_refused_as_problem_json_and_nothing_is_stored() {
         ]
     );
     let clash = expect_problem(
-        send(
+        post_to(
             &server,
-            reqwest::Method::POST,
             "/api/v1/scenarios/import",
-            Some(&json!({
+            json!({
                 "format": "csdlab-scenario-export", "format_version": 1,
                 "scenario": file["scenario"], "versions": [file["versions"][0]],
-            })),
+            }),
         )
         .await,
         409,
@@ -749,15 +687,11 @@ async fn bad_input_is_refused_as_problem_json_and_nothing_is_stored() {
         ["Second", "Only one"],
         "nothing else was stored"
     );
-    let history = expect_json(
-        server
-            .get(&format!("/api/v1/scenarios/{id}/versions"))
-            .await,
-        200,
-    )
-    .await;
+    let history = server
+        .get_json(&format!("/api/v1/scenarios/{id}/versions"))
+        .await;
     assert_eq!(history["items"].as_array().unwrap().len(), 1);
-    let all_jobs = expect_json(server.get("/api/v1/jobs").await, 200).await;
+    let all_jobs = server.get_json("/api/v1/jobs").await;
     assert!(
         all_jobs["items"].as_array().unwrap().is_empty(),
         "no job was queued"
@@ -777,13 +711,7 @@ async fn deleting_a_scenario_keeps_the_jobs_that_ran_it() {
     let job = server.wait_finished(&id_of(&job)).await;
     assert_eq!(job["status"], "succeeded", "{job}");
 
-    let deleted = send(
-        &server,
-        reqwest::Method::DELETE,
-        &format!("/api/v1/scenarios/{id}"),
-        None,
-    )
-    .await;
+    let deleted = delete(&server, &id).await;
     assert_eq!(deleted.status(), 204);
     expect_problem(server.get(&format!("/api/v1/scenarios/{id}")).await, 404).await;
     expect_problem(
@@ -793,17 +721,7 @@ async fn deleting_a_scenario_keeps_the_jobs_that_ran_it() {
         404,
     )
     .await;
-    expect_problem(
-        send(
-            &server,
-            reqwest::Method::DELETE,
-            &format!("/api/v1/scenarios/{id}"),
-            None,
-        )
-        .await,
-        404,
-    )
-    .await;
+    expect_problem(delete(&server, &id).await, 404).await;
     assert_eq!(scenario_count(&server).await, 0);
 
     let kept = server.job(&id_of(&job)).await;
@@ -821,7 +739,7 @@ async fn deleting_a_scenario_keeps_the_jobs_that_ran_it() {
 #[tokio::test]
 async fn the_openapi_document_describes_the_archive() {
     let server = TestServer::start().await;
-    let doc = expect_json(server.get("/api/v1/openapi.json").await, 200).await;
+    let doc = server.get_json("/api/v1/openapi.json").await;
     for path in [
         "/api/v1/scenarios",
         "/api/v1/scenarios/{id}",
