@@ -254,28 +254,31 @@ pub async fn list(
     }))
 }
 
-/// Version `version` (a path segment) of scenario `id`, or 404.
-async fn find_version(state: &AppState, id: &str, version: &str) -> Result<VersionRow, AppError> {
-    let scenario = store::get(&state.db, id)
-        .await?
-        .ok_or_else(|| no_scenario(id))?;
-    let missing = || {
-        AppError::NotFound(format!(
-            "scenario {id} has no version {version}; its versions are 1 to {}",
-            scenario.latest_version
-        ))
-    };
-    let number = version.parse::<i64>().map_err(|_| missing())?;
-    store::version(&state.db, id, number)
-        .await?
-        .ok_or_else(missing)
-}
-
-async fn latest_of(state: &AppState, id: &str) -> Result<i64, AppError> {
-    Ok(store::get(&state.db, id)
+/// Version `version` (a path segment; `None`: the latest) of scenario `id`, with the
+/// scenario's latest version number, or 404.
+async fn find_version(
+    state: &AppState,
+    id: &str,
+    version: Option<&str>,
+) -> Result<(VersionRow, i64), AppError> {
+    let latest = store::get(&state.db, id)
         .await?
         .ok_or_else(|| no_scenario(id))?
-        .latest_version)
+        .latest_version;
+    let missing = || {
+        AppError::NotFound(format!(
+            "scenario {id} has no version {}; its versions are 1 to {latest}",
+            version.map_or_else(|| latest.to_string(), str::to_string)
+        ))
+    };
+    let number = match version {
+        Some(version) => version.parse::<i64>().map_err(|_| missing())?,
+        None => latest,
+    };
+    let row = store::version(&state.db, id, number)
+        .await?
+        .ok_or_else(missing)?;
+    Ok((row, latest))
 }
 
 /// The latest version of a scenario, with its document.
@@ -286,8 +289,7 @@ pub async fn read(
     State(state): State<AppState>,
     Path(id): Path<String>,
 ) -> Result<Json<ScenarioVersion>, AppError> {
-    let latest = latest_of(&state, &id).await?;
-    let row = find_version(&state, &id, &latest.to_string()).await?;
+    let (row, latest) = find_version(&state, &id, None).await?;
     Ok(Json(ScenarioVersion::new(&row, latest)))
 }
 
@@ -300,11 +302,8 @@ pub async fn version(
     State(state): State<AppState>,
     Path((id, version)): Path<(String, String)>,
 ) -> Result<Json<ScenarioVersion>, AppError> {
-    let row = find_version(&state, &id, &version).await?;
-    Ok(Json(ScenarioVersion::new(
-        &row,
-        latest_of(&state, &id).await?,
-    )))
+    let (row, latest) = find_version(&state, &id, Some(&version)).await?;
+    Ok(Json(ScenarioVersion::new(&row, latest)))
 }
 
 /// A scenario's history, newest first (documents left out).
@@ -342,8 +341,8 @@ pub async fn versions_diff(
     State(state): State<AppState>,
     Path((id, a, b)): Path<(String, String, String)>,
 ) -> Result<Json<Diff>, AppError> {
-    let a = find_version(&state, &id, &a).await?;
-    let b = find_version(&state, &id, &b).await?;
+    let (a, _) = find_version(&state, &id, Some(&a)).await?;
+    let (b, _) = find_version(&state, &id, Some(&b)).await?;
     diff_of(&a.scenario, &b.scenario)
 }
 
