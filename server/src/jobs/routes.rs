@@ -43,10 +43,12 @@ pub fn router() -> Router<AppState> {
         .route("/jobs/{id}/characteristic", get(traces::characteristic))
 }
 
+fn no_job(id: &str) -> AppError {
+    AppError::NotFound(format!("there is no job {id}"))
+}
+
 pub async fn find(state: &AppState, id: &str) -> Result<JobRow, AppError> {
-    store::get(&state.db, id)
-        .await?
-        .ok_or_else(|| AppError::NotFound(format!("there is no job {id}")))
+    store::get(&state.db, id).await?.ok_or_else(|| no_job(id))
 }
 
 fn accepted(row: &JobRow) -> Response {
@@ -234,7 +236,7 @@ pub async fn cancel(
 ) -> Result<Json<JobResource>, AppError> {
     let row = store::cancel(&state.db, &id)
         .await?
-        .ok_or_else(|| AppError::NotFound(format!("there is no job {id}")))?;
+        .ok_or_else(|| no_job(&id))?;
     state.stop_run(&id, StopReason::Cancelled);
     match row.status {
         JobStatus::Cancelled => {
@@ -257,7 +259,7 @@ pub async fn delete(
     Path(id): Path<String>,
 ) -> Result<StatusCode, AppError> {
     if !store::delete(&state.db, &id).await? {
-        return Err(AppError::NotFound(format!("there is no job {id}")));
+        return Err(no_job(&id));
     }
     state.stop_run(&id, StopReason::Cancelled);
     state.publish(JobEvent::deleted(&id));
