@@ -56,25 +56,18 @@ impl Servo {
     /// command, so the actuator's stages run apart from the rest of the state.
     #[inline(always)]
     pub fn stages(&self, x1: f64, command: [f64; 3], h: f64) -> ([f64; 4], [f64; 4]) {
-        let half = 0.5 * h;
         let free = |x: f64, command: f64| (command - x) * self.inv_time_constant;
-        let v1 = free(x1, command[0]);
-        let x2 = x1 + half * v1;
-        let v2 = free(x2, command[1]);
-        let x3 = x1 + half * v2;
-        let v3 = free(x3, command[1]);
-        let x4 = x1 + h * v3;
-        let v4 = free(x4, command[2]);
+        let (x, v) = Self::walk(x1, command, h, free);
         // Away from the rate limit and the stops `rate` is exactly the free lag (the same
         // operations, so the same bits), and the four checks are cheaper than its limits.
         let stroke = f64x2::splat(self.stroke);
         let max_rate = f64x2::splat(self.max_rate);
-        let inside = pair(x1, x2).abs().simd_lt(stroke)
-            & pair(x3, x4).abs().simd_lt(stroke)
-            & pair(v1, v2).abs().simd_le(max_rate)
-            & pair(v3, v4).abs().simd_le(max_rate);
+        let inside = pair(x[0], x[1]).abs().simd_lt(stroke)
+            & pair(x[2], x[3]).abs().simd_lt(stroke)
+            & pair(v[0], v[1]).abs().simd_le(max_rate)
+            & pair(v[2], v[3]).abs().simd_le(max_rate);
         if inside.all() {
-            ([x1, x2, x3, x4], [v1, v2, v3, v4])
+            (x, v)
         } else {
             self.limited(x1, command, h)
         }
@@ -83,14 +76,25 @@ impl Servo {
     /// The stages with [`Servo::rate`]'s limit and stops.
     #[inline(always)]
     fn limited(&self, x1: f64, command: [f64; 3], h: f64) -> ([f64; 4], [f64; 4]) {
+        Self::walk(x1, command, h, |x, command| self.rate(x, command))
+    }
+
+    /// RK4's four stage positions from x1 and the rates there, for a rate law.
+    #[inline(always)]
+    fn walk(
+        x1: f64,
+        command: [f64; 3],
+        h: f64,
+        rate: impl Fn(f64, f64) -> f64,
+    ) -> ([f64; 4], [f64; 4]) {
         let half = 0.5 * h;
-        let v1 = self.rate(x1, command[0]);
+        let v1 = rate(x1, command[0]);
         let x2 = x1 + half * v1;
-        let v2 = self.rate(x2, command[1]);
+        let v2 = rate(x2, command[1]);
         let x3 = x1 + half * v2;
-        let v3 = self.rate(x3, command[1]);
+        let v3 = rate(x3, command[1]);
         let x4 = x1 + h * v3;
-        let v4 = self.rate(x4, command[2]);
+        let v4 = rate(x4, command[2]);
         ([x1, x2, x3, x4], [v1, v2, v3, v4])
     }
 
