@@ -399,11 +399,7 @@ impl Plant {
         let motor_displacement = h.motor_displacement * r_m;
         let pump_flow = pump_displacement * (self.pump_ratio * u.omega_in);
         let leakage_flow = h.leakage_coefficient * p;
-        let relief_flow = if p.abs() > h.relief_pressure {
-            h.relief_flow(p)
-        } else {
-            0.0
-        };
+        let relief_flow = h.relief_flow(p);
         let dp = (((pump_flow - relief_flow) - leakage_flow) - motor_displacement * omega_m)
             * self.inv_capacitance;
         // (T_m − B_m·ω_m − k_r·(B_g·ω_out + J_g·k_c·α_in + T_L,torque))/J, with
