@@ -63,7 +63,7 @@ impl Steps {
 /// The engine profile as the drive sees it: N2 and the CSD input speed and its slope.
 struct EngineInput<'a> {
     n2: Cursor<'a>,
-    gearbox_ratio: f64,
+    plant: &'a Plant,
     /// The N2 slope of the last evaluation and α_in converted from it: the slope is
     /// constant along a segment, so its conversion is computed once per segment.
     slope: f64,
@@ -71,11 +71,11 @@ struct EngineInput<'a> {
 }
 
 impl EngineInput<'_> {
-    /// (N2 rpm, ω_in, α_in) at t, converted as [`Plant::input_omega`] converts.
+    /// (N2 rpm, ω_in, α_in) at t, converted by [`Plant::input_omega`].
     #[inline(always)]
     fn at(&mut self, t: f64) -> (f64, f64, f64) {
         let (n2, slope) = self.n2.eval(t);
-        (n2, self.omega(n2), self.alpha(slope))
+        (n2, self.plant.input_omega(n2), self.alpha(slope))
     }
 
     /// [`EngineInput::at`] at t0 and t1 ≥ t0.
@@ -85,8 +85,8 @@ impl EngineInput<'_> {
         let alpha_0 = self.alpha(slope_0);
         let alpha_1 = self.alpha(slope_1);
         [
-            (n2_0, self.omega(n2_0), alpha_0),
-            (n2_1, self.omega(n2_1), alpha_1),
+            (n2_0, self.plant.input_omega(n2_0), alpha_0),
+            (n2_1, self.plant.input_omega(n2_1), alpha_1),
         ]
     }
 
@@ -95,14 +95,9 @@ impl EngineInput<'_> {
     fn alpha(&mut self, slope: f64) -> f64 {
         if slope.to_bits() != self.slope.to_bits() {
             self.slope = slope;
-            self.alpha_in = self.omega(slope);
+            self.alpha_in = self.plant.input_omega(slope);
         }
         self.alpha_in
-    }
-
-    #[inline(always)]
-    fn omega(&self, rpm: f64) -> f64 {
-        self.gearbox_ratio * rpm / RPM_PER_RAD_S
     }
 }
 
@@ -159,7 +154,7 @@ pub fn run(scenario: &ValidScenario, observer: &mut impl Observer) -> Result<Out
     let mut profiles = ProfileInputs {
         engine: EngineInput {
             n2: n2_profile.cursor(),
-            gearbox_ratio: plant.gearbox_ratio,
+            plant: &plant,
             slope: 0.0,
             alpha_in: plant.input_omega(0.0),
         },
@@ -193,7 +188,6 @@ pub fn run(scenario: &ValidScenario, observer: &mut impl Observer) -> Result<Out
     let mut theta_out_at_tick = 0.0;
     let period = s.controller.sample_s;
     let hz_per_rad = plant.pole_pairs / (2.0 * PI);
-    let pressure_limit = 10.0 * plant.hydraulics.relief_pressure;
 
     // Profiles at the start of the current step, reused from the end of the previous one.
     let mut start = profiles.at(0.0);
@@ -276,9 +270,7 @@ pub fn run(scenario: &ValidScenario, observer: &mut impl Observer) -> Result<Out
         start = end;
         t = t_end;
 
-        if !is_stable(&y, pressure_limit) {
-            return Err(unstable(&y, t_end));
-        }
+        check_stable(&y, &plant, t_end)?;
     }
     observer.progress(1.0);
 
