@@ -227,8 +227,6 @@ pub struct Monitor {
     /// Limits scaled from their 400 Hz nominal to f_ref.
     scale: f64,
     speed_band: f64,
-    /// |x| from which the actuator rests on a stop (`Servo::at_stop`).
-    stop_from: f64,
     /// The steady-state band after the transient envelope, scaled to f_ref.
     band_low: f64,
     band_high: f64,
@@ -324,7 +322,6 @@ impl Monitor {
             limits,
             scale,
             speed_band: limits.csd_acceptance.speed_tolerance_pct.value / 100.0 * omega_ref,
-            stop_from: servo.stroke - 1e-6,
             band_low: transient.after_low_hz.value * scale,
             band_high: transient.after_high_hz.value * scale,
             schedule,
@@ -397,7 +394,7 @@ impl Monitor {
         let abs_x = x.abs();
         self.max_abs_x = larger(self.max_abs_x, abs_x);
         if self.counting {
-            self.stop_steps += u64::from(abs_x >= self.stop_from);
+            self.stop_steps += u64::from(self.servo.at_stop(x));
         }
 
         // Settling after the current disturbance.
