@@ -5,7 +5,7 @@
 use serde::Serialize;
 
 use crate::drive::{Inputs, Load, Plant, RPM_PER_RAD_S};
-use crate::sim::check_stable;
+use crate::sim::{PROGRESS_STEPS, check_stable};
 use crate::validate::{ValidScenario, whole_steps};
 use crate::{Flow, Observer, SimError};
 
@@ -77,7 +77,7 @@ pub fn characteristic(
                 }
                 plant.rk4_step(&mut y, h, &inputs, &inputs, &inputs);
                 check_stable(&y, &plant, (n + 1) as f64 * h)?;
-                if n % 4096 == 4095 {
+                if n % PROGRESS_STEPS == PROGRESS_STEPS - 1 {
                     let fraction = (done + n as f64 / steps as f64) / runs;
                     if observer.progress(fraction) == Flow::Stop {
                         return Err(SimError::Cancelled);

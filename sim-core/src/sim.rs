@@ -30,7 +30,7 @@ pub enum SimError {
 }
 
 /// Progress is reported (and cancellation polled) every this many steps at most.
-const PROGRESS_STEPS: u64 = 4096;
+pub(crate) const PROGRESS_STEPS: u64 = 4096;
 
 /// How many trace rows a transient run of this scenario emits.
 pub fn sample_count(scenario: &ValidScenario) -> usize {
