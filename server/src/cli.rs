@@ -78,12 +78,7 @@ pub fn run(args: RunArgs) -> ExitCode {
 
 /// The validated scenario and the analysis to run, or every problem with the input.
 fn resolve(args: &RunArgs) -> Result<(ValidScenario, Analysis), Vec<FieldError>> {
-    let problem = |field: &str, message: String| {
-        vec![FieldError {
-            field: field.to_string(),
-            message,
-        }]
-    };
+    let problem = |field: &str, message: String| vec![FieldError::new(field, message)];
     if let Some(name) = &args.preset {
         let preset = sim_core::preset(name).ok_or_else(|| {
             let known: Vec<&str> = sim_core::presets().iter().map(|p| p.name).collect();

@@ -48,10 +48,7 @@ impl From<sqlx::Error> for AppError {
 impl AppError {
     /// One invalid field.
     pub fn invalid(field: &str, message: impl Into<String>) -> AppError {
-        AppError::Invalid(vec![FieldError {
-            field: field.to_string(),
-            message: message.into(),
-        }])
+        AppError::Invalid(vec![FieldError::new(field, message)])
     }
 
     fn status(&self) -> StatusCode {

@@ -49,10 +49,10 @@ impl TraceQuery {
             for name in list.split(',').map(str::trim).filter(|n| !n.is_empty()) {
                 match sim_core::trace::channel_index(name) {
                     Some(index) => channels.push(index),
-                    None => errors.push(FieldError {
-                        field: "channels".into(),
-                        message: format!("unknown channel {name:?}"),
-                    }),
+                    None => errors.push(FieldError::new(
+                        "channels",
+                        format!("unknown channel {name:?}"),
+                    )),
                 }
             }
             channels.sort_unstable();
@@ -65,10 +65,10 @@ impl TraceQuery {
             Some(text) => match text.parse::<f64>() {
                 Ok(value) if value.is_finite() => value,
                 _ => {
-                    errors.push(FieldError {
-                        field: field.into(),
-                        message: format!("must be a number of seconds, not {text:?}"),
-                    });
+                    errors.push(FieldError::new(
+                        field,
+                        format!("must be a number of seconds, not {text:?}"),
+                    ));
                     default
                 }
             },
@@ -79,18 +79,15 @@ impl TraceQuery {
             None => None,
             Some(Ok(n)) if n >= 2 => Some(n),
             Some(_) => {
-                errors.push(FieldError {
-                    field: "max_points".into(),
-                    message: "must be a whole number of at least 2".into(),
-                });
+                errors.push(FieldError::new(
+                    "max_points",
+                    "must be a whole number of at least 2",
+                ));
                 None
             }
         };
         if from_s > to_s {
-            errors.push(FieldError {
-                field: "from_s".into(),
-                message: "must not be after to_s".into(),
-            });
+            errors.push(FieldError::new("from_s", "must not be after to_s"));
         }
         if !errors.is_empty() {
             return Err(AppError::Invalid(errors));

@@ -91,10 +91,7 @@ impl Metadata {
     ) -> Option<Metadata> {
         let before = errors.len();
         let mut error = |field: &str, message: String| {
-            errors.push(FieldError {
-                field: format!("{prefix}{field}"),
-                message,
-            })
+            errors.push(FieldError::new(format!("{prefix}{field}"), message))
         };
         let name = name.map(|n| n.trim().to_string()).unwrap_or_default();
         if let Some(problem) = name_problem(&name) {

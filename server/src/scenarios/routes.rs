@@ -74,12 +74,8 @@ fn resolve(
         Ok(valid) => Some(valid),
         Err(found) => {
             errors.extend(found.into_iter().map(|e| {
-                FieldError {
-                    field: format!("{prefix}{}", e.field)
-                        .trim_end_matches('.')
-                        .to_string(),
-                    message: e.message,
-                }
+                let field = format!("{prefix}{}", e.field);
+                FieldError::new(field.trim_end_matches('.'), e.message)
             }));
             None
         }
