@@ -72,16 +72,13 @@ async fn submit(client: &reqwest::Client, url: &str, body: &Value) -> Value {
     response.json().await.unwrap()
 }
 
+async fn get_json(client: &reqwest::Client, url: &str) -> Value {
+    client.get(url).send().await.unwrap().json().await.unwrap()
+}
+
 async fn wait_finished(client: &reqwest::Client, url: &str, id: &str) -> Value {
     loop {
-        let job: Value = client
-            .get(format!("{url}/api/v1/jobs/{id}"))
-            .send()
-            .await
-            .unwrap()
-            .json()
-            .await
-            .unwrap();
+        let job = get_json(client, &format!("{url}/api/v1/jobs/{id}")).await;
         if matches!(
             job["status"].as_str(),
             Some("succeeded" | "failed" | "cancelled")
@@ -93,14 +90,11 @@ async fn wait_finished(client: &reqwest::Client, url: &str, id: &str) -> Value {
 }
 
 async fn any_with_status(client: &reqwest::Client, url: &str, status: &str) -> bool {
-    let page: Value = client
-        .get(format!("{url}/api/v1/jobs?status={status}&limit=1"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let page = get_json(
+        client,
+        &format!("{url}/api/v1/jobs?status={status}&limit=1"),
+    )
+    .await;
     !page["items"].as_array().unwrap().is_empty()
 }
 
@@ -191,14 +185,7 @@ async fn main() {
             );
         }
         Bench::Trace { repeat } => {
-            let presets: Value = client
-                .get(format!("{url}/api/v1/presets"))
-                .send()
-                .await
-                .unwrap()
-                .json()
-                .await
-                .unwrap();
+            let presets = get_json(&client, &format!("{url}/api/v1/presets")).await;
             let b737 = presets
                 .as_array()
                 .unwrap()
