@@ -3,7 +3,7 @@
 use serde_json::{Value, json};
 use tests::TestServer;
 
-use crate::{error_fields, expect_problem, id_of, long_scenario, short_scenario};
+use crate::{cancel, error_fields, expect_problem, id_of, long_scenario, short_scenario};
 
 async fn post_raw(server: &TestServer, body: impl Into<reqwest::Body>) -> reqwest::Response {
     server
@@ -80,41 +80,24 @@ async fn bad_requests_get_400_413_422_and_404_as_problem_json() {
     let huge = json!({ "scenario": {}, "label": "x".repeat(1_200_000) });
     expect_problem(post(&server, &huge).await, 413).await;
 
-    let client = server.client();
     let missing = "01a272a1-0000-7000-8000-000000000000";
     for path in ["", "/trace", "/trace.csv", "/events", "/characteristic"] {
-        let response = client
-            .get(server.url(&format!("/api/v1/jobs/{missing}{path}")))
-            .send()
-            .await
-            .unwrap();
+        let response = server.get(&format!("/api/v1/jobs/{missing}{path}")).await;
         expect_problem(response, 404).await;
     }
-    let response = client
-        .post(server.url(&format!("/api/v1/jobs/{missing}/cancel")))
-        .send()
-        .await
-        .unwrap();
-    expect_problem(response, 404).await;
-    let response = client
-        .get(server.url("/api/v1/no-such-thing"))
-        .send()
-        .await
-        .unwrap();
-    expect_problem(response, 404).await;
+    expect_problem(cancel(&server, missing).await, 404).await;
+    expect_problem(server.get("/api/v1/no-such-thing").await, 404).await;
 
     let id = id_of(
         &server
             .submit(&json!({ "scenario": short_scenario(0.1) }))
             .await,
     );
-    let response = client
-        .get(server.url(&format!(
+    let response = server
+        .get(&format!(
             "/api/v1/jobs/{id}/trace?max_points=1&channels=nope"
-        )))
-        .send()
-        .await
-        .unwrap();
+        ))
+        .await;
     let problem = expect_problem(response, 422).await;
     let mut fields = error_fields(&problem);
     fields.sort();

@@ -3,7 +3,7 @@
 use serde_json::json;
 use tests::TestServer;
 
-use crate::{expect_problem, id_of, long_scenario, short_scenario};
+use crate::{cancel, expect_problem, id_of, long_scenario, short_scenario};
 
 #[tokio::test]
 async fn cancelling_a_running_job_stops_it_and_frees_its_worker() {
@@ -14,13 +14,7 @@ async fn cancelling_a_running_job_stops_it_and_frees_its_worker() {
             job["status"] == "running" && job["progress"].as_f64().unwrap() > 0.0
         })
         .await;
-    let client = server.client();
-    let cancel = || {
-        client
-            .post(server.url(&format!("/api/v1/jobs/{long}/cancel")))
-            .send()
-    };
-    let response = cancel().await.unwrap();
+    let response = cancel(&server, &long).await;
     assert_eq!(response.status(), 200);
     let cancelled: serde_json::Value = response.json().await.unwrap();
     assert_eq!(cancelled["status"], "cancelled");
@@ -42,16 +36,11 @@ async fn cancelling_a_running_job_stops_it_and_frees_its_worker() {
     assert!(later["metrics"].is_null());
 
     assert_eq!(
-        cancel().await.unwrap().status(),
+        cancel(&server, &long).await.status(),
         200,
         "cancelling twice is harmless"
     );
-    let done = client
-        .post(server.url(&format!("/api/v1/jobs/{next}/cancel")))
-        .send()
-        .await
-        .unwrap();
-    expect_problem(done, 409).await;
+    expect_problem(cancel(&server, &next).await, 409).await;
 }
 
 #[tokio::test]

@@ -51,6 +51,16 @@ pub fn id_of(job: &Value) -> String {
     job["id"].as_str().expect("a job has an id").to_string()
 }
 
+/// POST /api/v1/jobs/{id}/cancel, whatever it answers.
+pub async fn cancel(server: &tests::TestServer, id: &str) -> reqwest::Response {
+    server
+        .client()
+        .post(server.url(&format!("/api/v1/jobs/{id}/cancel")))
+        .send()
+        .await
+        .expect("POST .../cancel")
+}
+
 /// Asserts that `response` is problem+json with `status`, and returns its body.
 pub async fn expect_problem(response: reqwest::Response, status: u16) -> Value {
     assert_eq!(response.status().as_u16(), status, "unexpected status");
