@@ -16,6 +16,11 @@ pub fn from_value<T: DeserializeOwned>(value: serde_json::Value) -> Result<T, Fi
     })
 }
 
+/// A validated scenario as it is stored: its resolved document, JSON text.
+pub fn stored(valid: &ValidScenario) -> String {
+    serde_json::to_string(valid.scenario()).expect("a scenario serialises")
+}
+
 /// A partial scenario document, defaults filled in and validated.
 pub fn scenario(value: serde_json::Value) -> Result<ValidScenario, Vec<FieldError>> {
     let scenario: Scenario = from_value(value).map_err(|error| vec![error])?;

@@ -144,7 +144,7 @@ pub async fn submit(
     let Some(scenario) = scenario.filter(|_| errors.is_empty()) else {
         return Err(AppError::Invalid(errors));
     };
-    let document = serde_json::to_string(scenario.scenario()).expect("a scenario serialises");
+    let document = crate::input::stored(&scenario);
     let id = uuid::Uuid::now_v7().to_string();
     let job = NewJob {
         id: &id,

@@ -17,6 +17,7 @@ use super::model::{
 };
 use super::store::{self, NewVersion, Write};
 use crate::error::{ApiJson, AppError, Problem};
+use crate::input;
 use crate::page::PageRequest;
 use crate::startup::AppState;
 
@@ -70,7 +71,7 @@ fn resolve(
         errors.push(FieldError::new(field, "required: the scenario document"));
         return None;
     };
-    match crate::input::scenario(document) {
+    match input::scenario(document) {
         Ok(valid) => Some(valid),
         Err(found) => {
             errors.extend(found.into_iter().map(|e| {
@@ -80,10 +81,6 @@ fn resolve(
             None
         }
     }
-}
-
-fn to_json(valid: &ValidScenario) -> String {
-    serde_json::to_string(valid.scenario()).expect("a scenario serialises")
 }
 
 /// A POST or PUT body checked whole: every bad field at once. Scenario fields are named
@@ -102,7 +99,9 @@ fn checked(body: ScenarioBody, headers: &HeaderMap) -> Result<(Metadata, String)
     );
     let scenario = resolve("", body.scenario, &mut errors);
     match (metadata, scenario) {
-        (Some(metadata), Some(scenario)) if errors.is_empty() => Ok((metadata, to_json(&scenario))),
+        (Some(metadata), Some(scenario)) if errors.is_empty() => {
+            Ok((metadata, input::stored(&scenario)))
+        }
         _ => Err(AppError::Invalid(errors)),
     }
 }
@@ -565,7 +564,7 @@ fn checked_import(file: ExportFile, rename: Option<String>) -> Result<Vec<NewVer
             checked.push(NewVersion {
                 version: expected,
                 metadata,
-                scenario: to_json(&scenario),
+                scenario: input::stored(&scenario),
                 created_at,
             });
         }
@@ -639,7 +638,7 @@ pub async fn to_run(
     };
     let document: serde_json::Value = serde_json::from_str(&row.scenario)
         .map_err(|error| AppError::Internal(format!("a stored scenario is not JSON: {error}")))?;
-    Ok(crate::input::scenario(document)
+    Ok(input::scenario(document)
         .map(|valid| (valid, number))
         .map_err(|errors| {
             errors
