@@ -259,15 +259,7 @@ async fn a_preset_submitted_through_the_form_is_plotted_and_two_runs_overlay() {
         (mean - 400.0).abs() < 2.0 && min > 390.0 && max < 410.0,
         "frequency near 400 Hz: mean {mean}, min {min}, max {max}"
     );
-    let job: Value = server
-        .client()
-        .get(server.url(&format!("/api/v1/jobs/{first}")))
-        .send()
-        .await
-        .expect("GET the job")
-        .json()
-        .await
-        .expect("the job resource");
+    let job = server.job(&first).await;
     assert_eq!(job["status"], "succeeded");
     assert_eq!(
         job["scenario"]["duration_s"], 1.0,

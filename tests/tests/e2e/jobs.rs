@@ -6,7 +6,7 @@ use futures_util::StreamExt;
 use serde_json::{Value, json};
 use tests::{TestServer, csdlab_bin};
 
-use crate::{CHANNEL_NAMES, id_of, short_scenario};
+use crate::{CHANNEL_NAMES, delete_job, id_of, short_scenario};
 
 /// Runs `csdlab run` on `scenario`, writing the CSV; returns (stdout JSON, CSV text).
 fn csdlab_run(scenario: &Value, extra: &[&str]) -> (Value, String) {
@@ -92,12 +92,7 @@ async fn a_submitted_job_succeeds_and_its_trace_agrees_with_csdlab_run() {
         .collect();
     assert_eq!(rows.len(), 401);
 
-    let trace: Value = server
-        .get(&format!("/api/v1/jobs/{id}/trace"))
-        .await
-        .json()
-        .await
-        .unwrap();
+    let trace = server.get_json(&format!("/api/v1/jobs/{id}/trace")).await;
     assert_eq!(trace["points"], 401);
     assert_eq!(trace["channels"], json!(CHANNEL_NAMES));
     assert_eq!(trace["units"]["frequency_hz"], "Hz");
@@ -307,26 +302,14 @@ async fn a_deleted_job_and_its_trace_are_gone() {
             .await,
     );
     server.wait_finished(&id).await;
-    let client = server.client();
-    let deleted = client
-        .delete(server.url(&format!("/api/v1/jobs/{id}")))
-        .send()
-        .await
-        .unwrap();
-    assert_eq!(deleted.status(), 204);
+    assert_eq!(delete_job(&server, &id).await.status(), 204);
     for path in [
         format!("/api/v1/jobs/{id}"),
         format!("/api/v1/jobs/{id}/trace.csv"),
     ] {
-        let response = client.get(server.url(&path)).send().await.unwrap();
-        crate::expect_problem(response, 404).await;
+        crate::expect_problem(server.get(&path).await, 404).await;
     }
-    let again = client
-        .delete(server.url(&format!("/api/v1/jobs/{id}")))
-        .send()
-        .await
-        .unwrap();
-    crate::expect_problem(again, 404).await;
+    crate::expect_problem(delete_job(&server, &id).await, 404).await;
 }
 
 /// The (event, data) pairs of a job's whole SSE stream.

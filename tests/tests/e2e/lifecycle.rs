@@ -3,7 +3,7 @@
 use serde_json::json;
 use tests::TestServer;
 
-use crate::{cancel, expect_problem, id_of, long_scenario, short_scenario};
+use crate::{cancel, delete_job, expect_problem, id_of, long_scenario, short_scenario};
 
 #[tokio::test]
 async fn cancelling_a_running_job_stops_it_and_frees_its_worker() {
@@ -75,12 +75,7 @@ async fn deleting_a_running_job_stops_it_and_ends_its_event_stream() {
         .wait_until(&long, "running", |job| job["status"] == "running")
         .await;
     let stream = crate::jobs::open_events(&server, &long).await;
-    let deleted = server
-        .client()
-        .delete(server.url(&format!("/api/v1/jobs/{long}")))
-        .send()
-        .await
-        .unwrap();
+    let deleted = delete_job(&server, &long).await;
     let events = tokio::time::timeout(
         std::time::Duration::from_secs(60),
         crate::jobs::collect_events(stream),

@@ -61,6 +61,16 @@ pub async fn cancel(server: &tests::TestServer, id: &str) -> reqwest::Response {
         .expect("POST .../cancel")
 }
 
+/// DELETE /api/v1/jobs/{id}, whatever it answers.
+pub async fn delete_job(server: &tests::TestServer, id: &str) -> reqwest::Response {
+    server
+        .client()
+        .delete(server.url(&format!("/api/v1/jobs/{id}")))
+        .send()
+        .await
+        .expect("DELETE /api/v1/jobs/{id}")
+}
+
 /// Asserts that `response` is problem+json with `status`, and returns its body.
 pub async fn expect_problem(response: reqwest::Response, status: u16) -> Value {
     assert_eq!(response.status().as_u16(), status, "unexpected status");

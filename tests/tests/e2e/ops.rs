@@ -1,20 +1,14 @@
 //! Health, readiness, metrics, OpenAPI, presets and the page.
 
-use serde_json::Value;
 use tests::TestServer;
 
 #[tokio::test]
 async fn operations_endpoints_answer() {
     let server = TestServer::start().await;
-    let client = server.client();
-    let get = |path: &str| client.get(server.url(path)).send();
+    assert_eq!(server.get("/healthz").await.status(), 200);
+    assert_eq!(server.get("/readyz").await.status(), 200);
 
-    let health = get("/healthz").await.unwrap();
-    assert_eq!(health.status(), 200);
-    let ready = get("/readyz").await.unwrap();
-    assert_eq!(ready.status(), 200);
-
-    let metrics = get("/metrics").await.unwrap().text().await.unwrap();
+    let metrics = server.get("/metrics").await.text().await.unwrap();
     for name in [
         "csdlab_queue_depth",
         "csdlab_jobs{status=\"succeeded\"}",
@@ -24,12 +18,7 @@ async fn operations_endpoints_answer() {
         assert!(metrics.contains(name), "{name} missing from\n{metrics}");
     }
 
-    let openapi: Value = get("/api/v1/openapi.json")
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let openapi = server.get_json("/api/v1/openapi.json").await;
     assert!(openapi["openapi"].as_str().unwrap().starts_with("3."));
     for path in [
         "/api/v1/jobs",
@@ -51,7 +40,7 @@ async fn operations_endpoints_answer() {
     }
     assert!(openapi["components"]["schemas"]["JobResource"].is_object());
 
-    let presets: Value = get("/api/v1/presets").await.unwrap().json().await.unwrap();
+    let presets = server.get_json("/api/v1/presets").await;
     let names: Vec<&str> = presets
         .as_array()
         .unwrap()
@@ -74,7 +63,7 @@ async fn operations_endpoints_answer() {
         "complete, defaults filled in"
     );
 
-    let page = get("/").await.unwrap();
+    let page = server.get("/").await;
     if tests::workspace_root().join("static/index.html").exists() {
         assert_eq!(page.status(), 200);
         assert!(
