@@ -97,17 +97,16 @@ async fn a_submitted_job_succeeds_and_its_trace_agrees_with_csdlab_run() {
     assert_eq!(trace["channels"], json!(CHANNEL_NAMES));
     assert_eq!(trace["units"]["frequency_hz"], "Hz");
     for (c, name) in CHANNEL_NAMES.iter().enumerate() {
-        let column: Vec<f64> = trace["columns"][name]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|v| v.as_f64().unwrap())
-            .collect();
         let from_csv: Vec<f64> = rows.iter().map(|row| row[c]).collect();
-        assert_eq!(column, from_csv, "channel {name}: JSON and CSV differ");
+        assert_eq!(
+            column(&trace, name),
+            from_csv,
+            "channel {name}: JSON and CSV differ"
+        );
     }
 }
 
+/// The values of channel `name` in a trace answer.
 fn column(trace: &Value, name: &str) -> Vec<f64> {
     trace["columns"][name]
         .as_array()
