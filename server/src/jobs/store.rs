@@ -146,19 +146,19 @@ pub async fn heartbeat(
     Ok(result.rows_affected() == 1)
 }
 
-/// What a run ends with.
-pub enum Finish<'a> {
+/// What a run ends with: its results as JSON text and its trace as blocks, or its error.
+pub enum Finish {
     Transient {
-        metrics: &'a str,
-        verdicts: &'a str,
-        disturbances: &'a str,
-        chunks: &'a [EncodedChunk],
+        metrics: String,
+        verdicts: String,
+        disturbances: String,
+        chunks: Vec<EncodedChunk>,
     },
     Characteristic {
-        characteristic: &'a str,
+        characteristic: String,
     },
     Failed {
-        error: &'a str,
+        error: String,
     },
 }
 
@@ -169,10 +169,10 @@ pub async fn finish(
     id: &str,
     owner: &str,
     duration_s: f64,
-    outcome: Finish<'_>,
+    outcome: &Finish,
 ) -> sqlx::Result<bool> {
     let mut tx = pool.begin_with("BEGIN IMMEDIATE").await?;
-    let (status, metrics, verdicts, disturbances, characteristic, error) = match &outcome {
+    let (status, metrics, verdicts, disturbances, characteristic, error) = match outcome {
         Finish::Transient {
             metrics,
             verdicts,
@@ -180,16 +180,21 @@ pub async fn finish(
             ..
         } => (
             "succeeded",
-            Some(*metrics),
-            Some(*verdicts),
-            Some(*disturbances),
+            Some(metrics.as_str()),
+            Some(verdicts.as_str()),
+            Some(disturbances.as_str()),
             None,
             None,
         ),
-        Finish::Characteristic { characteristic } => {
-            ("succeeded", None, None, None, Some(*characteristic), None)
-        }
-        Finish::Failed { error } => ("failed", None, None, None, None, Some(*error)),
+        Finish::Characteristic { characteristic } => (
+            "succeeded",
+            None,
+            None,
+            None,
+            Some(characteristic.as_str()),
+            None,
+        ),
+        Finish::Failed { error } => ("failed", None, None, None, None, Some(error.as_str())),
     };
     let updated = sqlx::query(
         "UPDATE jobs SET status = ?, metrics = ?, verdicts = ?, disturbances = ?, \
@@ -374,14 +379,13 @@ mod tests {
     }
 
     async fn finish_transient(pool: &SqlitePool, owner: &str) -> bool {
-        let chunks = trace();
         let outcome = Finish::Transient {
-            metrics: "{}",
-            verdicts: "[]",
-            disturbances: "[]",
-            chunks: &chunks,
+            metrics: "{}".to_string(),
+            verdicts: "[]".to_string(),
+            disturbances: "[]".to_string(),
+            chunks: trace(),
         };
-        finish(pool, "job-1", owner, 1.0, outcome).await.unwrap()
+        finish(pool, "job-1", owner, 1.0, &outcome).await.unwrap()
     }
 
     #[tokio::test]

@@ -13,7 +13,6 @@ use super::model::JobRow;
 use super::store::{self, Finish};
 use crate::runner::{self, Report};
 use crate::startup::AppState;
-use crate::trace::EncodedChunk;
 
 /// How long a claimed job stays ours without a heartbeat.
 const LEASE_MS: i64 = 10_000;
@@ -105,23 +104,12 @@ async fn work(state: AppState, owner: String) {
     tracing::info!(%owner, "worker stopped");
 }
 
-/// A finished run, ready to store: results as JSON text, the trace as blocks.
-enum Computed {
-    Transient {
-        metrics: String,
-        verdicts: String,
-        disturbances: String,
-        chunks: Vec<EncodedChunk>,
-    },
-    Characteristic(String),
-}
-
 fn to_json(value: &impl serde::Serialize) -> String {
     serde_json::to_string(value).expect("results serialise")
 }
 
 /// Runs sim-core and prepares what to store, all off the async runtime.
-fn compute(job: &JobRow, control: &RunControl, fault_injection: bool) -> Result<Computed, String> {
+fn compute(job: &JobRow, control: &RunControl, fault_injection: bool) -> Result<Finish, String> {
     let scenario: Scenario = serde_json::from_str(&job.scenario)
         .map_err(|e| format!("the stored scenario cannot be read: {e}"))?;
     let analysis: Analysis =
@@ -135,15 +123,15 @@ fn compute(job: &JobRow, control: &RunControl, fault_injection: bool) -> Result<
         panic!("fault injection: job {} asked to panic", job.id);
     }
     match runner::execute(&scenario, analysis, |fraction| control.report(fraction)) {
-        Ok(Report::Transient { outcome, trace }) => Ok(Computed::Transient {
+        Ok(Report::Transient { outcome, trace }) => Ok(Finish::Transient {
             metrics: to_json(&outcome.metrics),
             verdicts: to_json(&outcome.verdicts),
             disturbances: to_json(&outcome.disturbances),
             chunks: trace,
         }),
-        Ok(Report::Characteristic(characteristic)) => {
-            Ok(Computed::Characteristic(to_json(&characteristic)))
-        }
+        Ok(Report::Characteristic(characteristic)) => Ok(Finish::Characteristic {
+            characteristic: to_json(&characteristic),
+        }),
         Err(SimError::Cancelled) => Err(String::new()),
         Err(error) => Err(error.to_string()),
     }
@@ -204,7 +192,7 @@ async fn run(state: &AppState, owner: &str, job: JobRow) {
         }),
     };
     let written = match (computed, control.reason()) {
-        (Ok(computed), _) => store_results(state, &id, owner, duration_s, computed).await,
+        (Ok(results), _) => store_results(state, &id, owner, duration_s, results).await,
         (Err(_), Some(StopReason::Shutdown)) => {
             tracing::info!(job = %id, "run interrupted by shutdown; back in the queue");
             store::requeue(&state.db, &id, owner).await
@@ -215,9 +203,9 @@ async fn run(state: &AppState, owner: &str, job: JobRow) {
                 "the run exceeded the per-job time cap of {} s and was stopped",
                 state.config.job_time_cap_s
             );
-            fail(state, &id, owner, duration_s, &error).await
+            fail(state, &id, owner, duration_s, error).await
         }
-        (Err(error), None) => fail(state, &id, owner, duration_s, &error).await,
+        (Err(error), None) => fail(state, &id, owner, duration_s, error).await,
     };
     match written {
         Ok(true) => {}
@@ -238,10 +226,10 @@ async fn fail(
     id: &str,
     owner: &str,
     duration_s: f64,
-    error: &str,
+    error: String,
 ) -> sqlx::Result<bool> {
     tracing::warn!(job = %id, %error, "run failed");
-    store::finish(&state.db, id, owner, duration_s, Finish::Failed { error }).await
+    store::finish(&state.db, id, owner, duration_s, &Finish::Failed { error }).await
 }
 
 async fn store_results(
@@ -249,24 +237,10 @@ async fn store_results(
     id: &str,
     owner: &str,
     duration_s: f64,
-    computed: Computed,
+    results: Finish,
 ) -> sqlx::Result<bool> {
     let storing = Instant::now();
-    let finish = match &computed {
-        Computed::Transient {
-            metrics,
-            verdicts,
-            disturbances,
-            chunks,
-        } => Finish::Transient {
-            metrics,
-            verdicts,
-            disturbances,
-            chunks,
-        },
-        Computed::Characteristic(characteristic) => Finish::Characteristic { characteristic },
-    };
-    let written = store::finish(&state.db, id, owner, duration_s, finish).await;
+    let written = store::finish(&state.db, id, owner, duration_s, &results).await;
     let store_s = storing.elapsed().as_secs_f64();
     state.telemetry.observe_store(store_s);
     tracing::info!(job = %id, compute_s = duration_s, store_s, "results stored");
