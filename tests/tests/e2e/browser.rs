@@ -296,7 +296,8 @@ async fn a_preset_submitted_through_the_form_is_plotted_and_two_runs_overlay() {
         )
         .await;
     assert!(
-        window[0].as_f64() >= Some(0.24) && window[1].as_f64() <= Some(0.76),
+        window[0].as_f64().is_some_and(|start| start >= 0.24)
+            && window[1].as_f64().is_some_and(|end| end <= 0.76),
         "the plot holds the window [0.25, 0.75] s: {window}"
     );
 
