@@ -63,14 +63,13 @@ async fn operations_endpoints_answer() {
         "complete, defaults filled in"
     );
 
+    // The harness always serves the workspace's static/, whose index.html is tracked.
     let page = server.get("/").await;
-    if tests::workspace_root().join("static/index.html").exists() {
-        assert_eq!(page.status(), 200);
-        assert!(
-            page.headers()["content-type"]
-                .to_str()
-                .unwrap()
-                .starts_with("text/html")
-        );
-    }
+    assert_eq!(page.status(), 200);
+    assert!(
+        page.headers()["content-type"]
+            .to_str()
+            .unwrap()
+            .starts_with("text/html")
+    );
 }
