@@ -3,7 +3,9 @@
 use serde_json::{Value, json};
 use tests::TestServer;
 
-use crate::{cancel, error_fields, expect_problem, id_of, long_scenario, short_scenario};
+use crate::{
+    cancel, error_fields, expect_problem, id_of, long_scenario, short_scenario, submit_scenario,
+};
 
 async fn post_raw(server: &TestServer, body: impl Into<reqwest::Body>) -> reqwest::Response {
     server
@@ -88,11 +90,7 @@ async fn bad_requests_get_400_413_422_and_404_as_problem_json() {
     expect_problem(cancel(&server, missing).await, 404).await;
     expect_problem(server.get("/api/v1/no-such-thing").await, 404).await;
 
-    let id = id_of(
-        &server
-            .submit(&json!({ "scenario": short_scenario(0.1) }))
-            .await,
-    );
+    let id = submit_scenario(&server, short_scenario(0.1)).await;
     let response = server
         .get(&format!(
             "/api/v1/jobs/{id}/trace?max_points=1&channels=nope"
@@ -107,18 +105,12 @@ async fn bad_requests_get_400_413_422_and_404_as_problem_json() {
 #[tokio::test]
 async fn a_full_queue_answers_429_with_retry_after_and_unfinished_traces_409() {
     let server = TestServer::start_with(&["--workers", "1", "--queue-cap", "2"]).await;
-    let running = id_of(&server.submit(&json!({ "scenario": long_scenario() })).await);
+    let running = submit_scenario(&server, long_scenario()).await;
     server
         .wait_until(&running, "running", |job| job["status"] == "running")
         .await;
-    let queued = id_of(
-        &server
-            .submit(&json!({ "scenario": short_scenario(0.1) }))
-            .await,
-    );
-    server
-        .submit(&json!({ "scenario": short_scenario(0.1) }))
-        .await;
+    let queued = submit_scenario(&server, short_scenario(0.1)).await;
+    submit_scenario(&server, short_scenario(0.1)).await;
 
     let refused = post(&server, &json!({ "scenario": short_scenario(0.1) })).await;
     assert!(refused.headers().contains_key("retry-after"));
@@ -156,17 +148,13 @@ async fn unstable_runs_time_caps_and_panics_fail_only_their_own_job() {
             .submit(&json!({ "scenario": { "duration_s": 0.5, "hydraulics": { "bulk_modulus_pa": 1e14 } } }))
             .await,
     );
-    let capped = id_of(&server.submit(&json!({ "scenario": long_scenario() })).await);
+    let capped = submit_scenario(&server, long_scenario()).await;
     let panics = id_of(
         &server
             .submit(&json!({ "scenario": short_scenario(0.1), "label": "panic" }))
             .await,
     );
-    let fine = id_of(
-        &server
-            .submit(&json!({ "scenario": short_scenario(0.1) }))
-            .await,
-    );
+    let fine = submit_scenario(&server, short_scenario(0.1)).await;
 
     let job = server.wait_finished(&unstable).await;
     assert_eq!(job["status"], "failed");

@@ -6,7 +6,7 @@ use futures_util::StreamExt;
 use serde_json::{Value, json};
 use tests::{TestServer, csdlab_bin};
 
-use crate::{CHANNEL_NAMES, delete_job, id_of, short_scenario};
+use crate::{CHANNEL_NAMES, delete_job, id_of, short_scenario, submit_scenario};
 
 /// Runs `csdlab run` on `scenario`, writing the CSV; returns (stdout JSON, CSV text).
 fn csdlab_run(scenario: &Value, extra: &[&str]) -> (Value, String) {
@@ -124,7 +124,7 @@ async fn trace_queries_select_channels_and_time_and_reduction_keeps_peaks() {
         "duration_s": 40,
         "load": { "power_kw": [[0, 10], [20, 10], [20, 45]] },
     });
-    let id = id_of(&server.submit(&json!({ "scenario": scenario })).await);
+    let id = submit_scenario(&server, scenario).await;
     assert_eq!(server.wait_finished(&id).await["status"], "succeeded");
 
     let full = server.get_json(&format!("/api/v1/jobs/{id}/trace")).await;
@@ -210,11 +210,7 @@ async fn a_characteristic_job_has_curves_and_no_trace() {
         "the CLI computes the same curves"
     );
 
-    let transient = id_of(
-        &server
-            .submit(&json!({ "scenario": short_scenario(0.1) }))
-            .await,
-    );
+    let transient = submit_scenario(&server, short_scenario(0.1)).await;
     server.wait_finished(&transient).await;
     let response = server
         .get(&format!("/api/v1/jobs/{transient}/characteristic"))
@@ -247,11 +243,7 @@ async fn the_job_list_pages_newest_first_and_filters_by_status() {
     let server = TestServer::start().await;
     let mut submitted = Vec::new();
     for _ in 0..7 {
-        submitted.push(id_of(
-            &server
-                .submit(&json!({ "scenario": short_scenario(0.05) }))
-                .await,
-        ));
+        submitted.push(submit_scenario(&server, short_scenario(0.05)).await);
     }
     for id in &submitted {
         server.wait_finished(id).await;
@@ -295,11 +287,7 @@ async fn the_job_list_pages_newest_first_and_filters_by_status() {
 #[tokio::test]
 async fn a_deleted_job_and_its_trace_are_gone() {
     let server = TestServer::start().await;
-    let id = id_of(
-        &server
-            .submit(&json!({ "scenario": short_scenario(0.1) }))
-            .await,
-    );
+    let id = submit_scenario(&server, short_scenario(0.1)).await;
     server.wait_finished(&id).await;
     assert_eq!(delete_job(&server, &id).await.status(), 204);
     for path in [
@@ -355,11 +343,7 @@ pub async fn collect_events(response: reqwest::Response) -> Vec<(String, Value)>
 #[tokio::test]
 async fn the_event_stream_reports_progress_and_ends_with_the_final_status() {
     let server = TestServer::start().await;
-    let id = id_of(
-        &server
-            .submit(&json!({ "scenario": short_scenario(30.0) }))
-            .await,
-    );
+    let id = submit_scenario(&server, short_scenario(30.0)).await;
     let events = read_events(&server, &id).await;
     let (last_kind, last) = events.last().expect("at least one event");
     assert_eq!(last_kind, "status");

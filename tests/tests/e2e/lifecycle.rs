@@ -1,14 +1,13 @@
 //! Cancel and graceful shutdown.
 
-use serde_json::json;
 use tests::TestServer;
 
-use crate::{cancel, delete_job, expect_problem, id_of, long_scenario, short_scenario};
+use crate::{cancel, delete_job, expect_problem, long_scenario, short_scenario, submit_scenario};
 
 #[tokio::test]
 async fn cancelling_a_running_job_stops_it_and_frees_its_worker() {
     let server = TestServer::start_with(&["--workers", "1"]).await;
-    let long = id_of(&server.submit(&json!({ "scenario": long_scenario() })).await);
+    let long = submit_scenario(&server, long_scenario()).await;
     server
         .wait_until(&long, "running with progress", |job| {
             job["status"] == "running" && job["progress"].as_f64().unwrap() > 0.0
@@ -20,11 +19,7 @@ async fn cancelling_a_running_job_stops_it_and_frees_its_worker() {
     assert_eq!(cancelled["status"], "cancelled");
 
     // The only worker is free again: the cancelled run really stopped.
-    let next = id_of(
-        &server
-            .submit(&json!({ "scenario": short_scenario(0.1) }))
-            .await,
-    );
+    let next = submit_scenario(&server, short_scenario(0.1)).await;
     assert_eq!(server.wait_finished(&next).await["status"], "succeeded");
 
     let later = server.job(&long).await;
@@ -46,7 +41,7 @@ async fn cancelling_a_running_job_stops_it_and_frees_its_worker() {
 #[tokio::test]
 async fn sigterm_returns_the_running_job_to_the_queue_and_it_runs_again() {
     let mut server = TestServer::start_with(&["--workers", "1"]).await;
-    let id = id_of(&server.submit(&json!({ "scenario": long_scenario() })).await);
+    let id = submit_scenario(&server, long_scenario()).await;
     server
         .wait_until(&id, "running", |job| job["status"] == "running")
         .await;
@@ -70,7 +65,7 @@ async fn sigterm_returns_the_running_job_to_the_queue_and_it_runs_again() {
 #[tokio::test]
 async fn deleting_a_running_job_stops_it_and_ends_its_event_stream() {
     let server = TestServer::start_with(&["--workers", "1"]).await;
-    let long = id_of(&server.submit(&json!({ "scenario": long_scenario() })).await);
+    let long = submit_scenario(&server, long_scenario()).await;
     server
         .wait_until(&long, "running", |job| job["status"] == "running")
         .await;
@@ -89,10 +84,6 @@ async fn deleting_a_running_job_stops_it_and_ends_its_event_stream() {
             .all(|(kind, _)| kind == "status" || kind == "progress")
     );
 
-    let next = id_of(
-        &server
-            .submit(&json!({ "scenario": short_scenario(0.1) }))
-            .await,
-    );
+    let next = submit_scenario(&server, short_scenario(0.1)).await;
     assert_eq!(server.wait_finished(&next).await["status"], "succeeded");
 }

@@ -51,6 +51,11 @@ pub fn id_of(job: &Value) -> String {
     job["id"].as_str().expect("a job has an id").to_string()
 }
 
+/// Submits a job that runs `scenario` (no label, the default analysis); returns its id.
+pub async fn submit_scenario(server: &tests::TestServer, scenario: Value) -> String {
+    id_of(&server.submit(&json!({ "scenario": scenario })).await)
+}
+
 /// POST /api/v1/jobs/{id}/cancel, whatever it answers.
 pub async fn cancel(server: &tests::TestServer, id: &str) -> reqwest::Response {
     server
