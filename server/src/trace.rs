@@ -166,10 +166,11 @@ pub fn csv_row(values: impl Iterator<Item = f64>, out: &mut String) {
     out.push('\n');
 }
 
-/// Writes `value` exactly as `{}` does, about three times faster. In [1e-5, 1e6) Ryu
+/// Writes `value` exactly as `{}` does, with Ryu where that is safe. In [1e-5, 1e6) Ryu
 /// finds the same shortest digits as `{}` and spells them alike but for a trailing `.0`
-/// (checked on 50 million values); beyond that range the two can differ in the 17th
-/// digit, so those values, rare in a trace, are left to `{}`.
+/// (`numbers_are_written_exactly_as_display_writes_them` checks this); beyond that range
+/// the two can differ in the 17th digit, so those values, rare in a trace, are left to
+/// `{}`.
 fn push_number(value: f64, buffer: &mut ryu::Buffer, out: &mut String) {
     let magnitude = value.abs();
     if magnitude == 0.0 || (1e-5..1e6).contains(&magnitude) {
