@@ -1,7 +1,10 @@
 //! Prints every preset's full outcome and a bit-exact digest of its trace, for checking
 //! that an optimisation leaves the results bit-identical:
-//! `cargo run --release -p sim-core --example dump > before.txt`.
+//! `cargo run --release -p sim-core --example dump > before.txt`. Transient runs take
+//! the CPU's fastest kernel; `--separate` makes them take the portable one (the two
+//! differ by rounding). A further argument names the one run to dump.
 
+use sim_core::sim::{Kernel, run_on};
 use sim_core::{Analysis, Flow, Observer, Scenario, TraceRow, presets};
 
 /// Keeps every trace row and every progress fraction.
@@ -64,7 +67,15 @@ fn digest<'a>(values: impl IntoIterator<Item = &'a f64>) -> u64 {
 }
 
 fn main() {
-    let only = std::env::args().nth(1);
+    let mut args: Vec<String> = std::env::args().skip(1).collect();
+    let kernel = match args.iter().position(|a| a == "--separate") {
+        Some(i) => {
+            args.remove(i);
+            Kernel::Separate
+        }
+        None => Kernel::detect(),
+    };
+    let only = args.first().cloned();
     let runs = presets()
         .into_iter()
         .map(|p| (p.name, p.analysis, p.scenario))
@@ -80,7 +91,7 @@ fn main() {
         let scenario = scenario.validate().expect("valid scenario");
         let mut recorder = Recorder::default();
         match analysis {
-            Analysis::Transient => match sim_core::run(&scenario, &mut recorder) {
+            Analysis::Transient => match run_on(kernel, &scenario, &mut recorder) {
                 Ok(outcome) => println!("{name} {}", serde_json::to_string(&outcome).unwrap()),
                 Err(e) => println!("{name} error {e:?}"),
             },

@@ -2,7 +2,7 @@
 //! mechanical stops at ±stroke; the plate angle is γ = asin(x/arm) (paper Table 1 col. 5).
 
 use crate::compare::limit;
-use crate::lanes::{f64x2, pair};
+use crate::lanes::{MulAdd, f64x2, pair};
 use crate::scenario::Actuator;
 
 #[derive(Debug, Clone, Copy)]
@@ -55,9 +55,15 @@ impl Servo {
     /// held commands at the step's start, middle and end. dx/dt depends only on x and the
     /// command, so the actuator's stages run apart from the rest of the state.
     #[inline(always)]
-    pub fn stages(&self, x1: f64, command: [f64; 3], h: f64) -> ([f64; 4], [f64; 4]) {
+    pub fn stages<M: MulAdd>(
+        &self,
+        m: M,
+        x1: f64,
+        command: [f64; 3],
+        h: f64,
+    ) -> ([f64; 4], [f64; 4]) {
         let free = |x: f64, command: f64| (command - x) * self.inv_time_constant;
-        let (x, v) = Self::walk(x1, command, h, free);
+        let (x, v) = Self::walk(m, x1, command, h, free);
         // Away from the rate limit and the stops `rate` is exactly the free lag (the same
         // operations, so the same bits), and the four checks are cheaper than its limits.
         let stroke = f64x2::splat(self.stroke);
@@ -69,19 +75,20 @@ impl Servo {
         if inside.all() {
             (x, v)
         } else {
-            self.limited(x1, command, h)
+            self.limited(m, x1, command, h)
         }
     }
 
     /// The stages with [`Servo::rate`]'s limit and stops.
     #[inline(always)]
-    fn limited(&self, x1: f64, command: [f64; 3], h: f64) -> ([f64; 4], [f64; 4]) {
-        Self::walk(x1, command, h, |x, command| self.rate(x, command))
+    fn limited<M: MulAdd>(&self, m: M, x1: f64, command: [f64; 3], h: f64) -> ([f64; 4], [f64; 4]) {
+        Self::walk(m, x1, command, h, |x, command| self.rate(x, command))
     }
 
     /// RK4's four stage positions from x1 and the rates there, for a rate law.
     #[inline(always)]
-    fn walk(
+    fn walk<M: MulAdd>(
+        m: M,
         x1: f64,
         command: [f64; 3],
         h: f64,
@@ -89,11 +96,11 @@ impl Servo {
     ) -> ([f64; 4], [f64; 4]) {
         let half = 0.5 * h;
         let v1 = rate(x1, command[0]);
-        let x2 = x1 + half * v1;
+        let x2 = m.mul_add(half, v1, x1);
         let v2 = rate(x2, command[1]);
-        let x3 = x1 + half * v2;
+        let x3 = m.mul_add(half, v2, x1);
         let v3 = rate(x3, command[1]);
-        let x4 = x1 + h * v3;
+        let x4 = m.mul_add(h, v3, x1);
         let v4 = rate(x4, command[2]);
         ([x1, x2, x3, x4], [v1, v2, v3, v4])
     }
@@ -101,12 +108,12 @@ impl Servo {
     /// tan γ at two positions at once, as packed operations: [`Servo::tan_angle`] lane by
     /// lane.
     #[inline(always)]
-    pub fn tan_angles(&self, x: f64x2) -> f64x2 {
+    pub fn tan_angles<M: MulAdd>(&self, m: M, x: f64x2) -> f64x2 {
         let one = f64x2::ONE;
         let s = (x * f64x2::splat(self.inv_arm))
             .fast_min(one)
             .fast_max(-one);
-        let w = one - s * s;
+        let w = m.mul_add2(-s, s, one);
         w.sqrt() * (s / w)
     }
 
@@ -130,6 +137,7 @@ impl Servo {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::lanes::Separate;
     use approx::assert_abs_diff_eq;
 
     #[test]
@@ -154,8 +162,8 @@ mod tests {
             (s.stroke, 0.0),
         ] {
             let command = [command, command, command * 1.01];
-            let (x, v) = s.stages(x1, command, h);
-            let (x_ref, v_ref) = s.limited(x1, command, h);
+            let (x, v) = s.stages(Separate, x1, command, h);
+            let (x_ref, v_ref) = s.limited(Separate, x1, command, h);
             assert_eq!(x.map(f64::to_bits), x_ref.map(f64::to_bits));
             assert_eq!(v.map(f64::to_bits), v_ref.map(f64::to_bits));
         }

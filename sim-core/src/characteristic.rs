@@ -5,6 +5,7 @@
 use serde::Serialize;
 
 use crate::drive::{Inputs, Load, Plant, RPM_PER_RAD_S};
+use crate::lanes::Separate;
 use crate::sim::{PROGRESS_STEPS, check_stable};
 use crate::validate::{ValidScenario, whole_steps};
 use crate::{Flow, Observer, SimError};
@@ -75,7 +76,7 @@ pub fn characteristic(
                 if n == steps {
                     break;
                 }
-                plant.rk4_step(&mut y, h, &inputs, &inputs, &inputs);
+                plant.rk4_step(Separate, &mut y, h, &inputs, &inputs, &inputs);
                 check_stable(&y, &plant, (n + 1) as f64 * h)?;
                 if n % PROGRESS_STEPS == PROGRESS_STEPS - 1 {
                     let fraction = (done + n as f64 / steps as f64) / runs;

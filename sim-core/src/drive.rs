@@ -8,7 +8,7 @@ use nalgebra::SVector;
 use crate::actuator::Servo;
 use crate::compare::larger;
 use crate::hydraulics::{Loop, Ripple};
-use crate::lanes::{f64x2, pair};
+use crate::lanes::{MulAdd, f64x2, pair};
 use crate::scenario::Scenario;
 
 /// The integrated state: loop pressure p (Pa), motor speed ω_m (rad/s), pump, motor and
@@ -292,9 +292,12 @@ impl Plant {
     ///   step's values in memory around it, on the common path too).
     /// - The RK4 sums are kept as the stages go, in packed pairs, so a stage's values
     ///   die with it.
+    ///
+    /// `m` says how a·b + c is rounded (see [`MulAdd`]).
     #[inline(always)]
-    pub fn rk4_step(
+    pub fn rk4_step<M: MulAdd>(
         &self,
+        m: M,
         y: &mut State,
         h: f64,
         start: &Inputs,
@@ -308,16 +311,16 @@ impl Plant {
         let k_r = self.ring_ratio;
 
         // The actuator's stages, and with them its step, first: nothing else feeds them.
-        let ([x1, x2, x3, x4], v) = self
-            .servo
-            .stages(y[X], [start.x_cmd, mid.x_cmd, end.x_cmd], h);
+        let ([x1, x2, x3, x4], v) =
+            self.servo
+                .stages(m, y[X], [start.x_cmd, mid.x_cmd, end.x_cmd], h);
         y[X] = self
             .servo
-            .clamp(x1 + sixth * ((v[0] + v[3]) + 2.0 * (v[1] + v[2])));
+            .clamp(m.mul_add(sixth, m.mul_add(2.0, v[1] + v[2], v[0] + v[3]), x1));
         // c·tan γ of stages 1 and 2 (the pump displacement before its ripple), and tan γ
         // of stages 3 and 4, whose pump ripple pairs with the motor's further down.
-        let c_tan12 = f64x2::splat(c) * self.servo.tan_angles(pair(x1, x2));
-        let [tan3, tan4] = self.servo.tan_angles(pair(x3, x4)).to_array();
+        let c_tan12 = f64x2::splat(c) * self.servo.tan_angles(m, pair(x1, x2));
+        let [tan3, tan4] = self.servo.tan_angles(m, pair(x3, x4)).to_array();
 
         let (p1, w1, theta_p, theta_m) = (y[P], y[OMEGA_M], y[THETA_P], y[THETA_M]);
         let (omega_p_start, omega_p_mid, omega_p_end) = (
@@ -325,45 +328,64 @@ impl Plant {
             self.pump_ratio * mid.omega_in,
             self.pump_ratio * end.omega_in,
         );
-        let [pd1, pd2] =
-            (c_tan12 * ripple.factors(pair(theta_p, theta_p + half * omega_p_start))).to_array();
+        let [pd1, pd2] = (c_tan12
+            * ripple.factors(m, pair(theta_p, m.mul_add(half, omega_p_start, theta_p))))
+        .to_array();
         let [rm1, rm2] = ripple
-            .factors(pair(theta_m, theta_m + half * w1))
+            .factors(m, pair(theta_m, m.mul_add(half, w1, theta_m)))
             .to_array();
-        y[THETA_P] =
-            ripple.wrap(theta_p + sixth * ((omega_p_start + omega_p_end) + 4.0 * omega_p_mid));
+        y[THETA_P] = ripple.wrap(m.mul_add(
+            sixth,
+            m.mul_add(4.0, omega_p_mid, omega_p_start + omega_p_end),
+            theta_p,
+        ));
 
         let mut sums = Sums::default();
-        let o1 = self.carrier_ratio * start.omega_in + k_r * w1;
-        let k1 = self.stage(p1, w1, o1, rm1, pd1, start);
-        sums.add(&k1, w1, o1, 1.0);
-        let (p2, w2, o2) = self.advance(p1, w1, mid, half, &k1);
+        let o1 = m.mul_add(k_r, w1, self.carrier_ratio * start.omega_in);
+        let k1 = self.stage(m, p1, w1, o1, rm1, pd1, start);
+        sums.add(m, &k1, w1, o1, 1.0);
+        let (p2, w2, o2) = self.advance(m, p1, w1, mid, half, &k1);
         let [rm3, rp3] = ripple
-            .factors(pair(theta_m + half * w2, theta_p + half * omega_p_mid))
+            .factors(
+                m,
+                pair(
+                    m.mul_add(half, w2, theta_m),
+                    m.mul_add(half, omega_p_mid, theta_p),
+                ),
+            )
             .to_array();
-        let k2 = self.stage(p2, w2, o2, rm2, pd2, mid);
-        sums.add(&k2, w2, o2, 2.0);
-        let (p3, w3, o3) = self.advance(p1, w1, mid, half, &k2);
+        let k2 = self.stage(m, p2, w2, o2, rm2, pd2, mid);
+        sums.add(m, &k2, w2, o2, 2.0);
+        let (p3, w3, o3) = self.advance(m, p1, w1, mid, half, &k2);
         let [rm4, rp4] = ripple
-            .factors(pair(theta_m + h * w3, theta_p + h * omega_p_mid))
+            .factors(
+                m,
+                pair(
+                    m.mul_add(h, w3, theta_m),
+                    m.mul_add(h, omega_p_mid, theta_p),
+                ),
+            )
             .to_array();
-        let k3 = self.stage(p3, w3, o3, rm3, c * tan3 * rp3, mid);
-        sums.add(&k3, w3, o3, 2.0);
-        let (p4, w4, o4) = self.advance(p1, w1, end, h, &k3);
-        let k4 = self.stage(p4, w4, o4, rm4, c * tan4 * rp4, end);
-        sums.add(&k4, w4, o4, 1.0);
+        let k3 = self.stage(m, p3, w3, o3, rm3, c * tan3 * rp3, mid);
+        sums.add(m, &k3, w3, o3, 2.0);
+        let (p4, w4, o4) = self.advance(m, p1, w1, end, h, &k3);
+        let k4 = self.stage(m, p4, w4, o4, rm4, c * tan4 * rp4, end);
+        sums.add(m, &k4, w4, o4, 1.0);
 
         let [dp, d_omega_m] = sums.rates.to_array();
         let [omega_m, omega_out] = sums.speeds.to_array();
-        y[P] = p1 + sixth * dp;
-        y[OMEGA_M] = w1 + sixth * d_omega_m;
-        y[THETA_M] = ripple.wrap(theta_m + sixth * omega_m);
-        y[THETA_OUT] += sixth * omega_out;
+        y[P] = m.mul_add(sixth, dp, p1);
+        y[OMEGA_M] = m.mul_add(sixth, d_omega_m, w1);
+        y[THETA_M] = ripple.wrap(m.mul_add(sixth, omega_m, theta_m));
+        y[THETA_OUT] = m.mul_add(sixth, omega_out, y[THETA_OUT]);
 
         let b_p = self.hydraulics.pump_viscous;
         let pump_viscous = b_p
-            * ((omega_p_start * omega_p_start + omega_p_end * omega_p_end)
-                + 4.0 * (omega_p_mid * omega_p_mid));
+            * m.mul_add(
+                4.0,
+                omega_p_mid * omega_p_mid,
+                m.mul_add(omega_p_start, omega_p_start, omega_p_end * omega_p_end),
+            );
         let [input, output] = sums.powers[0].to_array();
         let [leakage, viscous] = sums.powers[1].to_array();
         let [relief, windage] = sums.powers[2].to_array();
@@ -381,8 +403,10 @@ impl Plant {
     /// r_m and the pump displacement c·tan γ·r_p: the equations of
     /// [`Plant::derivative`], with dω_m/dt = g − (k_r·P_L/J)/ω_out.
     #[inline(always)]
-    fn stage(
+    #[allow(clippy::too_many_arguments)]
+    fn stage<M: MulAdd>(
         &self,
+        m: M,
         p: f64,
         omega_m: f64,
         o: f64,
@@ -400,43 +424,58 @@ impl Plant {
         let pump_flow = pump_displacement * (self.pump_ratio * u.omega_in);
         let leakage_flow = h.leakage_coefficient * p;
         let relief_flow = h.relief_flow(p);
-        let dp = (((pump_flow - relief_flow) - leakage_flow) - motor_displacement * omega_m)
-            * self.inv_capacitance;
+        let dp = m.mul_add(
+            -motor_displacement,
+            omega_m,
+            m.mul_add(-h.leakage_coefficient, p, pump_flow - relief_flow),
+        ) * self.inv_capacitance;
         // (T_m − B_m·ω_m − k_r·(B_g·ω_out + J_g·k_c·α_in + T_L,torque))/J, with
         // ω_out = k_c·ω_in + k_r·ω_m; the power load's k_r·P_L/(J·ω_out) comes off after.
         let carrier_speed = self.carrier_ratio * u.omega_in;
         let inertial_torque = self.generator_inertia * self.carrier_ratio * u.alpha_in;
         let (load_power, fixed_torque) = self.load_parts(u.load);
-        let g = ((motor_displacement * self.inv_reflected_inertia) * p
-            - self.omega_m_damping * omega_m)
-            - self.ring_ratio
-                * self.inv_reflected_inertia
-                * ((self.windage * carrier_speed + inertial_torque) + fixed_torque);
-        let d_omega_m = g - self.load_rate(u.load) * inv_o;
+        let g = m.mul_add(
+            -(self.ring_ratio * self.inv_reflected_inertia),
+            m.mul_add(self.windage, carrier_speed, inertial_torque) + fixed_torque,
+            m.mul_add(
+                motor_displacement * self.inv_reflected_inertia,
+                p,
+                -(self.omega_m_damping * omega_m),
+            ),
+        );
+        let d_omega_m = m.mul_add(-self.load_rate(u.load), inv_o, g);
 
-        let load_torque = load_power * inv_o + fixed_torque;
+        let load_torque = m.mul_add(load_power, inv_o, fixed_torque);
         let windage_torque = self.windage * o;
-        let output_torque = ((windage_torque + inertial_torque) + load_torque)
-            + self.generator_inertia * self.ring_ratio * d_omega_m;
+        let output_torque = m.mul_add(
+            self.generator_inertia * self.ring_ratio,
+            d_omega_m,
+            (windage_torque + inertial_torque) + load_torque,
+        );
         let motor_viscous_torque = h.motor_viscous * omega_m;
         Stage {
             rates: pair(dp, d_omega_m),
             g,
             inv_o,
             powers: [
-                pair(output_torque, load_torque) * pair(carrier_speed, o)
-                    + pair(pump_flow * p, 0.0),
+                m.mul_add2(
+                    pair(output_torque, load_torque),
+                    pair(carrier_speed, o),
+                    pair(pump_flow * p, 0.0),
+                ),
                 pair(leakage_flow, motor_viscous_torque) * pair(p, omega_m),
                 pair(relief_flow, windage_torque) * pair(p, o),
             ],
         }
     }
 
-    /// (P_L, 0) for a power load, (0, T_L) for a torque load.
+    /// (P_L, 0) for a power load, (0, T_L) for a torque load. The power load's 0 is −0,
+    /// which a sum leaves out (x + −0 is x for every x, so the compiler drops the add;
+    /// x + 0 would turn a −0 into +0).
     #[inline(always)]
     fn load_parts(&self, load: Load) -> (f64, f64) {
         match load {
-            Load::Power(watts) => (watts, 0.0),
+            Load::Power(watts) => (watts, -0.0),
             Load::Torque(torque) => (0.0, torque),
         }
     }
@@ -450,16 +489,28 @@ impl Plant {
     /// The next stage's p, ω_m and ω_out, a·h on from the step's start along stage k's
     /// rates; `u` are the next stage's inputs.
     #[inline(always)]
-    fn advance(&self, p1: f64, w1: f64, u: &Inputs, a: f64, k: &Stage) -> (f64, f64, f64) {
+    fn advance<M: MulAdd>(
+        &self,
+        m: M,
+        p1: f64,
+        w1: f64,
+        u: &Inputs,
+        a: f64,
+        k: &Stage,
+    ) -> (f64, f64, f64) {
         let k_r = self.ring_ratio;
         let load_step = a * self.load_rate(u.load);
         let [dp, _] = k.rates.to_array();
-        let w_rest = w1 + a * k.g;
-        let o_rest = (self.carrier_ratio * u.omega_in + k_r * w1) + (k_r * a) * k.g;
+        let w_rest = m.mul_add(a, k.g, w1);
+        let o_rest = m.mul_add(
+            k_r * a,
+            k.g,
+            m.mul_add(k_r, w1, self.carrier_ratio * u.omega_in),
+        );
         (
-            p1 + a * dp,
-            w_rest - load_step * k.inv_o,
-            o_rest - (k_r * load_step) * k.inv_o,
+            m.mul_add(a, dp, p1),
+            m.mul_add(-load_step, k.inv_o, w_rest),
+            m.mul_add(-(k_r * load_step), k.inv_o, o_rest),
         )
     }
 
@@ -496,19 +547,24 @@ struct Sums {
 
 impl Sums {
     #[inline(always)]
-    fn add(&mut self, k: &Stage, omega_m: f64, omega_out: f64, weight: f64) {
+    fn add<M: MulAdd>(&mut self, m: M, k: &Stage, omega_m: f64, omega_out: f64, weight: f64) {
         let w = f64x2::splat(weight);
-        self.rates += w * k.rates;
-        self.speeds += w * pair(omega_m, omega_out);
+        self.rates = m.mul_add2(w, k.rates, self.rates);
+        self.speeds = m.mul_add2(w, pair(omega_m, omega_out), self.speeds);
         let [a, b, c] = k.powers;
         let [sa, sb, sc] = self.powers;
-        self.powers = [sa + w * a, sb + w * b, sc + w * c];
+        self.powers = [
+            m.mul_add2(w, a, sa),
+            m.mul_add2(w, b, sb),
+            m.mul_add2(w, c, sc),
+        ];
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::lanes::{Fused, Separate};
     use approx::assert_relative_eq;
 
     #[test]
@@ -533,6 +589,14 @@ mod tests {
 
     #[test]
     fn fast_step_is_rk4_on_the_derivative() {
+        fast_step_matches(Separate);
+        // The fused kernel too, where this CPU has it (its results differ by rounding).
+        if let Some(fused) = Fused::detect() {
+            fast_step_matches(fused);
+        }
+    }
+
+    fn fast_step_matches(m: impl MulAdd) {
         // Ordinary operation, and every rare branch of the fast step: relief open, the
         // output below a quarter of its speed, the actuator rate-limited and at a stop,
         // a torque load, ripple off.
@@ -578,7 +642,7 @@ mod tests {
             let (start, mid, end) = (at(0.0), at(0.5 * h), at(h));
             let (expected, expected_powers) = reference_step(&plant, &y, h, [&start, &mid, &end]);
             let mut fast = y;
-            let powers = plant.rk4_step(&mut fast, h, &start, &mid, &end);
+            let powers = plant.rk4_step(m, &mut fast, h, &start, &mid, &end);
             for (i, (a, b)) in fast.iter().zip(expected.iter()).enumerate() {
                 let scale = b.abs().max(1e-3);
                 let diff = if i == THETA_P || i == THETA_M {

@@ -2,7 +2,7 @@
 
 use std::f64::consts::PI;
 
-use crate::lanes::{f64x2, pair};
+use crate::lanes::{MulAdd, f64x2, pair};
 use crate::scenario::Hydraulics;
 
 /// The N-piston flow and torque pulsation, eq. (8) normalised to mean 1:
@@ -19,8 +19,9 @@ pub struct Ripple {
     inv_period: f64,
     half_period: f64,
     amplitude: f64,
-    /// amplitude·(−1)^k/(2k)!: the series of `cos_small`, scaled.
-    coefficients: [f64; 9],
+    /// amplitude·(−1)^k/(2k)!: the series of `cos_small`, scaled, in both lanes (so
+    /// that the packed evaluation reads them as they are).
+    coefficients: [f64x2; 9],
     /// Whether the series to u^10 is already exact to the last bit over the half
     /// period (odd N ≥ 7, even N ≥ 14): the packed evaluation then stops there.
     short_series: bool,
@@ -42,7 +43,7 @@ impl Ripple {
             inv_period: 1.0 / period,
             half_period: 0.5 * period,
             amplitude,
-            coefficients: COS_TAYLOR.map(|c| amplitude * c),
+            coefficients: COS_TAYLOR.map(|c| f64x2::splat(amplitude * c)),
             // The first term left out, u^12/12!, below 2^-53 of the amplitude.
             short_series: (0.5 * period).powi(12) / 479_001_600.0 < f64::EPSILON / 2.0,
         }
@@ -90,7 +91,7 @@ impl Ripple {
     /// r at two angles at once, as packed (SIMD) operations; cheapest for angles within
     /// a period of [0, period), which is where the step evaluates it.
     #[inline(always)]
-    pub fn factors(&self, theta: f64x2) -> f64x2 {
+    pub fn factors<M: MulAdd>(&self, m: M, theta: f64x2) -> f64x2 {
         if !self.enabled {
             return f64x2::ONE;
         }
@@ -99,16 +100,17 @@ impl Ripple {
         if (u.simd_ge(half) | u.simd_lt(-half)).any() {
             u = self.centred(theta);
         }
-        let c = self.coefficients.map(f64x2::splat);
+        let c = &self.coefficients;
         let z = u * u;
         let z2 = z * z;
         let z4 = z2 * z2;
-        let low = (c[0] + c[1] * z) + z2 * (c[2] + c[3] * z);
-        let mid = c[4] + c[5] * z;
+        let low = m.mul_add2(z2, m.mul_add2(c[3], z, c[2]), m.mul_add2(c[1], z, c[0]));
+        let mid = m.mul_add2(c[5], z, c[4]);
         if self.short_series {
-            low + z4 * mid
+            m.mul_add2(z4, mid, low)
         } else {
-            low + z4 * ((mid + z2 * (c[6] + c[7] * z)) + z4 * c[8])
+            let high = m.mul_add2(z4, c[8], m.mul_add2(z2, m.mul_add2(c[7], z, c[6]), mid));
+            m.mul_add2(z4, high, low)
         }
     }
 
@@ -213,6 +215,7 @@ impl Loop {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::lanes::Separate;
     use approx::assert_abs_diff_eq;
 
     #[test]
@@ -239,7 +242,7 @@ mod tests {
                 // and far outside.
                 let theta =
                     -1.5 * r.period + f64::from(k) * 0.0011 + if k > 1900 { 40.0 } else { 0.0 };
-                let [a, b] = r.factors(pair(theta, theta + 0.003)).to_array();
+                let [a, b] = r.factors(Separate, pair(theta, theta + 0.003)).to_array();
                 assert_abs_diff_eq!(a, Ripple::factor_by_sum(pistons, theta), epsilon = 1e-13);
                 assert_abs_diff_eq!(
                     b,

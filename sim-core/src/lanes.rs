@@ -1,4 +1,4 @@
-//! Two-lane packed values for the RK4 step.
+//! Two-lane packed values for the RK4 step, and how its multiply-adds are rounded.
 
 pub use wide::f64x2;
 
@@ -14,5 +14,70 @@ pub fn pair(a: f64, b: f64) -> f64x2 {
     #[cfg(not(target_arch = "x86_64"))]
     {
         f64x2::new([a, b])
+    }
+}
+
+/// How the step computes a·b + c. The step's code is written once, generic over this,
+/// and compiled twice: with [`Separate`] for every x86-64, and with [`Fused`] inside
+/// functions compiled for CPUs that have fused multiply-add (see `sim::run`).
+pub trait MulAdd: Copy {
+    fn mul_add(self, a: f64, b: f64, c: f64) -> f64;
+    fn mul_add2(self, a: f64x2, b: f64x2, c: f64x2) -> f64x2;
+}
+
+/// a·b rounded, then + c rounded: what the x86-64 baseline computes.
+#[derive(Debug, Clone, Copy)]
+pub struct Separate;
+
+impl MulAdd for Separate {
+    #[inline(always)]
+    fn mul_add(self, a: f64, b: f64, c: f64) -> f64 {
+        a * b + c
+    }
+
+    #[inline(always)]
+    fn mul_add2(self, a: f64x2, b: f64x2, c: f64x2) -> f64x2 {
+        a * b + c
+    }
+}
+
+/// a·b + c rounded once, by the FMA instruction. Only [`Fused::detect`] makes one, on a
+/// CPU that has FMA, and it is meant to be used only inside a function compiled with the
+/// `fma` target feature: there each call is one instruction (elsewhere the scalar form
+/// would be a slow library call).
+#[derive(Debug, Clone, Copy)]
+pub struct Fused(());
+
+impl Fused {
+    /// A `Fused` if this CPU executes FMA instructions.
+    pub fn detect() -> Option<Fused> {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("fma") {
+            return Some(Fused(()));
+        }
+        None
+    }
+}
+
+impl MulAdd for Fused {
+    #[inline(always)]
+    fn mul_add(self, a: f64, b: f64, c: f64) -> f64 {
+        a.mul_add(b, c)
+    }
+
+    #[inline(always)]
+    fn mul_add2(self, a: f64x2, b: f64x2, c: f64x2) -> f64x2 {
+        #[cfg(target_arch = "x86_64")]
+        {
+            use std::arch::x86_64::{__m128d, _mm_fmadd_pd};
+            let (a, b, c): (__m128d, __m128d, __m128d) = (a.into(), b.into(), c.into());
+            // SAFETY: a `Fused` exists only once `detect` has found FMA on this CPU.
+            f64x2::from(unsafe { _mm_fmadd_pd(a, b, c) })
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            let (a, b, c) = (a.to_array(), b.to_array(), c.to_array());
+            pair(a[0].mul_add(b[0], c[0]), a[1].mul_add(b[1], c[1]))
+        }
     }
 }

@@ -17,7 +17,7 @@ mod compare;
 pub mod drive;
 pub mod gcu;
 pub mod hydraulics;
-pub(crate) mod lanes;
+pub mod lanes;
 pub mod limits;
 pub mod metrics;
 pub mod presets;

@@ -375,8 +375,9 @@ impl Monitor {
     }
 
     /// Observes the state at step n (after the GCU tick of that step, if any); n goes
-    /// from 0 to total_steps, up by one per call.
-    #[inline]
+    /// from 0 to total_steps, up by one per call. Inline always: it runs every step,
+    /// and the compiler would otherwise call it from the run compiled for FMA.
+    #[inline(always)]
     pub fn observe(&mut self, n: u64, omega_out: f64, frequency: f64, pressure: f64, x: f64) {
         if n == self.next_change {
             self.change_phase(n);

@@ -7,6 +7,7 @@ use serde::Serialize;
 
 use crate::drive::{self, Inputs, Load, Plant, RPM_PER_RAD_S, State};
 use crate::gcu::{FeedforwardMap, Pid};
+use crate::lanes::{Fused, MulAdd, Separate};
 use crate::metrics::{Disturbance, DisturbanceKind, Metrics, Monitor, Schedule, Verdict};
 use crate::profile::{Cursor, Profile};
 use crate::trace::{TraceRow, idx};
@@ -144,7 +145,65 @@ impl Events {
 }
 
 /// Runs the `transient` analysis: trace rows go to the observer, metrics come back.
+///
+/// On a CPU with fused multiply-add (FMA, with AVX's three-operand instructions) the
+/// run is compiled for it and its multiply-adds are rounded once; elsewhere each is a
+/// multiply and an add. The two differ by rounding only: the test
+/// `the_fused_and_the_portable_kernel_agree` holds them to that.
 pub fn run(scenario: &ValidScenario, observer: &mut impl Observer) -> Result<Outcome, SimError> {
+    run_on(Kernel::detect(), scenario, observer)
+}
+
+/// [`run`] on the given kernel.
+pub fn run_on(
+    kernel: Kernel,
+    scenario: &ValidScenario,
+    observer: &mut impl Observer,
+) -> Result<Outcome, SimError> {
+    match kernel {
+        #[cfg(target_arch = "x86_64")]
+        Kernel::Fused(fused) => {
+            // SAFETY: a `Fused` exists only once `Fused::detect` has found FMA.
+            unsafe { run_fma(fused, scenario, observer) }
+        }
+        _ => run_with(Separate, scenario, observer),
+    }
+}
+
+/// Which compilation of the run this CPU takes.
+#[derive(Debug, Clone, Copy)]
+pub enum Kernel {
+    /// Every x86-64: separate multiplies and adds.
+    Separate,
+    /// Fused multiply-add.
+    Fused(Fused),
+}
+
+impl Kernel {
+    /// The fastest kernel this CPU runs.
+    pub fn detect() -> Kernel {
+        Fused::detect().map_or(Kernel::Separate, Kernel::Fused)
+    }
+}
+
+/// [`run`] compiled for FMA (which implies AVX).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "fma")]
+fn run_fma(
+    fused: Fused,
+    scenario: &ValidScenario,
+    observer: &mut impl Observer,
+) -> Result<Outcome, SimError> {
+    run_with(fused, scenario, observer)
+}
+
+/// [`run`] with its multiply-adds rounded as `m` says.
+#[inline(always)]
+pub(crate) fn run_with<M: MulAdd>(
+    m: M,
+    scenario: &ValidScenario,
+    observer: &mut impl Observer,
+) -> Result<Outcome, SimError> {
     let s = scenario.scenario();
     let plant = Plant::new(s);
     let steps = Steps::new(scenario);
@@ -265,7 +324,7 @@ pub fn run(scenario: &ValidScenario, observer: &mut impl Observer) -> Result<Out
             load: Load::Power(power),
             x_cmd,
         };
-        let powers = plant.rk4_step(&mut y, h, &inputs, &inputs_at(mid), &inputs_at(end));
+        let powers = plant.rk4_step(m, &mut y, h, &inputs, &inputs_at(mid), &inputs_at(end));
         monitor.add_energy(&powers);
         start = end;
         t = t_end;

@@ -424,3 +424,76 @@ fn every_preset_is_complete_and_valid() {
     let leaky = preset("leaky-pump").unwrap().scenario;
     assert_eq!(leaky.hydraulics.leakage_coefficient, 6e-12);
 }
+
+/// Every number in `a` and `b` (the same JSON shape), pairwise, with their path.
+fn numbers(
+    a: &serde_json::Value,
+    b: &serde_json::Value,
+    path: String,
+    out: &mut Vec<(String, f64, f64)>,
+) {
+    use serde_json::Value;
+    match (a, b) {
+        (Value::Number(x), Value::Number(y)) => {
+            out.push((path, x.as_f64().unwrap(), y.as_f64().unwrap()))
+        }
+        (Value::Array(x), Value::Array(y)) => {
+            assert_eq!(x.len(), y.len(), "{path}: lengths differ");
+            for (i, (x, y)) in x.iter().zip(y).enumerate() {
+                numbers(x, y, format!("{path}[{i}]"), out);
+            }
+        }
+        (Value::Object(x), Value::Object(y)) => {
+            for (k, x) in x {
+                numbers(x, &y[k], format!("{path}.{k}"), out);
+            }
+        }
+        (x, y) => assert_eq!(x, y, "{path}"),
+    }
+}
+
+#[test]
+fn the_fused_and_the_portable_kernel_agree() {
+    use sim_core::sim::{Kernel, run_on};
+    let Kernel::Fused(fused) = Kernel::detect() else {
+        eprintln!("this CPU has no FMA: every run takes the portable kernel");
+        return;
+    };
+    for p in presets()
+        .into_iter()
+        .filter(|p| p.analysis == Analysis::Transient)
+    {
+        let scenario = valid(p.scenario);
+        let step = scenario.scenario().solver.step_s;
+        let mut traces = [TraceRecorder::default(), TraceRecorder::default()];
+        let [portable, fast] = [Kernel::Separate, Kernel::Fused(fused)].map(|kernel| {
+            let i = usize::from(matches!(kernel, Kernel::Fused(_)));
+            let outcome = run_on(kernel, &scenario, &mut traces[i]).expect("run succeeds");
+            serde_json::to_value(outcome).unwrap()
+        });
+        // The kernels round multiply-adds differently, nothing else: every metric agrees
+        // to 1e-9 relative (1e-9 absolute near 0), and a time, which the run measures in
+        // whole steps, to two steps (a band crossing may move by a step).
+        let mut pairs = Vec::new();
+        numbers(&portable, &fast, p.name.to_owned(), &mut pairs);
+        for (path, a, b) in pairs {
+            let tolerance = if path.ends_with("_s") {
+                2.0 * step + 1e-12
+            } else {
+                1e-9 * a.abs().max(1.0)
+            };
+            assert!((a - b).abs() <= tolerance, "{path}: {a} against {b}");
+        }
+        // The frequency trace agrees to a microhertz at every sample.
+        let [f_portable, f_fast] =
+            [&traces[0], &traces[1]].map(|t| column(&t.rows, "frequency_hz"));
+        assert_eq!(f_portable.len(), f_fast.len());
+        for (k, (a, b)) in f_portable.iter().zip(&f_fast).enumerate() {
+            assert!(
+                (a - b).abs() <= 1e-6,
+                "{}: sample {k}: {a} against {b} Hz",
+                p.name
+            );
+        }
+    }
+}
