@@ -46,16 +46,33 @@ impl MulAdd for Separate {
 /// `fma` target feature: there each call is one instruction (elsewhere the scalar form
 /// would be a slow library call).
 #[derive(Debug, Clone, Copy)]
-pub struct Fused(());
+pub struct Fused {
+    avx512: bool,
+}
 
 impl Fused {
     /// A `Fused` if this CPU executes FMA instructions.
     pub fn detect() -> Option<Fused> {
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("fma") {
-            return Some(Fused(()));
+            return Some(Fused {
+                avx512: std::arch::is_x86_feature_detected!("avx512f")
+                    && std::arch::is_x86_feature_detected!("avx512vl"),
+            });
         }
         None
+    }
+
+    /// Whether this CPU also has AVX-512 (F and VL): the same instructions then have 32
+    /// registers instead of 16, which saves spilling values to the stack. The results
+    /// are the same to the bit.
+    pub fn avx512(self) -> bool {
+        self.avx512
+    }
+
+    /// This `Fused` kept to 16 registers, as on a CPU without AVX-512.
+    pub fn without_avx512(self) -> Fused {
+        Fused { avx512: false }
     }
 }
 

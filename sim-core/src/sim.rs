@@ -161,11 +161,14 @@ pub fn run_on(
     observer: &mut impl Observer,
 ) -> Result<Outcome, SimError> {
     match kernel {
+        // SAFETY: a `Fused` exists only once `Fused::detect` has found FMA, and says
+        // AVX-512 only where it found that too.
         #[cfg(target_arch = "x86_64")]
-        Kernel::Fused(fused) => {
-            // SAFETY: a `Fused` exists only once `Fused::detect` has found FMA.
-            unsafe { run_fma(fused, scenario, observer) }
-        }
+        Kernel::Fused(fused) if fused.avx512() => unsafe {
+            run_fma_avx512(fused, scenario, observer)
+        },
+        #[cfg(target_arch = "x86_64")]
+        Kernel::Fused(fused) => unsafe { run_fma(fused, scenario, observer) },
         _ => run_with(Separate, scenario, observer),
     }
 }
@@ -190,6 +193,18 @@ impl Kernel {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "fma")]
 fn run_fma(
+    fused: Fused,
+    scenario: &ValidScenario,
+    observer: &mut impl Observer,
+) -> Result<Outcome, SimError> {
+    run_with(fused, scenario, observer)
+}
+
+/// [`run_fma`] with AVX-512's 32 registers (the same instructions otherwise, so the
+/// same results).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "fma,avx512f,avx512vl")]
+fn run_fma_avx512(
     fused: Fused,
     scenario: &ValidScenario,
     observer: &mut impl Observer,

@@ -484,6 +484,22 @@ fn the_fused_and_the_portable_kernel_agree() {
             };
             assert!((a - b).abs() <= tolerance, "{path}: {a} against {b}");
         }
+        // On a CPU with AVX-512 the fused kernel is compiled for its 32 registers; the
+        // instructions are the same, so the results are too, to the bit.
+        if fused.avx512() {
+            let mut trace = TraceRecorder::default();
+            let narrow = run_on(Kernel::Fused(fused.without_avx512()), &scenario, &mut trace)
+                .expect("run succeeds");
+            assert_eq!(serde_json::to_value(narrow).unwrap(), fast, "{}", p.name);
+            let bits = |t: &TraceRecorder| -> Vec<u64> {
+                t.rows.iter().flatten().map(|v| v.to_bits()).collect()
+            };
+            assert!(
+                bits(&trace) == bits(&traces[1]),
+                "{}: traces differ",
+                p.name
+            );
+        }
         // The frequency trace agrees to a microhertz at every sample.
         let [f_portable, f_fast] =
             [&traces[0], &traces[1]].map(|t| column(&t.rows, "frequency_hz"));
