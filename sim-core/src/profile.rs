@@ -154,6 +154,11 @@ impl Cursor<'_> {
         }
     }
 
+    /// The times [from, until) on which the current segment's line holds.
+    pub fn span(&self) -> (f64, f64) {
+        (self.from, self.until)
+    }
+
     /// The current segment's line at t.
     #[inline(always)]
     fn line(&self, t: f64) -> (f64, f64) {

@@ -106,6 +106,46 @@ impl EngineInput<'_> {
 struct ProfileInputs<'a> {
     engine: EngineInput<'a>,
     load: Cursor<'a>,
+    /// Both profiles are linear on [from, until), so there every input is a line in t.
+    lines: InputLines,
+}
+
+/// N2, ω_in and P_L (W) as value + slope·(t − origin) on [from, until); α_in is the
+/// slope of ω_in. Built where a step leaves the previous span: each value at the origin
+/// is the one the cursors gave there.
+#[derive(Debug, Clone, Copy)]
+struct InputLines {
+    from: f64,
+    until: f64,
+    origin: f64,
+    n2: (f64, f64),
+    omega_in: (f64, f64),
+    power: (f64, f64),
+}
+
+impl InputLines {
+    /// A span that holds no time, so that the first step builds the lines.
+    const NONE: InputLines = InputLines {
+        from: f64::INFINITY,
+        until: f64::NEG_INFINITY,
+        origin: 0.0,
+        n2: (0.0, 0.0),
+        omega_in: (0.0, 0.0),
+        power: (0.0, 0.0),
+    };
+
+    /// (N2, ω_in, α_in, P_L) at t in [from, until).
+    #[inline(always)]
+    fn at<M: MulAdd>(&self, m: M, t: f64) -> (f64, f64, f64, f64) {
+        let d = t - self.origin;
+        let line = |(value, slope): (f64, f64)| m.mul_add(slope, d, value);
+        (
+            line(self.n2),
+            line(self.omega_in),
+            self.omega_in.1,
+            line(self.power),
+        )
+    }
 }
 
 impl ProfileInputs<'_> {
@@ -117,11 +157,33 @@ impl ProfileInputs<'_> {
         (n2, omega_in, alpha_in, kw * 1e3)
     }
 
-    /// [`ProfileInputs::at`] at the middle and at the end of a step.
+    /// [`ProfileInputs::at`] at the middle and at the end of a step: from the lines
+    /// when both times lie in their span, which is nearly always.
     #[inline(always)]
-    fn step(&mut self, t_mid: f64, t_end: f64) -> [(f64, f64, f64, f64); 2] {
+    fn step<M: MulAdd>(&mut self, m: M, t_mid: f64, t_end: f64) -> [(f64, f64, f64, f64); 2] {
+        let l = &self.lines;
+        if t_mid >= l.from && t_end < l.until {
+            [l.at(m, t_mid), l.at(m, t_end)]
+        } else {
+            self.step_by_cursors(t_mid, t_end)
+        }
+    }
+
+    /// [`ProfileInputs::step`] from the cursors, which then also give the next lines.
+    #[inline(never)]
+    fn step_by_cursors(&mut self, t_mid: f64, t_end: f64) -> [(f64, f64, f64, f64); 2] {
         let [(n2_m, omega_m, alpha_m), (n2_e, omega_e, alpha_e)] = self.engine.pair(t_mid, t_end);
-        let ((kw_m, _), (kw_e, _)) = self.load.eval_pair(t_mid, t_end);
+        let ((kw_m, _), (kw_e, kw_slope)) = self.load.eval_pair(t_mid, t_end);
+        let (n2_from, n2_until) = self.engine.n2.span();
+        let (load_from, load_until) = self.load.span();
+        self.lines = InputLines {
+            from: n2_from.max(load_from),
+            until: n2_until.min(load_until),
+            origin: t_end,
+            n2: (n2_e, self.engine.slope),
+            omega_in: (omega_e, alpha_e),
+            power: (kw_e * 1e3, kw_slope * 1e3),
+        };
         [
             (n2_m, omega_m, alpha_m, kw_m * 1e3),
             (n2_e, omega_e, alpha_e, kw_e * 1e3),
@@ -233,6 +295,7 @@ pub(crate) fn run_with<M: MulAdd>(
             alpha_in: plant.input_omega(0.0),
         },
         load: load_profile.cursor(),
+        lines: InputLines::NONE,
     };
     let feedforward_map = FeedforwardMap::new(s, &plant);
     let mut feedforward = feedforward_map.lookup();
@@ -332,7 +395,7 @@ pub(crate) fn run_with<M: MulAdd>(
         // cheaper than converting a u64.
         steps_done += 1.0;
         let t_end = steps_done * h;
-        let [mid, end] = profiles.step(t + 0.5 * h, t_end);
+        let [mid, end] = profiles.step(m, t + 0.5 * h, t_end);
         let inputs_at = |(_, omega_in, alpha_in, power): (f64, f64, f64, f64)| Inputs {
             omega_in,
             alpha_in,

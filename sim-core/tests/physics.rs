@@ -513,3 +513,38 @@ fn the_fused_and_the_portable_kernel_agree() {
         }
     }
 }
+
+#[test]
+fn the_trace_inputs_follow_the_profiles_through_every_breakpoint() {
+    // b737-mission (N2 ramps and holds, load steps), with its last load step made a
+    // ramp over 3 s. Every row's N2 and load are the profiles' values at its time, and
+    // the CSD input speed the gearbox's.
+    let mut s = preset("b737-mission").expect("preset exists").scenario;
+    let last_step = s.load.power_kw.len() - 2;
+    assert_eq!(s.load.power_kw[last_step], [33.0, 25.0]);
+    s.load.power_kw[last_step] = [36.0, 25.0];
+    let n2 = sim_core::profile::Profile::new(&s.engine.n2_rpm);
+    let load = sim_core::profile::Profile::new(&s.load.power_kw);
+    let ratio = s.engine.gearbox_ratio;
+    let rows = trace(&valid(s));
+    let [t, n2_rpm, input_rpm, load_kw] =
+        ["time_s", "engine_n2_rpm", "input_rpm", "load_kw"].map(|c| column(&rows, c));
+    for k in 0..rows.len() {
+        // The run's inputs are lines between breakpoints, started where each step
+        // leaves a line: they agree with the profile to rounding, 1e-9 relative.
+        let near = |a: f64, b: f64| (a - b).abs() <= 1e-9 * b.abs().max(1.0);
+        assert!(
+            near(n2_rpm[k], n2.value(t[k])),
+            "t = {}: N2 {}",
+            t[k],
+            n2_rpm[k]
+        );
+        assert!(near(input_rpm[k], ratio * n2.value(t[k])), "t = {}", t[k]);
+        assert!(
+            near(load_kw[k], load.value(t[k])),
+            "t = {}: load {}",
+            t[k],
+            load_kw[k]
+        );
+    }
+}
