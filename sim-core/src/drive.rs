@@ -274,8 +274,8 @@ impl Plant {
     }
 
     /// One classical RK4 step of length h on [`Plant::derivative`]; `start`, `mid` and
-    /// `end` are the inputs at t, t + h/2 and t + h. Returns the RK4-weighted mean power
-    /// flows over the step. θ_p and θ_m are kept modulo the ripple period.
+    /// `end` are the inputs at t, t + h/2 and t + h. Returns the power flows' RK4 sums
+    /// P1 + 2·P2 + 2·P3 + P4 (W): h/6 times that is the step's energy. θ_p and θ_m are kept modulo the ripple period.
     ///
     /// The same equations as `derivative`, arranged for speed (the test
     /// `fast_step_is_rk4_on_the_derivative` holds it to that):
@@ -396,7 +396,7 @@ impl Plant {
             relief,
             viscous + pump_viscous,
             windage,
-        ]) * (1.0 / 6.0)
+        ])
     }
 
     /// One stage's rates and power flows at (p, ω_m) with ω_out = o, the motor ripple
@@ -642,7 +642,7 @@ mod tests {
             let (start, mid, end) = (at(0.0), at(0.5 * h), at(h));
             let (expected, expected_powers) = reference_step(&plant, &y, h, [&start, &mid, &end]);
             let mut fast = y;
-            let powers = plant.rk4_step(m, &mut fast, h, &start, &mid, &end);
+            let powers = plant.rk4_step(m, &mut fast, h, &start, &mid, &end) / 6.0;
             for (i, (a, b)) in fast.iter().zip(expected.iter()).enumerate() {
                 let scale = b.abs().max(1e-3);
                 let diff = if i == THETA_P || i == THETA_M {

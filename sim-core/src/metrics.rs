@@ -6,6 +6,7 @@ use serde::Serialize;
 use crate::actuator::Servo;
 use crate::compare::{larger, smaller};
 use crate::drive::{Powers, power};
+use crate::lanes::{f64x2, pair};
 use crate::limits::{Limits, limits};
 
 /// What caused a disturbance.
@@ -256,13 +257,6 @@ pub struct Monitor {
     /// Whether a steady-state window is open.
     in_window: bool,
 
-    freq_min: f64,
-    freq_max: f64,
-    freq_sum: f64,
-    err_sq_sum: f64,
-    max_abs_dev: f64,
-    peak_p: f64,
-    max_abs_x: f64,
     stop_steps: u64,
     saturated_steps: u64,
     /// The step since which the GCU's command has been beyond the stroke, if it is.
@@ -278,8 +272,54 @@ pub struct Monitor {
     window_sum: f64,
     window_count: u64,
 
-    energy: Powers,
     stored_start: f64,
+}
+
+/// The statistics every step adds to, whatever the phase, and the energies: the run
+/// loop keeps them apart from the [`Monitor`], as a local the compiler can hold in
+/// registers, and hands them to [`Monitor::finish`].
+#[derive(Debug, Clone, Copy)]
+pub struct Stats {
+    /// (max f, max −f): the largest frequency and the smallest, negated.
+    extremes: f64x2,
+    /// (Σ f, Σ (f − f_ref)²).
+    sums: f64x2,
+    /// (max |f − f_ref|, max |p|).
+    peaks: f64x2,
+    max_abs_x: f64,
+    energy: Powers,
+    /// h/6, the weight of the power flows' RK4 sums.
+    sixth_step_s: f64,
+}
+
+impl Stats {
+    pub fn new(step_s: f64) -> Stats {
+        Stats {
+            extremes: f64x2::splat(f64::NEG_INFINITY),
+            sums: f64x2::ZERO,
+            peaks: f64x2::ZERO,
+            max_abs_x: 0.0,
+            energy: Powers::zeros(),
+            sixth_step_s: step_s / 6.0,
+        }
+    }
+
+    /// Adds one step's frequency f, its error f − f_ref, the pressure and the actuator
+    /// position.
+    #[inline(always)]
+    pub fn observe(&mut self, frequency: f64, error: f64, pressure: f64, x: f64) {
+        // `fast_max` is `larger` lane by lane: the same compare, so the same result.
+        self.extremes = self.extremes.fast_max(pair(frequency, -frequency));
+        self.sums += pair(frequency, error * error);
+        self.peaks = self.peaks.fast_max(pair(error, pressure).abs());
+        self.max_abs_x = larger(self.max_abs_x, x.abs());
+    }
+
+    /// Adds one step's energies, from the power flows' RK4 sums P1 + 2·P2 + 2·P3 + P4.
+    #[inline(always)]
+    pub fn add_energy(&mut self, rk4_sums: &Powers) {
+        self.energy += rk4_sums * self.sixth_step_s;
+    }
 }
 
 impl Monitor {
@@ -338,13 +378,6 @@ impl Monitor {
             accept_max_error: f64::NEG_INFINITY,
             transient_bound: TransientBound::Band,
             in_window: false,
-            freq_min: f64::INFINITY,
-            freq_max: f64::NEG_INFINITY,
-            freq_sum: 0.0,
-            err_sq_sum: 0.0,
-            max_abs_dev: 0.0,
-            peak_p: 0.0,
-            max_abs_x: 0.0,
             stop_steps: 0,
             saturated_steps: 0,
             saturated_since: None,
@@ -357,7 +390,6 @@ impl Monitor {
             window: 0,
             window_sum: 0.0,
             window_count: 0,
-            energy: Powers::zeros(),
             stored_start,
         }
     }
@@ -378,22 +410,13 @@ impl Monitor {
     /// from 0 to total_steps, up by one per call. Inline always: it runs every step,
     /// and the compiler would otherwise call it from the run compiled for FMA.
     #[inline(always)]
-    pub fn observe(&mut self, n: u64, omega_out: f64, frequency: f64, pressure: f64, x: f64) {
+    /// `error` is frequency − f_ref; the statistics that do not depend on the phase are
+    /// [`Stats::observe`]'s.
+    pub fn observe(&mut self, n: u64, omega_out: f64, frequency: f64, error: f64, x: f64) {
         if n == self.next_change {
             self.change_phase(n);
         }
-
-        // Frequency statistics.
-        self.freq_min = smaller(self.freq_min, frequency);
-        self.freq_max = larger(self.freq_max, frequency);
-        self.freq_sum += frequency;
-        let error = frequency - self.f_ref;
-        self.err_sq_sum += error * error;
         let abs_error = error.abs();
-        self.max_abs_dev = larger(self.max_abs_dev, abs_error);
-        self.peak_p = larger(self.peak_p, pressure.abs());
-        let abs_x = x.abs();
-        self.max_abs_x = larger(self.max_abs_x, abs_x);
         if self.counting {
             self.stop_steps += u64::from(self.servo.at_stop(x));
         }
@@ -537,15 +560,13 @@ impl Monitor {
         self.last_violation_step = None;
     }
 
-    /// Adds one step's RK4-weighted mean power flows.
-    #[inline]
-    pub fn add_energy(&mut self, mean_powers: &Powers) {
-        self.energy += mean_powers * self.step_s;
-    }
-
     /// The metrics, disturbances and verdicts once every step 0..=total_steps has been
     /// observed (the counts of checked steps and the mean are derived from that).
-    pub fn finish(mut self, stored_end: f64) -> (Metrics, Vec<Disturbance>, Vec<Verdict>) {
+    pub fn finish(
+        mut self,
+        stats: &Stats,
+        stored_end: f64,
+    ) -> (Metrics, Vec<Disturbance>, Vec<Verdict>) {
         let total = self.total_steps;
         self.count_phase(total + 1);
         self.command_saturated(total, false);
@@ -564,7 +585,7 @@ impl Monitor {
             })
             .collect();
         let h = self.step_s;
-        let e = &self.energy;
+        let e = &stats.energy;
         let (input, output) = (e[power::INPUT], e[power::OUTPUT]);
         let losses = e[power::LEAKAGE] + e[power::RELIEF] + e[power::VISCOUS] + e[power::WINDAGE];
         let stored_change = stored_end - self.stored_start;
@@ -582,14 +603,19 @@ impl Monitor {
             efficiency: if input != 0.0 { output / input } else { 0.0 },
         };
         let count = (total + 1) as f64;
+        let ([f_max, neg_f_min], [f_sum, err_sq_sum], [max_abs_dev, peak_p]) = (
+            stats.extremes.to_array(),
+            stats.sums.to_array(),
+            stats.peaks.to_array(),
+        );
         let metrics = Metrics {
-            frequency_min_hz: self.freq_min,
-            frequency_max_hz: self.freq_max,
-            frequency_mean_hz: self.freq_sum / count,
-            frequency_rms_error_hz: (self.err_sq_sum / count).sqrt(),
-            max_deviation_pct: self.max_abs_dev / self.f_ref * 100.0,
-            peak_pressure_mpa: self.peak_p * 1e-6,
-            max_swashplate_deg: self.servo.angle_deg(self.max_abs_x),
+            frequency_min_hz: -neg_f_min,
+            frequency_max_hz: f_max,
+            frequency_mean_hz: f_sum / count,
+            frequency_rms_error_hz: (err_sq_sum / count).sqrt(),
+            max_deviation_pct: max_abs_dev / self.f_ref * 100.0,
+            peak_pressure_mpa: peak_p * 1e-6,
+            max_swashplate_deg: self.servo.angle_deg(stats.max_abs_x),
             actuator_at_stop_s: self.stop_steps as f64 * h,
             command_saturated_s: self.saturated_steps as f64 * h,
             energy,

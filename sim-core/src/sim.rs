@@ -8,7 +8,7 @@ use serde::Serialize;
 use crate::drive::{self, Inputs, Load, Plant, RPM_PER_RAD_S, State};
 use crate::gcu::{FeedforwardMap, Pid};
 use crate::lanes::{Fused, MulAdd, Separate};
-use crate::metrics::{Disturbance, DisturbanceKind, Metrics, Monitor, Schedule, Verdict};
+use crate::metrics::{Disturbance, DisturbanceKind, Metrics, Monitor, Schedule, Stats, Verdict};
 use crate::profile::{Cursor, Profile};
 use crate::trace::{TraceRow, idx};
 use crate::validate::{ValidScenario, whole_steps};
@@ -322,6 +322,7 @@ pub(crate) fn run_with<M: MulAdd>(
         plant.servo,
         plant.stored_energy(&y, omega_in_0),
     );
+    let mut stats = Stats::new(h);
     let mut theta_out_at_tick = 0.0;
     let period = s.controller.sample_s;
     let hz_per_rad = plant.pole_pairs / (2.0 * PI);
@@ -380,13 +381,10 @@ pub(crate) fn run_with<M: MulAdd>(
         let inputs = Inputs { x_cmd, ..inputs };
 
         let omega_out = plant.output_omega(omega_in, y[drive::OMEGA_M]);
-        monitor.observe(
-            n,
-            omega_out,
-            omega_out * hz_per_rad,
-            y[drive::P],
-            y[drive::X],
-        );
+        let frequency = omega_out * hz_per_rad;
+        let error = frequency - s.generator.frequency_hz;
+        stats.observe(frequency, error, y[drive::P], y[drive::X]);
+        monitor.observe(n, omega_out, frequency, error, y[drive::X]);
         if n == steps.total {
             break;
         }
@@ -403,7 +401,7 @@ pub(crate) fn run_with<M: MulAdd>(
             x_cmd,
         };
         let powers = plant.rk4_step(m, &mut y, h, &inputs, &inputs_at(mid), &inputs_at(end));
-        monitor.add_energy(&powers);
+        stats.add_energy(&powers);
         start = end;
         t = t_end;
 
@@ -411,7 +409,8 @@ pub(crate) fn run_with<M: MulAdd>(
     }
     observer.progress(1.0);
 
-    let (metrics, disturbances, verdicts) = monitor.finish(plant.stored_energy(&y, start.1));
+    let (metrics, disturbances, verdicts) =
+        monitor.finish(&stats, plant.stored_energy(&y, start.1));
     Ok(Outcome {
         metrics,
         verdicts,
