@@ -449,18 +449,19 @@ pub(crate) fn check_stable(y: &State, plant: &Plant, t: f64) -> Result<(), SimEr
     }
 }
 
-/// Whether every state variable is finite and |p| ≤ limit. Every step asks, so this is
-/// one branch: v − v is 0 for a finite v and NaN otherwise, and a sum of zeros is 0
-/// while any NaN makes it NaN.
+/// Whether every state variable is finite and |p| ≤ limit, after a step. Every step
+/// asks, so this tests p and ω_m alone; the step makes the others finite, or leaves
+/// them non-finite only with p:
+/// - x is clamped to the stroke, which turns a NaN into a stop;
+/// - θ_p and θ_m are wrapped into the ripple period, which turns a NaN or ±∞ into 0;
+/// - θ_out integrates ω_out = k_c·ω_in + k_r·ω_m at the stages, and a non-finite stage
+///   ω_m makes that stage's dp/dt, and so p, non-finite too (through the motor flow).
+///
+/// |p| ≤ limit fails for ±∞ and NaN; ω_m − ω_m is 0 when ω_m is finite, NaN otherwise.
 #[allow(clippy::eq_op)] // v − v is the finiteness test
 #[inline(always)]
 fn is_stable(y: &State, limit: f64) -> bool {
-    // p needs no finiteness test of its own: |p| ≤ limit fails for ±∞ and NaN.
-    let others_finite = (0..y.len())
-        .filter(|&i| i != drive::P)
-        .fold(0.0, |sum, i| sum + (y[i] - y[i]))
-        == 0.0;
-    others_finite & (y[drive::P].abs() <= limit)
+    (y[drive::P].abs() <= limit) & (y[drive::OMEGA_M] - y[drive::OMEGA_M] == 0.0)
 }
 
 /// The error for an unstable state at t (cold: the run ends here).
