@@ -51,58 +51,59 @@ impl Servo {
         w.sqrt() * (s / w)
     }
 
-    /// The four RK4 stage positions and rates over a step of length h from x1, with the
-    /// held commands at the step's start, middle and end. dx/dt depends only on x and the
-    /// command, so the actuator's stages run apart from the rest of the state.
+    /// RK4's four stage positions over a step of length h from x1, as the pairs
+    /// (x1, x2) and (x3, x4), and the step's end (before [`Servo::clamp`]), with the
+    /// held commands at the step's start, middle and end. dx/dt depends only on x and
+    /// the command, so the actuator's stages run apart from the rest of the state.
+    ///
+    /// Away from the rate limit and the stops, under one command c (the GCU holds its
+    /// command over a step), dx/dt = (c − x)/τ is linear and RK4's stages are
+    /// x_k = x1 + β_k·(c − x1), with β_1 = 0, β_2 = q/2, β_3 = (q/2)(1 − q/2) and
+    /// β_4 = q(1 − β_3) for q = h/τ; the step adds (h/6τ)·Σ w_k(1 − β_k)·(c − x1). The
+    /// stages lie between x1 and c and their rates are at most |c − x1|/τ, so three
+    /// checks say whether that holds; elsewhere the stages walk [`Servo::rate`].
     #[inline(always)]
-    pub fn stages<M: MulAdd>(
-        &self,
-        m: M,
-        x1: f64,
-        command: [f64; 3],
-        h: f64,
-    ) -> ([f64; 4], [f64; 4]) {
-        let free = |x: f64, command: f64| (command - x) * self.inv_time_constant;
-        let (x, v) = Self::walk(m, x1, command, h, free);
-        // Away from the rate limit and the stops `rate` is exactly the free lag (the same
-        // operations, so the same bits), and the four checks are cheaper than its limits.
-        let stroke = f64x2::splat(self.stroke);
-        let max_rate = f64x2::splat(self.max_rate);
-        let inside = pair(x[0], x[1]).abs().simd_lt(stroke)
-            & pair(x[2], x[3]).abs().simd_lt(stroke)
-            & pair(v[0], v[1]).abs().simd_le(max_rate)
-            & pair(v[2], v[3]).abs().simd_le(max_rate);
-        if inside.all() {
-            (x, v)
+    pub fn stages<M: MulAdd>(&self, m: M, x1: f64, command: [f64; 3], h: f64) -> ([f64x2; 2], f64) {
+        let c = command[0];
+        let d = c - x1;
+        let free = (command[1] == c)
+            & (command[2] == c)
+            & ((d * self.inv_time_constant).abs() <= self.max_rate)
+            & pair(x1, c).abs().simd_lt(f64x2::splat(self.stroke)).all();
+        if free {
+            let q = h * self.inv_time_constant;
+            let b2 = 0.5 * q;
+            let b3 = b2 * (1.0 - b2);
+            let b4 = q * (1.0 - b3);
+            let gain = h / 6.0
+                * self.inv_time_constant
+                * ((1.0 + (1.0 - b4)) + 2.0 * ((1.0 - b2) + (1.0 - b3)));
+            let (d2, x2) = (f64x2::splat(d), f64x2::splat(x1));
+            (
+                [
+                    m.mul_add2(pair(0.0, b2), d2, x2),
+                    m.mul_add2(pair(b3, b4), d2, x2),
+                ],
+                m.mul_add(gain, d, x1),
+            )
         } else {
-            self.limited(m, x1, command, h)
+            self.walk(m, x1, command, h)
         }
     }
 
-    /// The stages with [`Servo::rate`]'s limit and stops.
+    /// [`Servo::stages`] by RK4's walk on [`Servo::rate`], with its limit and stops.
     #[inline(always)]
-    fn limited<M: MulAdd>(&self, m: M, x1: f64, command: [f64; 3], h: f64) -> ([f64; 4], [f64; 4]) {
-        Self::walk(m, x1, command, h, |x, command| self.rate(x, command))
-    }
-
-    /// RK4's four stage positions from x1 and the rates there, for a rate law.
-    #[inline(always)]
-    fn walk<M: MulAdd>(
-        m: M,
-        x1: f64,
-        command: [f64; 3],
-        h: f64,
-        rate: impl Fn(f64, f64) -> f64,
-    ) -> ([f64; 4], [f64; 4]) {
+    fn walk<M: MulAdd>(&self, m: M, x1: f64, command: [f64; 3], h: f64) -> ([f64x2; 2], f64) {
         let half = 0.5 * h;
-        let v1 = rate(x1, command[0]);
+        let v1 = self.rate(x1, command[0]);
         let x2 = m.mul_add(half, v1, x1);
-        let v2 = rate(x2, command[1]);
+        let v2 = self.rate(x2, command[1]);
         let x3 = m.mul_add(half, v2, x1);
-        let v3 = rate(x3, command[1]);
+        let v3 = self.rate(x3, command[1]);
         let x4 = m.mul_add(h, v3, x1);
-        let v4 = rate(x4, command[2]);
-        ([x1, x2, x3, x4], [v1, v2, v3, v4])
+        let v4 = self.rate(x4, command[2]);
+        let end = m.mul_add(h / 6.0, m.mul_add(2.0, v2 + v3, v1 + v4), x1);
+        ([pair(x1, x2), pair(x3, x4)], end)
     }
 
     /// tan γ at two positions at once, as packed operations: [`Servo::tan_angle`] lane by
@@ -151,21 +152,39 @@ mod tests {
     }
 
     #[test]
-    fn stages_are_the_rate_limited_stages_bit_for_bit() {
+    fn stages_are_the_walk_on_the_rate() {
         let s = Servo::new(&Actuator::default());
         let h = 1e-5;
-        // Free lag, rate-limited, at a stop pushing on, at a stop pulling off.
+        // The free lag towards a command above and below, and just inside the rate
+        // limit; then where the walk itself applies: beyond the rate limit, a command at
+        // a stop, at a stop pushing on and pulling off, and a command that changes
+        // within the step. Taking the closed form where it does not hold errs by far
+        // more than the tolerance.
+        let just_inside = s.max_rate * 0.02 * (1.0 - 1e-9);
         for (x1, command) in [
-            (1e-3, 1.2e-3),
-            (0.0, 6e-3),
-            (s.stroke, 0.01),
-            (s.stroke, 0.0),
+            (1e-3, [1.2e-3; 3]),
+            (-2e-3, [-1.5e-3; 3]),
+            (5e-3, [4.9e-3; 3]),
+            (1e-3, [1e-3 + just_inside; 3]),
+            (1e-3, [1e-3 - just_inside; 3]),
+            (0.0, [6e-3; 3]),
+            (7.9e-3, [s.stroke; 3]),
+            (s.stroke, [0.01; 3]),
+            (s.stroke, [0.0; 3]),
+            (1e-3, [1e-3, 1e-3, 1.01e-3]),
         ] {
-            let command = [command, command, command * 1.01];
-            let (x, v) = s.stages(Separate, x1, command, h);
-            let (x_ref, v_ref) = s.limited(Separate, x1, command, h);
-            assert_eq!(x.map(f64::to_bits), x_ref.map(f64::to_bits));
-            assert_eq!(v.map(f64::to_bits), v_ref.map(f64::to_bits));
+            let (x, end) = s.stages(Separate, x1, command, h);
+            let (x_walk, end_walk) = s.walk(Separate, x1, command, h);
+            // The closed form rounds differently from the walk: to 1e-18 m, a few
+            // units in the last place of a millimetre.
+            let lanes = |p: [f64x2; 2]| [p[0].to_array(), p[1].to_array()].concat();
+            for (a, b) in lanes(x).iter().zip(lanes(x_walk)) {
+                assert!((a - b).abs() <= 1e-18, "{x1}, {command:?}: {a} against {b}");
+            }
+            assert!(
+                (end - end_walk).abs() <= 1e-18,
+                "{x1}: {end} against {end_walk}"
+            );
         }
     }
 

@@ -311,16 +311,14 @@ impl Plant {
         let k_r = self.ring_ratio;
 
         // The actuator's stages, and with them its step, first: nothing else feeds them.
-        let ([x1, x2, x3, x4], v) =
+        let ([x12, x34], x_end) =
             self.servo
                 .stages(m, y[X], [start.x_cmd, mid.x_cmd, end.x_cmd], h);
-        y[X] = self
-            .servo
-            .clamp(m.mul_add(sixth, m.mul_add(2.0, v[1] + v[2], v[0] + v[3]), x1));
+        y[X] = self.servo.clamp(x_end);
         // c·tan γ of stages 1 and 2 (the pump displacement before its ripple), and tan γ
         // of stages 3 and 4, whose pump ripple pairs with the motor's further down.
-        let c_tan12 = f64x2::splat(c) * self.servo.tan_angles(m, pair(x1, x2));
-        let [tan3, tan4] = self.servo.tan_angles(m, pair(x3, x4)).to_array();
+        let c_tan12 = f64x2::splat(c) * self.servo.tan_angles(m, x12);
+        let [tan3, tan4] = self.servo.tan_angles(m, x34).to_array();
 
         let (p1, w1, theta_p, theta_m) = (y[P], y[OMEGA_M], y[THETA_P], y[THETA_M]);
         let (omega_p_start, omega_p_mid, omega_p_end) = (
