@@ -19,12 +19,25 @@ pub struct Ripple {
     inv_period: f64,
     half_period: f64,
     amplitude: f64,
-    /// amplitude·(−1)^k/(2k)!: the series of `cos_small`, scaled, in both lanes (so
-    /// that the packed evaluation reads them as they are).
+    /// The packed evaluation's polynomial in z = u², in both lanes (so that it reads
+    /// them as they are): see [`Series`].
     coefficients: [f64x2; 9],
-    /// Whether the series to u^10 is already exact to the last bit over the half
-    /// period (odd N ≥ 7, even N ≥ 14): the packed evaluation then stops there.
-    short_series: bool,
+    series: Series,
+}
+
+/// How many terms the packed evaluation of amplitude·cos(u) takes, |u| ≤ period/2.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Series {
+    /// Five: the series to z^5 with its z^5 term traded for the shifted Chebyshev
+    /// polynomial T*₅(z/Z) it leads (Z = (period/2)²), which moves its error to
+    /// 1/512 of that term, spread evenly over [0, Z]. Where that and the terms after
+    /// it come below 2^-54 of the amplitude (odd N ≥ 9, even N ≥ 16).
+    Economised,
+    /// Six, the series to z^5 = u^10, where the terms after it come below 2^-53 of
+    /// the amplitude (N = 7 and N = 14 besides those above).
+    Short,
+    /// Nine, to u^16: below 1e-15 for |u| ≤ π/3, every N ≥ 3.
+    Full,
 }
 
 impl Ripple {
@@ -37,15 +50,34 @@ impl Ripple {
         } else {
             (2.0 * PI / n, (PI / n) / (PI / n).sin())
         };
+        let z_max = (0.5 * period).powi(2);
+        let mut coefficients = COS_TAYLOR.map(|c| amplitude * c);
+        // The error of the series to z^5 is below its first term left out, z^6/12!.
+        let tail = z_max.powi(6) / 479_001_600.0;
+        let economised = COS_TAYLOR[5].abs() * z_max.powi(5) / 512.0 + tail;
+        let series = if economised < f64::EPSILON / 4.0 {
+            // a5·z^5 ≈ a5·z^5 − a5·Z^5·T*₅(z/Z)/512, whose z^5 terms cancel; T*₅(x) =
+            // 512x^5 − 1280x^4 + 1120x^3 − 400x^2 + 50x − 1.
+            const T5: [f64; 5] = [-1.0, 50.0, -400.0, 1120.0, -1280.0];
+            let a5 = coefficients[5];
+            for (k, t) in T5.iter().enumerate() {
+                coefficients[k] -= a5 * z_max.powi(5 - k as i32) * t / 512.0;
+            }
+            coefficients[5..].fill(0.0);
+            Series::Economised
+        } else if tail < f64::EPSILON / 2.0 {
+            Series::Short
+        } else {
+            Series::Full
+        };
         Ripple {
             enabled,
             period,
             inv_period: 1.0 / period,
             half_period: 0.5 * period,
             amplitude,
-            coefficients: COS_TAYLOR.map(|c| f64x2::splat(amplitude * c)),
-            // The first term left out, u^12/12!, below 2^-53 of the amplitude.
-            short_series: (0.5 * period).powi(12) / 479_001_600.0 < f64::EPSILON / 2.0,
+            coefficients: coefficients.map(f64x2::splat),
+            series,
         }
     }
 
@@ -103,10 +135,15 @@ impl Ripple {
         let c = &self.coefficients;
         let z = u * u;
         let z2 = z * z;
+        let low = m.mul_add2(c[1], z, c[0]);
+        let z23 = m.mul_add2(c[3], z, c[2]);
+        if self.series == Series::Economised {
+            return m.mul_add2(z2, m.mul_add2(z2, c[4], z23), low);
+        }
+        let low = m.mul_add2(z2, z23, low);
         let z4 = z2 * z2;
-        let low = m.mul_add2(z2, m.mul_add2(c[3], z, c[2]), m.mul_add2(c[1], z, c[0]));
         let mid = m.mul_add2(c[5], z, c[4]);
-        if self.short_series {
+        if self.series == Series::Short {
             m.mul_add2(z4, mid, low)
         } else {
             let high = m.mul_add2(z4, c[8], m.mul_add2(z2, m.mul_add2(c[7], z, c[6]), mid));
@@ -251,6 +288,34 @@ mod tests {
                 );
                 // Packed and scalar agree to rounding, the short series included.
                 assert_abs_diff_eq!(a, r.factor(theta), epsilon = 1e-15);
+            }
+        }
+    }
+
+    #[test]
+    fn the_shorter_series_are_the_full_one_to_rounding() {
+        // Economised for 9, 11, 13 and 16 pistons, short for 7 and 14: each within a
+        // few units in the last place (4.5e-16) of the full series, over the period
+        // and a little beyond it on both sides, where the step evaluates it.
+        for (pistons, series) in [
+            (7, Series::Short),
+            (9, Series::Economised),
+            (11, Series::Economised),
+            (13, Series::Economised),
+            (14, Series::Short),
+            (16, Series::Economised),
+            (8, Series::Full),
+        ] {
+            let r = Ripple::new(pistons, true);
+            assert_eq!(r.series, series, "{pistons} pistons");
+            for k in 0..=4000 {
+                let theta = r.period * (-0.01 + 1.02 * f64::from(k) / 4000.0);
+                let [packed, _] = r.factors(Separate, pair(theta, theta)).to_array();
+                let full = r.factor(theta);
+                assert!(
+                    (packed - full).abs() <= 4.5e-16,
+                    "{pistons}: {packed} against {full}"
+                );
             }
         }
     }
