@@ -63,6 +63,19 @@ pub struct Signals {
 /// so that the RK4 weighting and the integration are packed operations.
 pub type Powers = SVector<f64, 6>;
 
+/// The power flows' RK4 sums P1 + 2·P2 + 2·P3 + P4 over a step, W, in the packed pairs
+/// the step keeps them in: (input, output), (leakage, viscous), (relief, windage).
+#[derive(Debug, Clone, Copy)]
+pub struct PowerSums(pub [f64x2; 3]);
+
+impl PowerSums {
+    /// The sums as a [`Powers`] vector.
+    pub fn to_powers(self) -> Powers {
+        let [[input, output], [leakage, viscous], [relief, windage]] = self.0.map(|p| p.to_array());
+        Powers::from([input, output, leakage, relief, viscous, windage])
+    }
+}
+
 /// The entries of [`Powers`].
 pub mod power {
     pub const INPUT: usize = 0;
@@ -303,7 +316,7 @@ impl Plant {
         start: &Inputs,
         mid: &Inputs,
         end: &Inputs,
-    ) -> Powers {
+    ) -> PowerSums {
         let half = 0.5 * h;
         let sixth = h / 6.0;
         let ripple = &self.ripple;
@@ -384,16 +397,12 @@ impl Plant {
                 omega_p_mid * omega_p_mid,
                 m.mul_add(omega_p_start, omega_p_start, omega_p_end * omega_p_end),
             );
-        let [input, output] = sums.powers[0].to_array();
-        let [leakage, viscous] = sums.powers[1].to_array();
-        let [relief, windage] = sums.powers[2].to_array();
-        Powers::from([
-            input + pump_viscous,
-            output,
-            leakage,
-            relief,
-            viscous + pump_viscous,
-            windage,
+        // The pump's viscous loss comes from the input.
+        let [input_output, leakage_viscous, relief_windage] = sums.powers;
+        PowerSums([
+            input_output + pair(pump_viscous, 0.0),
+            leakage_viscous + pair(0.0, pump_viscous),
+            relief_windage,
         ])
     }
 
@@ -640,7 +649,10 @@ mod tests {
             let (start, mid, end) = (at(0.0), at(0.5 * h), at(h));
             let (expected, expected_powers) = reference_step(&plant, &y, h, [&start, &mid, &end]);
             let mut fast = y;
-            let powers = plant.rk4_step(m, &mut fast, h, &start, &mid, &end) / 6.0;
+            let powers = plant
+                .rk4_step(m, &mut fast, h, &start, &mid, &end)
+                .to_powers()
+                / 6.0;
             for (i, (a, b)) in fast.iter().zip(expected.iter()).enumerate() {
                 let scale = b.abs().max(1e-3);
                 let diff = if i == THETA_P || i == THETA_M {
