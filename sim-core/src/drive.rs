@@ -398,7 +398,11 @@ impl Plant {
                 m.mul_add(omega_p_start, omega_p_start, omega_p_end * omega_p_end),
             );
         // The pump's viscous loss comes from the input.
-        let [input_output, leakage_viscous, relief_windage] = sums.powers;
+        let [input_output, squares, relief_windage] = sums.powers;
+        let leakage_viscous = pair(
+            self.hydraulics.leakage_coefficient,
+            self.hydraulics.motor_viscous,
+        ) * squares;
         PowerSums([
             input_output + pair(pump_viscous, 0.0),
             leakage_viscous + pair(0.0, pump_viscous),
@@ -429,7 +433,6 @@ impl Plant {
         };
         let motor_displacement = h.motor_displacement * r_m;
         let pump_flow = pump_displacement * (self.pump_ratio * u.omega_in);
-        let leakage_flow = h.leakage_coefficient * p;
         let relief_flow = h.relief_flow(p);
         let dp = m.mul_add(
             -motor_displacement,
@@ -459,7 +462,6 @@ impl Plant {
             d_omega_m,
             (windage_torque + inertial_torque) + load_torque,
         );
-        let motor_viscous_torque = h.motor_viscous * omega_m;
         Stage {
             rates: pair(dp, d_omega_m),
             g,
@@ -470,7 +472,11 @@ impl Plant {
                     pair(carrier_speed, o),
                     pair(pump_flow * p, 0.0),
                 ),
-                pair(leakage_flow, motor_viscous_torque) * pair(p, omega_m),
+                // K·p² and B_m·ω_m², their constants applied to the step's sums.
+                {
+                    let p_w = pair(p, omega_m);
+                    p_w * p_w
+                },
                 pair(relief_flow, windage_torque) * pair(p, o),
             ],
         }
@@ -538,7 +544,8 @@ struct Stage {
     g: f64,
     /// 1/max(ω_out, ω_ref/4).
     inv_o: f64,
-    /// (input, output), (leakage, motor viscous), (relief, windage), W.
+    /// (input, output) and (relief, windage), W, and (p², ω_m²), which the step's
+    /// sums turn into the leakage and motor viscous powers K·p² and B_m·ω_m².
     powers: [f64x2; 3],
 }
 
