@@ -5,6 +5,16 @@ use crate::compare::limit;
 use crate::lanes::{MulAdd, f64x2, pair};
 use crate::scenario::Actuator;
 
+/// RK4's free-lag stages for one step length h: (β_1, β_2), (β_3, β_4) and the step's
+/// gain (see [`Servo::stages`]), computed once per run.
+#[derive(Debug, Clone, Copy)]
+pub struct FreeLag {
+    h: f64,
+    b12: f64x2,
+    b34: f64x2,
+    gain: f64,
+}
+
 #[derive(Debug, Clone, Copy)]
 pub struct Servo {
     pub arm: f64,
@@ -63,7 +73,13 @@ impl Servo {
     /// stages lie between x1 and c and their rates are at most |c − x1|/τ, so three
     /// checks say whether that holds; elsewhere the stages walk [`Servo::rate`].
     #[inline(always)]
-    pub fn stages<M: MulAdd>(&self, m: M, x1: f64, command: [f64; 3], h: f64) -> ([f64x2; 2], f64) {
+    pub fn stages<M: MulAdd>(
+        &self,
+        m: M,
+        x1: f64,
+        command: [f64; 3],
+        lag: &FreeLag,
+    ) -> ([f64x2; 2], f64) {
         let c = command[0];
         let d = c - x1;
         let free = (command[1] == c)
@@ -71,23 +87,29 @@ impl Servo {
             & ((d * self.inv_time_constant).abs() <= self.max_rate)
             & pair(x1, c).abs().simd_lt(f64x2::splat(self.stroke)).all();
         if free {
-            let q = h * self.inv_time_constant;
-            let b2 = 0.5 * q;
-            let b3 = b2 * (1.0 - b2);
-            let b4 = q * (1.0 - b3);
-            let gain = h / 6.0
-                * self.inv_time_constant
-                * ((1.0 + (1.0 - b4)) + 2.0 * ((1.0 - b2) + (1.0 - b3)));
             let (d2, x2) = (f64x2::splat(d), f64x2::splat(x1));
             (
-                [
-                    m.mul_add2(pair(0.0, b2), d2, x2),
-                    m.mul_add2(pair(b3, b4), d2, x2),
-                ],
-                m.mul_add(gain, d, x1),
+                [m.mul_add2(lag.b12, d2, x2), m.mul_add2(lag.b34, d2, x2)],
+                m.mul_add(lag.gain, d, x1),
             )
         } else {
-            self.walk(m, x1, command, h)
+            self.walk(m, x1, command, lag.h)
+        }
+    }
+
+    /// The closed form's coefficients for steps of length h (see [`Servo::stages`]).
+    pub fn free_lag(&self, h: f64) -> FreeLag {
+        let q = h * self.inv_time_constant;
+        let b2 = 0.5 * q;
+        let b3 = b2 * (1.0 - b2);
+        let b4 = q * (1.0 - b3);
+        FreeLag {
+            h,
+            b12: pair(0.0, b2),
+            b34: pair(b3, b4),
+            gain: h / 6.0
+                * self.inv_time_constant
+                * ((1.0 + (1.0 - b4)) + 2.0 * ((1.0 - b2) + (1.0 - b3))),
         }
     }
 
@@ -173,7 +195,7 @@ mod tests {
             (s.stroke, [0.0; 3]),
             (1e-3, [1e-3, 1e-3, 1.01e-3]),
         ] {
-            let (x, end) = s.stages(Separate, x1, command, h);
+            let (x, end) = s.stages(Separate, x1, command, &s.free_lag(h));
             let (x_walk, end_walk) = s.walk(Separate, x1, command, h);
             // The closed form rounds differently from the walk: to 1e-18 m, a few
             // units in the last place of a millimetre.

@@ -43,6 +43,7 @@ pub fn characteristic(
     let spec = &s.characteristic;
     let plant = Plant::new(s);
     let h = s.solver.step_s;
+    let step = plant.step_size(h);
     let whole = |v: f64| whole_steps(v, h).expect("validated as a whole multiple of step_s");
     let steps = whole(spec.run_s);
     let average_from = steps - whole(spec.average_s);
@@ -76,7 +77,7 @@ pub fn characteristic(
                 if n == steps {
                     break;
                 }
-                plant.rk4_step(Separate, &mut y, h, &inputs, &inputs, &inputs);
+                plant.rk4_step(Separate, &mut y, &step, &inputs, &inputs, &inputs);
                 check_stable(&y, &plant, (n + 1) as f64 * h)?;
                 if n % PROGRESS_STEPS == PROGRESS_STEPS - 1 {
                     let fraction = (done + n as f64 / steps as f64) / runs;

@@ -5,7 +5,7 @@ use std::f64::consts::PI;
 
 use nalgebra::SVector;
 
-use crate::actuator::Servo;
+use crate::actuator::{FreeLag, Servo};
 use crate::compare::larger;
 use crate::hydraulics::{Loop, Ripple};
 use crate::lanes::{MulAdd, f64x2, pair};
@@ -88,6 +88,15 @@ pub mod power {
     pub const WINDAGE: usize = 5;
 }
 
+/// A step length h and what the step derives from it, computed once per run.
+#[derive(Debug, Clone, Copy)]
+pub struct StepSize {
+    pub h: f64,
+    half: f64,
+    sixth: f64,
+    lag: FreeLag,
+}
+
 /// The on-speed steady state of MODEL.md §5.
 #[derive(Debug, Clone, Copy)]
 pub struct OnSpeed {
@@ -147,6 +156,16 @@ impl Plant {
             omega_m_damping: (s.hydraulics.motor_viscous_nms + k_r * k_r * g.windage_nms)
                 / (g.motor_inertia_kgm2 + k_r * k_r * g.inertia_kgm2),
             min_load_speed: 0.25 * omega_ref,
+        }
+    }
+
+    /// The step of length h for [`Plant::rk4_step`].
+    pub fn step_size(&self, h: f64) -> StepSize {
+        StepSize {
+            h,
+            half: 0.5 * h,
+            sixth: h / 6.0,
+            lag: self.servo.free_lag(h),
         }
     }
 
@@ -286,7 +305,7 @@ impl Plant {
             + 0.5 * self.hydraulics.capacitance * y[P] * y[P]
     }
 
-    /// One classical RK4 step of length h on [`Plant::derivative`]; `start`, `mid` and
+    /// One classical RK4 step of length h = `step.h` on [`Plant::derivative`]; `start`, `mid` and
     /// `end` are the inputs at t, t + h/2 and t + h. Returns the power flows' RK4 sums
     /// P1 + 2·P2 + 2·P3 + P4 (W): h/6 times that is the step's energy. θ_p and θ_m are kept modulo the ripple period.
     ///
@@ -312,13 +331,12 @@ impl Plant {
         &self,
         m: M,
         y: &mut State,
-        h: f64,
+        step: &StepSize,
         start: &Inputs,
         mid: &Inputs,
         end: &Inputs,
     ) -> PowerSums {
-        let half = 0.5 * h;
-        let sixth = h / 6.0;
+        let StepSize { h, half, sixth, .. } = *step;
         let ripple = &self.ripple;
         let c = self.hydraulics.displacement_coefficient;
         let k_r = self.ring_ratio;
@@ -326,7 +344,7 @@ impl Plant {
         // The actuator's stages, and with them its step, first: nothing else feeds them.
         let ([x12, x34], x_end) =
             self.servo
-                .stages(m, y[X], [start.x_cmd, mid.x_cmd, end.x_cmd], h);
+                .stages(m, y[X], [start.x_cmd, mid.x_cmd, end.x_cmd], &step.lag);
         y[X] = self.servo.clamp(x_end);
         // c·tan γ of stages 1 and 2 (the pump displacement before its ripple), and tan γ
         // of stages 3 and 4, whose pump ripple pairs with the motor's further down.
@@ -657,7 +675,7 @@ mod tests {
             let (expected, expected_powers) = reference_step(&plant, &y, h, [&start, &mid, &end]);
             let mut fast = y;
             let powers = plant
-                .rk4_step(m, &mut fast, h, &start, &mid, &end)
+                .rk4_step(m, &mut fast, &plant.step_size(h), &start, &mid, &end)
                 .to_powers()
                 / 6.0;
             for (i, (a, b)) in fast.iter().zip(expected.iter()).enumerate() {

@@ -341,6 +341,7 @@ pub(crate) fn run_with<M: MulAdd>(
     events.update();
     let mut t = 0.0;
     let mut steps_done = 0.0;
+    let step = plant.step_size(h);
 
     for n in 0..=steps.total {
         let (n2, omega_in, alpha_in, power) = start;
@@ -400,7 +401,7 @@ pub(crate) fn run_with<M: MulAdd>(
             load: Load::Power(power),
             x_cmd,
         };
-        let powers = plant.rk4_step(m, &mut y, h, &inputs, &inputs_at(mid), &inputs_at(end));
+        let powers = plant.rk4_step(m, &mut y, &step, &inputs, &inputs_at(mid), &inputs_at(end));
         stats.add_energy(&powers);
         start = end;
         t = t_end;
