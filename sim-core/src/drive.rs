@@ -357,11 +357,17 @@ impl Plant {
             self.pump_ratio * mid.omega_in,
             self.pump_ratio * end.omega_in,
         );
+        // The ripple's angles less half its period, at the step's start.
+        let (um, up) = (
+            theta_m - ripple.half_period(),
+            theta_p - ripple.half_period(),
+        );
+        let u_mp = pair(um, up);
         let [pd1, pd2] = (c_tan12
-            * ripple.factors(m, pair(theta_p, m.mul_add(half, omega_p_start, theta_p))))
+            * ripple.factors_centred(m, pair(up, m.mul_add(half, omega_p_start, up))))
         .to_array();
         let [rm1, rm2] = ripple
-            .factors(m, pair(theta_m, m.mul_add(half, w1, theta_m)))
+            .factors_centred(m, pair(um, m.mul_add(half, w1, um)))
             .to_array();
         y[THETA_P] = ripple.wrap(m.mul_add(
             sixth,
@@ -375,25 +381,16 @@ impl Plant {
         sums.add(m, &k1, w1, o1, 1.0);
         let (p2, w2, o2) = self.advance(m, p1, w1, mid, half, &k1);
         let [rm3, rp3] = ripple
-            .factors(
+            .factors_centred(
                 m,
-                pair(
-                    m.mul_add(half, w2, theta_m),
-                    m.mul_add(half, omega_p_mid, theta_p),
-                ),
+                m.mul_add2(f64x2::splat(half), pair(w2, omega_p_mid), u_mp),
             )
             .to_array();
         let k2 = self.stage(m, p2, w2, o2, rm2, pd2, mid);
         sums.add(m, &k2, w2, o2, 2.0);
         let (p3, w3, o3) = self.advance(m, p1, w1, mid, half, &k2);
         let [rm4, rp4] = ripple
-            .factors(
-                m,
-                pair(
-                    m.mul_add(h, w3, theta_m),
-                    m.mul_add(h, omega_p_mid, theta_p),
-                ),
-            )
+            .factors_centred(m, m.mul_add2(f64x2::splat(h), pair(w3, omega_p_mid), u_mp))
             .to_array();
         let k3 = self.stage(m, p3, w3, o3, rm3, c * tan3 * rp3, mid);
         sums.add(m, &k3, w3, o3, 2.0);

@@ -124,13 +124,25 @@ impl Ripple {
     /// a period of [0, period), which is where the step evaluates it.
     #[inline(always)]
     pub fn factors<M: MulAdd>(&self, m: M, theta: f64x2) -> f64x2 {
+        self.factors_centred(m, theta - f64x2::splat(self.half_period))
+    }
+
+    /// Half the period, rad: [`Ripple::factors_centred`] takes θ − period/2.
+    pub fn half_period(&self) -> f64 {
+        self.half_period
+    }
+
+    /// [`Ripple::factors`] at θ = u + period/2, given u: the step forms u directly,
+    /// from its angles at the step's start less half the period.
+    #[inline(always)]
+    pub fn factors_centred<M: MulAdd>(&self, m: M, u: f64x2) -> f64x2 {
         if !self.enabled {
             return f64x2::ONE;
         }
         let half = f64x2::splat(self.half_period);
-        let mut u = theta - half;
+        let mut u = u;
         if (u.simd_ge(half) | u.simd_lt(-half)).any() {
-            u = self.centred(theta);
+            u = self.centred(u + half);
         }
         let c = &self.coefficients;
         let z = u * u;
