@@ -252,9 +252,9 @@ impl Loop {
     /// Cross-port relief flow Q_r, m³/s, signed with p.
     #[inline]
     pub fn relief_flow(&self, p: f64) -> f64 {
-        let excess = p.abs() - self.relief_pressure;
-        if excess > 0.0 {
-            self.relief_coefficient * excess * p.signum()
+        // |p| > p_r exactly when |p| − p_r > 0: the subtract waits for the rare case.
+        if p.abs() > self.relief_pressure {
+            self.relief_coefficient * (p.abs() - self.relief_pressure) * p.signum()
         } else {
             0.0
         }
