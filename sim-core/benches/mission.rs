@@ -1,8 +1,9 @@
 //! `cargo bench -p sim-core`: the step loop on `b737-mission` (40 s at step 1e-5) with
-//! ripple on and off, and the cost per step against the number of profile breakpoints
+//! ripple on and off, ripple on again on the portable kernel, and the cost per step against the number of profile breakpoints
 //! and the run's length. Results and machine are recorded in BENCHMARKS.md.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use sim_core::sim::{Kernel, run_on};
 use sim_core::{NullObserver, Scenario, ValidScenario, preset};
 
 fn mission(ripple: bool) -> ValidScenario {
@@ -26,6 +27,13 @@ fn b737_mission(c: &mut Criterion) {
             b.iter(|| sim_core::run(&s, &mut NullObserver).expect("runs"))
         });
     }
+    // The portable kernel, which CPUs without FMA take (`run` takes the fused one here
+    // if this CPU has FMA).
+    let s = mission(true);
+    group.throughput(Throughput::Elements(steps(&s)));
+    group.bench_function("ripple-on-portable", |b| {
+        b.iter(|| run_on(Kernel::Separate, &s, &mut NullObserver).expect("runs"))
+    });
     group.finish();
 }
 
