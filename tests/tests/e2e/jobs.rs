@@ -6,7 +6,9 @@ use futures_util::StreamExt;
 use serde_json::{Value, json};
 use tests::{TestServer, csdlab_bin};
 
-use crate::{CHANNEL_NAMES, delete_job, id_of, short_scenario, submit_scenario};
+use crate::{
+    CHANNEL_NAMES, cancel, delete_job, id_of, long_scenario, short_scenario, submit_scenario,
+};
 
 /// Runs `csdlab run` on `scenario`, writing the CSV; returns (stdout JSON, CSV text).
 fn csdlab_run(scenario: &Value, extra: &[&str]) -> (Value, String) {
@@ -319,46 +321,105 @@ pub async fn open_events(server: &TestServer, id: &str) -> reqwest::Response {
 
 /// Reads an SSE stream to its end into (event, data) pairs.
 pub async fn collect_events(response: reqwest::Response) -> Vec<(String, Value)> {
-    let mut text = String::new();
-    let mut body = response.bytes_stream();
-    while let Some(piece) = body.next().await {
-        text.push_str(&String::from_utf8_lossy(&piece.unwrap()));
+    let mut events = Vec::new();
+    let mut reader = EventReader::new(response.bytes_stream());
+    while let Some(event) = reader.next().await {
+        events.push(event);
     }
-    text.split("\n\n")
-        .filter_map(|block| {
-            let mut event = None;
-            let mut data = None;
-            for line in block.lines() {
-                if let Some(name) = line.strip_prefix("event: ") {
-                    event = Some(name.to_string());
-                } else if let Some(json) = line.strip_prefix("data: ") {
-                    data = Some(serde_json::from_str(json).unwrap());
+    events
+}
+
+/// Reads an SSE stream (a response's `bytes_stream()`) event by event, as they arrive.
+pub struct EventReader<S> {
+    body: std::pin::Pin<Box<S>>,
+    text: String,
+}
+
+impl<S, B> EventReader<S>
+where
+    S: futures_util::Stream<Item = reqwest::Result<B>>,
+    B: AsRef<[u8]>,
+{
+    pub fn new(body: S) -> EventReader<S> {
+        EventReader {
+            body: Box::pin(body),
+            text: String::new(),
+        }
+    }
+
+    /// The next (event, data) pair, or `None` once the stream has ended.
+    pub async fn next(&mut self) -> Option<(String, Value)> {
+        loop {
+            while let Some(end) = self.text.find("\n\n") {
+                let block: String = self.text.drain(..end + 2).collect();
+                let mut event = None;
+                let mut data = None;
+                for line in block.lines() {
+                    if let Some(name) = line.strip_prefix("event: ") {
+                        event = Some(name.to_string());
+                    } else if let Some(json) = line.strip_prefix("data: ") {
+                        data = Some(serde_json::from_str(json).unwrap());
+                    }
+                }
+                if let (Some(event), Some(data)) = (event, data) {
+                    return Some((event, data));
                 }
             }
-            Some((event?, data?))
-        })
-        .collect()
+            let piece = self.body.next().await?.unwrap();
+            self.text.push_str(&String::from_utf8_lossy(piece.as_ref()));
+        }
+    }
 }
 
 #[tokio::test]
 async fn the_event_stream_reports_progress_and_ends_with_the_final_status() {
     let server = TestServer::start().await;
-    let id = submit_scenario(&server, short_scenario(30.0)).await;
-    let events = read_events(&server, &id).await;
-    let (last_kind, last) = events.last().expect("at least one event");
+    // A job that runs for seconds: the stream shows it progressing (the worker reports
+    // every 250 ms), then, once it is cancelled, its final status and the end.
+    let id = submit_scenario(&server, long_scenario()).await;
+    let mut reader = EventReader::new(open_events(&server, &id).await.bytes_stream());
+    let mut progress = Vec::new();
+    while progress.len() < 3 {
+        let (kind, data) = reader
+            .next()
+            .await
+            .expect("the stream reports progress before it ends");
+        assert_eq!(data["id"], id.as_str());
+        match kind.as_str() {
+            "progress" => progress.push(data["progress"].as_f64().unwrap()),
+            "status" => assert!(
+                ["queued", "running"].contains(&data["status"].as_str().unwrap()),
+                "{data}"
+            ),
+            other => panic!("unexpected event {other}"),
+        }
+    }
+    assert_eq!(cancel(&server, &id).await.status(), 200);
+    let mut last = None;
+    while let Some((kind, data)) = reader.next().await {
+        if kind == "progress" {
+            progress.push(data["progress"].as_f64().unwrap());
+        }
+        last = Some((kind, data));
+    }
+    let (last_kind, last) = last.expect("a final event after the cancel");
     assert_eq!(last_kind, "status");
-    assert_eq!(last["status"], "succeeded");
+    assert_eq!(last["status"], "cancelled");
     assert_eq!(last["id"], id.as_str());
-    let progress: Vec<f64> = events
-        .iter()
-        .filter(|(kind, _)| kind == "progress")
-        .map(|(_, data)| data["progress"].as_f64().unwrap())
-        .collect();
+    // Progress rises, and a job cancelled part way never reports 1.
     assert!(progress.windows(2).all(|w| w[0] <= w[1]), "{progress:?}");
-    assert!(progress.iter().all(|p| (0.0..=1.0).contains(p)));
+    assert!(
+        progress.iter().all(|p| *p > 0.0 && *p < 1.0),
+        "{progress:?}"
+    );
 
     // A finished job's stream is its final status, then the end.
-    let again = read_events(&server, &id).await;
+    let done = submit_scenario(&server, short_scenario(1.0)).await;
+    let events = read_events(&server, &done).await;
+    let (kind, data) = events.last().expect("at least one event");
+    assert_eq!(kind, "status");
+    assert_eq!(data["status"], "succeeded");
+    let again = read_events(&server, &done).await;
     assert_eq!(again.len(), 1);
     assert_eq!(again[0].1["status"], "succeeded");
 }
