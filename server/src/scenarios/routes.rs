@@ -1,6 +1,6 @@
 //! `/api/v1/scenarios`: the team-shared archive of named, versioned scenarios.
 
-use axum::extract::{Path, Query, State};
+use axum::extract::{Path, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post};
@@ -16,7 +16,7 @@ use super::model::{
     ScenarioVersion, VersionList, VersionRow, VersionSummary, name_problem,
 };
 use super::store::{self, NewVersion, Write};
-use crate::error::{ApiJson, AppError, Problem};
+use crate::error::{ApiJson, ApiQuery, AppError, Problem};
 use crate::input;
 use crate::page::PageRequest;
 use crate::startup::AppState;
@@ -216,7 +216,7 @@ pub struct ListQuery {
     responses((status = 200, body = ScenarioPage), (status = 422, body = Problem)))]
 pub async fn list(
     State(state): State<AppState>,
-    Query(query): Query<ListQuery>,
+    ApiQuery(query): ApiQuery<ListQuery>,
 ) -> Result<Json<ScenarioPage>, AppError> {
     let mut errors = Vec::new();
     let text = query.q.as_deref().map(str::trim).filter(|q| !q.is_empty());
@@ -357,7 +357,7 @@ pub struct JobsDiffQuery {
               (status = 422, description = "a_job or b_job missing", body = Problem)))]
 pub async fn jobs_diff(
     State(state): State<AppState>,
-    Query(query): Query<JobsDiffQuery>,
+    ApiQuery(query): ApiQuery<JobsDiffQuery>,
 ) -> Result<Json<Diff>, AppError> {
     let (Some(a), Some(b)) = (query.a_job, query.b_job) else {
         return Err(AppError::Invalid(vec![
@@ -590,7 +590,7 @@ fn checked_import(file: ExportFile, rename: Option<String>) -> Result<Vec<NewVer
     ))]
 pub async fn import(
     State(state): State<AppState>,
-    Query(query): Query<ImportQuery>,
+    ApiQuery(query): ApiQuery<ImportQuery>,
     ApiJson(file): ApiJson<ExportFile>,
 ) -> Result<Response, AppError> {
     let versions = checked_import(file, query.rename)?;

@@ -100,6 +100,26 @@ async fn bad_requests_get_400_413_422_and_404_as_problem_json() {
     let mut fields = error_fields(&problem);
     fields.sort();
     assert_eq!(fields, ["channels", "max_points"]);
+
+    // A repeated query parameter is a 422 problem naming the query, on every route that
+    // takes one.
+    for path in [
+        "/api/v1/jobs?status=queued&status=running",
+        "/api/v1/scenarios?tag=a&tag=b",
+        "/api/v1/scenarios/diff?a_job=x&a_job=y",
+    ] {
+        let problem = expect_problem(server.get(path).await, 422).await;
+        assert_eq!(error_fields(&problem), ["query"], "{path}: {problem}");
+    }
+    let import = server
+        .client()
+        .post(server.url("/api/v1/scenarios/import?rename=a&rename=b"))
+        .json(&json!({}))
+        .send()
+        .await
+        .unwrap();
+    let problem = expect_problem(import, 422).await;
+    assert_eq!(error_fields(&problem), ["query"], "{problem}");
 }
 
 #[tokio::test]
