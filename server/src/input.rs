@@ -21,6 +21,12 @@ pub fn stored(valid: &ValidScenario) -> String {
     serde_json::to_string(valid.scenario()).expect("a scenario serialises")
 }
 
+/// JSON text the server stored (a scenario, a job's metrics or verdicts) as a value;
+/// `null` if the text is not JSON, which only a database edited by hand would hold.
+pub fn stored_json(text: &str) -> serde_json::Value {
+    serde_json::from_str(text).unwrap_or(serde_json::Value::Null)
+}
+
 /// A partial scenario document, defaults filled in and validated.
 pub fn scenario(value: serde_json::Value) -> Result<ValidScenario, Vec<FieldError>> {
     let scenario: Scenario = from_value(value).map_err(|error| vec![error])?;

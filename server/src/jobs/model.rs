@@ -3,6 +3,8 @@
 use serde::{Deserialize, Serialize};
 use utoipa::ToSchema;
 
+use crate::input::stored_json;
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, sqlx::Type, ToSchema)]
 #[serde(rename_all = "lowercase")]
 #[sqlx(rename_all = "lowercase")]
@@ -113,10 +115,6 @@ pub struct JobResource {
     pub disturbances: Option<serde_json::Value>,
 }
 
-fn parse_json(text: &str) -> serde_json::Value {
-    serde_json::from_str(text).unwrap_or(serde_json::Value::Null)
-}
-
 impl From<&JobRow> for JobResource {
     fn from(row: &JobRow) -> Self {
         JobResource {
@@ -131,12 +129,12 @@ impl From<&JobRow> for JobResource {
             duration_s: row.duration_s,
             attempts: row.attempts,
             error: row.error.clone(),
-            scenario: parse_json(&row.scenario),
+            scenario: stored_json(&row.scenario),
             scenario_id: row.scenario_id.clone(),
             scenario_version: row.scenario_version,
-            metrics: row.metrics.as_deref().map(parse_json),
-            verdicts: row.verdicts.as_deref().map(parse_json),
-            disturbances: row.disturbances.as_deref().map(parse_json),
+            metrics: row.metrics.as_deref().map(stored_json),
+            verdicts: row.verdicts.as_deref().map(stored_json),
+            disturbances: row.disturbances.as_deref().map(stored_json),
         }
     }
 }

@@ -4,6 +4,8 @@ use serde::{Deserialize, Serialize};
 use sim_core::FieldError;
 use utoipa::ToSchema;
 
+use crate::input::stored_json;
+
 /// Longest accepted name, characters.
 pub const MAX_NAME_CHARS: usize = 200;
 /// Longest accepted description, characters.
@@ -39,10 +41,6 @@ pub struct VersionRow {
     pub author: String,
     pub created_at: String,
     pub scenario: String,
-}
-
-fn parse_json(text: &str) -> serde_json::Value {
-    serde_json::from_str(text).unwrap_or(serde_json::Value::Null)
 }
 
 fn parse_tags(text: &str) -> Vec<String> {
@@ -232,7 +230,7 @@ impl ScenarioVersion {
             tags: parse_tags(&row.tags),
             author: row.author.clone(),
             created_at: row.created_at.clone(),
-            scenario: parse_json(&row.scenario),
+            scenario: stored_json(&row.scenario),
             changed: None,
         }
     }
