@@ -1,6 +1,7 @@
 //! Operations: health, readiness, Prometheus metrics, the OpenAPI document, presets.
 
 use std::fmt::Write as _;
+use std::sync::LazyLock;
 
 use axum::extract::State;
 use axum::http::{StatusCode, header};
@@ -147,5 +148,16 @@ pub struct ApiDoc;
 #[utoipa::path(get, path = "/api/v1/openapi.json", tag = "operations",
     responses((status = 200, description = "OpenAPI 3 document", body = Object)))]
 pub async fn openapi() -> Response {
-    (StatusCode::OK, Json(ApiDoc::openapi())).into_response()
+    // The document is the same for the process's life: built once, served as its text.
+    static DOCUMENT: LazyLock<String> = LazyLock::new(|| {
+        ApiDoc::openapi()
+            .to_json()
+            .expect("the OpenAPI document serialises")
+    });
+    (
+        StatusCode::OK,
+        [(header::CONTENT_TYPE, "application/json")],
+        DOCUMENT.as_str(),
+    )
+        .into_response()
 }
