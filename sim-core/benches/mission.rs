@@ -1,6 +1,7 @@
 //! `cargo bench -p sim-core`: the step loop on `b737-mission` (40 s at step 1e-5) with
-//! ripple on and off, ripple on again on the portable kernel, and the cost per step against the number of profile breakpoints
-//! and the run's length. Results and machine are recorded in BENCHMARKS.md.
+//! ripple on and off, ripple on again on the portable kernel, and the cost per step
+//! against the number of profile breakpoints and the run's length. Results and machine
+//! are recorded in BENCHMARKS.md.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use sim_core::sim::{Kernel, run_on};

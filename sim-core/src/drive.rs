@@ -305,9 +305,10 @@ impl Plant {
             + 0.5 * self.hydraulics.capacitance * y[P] * y[P]
     }
 
-    /// One classical RK4 step of length h = `step.h` on [`Plant::derivative`]; `start`, `mid` and
-    /// `end` are the inputs at t, t + h/2 and t + h. Returns the power flows' RK4 sums
-    /// P1 + 2·P2 + 2·P3 + P4 (W): h/6 times that is the step's energy. θ_p and θ_m are kept modulo the ripple period.
+    /// One classical RK4 step of length h = `step.h` on [`Plant::derivative`]; `start`,
+    /// `mid` and `end` are the inputs at t, t + h/2 and t + h. Returns the power flows'
+    /// RK4 sums P1 + 2·P2 + 2·P3 + P4 (W), of which h/6 is the step's energy. θ_p and θ_m
+    /// are kept modulo the ripple period.
     ///
     /// The same equations as `derivative`, arranged for speed (the test
     /// `fast_step_is_rk4_on_the_derivative` holds it to that):
