@@ -61,51 +61,12 @@ impl Steps {
     }
 }
 
-/// The engine profile as the drive sees it: N2 and the CSD input speed and its slope.
-struct EngineInput<'a> {
-    n2: Cursor<'a>,
-    plant: &'a Plant,
-    /// The N2 slope of the last evaluation and α_in converted from it: the slope is
-    /// constant along a segment, so its conversion is computed once per segment.
-    slope: f64,
-    alpha_in: f64,
-}
-
-impl EngineInput<'_> {
-    /// (N2 rpm, ω_in, α_in) at t, converted by [`Plant::input_omega`].
-    #[inline(always)]
-    fn at(&mut self, t: f64) -> (f64, f64, f64) {
-        let (n2, slope) = self.n2.eval(t);
-        (n2, self.plant.input_omega(n2), self.alpha(slope))
-    }
-
-    /// [`EngineInput::at`] at t0 and t1 ≥ t0.
-    #[inline(always)]
-    fn pair(&mut self, t0: f64, t1: f64) -> [(f64, f64, f64); 2] {
-        let ((n2_0, slope_0), (n2_1, slope_1)) = self.n2.eval_pair(t0, t1);
-        let alpha_0 = self.alpha(slope_0);
-        let alpha_1 = self.alpha(slope_1);
-        [
-            (n2_0, self.plant.input_omega(n2_0), alpha_0),
-            (n2_1, self.plant.input_omega(n2_1), alpha_1),
-        ]
-    }
-
-    /// α_in for an N2 slope, converted once per slope.
-    #[inline(always)]
-    fn alpha(&mut self, slope: f64) -> f64 {
-        if slope.to_bits() != self.slope.to_bits() {
-            self.slope = slope;
-            self.alpha_in = self.plant.input_omega(slope);
-        }
-        self.alpha_in
-    }
-}
-
-/// The profiles evaluated at one instant.
+/// The profiles as the drive sees them: N2 with the CSD input speed and its slope,
+/// and the load.
 struct ProfileInputs<'a> {
-    engine: EngineInput<'a>,
+    n2: Cursor<'a>,
     load: Cursor<'a>,
+    plant: &'a Plant,
     /// Both profiles are linear on [from, until), so there every input is a line in t.
     lines: InputLines,
 }
@@ -149,12 +110,25 @@ impl InputLines {
 }
 
 impl ProfileInputs<'_> {
+    /// (N2 rpm, ω_in, α_in, P_L in W) from N2 and its slope and the load in kW, converted
+    /// by [`Plant::input_omega`].
+    #[inline(always)]
+    fn converted(&self, (n2, slope): (f64, f64), kw: f64) -> (f64, f64, f64, f64) {
+        let plant = self.plant;
+        (
+            n2,
+            plant.input_omega(n2),
+            plant.input_omega(slope),
+            kw * 1e3,
+        )
+    }
+
     /// (N2 rpm, ω_in, α_in, P_L in W) at t.
     #[inline(always)]
     fn at(&mut self, t: f64) -> (f64, f64, f64, f64) {
-        let (n2, omega_in, alpha_in) = self.engine.at(t);
+        let n2 = self.n2.eval(t);
         let (kw, _) = self.load.eval(t);
-        (n2, omega_in, alpha_in, kw * 1e3)
+        self.converted(n2, kw)
     }
 
     /// [`ProfileInputs::at`] at the middle and at the end of a step: from the lines
@@ -172,22 +146,22 @@ impl ProfileInputs<'_> {
     /// [`ProfileInputs::step`] from the cursors, which then also give the next lines.
     #[inline(never)]
     fn step_by_cursors(&mut self, t_mid: f64, t_end: f64) -> [(f64, f64, f64, f64); 2] {
-        let [(n2_m, omega_m, alpha_m), (n2_e, omega_e, alpha_e)] = self.engine.pair(t_mid, t_end);
-        let ((kw_m, _), (kw_e, kw_slope)) = self.load.eval_pair(t_mid, t_end);
-        let (n2_from, n2_until) = self.engine.n2.span();
+        let (n2_mid, n2_end) = self.n2.eval_pair(t_mid, t_end);
+        let ((kw_mid, _), (kw_end, kw_slope)) = self.load.eval_pair(t_mid, t_end);
+        let mid = self.converted(n2_mid, kw_mid);
+        let end = self.converted(n2_end, kw_end);
+        let (n2_from, n2_until) = self.n2.span();
         let (load_from, load_until) = self.load.span();
+        let (n2, omega_in, alpha_in, power) = end;
         self.lines = InputLines {
             from: n2_from.max(load_from),
             until: n2_until.min(load_until),
             origin: t_end,
-            n2: (n2_e, self.engine.slope),
-            omega_in: (omega_e, alpha_e),
-            power: (kw_e * 1e3, kw_slope * 1e3),
+            n2: (n2, n2_end.1),
+            omega_in: (omega_in, alpha_in),
+            power: (power, kw_slope * 1e3),
         };
-        [
-            (n2_m, omega_m, alpha_m, kw_m * 1e3),
-            (n2_e, omega_e, alpha_e, kw_e * 1e3),
-        ]
+        [mid, end]
     }
 }
 
@@ -288,13 +262,9 @@ pub(crate) fn run_with<M: MulAdd>(
     let n2_profile = Profile::new(&s.engine.n2_rpm);
     let load_profile = Profile::new(&s.load.power_kw);
     let mut profiles = ProfileInputs {
-        engine: EngineInput {
-            n2: n2_profile.cursor(),
-            plant: &plant,
-            slope: 0.0,
-            alpha_in: plant.input_omega(0.0),
-        },
+        n2: n2_profile.cursor(),
         load: load_profile.cursor(),
+        plant: &plant,
         lines: InputLines::NONE,
     };
     let feedforward_map = FeedforwardMap::new(s, &plant);
