@@ -63,13 +63,14 @@ pub struct Signals {
 /// so that the RK4 weighting and the integration are packed operations.
 pub type Powers = SVector<f64, 6>;
 
-/// The power flows' RK4 sums P1 + 2·P2 + 2·P3 + P4 over a step, W, in the packed pairs
-/// the step keeps them in: (input, output), (leakage, viscous), (relief, windage).
-#[derive(Debug, Clone, Copy)]
-pub struct PowerSums(pub [f64x2; 3]);
+/// The six power flows of [`Powers`] in the packed pairs the step keeps them in:
+/// (input, output), (leakage, viscous), (relief, windage). A step returns their RK4
+/// sums P1 + 2·P2 + 2·P3 + P4 (W); the run adds up h/6 of those, the energies (J).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct PowerPairs(pub [f64x2; 3]);
 
-impl PowerSums {
-    /// The sums as a [`Powers`] vector.
+impl PowerPairs {
+    /// The six as a [`Powers`] vector.
     pub fn to_powers(self) -> Powers {
         let [[input, output], [leakage, viscous], [relief, windage]] = self.0.map(|p| p.to_array());
         Powers::from([input, output, leakage, relief, viscous, windage])
@@ -336,7 +337,7 @@ impl Plant {
         start: &Inputs,
         mid: &Inputs,
         end: &Inputs,
-    ) -> PowerSums {
+    ) -> PowerPairs {
         let StepSize { h, half, sixth, .. } = *step;
         let ripple = &self.ripple;
         let c = self.hydraulics.displacement_coefficient;
@@ -419,7 +420,7 @@ impl Plant {
             self.hydraulics.leakage_coefficient,
             self.hydraulics.motor_viscous,
         ) * squares;
-        PowerSums([
+        PowerPairs([
             input_output + pair(pump_viscous, 0.0),
             leakage_viscous + pair(0.0, pump_viscous),
             relief_windage,

@@ -5,7 +5,7 @@ use serde::Serialize;
 
 use crate::actuator::Servo;
 use crate::compare::{larger, smaller};
-use crate::drive::{PowerSums, power};
+use crate::drive::{PowerPairs, power};
 use crate::lanes::{f64x2, pair};
 use crate::limits::{Limits, limits};
 
@@ -287,8 +287,8 @@ pub struct Stats {
     /// (max |f − f_ref|, max |p|).
     peaks: f64x2,
     max_abs_x: f64,
-    /// (input, output), (leakage, viscous), (relief, windage), J.
-    energy: [f64x2; 3],
+    /// The energies, J.
+    energy: PowerPairs,
     /// h/6, the weight of the power flows' RK4 sums.
     sixth_step_s: f64,
 }
@@ -300,7 +300,7 @@ impl Stats {
             sums: f64x2::ZERO,
             peaks: f64x2::ZERO,
             max_abs_x: 0.0,
-            energy: [f64x2::ZERO; 3],
+            energy: PowerPairs::default(),
             sixth_step_s: step_s / 6.0,
         }
     }
@@ -318,9 +318,9 @@ impl Stats {
 
     /// Adds one step's energies, from the power flows' RK4 sums P1 + 2·P2 + 2·P3 + P4.
     #[inline(always)]
-    pub fn add_energy(&mut self, rk4_sums: &PowerSums) {
+    pub fn add_energy(&mut self, rk4_sums: &PowerPairs) {
         let weight = f64x2::splat(self.sixth_step_s);
-        for (energy, sum) in self.energy.iter_mut().zip(rk4_sums.0) {
+        for (energy, sum) in self.energy.0.iter_mut().zip(rk4_sums.0) {
             *energy += weight * sum;
         }
     }
@@ -589,7 +589,7 @@ impl Monitor {
             })
             .collect();
         let h = self.step_s;
-        let e = PowerSums(stats.energy).to_powers();
+        let e = stats.energy.to_powers();
         let (input, output) = (e[power::INPUT], e[power::OUTPUT]);
         let losses = e[power::LEAKAGE] + e[power::RELIEF] + e[power::VISCOUS] + e[power::WINDAGE];
         let stored_change = stored_end - self.stored_start;
