@@ -414,7 +414,8 @@ impl Plant {
                 omega_p_mid * omega_p_mid,
                 m.mul_add(omega_p_start, omega_p_start, omega_p_end * omega_p_end),
             );
-        // The pump's viscous loss comes from the input.
+        // The pump's viscous loss B_p·ω_p² depends on the inputs alone: it goes into the
+        // input power and the viscous losses once a step, not at each stage.
         let [input_output, squares, relief_windage] = sums.powers;
         let leakage_viscous = pair(
             self.hydraulics.leakage_coefficient,

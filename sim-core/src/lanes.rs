@@ -17,9 +17,10 @@ pub fn pair(a: f64, b: f64) -> f64x2 {
     }
 }
 
-/// How the step computes a·b + c. The step's code is written once, generic over this,
-/// and compiled twice: with [`Separate`] for every x86-64, and with [`Fused`] inside
-/// functions compiled for CPUs that have fused multiply-add (see `sim::run`).
+/// How the step computes a·b + c. The step's code is written once, generic over this:
+/// with [`Separate`] it is compiled for every x86-64, and with [`Fused`] inside the
+/// functions compiled for CPUs that have fused multiply-add, with and without
+/// AVX-512's registers (see `sim::run_on`).
 pub trait MulAdd: Copy {
     fn mul_add(self, a: f64, b: f64, c: f64) -> f64;
     fn mul_add2(self, a: f64x2, b: f64x2, c: f64x2) -> f64x2;

@@ -411,11 +411,11 @@ impl Monitor {
     }
 
     /// Observes the state at step n (after the GCU tick of that step, if any); n goes
-    /// from 0 to total_steps, up by one per call. Inline always: it runs every step,
-    /// and the compiler would otherwise call it from the run compiled for FMA.
+    /// from 0 to total_steps, up by one per call. `error` is frequency − f_ref; the
+    /// statistics that do not depend on the phase are [`Stats::observe`]'s. Inline
+    /// always: it runs every step, and the compiler would otherwise call it from the run
+    /// compiled for FMA.
     #[inline(always)]
-    /// `error` is frequency − f_ref; the statistics that do not depend on the phase are
-    /// [`Stats::observe`]'s.
     pub fn observe(&mut self, n: u64, omega_out: f64, frequency: f64, error: f64, x: f64) {
         if n == self.next_change {
             self.change_phase(n);

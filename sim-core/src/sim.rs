@@ -250,7 +250,7 @@ fn run_fma_avx512(
 
 /// [`run`] with its multiply-adds rounded as `m` says.
 #[inline(always)]
-pub(crate) fn run_with<M: MulAdd>(
+fn run_with<M: MulAdd>(
     m: M,
     scenario: &ValidScenario,
     observer: &mut impl Observer,
