@@ -165,7 +165,7 @@ impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for ApiJson<T> {
             .map_err(|rejection| {
                 if rejection.status() == StatusCode::PAYLOAD_TOO_LARGE {
                     AppError::PayloadTooLarge {
-                        limit_bytes: crate::startup::BODY_LIMIT_BYTES,
+                        limit_bytes: crate::app::BODY_LIMIT_BYTES,
                     }
                 } else {
                     AppError::MalformedJson(rejection.body_text())

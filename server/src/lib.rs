@@ -3,6 +3,7 @@
 //! Data flows one way: request → validated scenario → job row → worker → `sim_core::run`
 //! → trace and metrics → database → response.
 
+pub mod app;
 pub mod cli;
 pub mod config;
 pub mod error;
@@ -12,7 +13,6 @@ pub mod ops;
 pub mod page;
 pub mod runner;
 pub mod scenarios;
-pub mod startup;
 pub mod telemetry;
 pub mod trace;
 
@@ -41,7 +41,7 @@ pub fn serve(config: ServeConfig) -> ExitCode {
         }
     };
     runtime.block_on(async {
-        let app = match startup::Application::build(config).await {
+        let app = match app::Application::build(config).await {
             Ok(app) => app,
             Err(error) => {
                 tracing::error!(%error, "cannot start");

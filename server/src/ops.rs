@@ -8,12 +8,13 @@ use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use axum::routing::get;
 use axum::{Json, Router};
-use utoipa::OpenApi;
+use serde::Serialize;
+use utoipa::{OpenApi, ToSchema};
 
+use crate::app::AppState;
 use crate::error::{AppError, Problem};
 use crate::jobs::{self, model::JobStatus};
 use crate::scenarios;
-use crate::startup::AppState;
 
 /// Routes at the root: `/healthz`, `/readyz`, `/metrics`.
 pub fn router() -> Router<AppState> {
@@ -27,6 +28,7 @@ pub fn router() -> Router<AppState> {
 pub fn api_router() -> Router<AppState> {
     Router::new()
         .route("/presets", get(presets))
+        .route("/channels", get(channels))
         .route("/openapi.json", get(openapi))
 }
 
@@ -104,6 +106,29 @@ pub async fn presets() -> Json<serde_json::Value> {
     Json(serde_json::to_value(sim_core::presets()).expect("presets serialise"))
 }
 
+/// One trace channel of MODEL.md §7.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct ChannelBody {
+    /// The CSV/JSON name, e.g. `frequency_hz`.
+    pub name: &'static str,
+    pub unit: &'static str,
+}
+
+/// The trace channels in MODEL.md §7 order (the CSV header), `time_s` first.
+#[utoipa::path(get, path = "/api/v1/channels", tag = "traces",
+    responses((status = 200, body = Vec<ChannelBody>)))]
+pub async fn channels() -> Json<Vec<ChannelBody>> {
+    Json(
+        sim_core::CHANNELS
+            .iter()
+            .map(|c| ChannelBody {
+                name: c.name,
+                unit: c.unit,
+            })
+            .collect(),
+    )
+}
+
 #[derive(OpenApi)]
 #[openapi(
     info(
@@ -118,6 +143,7 @@ pub async fn presets() -> Json<serde_json::Value> {
         readyz,
         metrics,
         presets,
+        channels,
         openapi,
         jobs::routes::submit,
         jobs::routes::list,

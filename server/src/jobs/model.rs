@@ -153,6 +153,8 @@ pub struct SubmitJob {
     #[serde(default)]
     #[schema(value_type = Option<String>, example = "transient")]
     pub analysis: sim_core::Analysis,
+    /// A name for the job in lists, up to 200 characters.
+    #[schema(max_length = 200)]
     pub label: Option<String>,
 }
 

@@ -21,9 +21,9 @@ use super::model::{JobPage, JobResource, JobRow, JobStatus, SubmitJob, analysis_
 use super::store::{self, Insert, NewJob};
 use super::traces;
 use super::worker::StopReason;
+use crate::app::AppState;
 use crate::error::{ApiJson, ApiQuery, AppError, Problem};
 use crate::page::PageRequest;
-use crate::startup::AppState;
 
 /// Longest accepted label, characters.
 const MAX_LABEL_CHARS: usize = 200;

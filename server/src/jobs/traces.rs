@@ -13,8 +13,8 @@ use utoipa::{IntoParams, ToSchema};
 use super::model::{JobRow, JobStatus};
 use super::routes::find;
 use super::store;
+use crate::app::AppState;
 use crate::error::{ApiQuery, AppError, Problem};
-use crate::startup::AppState;
 use crate::trace::{self, Chunk, Selection};
 
 /// CSV text is sent in pieces of about this many bytes, formatted this many samples at a

@@ -11,8 +11,8 @@ use tokio::task::JoinHandle;
 use super::events::JobEvent;
 use super::model::JobRow;
 use super::store::{self, Finish};
+use crate::app::AppState;
 use crate::runner::{self, Report};
-use crate::startup::AppState;
 
 /// How long a claimed job stays ours without a heartbeat.
 const LEASE_MS: i64 = 10_000;

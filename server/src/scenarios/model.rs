@@ -53,12 +53,16 @@ fn parse_tags(text: &str) -> Vec<String> {
 #[serde(deny_unknown_fields)]
 pub struct ScenarioBody {
     /// 1 to 200 characters, unique in the archive ignoring case.
+    #[schema(min_length = 1, max_length = 200)]
     pub name: Option<String>,
     /// Up to 10 000 characters; default empty.
+    #[schema(max_length = 10000)]
     pub description: Option<String>,
     /// Up to 20 distinct tags of 1 to 50 characters; default none.
+    #[schema(max_items = 20)]
     pub tags: Option<Vec<String>>,
     /// Who writes this version; default the `X-Csdlab-User` header, else "anonymous".
+    #[schema(min_length = 1, max_length = 200)]
     pub author: Option<String>,
     /// A (partial) scenario document; it is validated and stored resolved.
     #[schema(value_type = Option<Object>)]

@@ -16,10 +16,10 @@ use super::model::{
     ScenarioVersion, VersionList, VersionRow, VersionSummary, name_problem,
 };
 use super::store::{self, NewVersion, Write};
+use crate::app::AppState;
 use crate::error::{ApiJson, ApiQuery, AppError, Problem};
 use crate::input;
 use crate::page::PageRequest;
-use crate::startup::AppState;
 
 const DEFAULT_PAGE: i64 = 20;
 const MAX_PAGE: i64 = 100;

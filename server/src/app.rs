@@ -165,6 +165,11 @@ impl Application {
         self.local_addr().port()
     }
 
+    /// Cancelling this token stops the application as SIGTERM does (in-process tests).
+    pub fn shutdown_token(&self) -> CancellationToken {
+        self.state.shutdown.clone()
+    }
+
     /// Serves until SIGTERM or Ctrl-C; running jobs go back to the queue on the way out.
     pub async fn run_until_stopped(self) -> std::io::Result<()> {
         let Application { listener, state } = self;
