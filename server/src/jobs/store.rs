@@ -222,7 +222,7 @@ pub async fn finish(
     if let Finish::Transient { chunks, .. } = outcome {
         for (index, chunk) in chunks.iter().enumerate() {
             sqlx::query(
-                "INSERT INTO trace_chunks (job_id, chunk, first_s, last_s, samples, data) \
+                "INSERT INTO trace_blocks (job_id, block, first_s, last_s, samples, data) \
                  VALUES (?, ?, ?, ?, ?, ?)",
             )
             .bind(id)
@@ -306,7 +306,7 @@ pub async fn characteristic(pool: &SqlitePool, id: &str) -> sqlx::Result<Option<
 /// One stored trace block: its index and contents.
 #[derive(sqlx::FromRow)]
 pub struct ChunkRow {
-    pub chunk: i64,
+    pub block: i64,
     pub samples: i64,
     pub data: Vec<u8>,
 }
@@ -319,8 +319,8 @@ pub async fn chunk_indices(
     to_s: f64,
 ) -> sqlx::Result<Vec<i64>> {
     sqlx::query_scalar(
-        "SELECT chunk FROM trace_chunks WHERE job_id = ? AND last_s >= ? AND first_s <= ? \
-         ORDER BY chunk",
+        "SELECT block FROM trace_blocks WHERE job_id = ? AND last_s >= ? AND first_s <= ? \
+         ORDER BY block",
     )
     .bind(id)
     .bind(from_s)
@@ -337,8 +337,8 @@ pub async fn chunks_within(
     to_s: f64,
 ) -> sqlx::Result<Vec<ChunkRow>> {
     sqlx::query_as(
-        "SELECT chunk, samples, data FROM trace_chunks \
-         WHERE job_id = ? AND last_s >= ? AND first_s <= ? ORDER BY chunk",
+        "SELECT block, samples, data FROM trace_blocks \
+         WHERE job_id = ? AND last_s >= ? AND first_s <= ? ORDER BY block",
     )
     .bind(id)
     .bind(from_s)
@@ -348,7 +348,7 @@ pub async fn chunks_within(
 }
 
 pub async fn chunk(pool: &SqlitePool, id: &str, index: i64) -> sqlx::Result<Option<ChunkRow>> {
-    sqlx::query_as("SELECT chunk, samples, data FROM trace_chunks WHERE job_id = ? AND chunk = ?")
+    sqlx::query_as("SELECT block, samples, data FROM trace_blocks WHERE job_id = ? AND block = ?")
         .bind(id)
         .bind(index)
         .fetch_optional(pool)
@@ -423,7 +423,7 @@ mod tests {
             !finish_transient(&pool, "live").await,
             "a job has one result"
         );
-        let blocks: i64 = sqlx::query_scalar("SELECT count(*) FROM trace_chunks")
+        let blocks: i64 = sqlx::query_scalar("SELECT count(*) FROM trace_blocks")
             .fetch_one(&pool)
             .await
             .unwrap();

@@ -160,7 +160,7 @@ async fn read_chunk(state: &AppState, id: &str, index: i64) -> Result<Chunk, App
 
 fn to_chunk(id: &str, row: store::ChunkRow) -> Result<Chunk, AppError> {
     Chunk::new(row.samples as usize, row.data).ok_or_else(|| {
-        AppError::Internal(format!("trace block {} of job {id} is corrupt", row.chunk))
+        AppError::Internal(format!("trace block {} of job {id} is corrupt", row.block))
     })
 }
 

@@ -64,7 +64,7 @@ async fn kill_9_mid_run_loses_no_job_and_gives_none_two_results() {
     let url = format!("sqlite://{}?mode=ro", server.db_path.display());
     let mut db = sqlx::SqliteConnection::connect(&url).await.unwrap();
     let rows: Vec<(String, i64, i64, i64)> = sqlx::query_as(
-        "SELECT job_id, count(*), count(DISTINCT chunk), sum(samples) FROM trace_chunks GROUP BY job_id",
+        "SELECT job_id, count(*), count(DISTINCT block), sum(samples) FROM trace_blocks GROUP BY job_id",
     )
     .fetch_all(&mut db)
     .await
