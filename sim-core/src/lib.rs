@@ -33,7 +33,7 @@ pub use presets::{Preset, preset, presets};
 pub use scenario::{Analysis, Feedforward, FeedforwardTable, Scenario};
 pub use sim::{Outcome, SimError, run};
 pub use trace::{CHANNEL_COUNT, CHANNELS, Channel, TraceRow};
-pub use validate::{FieldError, ValidScenario};
+pub use validate::{Checker, FieldError, Scope, ValidScenario};
 
 /// What an [`Observer`] tells the run after a progress report.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -61,17 +61,119 @@ pub(crate) fn whole_steps(value: f64, step: f64) -> Option<u64> {
     (n >= 1.0 && (ratio - n).abs() <= MULTIPLE_TOLERANCE * n).then_some(n as u64)
 }
 
-struct Checker {
+/// Collects every problem of an input, each at the dotted path of its field.
+///
+/// Paths are built by scoping, never by hand: `checker.at("versions").index(2)` is a
+/// [`Scope`] in which `push("name", …)` reports `versions[2].name`. The scope ends when it
+/// is dropped. [`Checker::into_result`] hands back the checked value or every problem.
+#[derive(Debug, Default)]
+pub struct Checker {
     errors: Vec<FieldError>,
+    /// The current scope's path, e.g. `versions[2]`; empty at the root.
+    path: String,
+}
+
+/// A [`Checker`] narrowed to one field; every check through it is relative to that field.
+pub struct Scope<'c> {
+    checker: &'c mut Checker,
+    /// The parent's path length, restored when the scope ends.
+    parent_len: usize,
+}
+
+impl std::ops::Deref for Scope<'_> {
+    type Target = Checker;
+
+    fn deref(&self) -> &Checker {
+        self.checker
+    }
+}
+
+impl std::ops::DerefMut for Scope<'_> {
+    fn deref_mut(&mut self) -> &mut Checker {
+        self.checker
+    }
+}
+
+impl Drop for Scope<'_> {
+    fn drop(&mut self) {
+        self.checker.path.truncate(self.parent_len);
+    }
+}
+
+/// `base` and `field` joined as a dotted path: `a` + `b` = `a.b`, `a` + `[2]` = `a[2]`.
+fn join(base: &str, field: &str) -> String {
+    match (base.is_empty(), field.is_empty()) {
+        (true, _) => field.to_string(),
+        (_, true) => base.to_string(),
+        _ if field.starts_with('[') => format!("{base}{field}"),
+        _ => format!("{base}.{field}"),
+    }
 }
 
 impl Checker {
-    fn push(&mut self, field: impl Into<String>, message: impl Into<String>) {
+    pub fn new() -> Checker {
+        Checker::default()
+    }
+
+    /// The scope of `field` (a name, or a dotted path) below the current one.
+    pub fn at(&mut self, field: &str) -> Scope<'_> {
+        let parent_len = self.path.len();
+        self.path = join(&self.path, field);
+        Scope {
+            checker: self,
+            parent_len,
+        }
+    }
+
+    /// The scope of item `index` of the current list.
+    pub fn index(&mut self, index: usize) -> Scope<'_> {
+        let parent_len = self.path.len();
+        self.path.push_str(&format!("[{index}]"));
+        Scope {
+            checker: self,
+            parent_len,
+        }
+    }
+
+    /// The current scope's path (empty at the root).
+    pub fn path(&self) -> &str {
+        &self.path
+    }
+
+    /// A problem with `field`, relative to the current scope (`""`: the scope itself).
+    pub fn push(&mut self, field: &str, message: impl Into<String>) {
+        let field = join(&self.path, field);
         self.errors.push(FieldError::new(field, message));
     }
 
+    /// Problems found elsewhere (a nested document's validation), their paths taken as
+    /// relative to the current scope.
+    pub fn extend(&mut self, errors: impl IntoIterator<Item = FieldError>) {
+        for error in errors {
+            self.push(&error.field, error.message);
+        }
+    }
+
+    /// Problems so far, in every scope; compare two counts to see whether a part failed.
+    pub fn error_count(&self) -> usize {
+        self.errors.len()
+    }
+
+    pub fn is_clean(&self) -> bool {
+        self.errors.is_empty()
+    }
+
+    /// `value` if nothing was reported, otherwise every problem.
+    pub fn into_result<T>(self, value: T) -> Result<T, Vec<FieldError>> {
+        if self.errors.is_empty() {
+            Ok(value)
+        } else {
+            Err(self.errors)
+        }
+    }
+
     /// A finite number; false (and reported) otherwise.
-    fn finite(&mut self, field: &str, value: f64) -> bool {
+    pub fn finite(&mut self, field: &str, value: f64) -> bool {
         if value.is_finite() {
             true
         } else {
@@ -80,19 +182,19 @@ impl Checker {
         }
     }
 
-    fn positive(&mut self, field: &str, value: f64) {
+    pub fn positive(&mut self, field: &str, value: f64) {
         if self.finite(field, value) && value <= 0.0 {
             self.push(field, format!("must be greater than 0 (got {value})"));
         }
     }
 
-    fn non_negative(&mut self, field: &str, value: f64) {
+    pub fn non_negative(&mut self, field: &str, value: f64) {
         if self.finite(field, value) && value < 0.0 {
             self.push(field, format!("must be >= 0 (got {value})"));
         }
     }
 
-    fn within(&mut self, field: &str, value: f64, low: f64, high: f64, unit: &str) {
+    pub fn within(&mut self, field: &str, value: f64, low: f64, high: f64, unit: &str) {
         if self.finite(field, value) && !(low..=high).contains(&value) {
             self.push(
                 field,
@@ -101,48 +203,60 @@ impl Checker {
         }
     }
 
-    /// A breakpoint list: not empty, finite, times non-decreasing; `steps_allowed` says
-    /// whether two points may share a time. Returns whether the list is usable.
-    fn profile(&mut self, field: &str, points: &Breakpoints, steps_allowed: bool) -> bool {
-        let before = self.errors.len();
-        if points.is_empty() {
-            self.push(field, "must have at least one [time_s, value] point");
+    /// Text of at most `max` characters; false (and reported) otherwise.
+    pub fn max_chars(&mut self, field: &str, text: &str, max: usize) -> bool {
+        if text.chars().count() > max {
+            self.push(field, format!("must be at most {max} characters"));
+            false
+        } else {
+            true
         }
-        for (i, [t, v]) in points.iter().copied().enumerate() {
-            let at = format!("{field}[{i}]");
-            if !t.is_finite() || !v.is_finite() {
-                self.push(at, "time and value must be finite numbers");
-                continue;
-            }
-            if t < 0.0 {
-                self.push(at.clone(), format!("time must be >= 0 s (got {t})"));
-            }
-            if i > 0 {
-                let previous = points[i - 1][0];
-                if t < previous {
-                    self.push(
-                        at,
-                        format!("times must not decrease: {t} s comes after {previous} s"),
-                    );
-                } else if t == previous && !steps_allowed {
-                    self.push(
-                        at,
-                        format!(
-                            "two points at {t} s make a step; a shaft speed cannot jump, \
-                             write a steep ramp instead"
-                        ),
-                    );
-                }
-            }
-        }
-        self.errors.len() == before
     }
+}
+
+/// A breakpoint list at `field`: not empty, finite, times non-decreasing; `steps_allowed`
+/// says whether two points may share a time. Returns whether the list is usable.
+fn check_profile(c: &mut Checker, field: &str, points: &Breakpoints, steps_allowed: bool) -> bool {
+    let before = c.error_count();
+    let mut list = c.at(field);
+    if points.is_empty() {
+        list.push("", "must have at least one [time_s, value] point");
+    }
+    for (i, [t, v]) in points.iter().copied().enumerate() {
+        let mut point = list.index(i);
+        if !t.is_finite() || !v.is_finite() {
+            point.push("", "time and value must be finite numbers");
+            continue;
+        }
+        if t < 0.0 {
+            point.push("", format!("time must be >= 0 s (got {t})"));
+        }
+        if i > 0 {
+            let previous = points[i - 1][0];
+            if t < previous {
+                point.push(
+                    "",
+                    format!("times must not decrease: {t} s comes after {previous} s"),
+                );
+            } else if t == previous && !steps_allowed {
+                point.push(
+                    "",
+                    format!(
+                        "two points at {t} s make a step; a shaft speed cannot jump, \
+                         write a steep ramp instead"
+                    ),
+                );
+            }
+        }
+    }
+    drop(list);
+    c.error_count() == before
 }
 
 impl Scenario {
     /// Checks every rule of MODEL.md §2–§5 and returns every problem found.
     pub fn validate(self) -> Result<ValidScenario, Vec<FieldError>> {
-        let mut c = Checker { errors: Vec::new() };
+        let mut c = Checker::new();
         let s = &self;
 
         if c.finite("duration_s", s.duration_s) && !(s.duration_s > 0.0 && s.duration_s <= 3600.0) {
@@ -193,12 +307,13 @@ impl Scenario {
         }
 
         c.positive("engine.gearbox_ratio", s.engine.gearbox_ratio);
-        let engine_ok = c.profile("engine.n2_rpm", &s.engine.n2_rpm, false);
+        let engine_ok = check_profile(&mut c, "engine.n2_rpm", &s.engine.n2_rpm, false);
         if engine_ok {
+            let mut n2 = c.at("engine.n2_rpm");
             for (i, [_, rpm]) in s.engine.n2_rpm.iter().enumerate() {
                 if *rpm <= 0.0 {
-                    c.push(
-                        format!("engine.n2_rpm[{i}]"),
+                    n2.index(i).push(
+                        "",
                         format!(
                             "N2 must be above 0 rpm everywhere: the drive cannot be on speed \
                              with the engine stopped (got {rpm})"
@@ -207,13 +322,13 @@ impl Scenario {
                 }
             }
         }
-        if c.profile("load.power_kw", &s.load.power_kw, true) {
+        if check_profile(&mut c, "load.power_kw", &s.load.power_kw, true) {
+            let mut power = c.at("load.power_kw");
             for (i, [_, kw]) in s.load.power_kw.iter().enumerate() {
                 if *kw < 0.0 {
-                    c.push(
-                        format!("load.power_kw[{i}]"),
-                        format!("load power must be >= 0 kW (got {kw})"),
-                    );
+                    power
+                        .index(i)
+                        .push("", format!("load power must be >= 0 kW (got {kw})"));
                 }
             }
         }
@@ -303,15 +418,16 @@ impl Scenario {
                     "must have at least one [input_rpm, actuator_m] point",
                 );
             }
+            let mut rows = c.at(field);
             for (i, [rpm, x]) in table.table.iter().copied().enumerate() {
-                let at = format!("{field}[{i}]");
+                let mut row = rows.index(i);
                 if !rpm.is_finite() || !x.is_finite() {
-                    c.push(at, "speed and position must be finite numbers");
+                    row.push("", "speed and position must be finite numbers");
                     continue;
                 }
                 if i > 0 && rpm <= table.table[i - 1][0] {
-                    c.push(
-                        at.clone(),
+                    row.push(
+                        "",
                         format!(
                             "input speeds must strictly increase: {rpm} rpm comes after {} rpm",
                             table.table[i - 1][0]
@@ -319,8 +435,8 @@ impl Scenario {
                     );
                 }
                 if a.stroke_m.is_finite() && x.abs() > a.stroke_m {
-                    c.push(
-                        at,
+                    row.push(
+                        "",
                         format!(
                             "actuator position {x} m is beyond the stroke ±{} m",
                             a.stroke_m
@@ -329,15 +445,19 @@ impl Scenario {
                 }
             }
         }
-        for (i, [t0, t1]) in ctl.pid_disconnected.iter().copied().enumerate() {
-            let at = format!("controller.pid_disconnected[{i}]");
-            if !t0.is_finite() || !t1.is_finite() {
-                c.push(at, "window times must be finite numbers");
-            } else if t0 < 0.0 || t1 <= t0 {
-                c.push(
-                    at,
-                    format!("a window [t0, t1] needs 0 <= t0 < t1 (got [{t0}, {t1}])"),
-                );
+        {
+            let mut windows = c.at("controller.pid_disconnected");
+            for (i, [t0, t1]) in ctl.pid_disconnected.iter().copied().enumerate() {
+                if !t0.is_finite() || !t1.is_finite() {
+                    windows
+                        .index(i)
+                        .push("", "window times must be finite numbers");
+                } else if t0 < 0.0 || t1 <= t0 {
+                    windows.index(i).push(
+                        "",
+                        format!("a window [t0, t1] needs 0 <= t0 < t1 (got [{t0}, {t1}])"),
+                    );
+                }
             }
         }
 
@@ -349,7 +469,7 @@ impl Scenario {
             );
         }
         for (i, rpm) in ch.input_rpm.iter().enumerate() {
-            c.positive(&format!("characteristic.input_rpm[{i}]"), *rpm);
+            c.at("characteristic.input_rpm").index(i).positive("", *rpm);
         }
         if ch.load_torque_nm.len() < 2 {
             c.push(
@@ -358,7 +478,9 @@ impl Scenario {
             );
         }
         for (i, t) in ch.load_torque_nm.iter().enumerate() {
-            c.non_negative(&format!("characteristic.load_torque_nm[{i}]"), *t);
+            c.at("characteristic.load_torque_nm")
+                .index(i)
+                .non_negative("", *t);
         }
         c.positive("characteristic.run_s", ch.run_s);
         c.positive("characteristic.average_s", ch.average_s);
@@ -370,15 +492,11 @@ impl Scenario {
         }
 
         // The on-speed initial state (MODEL.md §5) needs every parameter it reads to be sane.
-        if c.errors.is_empty() {
+        if c.is_clean() {
             check_initial_state(&mut c, s);
         }
-
-        if c.errors.is_empty() {
-            Ok(ValidScenario { scenario: self })
-        } else {
-            Err(c.errors)
-        }
+        c.into_result(())?;
+        Ok(ValidScenario { scenario: self })
     }
 }
 
@@ -426,5 +544,54 @@ fn check_initial_state(c: &mut Checker, s: &Scenario) {
                 stroke * 1e3
             ),
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn scopes_name_their_fields_by_dotted_path() {
+        let mut c = Checker::new();
+        c.push("name", "root field");
+        {
+            let mut versions = c.at("versions");
+            versions.index(2).push("name", "in a list item");
+            versions.index(3).at("scenario").extend([
+                FieldError::new("hydraulics.pistons", "nested"),
+                FieldError::new("", "the document itself"),
+            ]);
+            versions.push("", "the list itself");
+        }
+        c.at("engine.n2_rpm").index(0).positive("", -1.0);
+        c.max_chars("label", "abc", 2);
+        let fields: Vec<String> = c
+            .into_result(())
+            .unwrap_err()
+            .into_iter()
+            .map(|e| e.field)
+            .collect();
+        assert_eq!(
+            fields,
+            [
+                "name",
+                "versions[2].name",
+                "versions[3].scenario.hydraulics.pistons",
+                "versions[3].scenario",
+                "versions",
+                "engine.n2_rpm[0]",
+                "label",
+            ]
+        );
+    }
+
+    #[test]
+    fn a_clean_checker_hands_back_its_value() {
+        let mut c = Checker::new();
+        c.within("x", 5.0, 0.0, 10.0, "s");
+        assert!(c.at("y").finite("", 1.0));
+        assert_eq!(c.path(), "");
+        assert_eq!(c.into_result(7), Ok(7));
     }
 }
