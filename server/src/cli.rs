@@ -9,8 +9,8 @@ use serde_json::json;
 use sim_core::{Analysis, FieldError, Flow, ValidScenario};
 
 use crate::config::RunArgs;
-use crate::runner::{self, Report};
-use crate::trace::{self, Chunk, EncodedChunk, Selection};
+use crate::run::{self, Results};
+use crate::traces::{self, Block, Selection, TraceBlock};
 
 /// Exit status for input the run cannot accept.
 const EXIT_INVALID_INPUT: u8 = 2;
@@ -33,7 +33,7 @@ pub fn run(args: RunArgs) -> ExitCode {
         }
     };
     let bar = std::io::stderr().is_terminal().then(progress_bar);
-    let result = runner::execute(&scenario, analysis, |fraction| {
+    let result = run::execute(&scenario, analysis, |fraction| {
         if let Some(bar) = &bar {
             bar.set_position((fraction * 1000.0) as u64);
         }
@@ -51,7 +51,7 @@ pub fn run(args: RunArgs) -> ExitCode {
     };
     let scenario = serde_json::to_value(scenario.scenario()).expect("a scenario serialises");
     let output = match report {
-        Report::Transient { outcome, trace } => {
+        Results::Transient { outcome, trace } => {
             if let Some(path) = &args.csv
                 && let Err(error) = write_csv(path, trace)
             {
@@ -66,7 +66,7 @@ pub fn run(args: RunArgs) -> ExitCode {
                 "disturbances": outcome.disturbances,
             })
         }
-        Report::Characteristic(characteristic) => json!({
+        Results::Characteristic(characteristic) => json!({
             "scenario": scenario,
             "analysis": analysis,
             "characteristic": characteristic,
@@ -112,13 +112,13 @@ fn progress_bar() -> ProgressBar {
 }
 
 /// Writes the whole trace with the same header and number format as `/trace.csv`.
-fn write_csv(path: &Path, trace: Vec<EncodedChunk>) -> std::io::Result<()> {
+fn write_csv(path: &Path, trace: Vec<TraceBlock>) -> std::io::Result<()> {
     let all = Selection::everything();
     let mut file = std::io::BufWriter::new(std::fs::File::create(path)?);
     let mut text = String::new();
-    trace::csv_header(&all, &mut text);
+    traces::csv::header(&all, &mut text);
     for block in trace {
-        let block = Chunk::from(block);
+        let block = Block::from(block);
         block.csv_rows(&all, 0..block.samples(), &mut text);
         file.write_all(text.as_bytes())?;
         text.clear();

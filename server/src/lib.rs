@@ -1,20 +1,22 @@
 //! csdlab: the command line and the HTTP job service around `sim-core`.
 //!
 //! Data flows one way: request → validated scenario → job row → worker → `sim_core::run`
-//! → trace and metrics → database → response.
+//! → trace and metrics → database → response. Imports point one way too: `app` wires
+//! `http` → the domain (`jobs`, `archive`, `traces`) → {`db`, sim-core}; nothing below
+//! `http` imports it.
 
 pub mod app;
+pub mod archive;
 pub mod cli;
 pub mod config;
-pub mod error;
+pub mod db;
+pub mod http;
 pub mod input;
 pub mod jobs;
-pub mod ops;
-pub mod page;
-pub mod runner;
-pub mod scenarios;
+pub mod pagination;
+pub mod run;
 pub mod telemetry;
-pub mod trace;
+pub mod traces;
 
 use std::process::ExitCode;
 

@@ -72,4 +72,29 @@ impl JobEvent {
 }
 
 /// Events lagging subscribers may miss (they re-read the job then).
-pub const EVENT_BUFFER: usize = 1024;
+const EVENT_BUFFER: usize = 1024;
+
+/// Where job events are published and subscribed to, in this process.
+#[derive(Debug, Clone)]
+pub struct Events {
+    sender: tokio::sync::broadcast::Sender<JobEvent>,
+}
+
+impl Default for Events {
+    fn default() -> Self {
+        Events {
+            sender: tokio::sync::broadcast::channel(EVENT_BUFFER).0,
+        }
+    }
+}
+
+impl Events {
+    pub fn publish(&self, event: JobEvent) {
+        // No subscriber is not an error.
+        let _ = self.sender.send(event);
+    }
+
+    pub fn subscribe(&self) -> tokio::sync::broadcast::Receiver<JobEvent> {
+        self.sender.subscribe()
+    }
+}

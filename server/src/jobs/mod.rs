@@ -1,10 +1,9 @@
-//! Simulation jobs: the durable queue, the workers, and their HTTP resources.
+//! Simulation jobs: the durable queue, its rules, and the workers that run it.
 
 pub mod events;
 pub mod model;
-pub mod routes;
+pub mod service;
 pub mod store;
-pub mod traces;
 pub mod worker;
 
-pub use routes::router;
+pub use service::{JobError, JobService};

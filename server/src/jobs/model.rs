@@ -1,9 +1,16 @@
-//! The job as stored and as served.
+//! The job as stored, as asked for and as served.
 
 use serde::{Deserialize, Serialize};
-use utoipa::ToSchema;
+use sim_core::{Checker, FieldError, ValidScenario};
+use utoipa::{IntoParams, ToSchema};
 
 use crate::input::stored_json;
+use crate::pagination::PageRequest;
+
+/// Longest accepted label, characters.
+pub const MAX_LABEL_CHARS: usize = 200;
+const DEFAULT_PAGE: i64 = 50;
+const MAX_PAGE: i64 = 500;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, sqlx::Type, ToSchema)]
 #[serde(rename_all = "lowercase")]
@@ -43,11 +50,39 @@ impl JobStatus {
     ];
 }
 
-/// The analysis names as stored (sim-core's serde names).
-pub fn analysis_name(analysis: sim_core::Analysis) -> &'static str {
-    match analysis {
-        sim_core::Analysis::Transient => "transient",
-        sim_core::Analysis::Characteristic => "characteristic",
+/// What a job computes, as stored: sim-core's analyses by their serde names.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, sqlx::Type, ToSchema)]
+#[serde(rename_all = "lowercase")]
+#[sqlx(rename_all = "lowercase")]
+pub enum JobAnalysis {
+    Transient,
+    Characteristic,
+}
+
+impl JobAnalysis {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            JobAnalysis::Transient => "transient",
+            JobAnalysis::Characteristic => "characteristic",
+        }
+    }
+}
+
+impl From<sim_core::Analysis> for JobAnalysis {
+    fn from(analysis: sim_core::Analysis) -> Self {
+        match analysis {
+            sim_core::Analysis::Transient => JobAnalysis::Transient,
+            sim_core::Analysis::Characteristic => JobAnalysis::Characteristic,
+        }
+    }
+}
+
+impl From<JobAnalysis> for sim_core::Analysis {
+    fn from(analysis: JobAnalysis) -> Self {
+        match analysis {
+            JobAnalysis::Transient => sim_core::Analysis::Transient,
+            JobAnalysis::Characteristic => sim_core::Analysis::Characteristic,
+        }
     }
 }
 
@@ -57,7 +92,7 @@ pub struct JobRow {
     pub seq: i64,
     pub id: String,
     pub status: JobStatus,
-    pub analysis: String,
+    pub analysis: JobAnalysis,
     pub label: Option<String>,
     pub scenario: String,
     pub scenario_id: Option<String>,
@@ -92,8 +127,7 @@ pub struct JobResource {
     pub status: JobStatus,
     /// Fraction of the run done, in [0, 1].
     pub progress: f64,
-    #[schema(value_type = String, example = "transient")]
-    pub analysis: String,
+    pub analysis: JobAnalysis,
     pub label: Option<String>,
     /// RFC 3339 UTC timestamps.
     pub created_at: String,
@@ -121,7 +155,7 @@ impl From<&JobRow> for JobResource {
             id: row.id.clone(),
             status: row.status,
             progress: row.progress,
-            analysis: row.analysis.clone(),
+            analysis: row.analysis,
             label: row.label.clone(),
             created_at: row.created_at.clone(),
             started_at: row.started_at.clone(),
@@ -139,7 +173,7 @@ impl From<&JobRow> for JobResource {
     }
 }
 
-/// `POST /api/v1/jobs`.
+/// `POST /api/v1/jobs`, as sent.
 #[derive(Debug, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SubmitJob {
@@ -156,6 +190,113 @@ pub struct SubmitJob {
     /// A name for the job in lists, up to 200 characters.
     #[schema(max_length = 200)]
     pub label: Option<String>,
+}
+
+/// What a job runs: a document given with it, or a version of an archived scenario.
+#[derive(Debug, Clone)]
+pub enum JobSource {
+    Document(Box<ValidScenario>),
+    Archived {
+        scenario_id: String,
+        /// `None`: the latest.
+        version: Option<i64>,
+    },
+}
+
+/// A submission, checked.
+#[derive(Debug, Clone)]
+pub struct JobRequest {
+    pub source: JobSource,
+    pub analysis: JobAnalysis,
+    pub label: Option<String>,
+}
+
+impl SubmitJob {
+    /// The request, or every problem with it (scenario fields by their path in the
+    /// scenario). Whether an archived version exists is the service's to find out.
+    pub fn parse(self) -> Result<JobRequest, Vec<FieldError>> {
+        let mut c = Checker::new();
+        if let Some(label) = &self.label {
+            c.max_chars("label", label, MAX_LABEL_CHARS);
+        }
+        if self.version.is_some() && self.scenario_id.is_none() {
+            c.push("version", "only with scenario_id");
+        }
+        let source = match (self.scenario, self.scenario_id) {
+            (Some(document), None) => match crate::input::scenario(document) {
+                Ok(valid) => Some(JobSource::Document(Box::new(valid))),
+                Err(errors) => {
+                    c.extend(errors);
+                    None
+                }
+            },
+            (None, Some(scenario_id)) => Some(JobSource::Archived {
+                scenario_id,
+                version: self.version,
+            }),
+            (Some(_), Some(_)) => {
+                c.push(
+                    "scenario_id",
+                    "give either scenario or scenario_id, not both",
+                );
+                None
+            }
+            (None, None) => {
+                c.push("scenario", "required: the scenario document to run");
+                None
+            }
+        };
+        let source = c
+            .into_result(source)?
+            .expect("a source when nothing was reported");
+        Ok(JobRequest {
+            source,
+            analysis: self.analysis.into(),
+            label: self.label,
+        })
+    }
+}
+
+/// `GET /api/v1/jobs`, as sent.
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct ListQuery {
+    /// Only jobs in this status: queued, running, succeeded, failed or cancelled.
+    status: Option<String>,
+    /// Page size, 1 to 500 (default 50).
+    limit: Option<String>,
+    /// The `next_cursor` of the previous page.
+    cursor: Option<String>,
+}
+
+/// A job listing, checked.
+#[derive(Debug, Clone, Copy)]
+pub struct JobList {
+    pub status: Option<JobStatus>,
+    pub page: PageRequest,
+}
+
+impl ListQuery {
+    pub fn parse(&self) -> Result<JobList, Vec<FieldError>> {
+        let mut c = Checker::new();
+        let status = self.status.as_deref().and_then(|s| {
+            let found = JobStatus::ALL
+                .into_iter()
+                .find(|status| status.as_str() == s);
+            if found.is_none() {
+                c.push("status", format!("unknown status {s:?}"));
+            }
+            found
+        });
+        let page = PageRequest::parse(
+            self.limit.as_deref(),
+            self.cursor.as_deref(),
+            DEFAULT_PAGE,
+            MAX_PAGE,
+            &mut c,
+        );
+        c.into_result(JobList { status, page })
+    }
 }
 
 /// A page of jobs, newest first.

@@ -1,18 +1,22 @@
 //! The worker pool: each worker claims a job, runs sim-core on a blocking thread, keeps
 //! its lease alive while it reports progress, and writes the results under that lease.
 
-use std::sync::Arc;
-use std::sync::atomic::{AtomicU8, AtomicU64, Ordering};
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicU8, AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use sim_core::{Analysis, Flow, Scenario, SimError};
+use sim_core::{Flow, Scenario, SimError};
+use tokio::sync::Notify;
 use tokio::task::JoinHandle;
+use tokio_util::sync::CancellationToken;
 
-use super::events::JobEvent;
+use super::events::{Events, JobEvent};
 use super::model::JobRow;
-use super::store::{self, Finish};
-use crate::app::AppState;
-use crate::runner::{self, Report};
+use super::store::JobStore;
+use crate::db::StoreResult;
+use crate::run::{self, Results};
+use crate::telemetry::{Telemetry, panic_message};
 
 /// How long a claimed job stays ours without a heartbeat.
 const LEASE_MS: i64 = 10_000;
@@ -29,6 +33,23 @@ pub enum StopReason {
     Shutdown = 2,
     TimeCap = 3,
     LeaseLost = 4,
+}
+
+/// Why a run produced no results.
+#[derive(Debug, thiserror::Error)]
+enum RunFailure {
+    /// The run obeyed a stop request; the [`RunControl`] says whose.
+    #[error("the run was stopped")]
+    Stopped,
+    /// The stored job cannot be run (only a database edited by hand holds one).
+    #[error("{0}")]
+    Unreadable(String),
+    #[error("{0}")]
+    Simulation(SimError),
+    #[error("the simulation panicked: {0}")]
+    Panicked(String),
+    #[error("the simulation thread failed: {0}")]
+    Thread(String),
 }
 
 /// Shared between a run's blocking thread and its supervisor: the progress the run
@@ -73,176 +94,265 @@ impl RunControl {
     }
 }
 
-pub fn spawn(state: &AppState, count: usize) -> Vec<JoinHandle<()>> {
-    (0..count)
-        .map(|n| {
-            let state = state.clone();
-            let owner = format!("{}/worker-{n}", state.instance_id);
-            tokio::spawn(async move { work(state, owner).await })
-        })
-        .collect()
+/// How the pool runs its jobs.
+#[derive(Debug, Clone)]
+pub struct WorkerSettings {
+    pub count: usize,
+    /// Wall time one run may take before it is stopped and fails, s.
+    pub time_cap_s: f64,
+    /// Test hook: a job labelled `panic` panics inside its run.
+    pub fault_injection: bool,
 }
 
-async fn work(state: AppState, owner: String) {
-    tracing::info!(%owner, "worker started");
-    while !state.shutdown.is_cancelled() {
-        match store::claim(&state.db, &owner, LEASE_MS).await {
-            Ok(Some(job)) => run(&state, &owner, job).await,
-            Ok(None) => {
-                tokio::select! {
-                    _ = state.queue.notified() => {}
-                    _ = tokio::time::sleep(IDLE_POLL) => {}
-                    _ = state.shutdown.cancelled() => {}
-                }
-            }
-            Err(error) => {
-                tracing::warn!(%owner, %error, "claiming a job failed; retrying");
-                tokio::time::sleep(IDLE_POLL).await;
-            }
+/// The worker pool of this process: it starts the workers, wakes them when a job is
+/// queued, and stops a run that is cancelled or deleted.
+#[derive(Clone)]
+pub struct Workers {
+    inner: Arc<Pool>,
+}
+
+struct Pool {
+    store: JobStore,
+    events: Events,
+    settings: WorkerSettings,
+    telemetry: Arc<Telemetry>,
+    shutdown: CancellationToken,
+    /// Names this process's workers in the lease column.
+    instance_id: String,
+    /// Wakes an idle worker when a job is queued.
+    queue: Notify,
+    /// The runs in this process, by job id.
+    runs: Mutex<HashMap<String, Arc<RunControl>>>,
+    running: AtomicUsize,
+}
+
+/// Started workers; [`Started::stopped`] waits for them to finish after shutdown.
+pub struct Started {
+    workers: Workers,
+    handles: Vec<JoinHandle<()>>,
+}
+
+impl Started {
+    pub async fn stopped(self) {
+        for handle in self.handles {
+            let _ = handle.await;
+        }
+        self.workers.inner.running.store(0, Ordering::SeqCst);
+    }
+}
+
+impl Workers {
+    pub fn new(
+        store: JobStore,
+        events: Events,
+        settings: WorkerSettings,
+        telemetry: Arc<Telemetry>,
+        shutdown: CancellationToken,
+    ) -> Workers {
+        Workers {
+            inner: Arc::new(Pool {
+                store,
+                events,
+                settings,
+                telemetry,
+                shutdown,
+                instance_id: uuid::Uuid::now_v7().to_string(),
+                queue: Notify::new(),
+                runs: Mutex::default(),
+                running: AtomicUsize::new(0),
+            }),
         }
     }
-    tracing::info!(%owner, "worker stopped");
+
+    /// Starts the workers; they run until the shutdown token is cancelled.
+    pub fn start(&self) -> Started {
+        let count = self.inner.settings.count;
+        let handles = (0..count)
+            .map(|n| {
+                let pool = Arc::clone(&self.inner);
+                let owner = format!("{}/worker-{n}", pool.instance_id);
+                tokio::spawn(async move { pool.work(owner).await })
+            })
+            .collect();
+        self.inner.running.store(count, Ordering::SeqCst);
+        Started {
+            workers: self.clone(),
+            handles,
+        }
+    }
+
+    /// A job was queued: an idle worker takes it now rather than at its next poll.
+    pub fn wake(&self) {
+        self.inner.queue.notify_one();
+    }
+
+    /// Asks the run of job `id`, if one is in this process, to stop.
+    pub fn stop_run(&self, id: &str, reason: StopReason) {
+        if let Some(control) = self.inner.runs().get(id) {
+            control.stop(reason);
+        }
+    }
+
+    pub fn running(&self) -> usize {
+        self.inner.running.load(Ordering::SeqCst)
+    }
 }
 
-fn to_json(value: &impl serde::Serialize) -> String {
-    serde_json::to_string(value).expect("results serialise")
-}
-
-/// Runs sim-core and prepares what to store, all off the async runtime.
-fn compute(job: &JobRow, control: &RunControl, fault_injection: bool) -> Result<Finish, String> {
+/// Runs sim-core off the async runtime.
+fn compute(
+    job: &JobRow,
+    control: &RunControl,
+    fault_injection: bool,
+) -> Result<Results, RunFailure> {
     let scenario: Scenario = serde_json::from_str(&job.scenario)
-        .map_err(|e| format!("the stored scenario cannot be read: {e}"))?;
-    let analysis: Analysis =
-        serde_json::from_value(serde_json::Value::String(job.analysis.clone()))
-            .map_err(|e| format!("the stored analysis cannot be read: {e}"))?;
+        .map_err(|e| RunFailure::Unreadable(format!("the stored scenario cannot be read: {e}")))?;
     let scenario = scenario.validate().map_err(|errors| {
         let errors: Vec<String> = errors.iter().map(ToString::to_string).collect();
-        format!("the stored scenario is invalid: {}", errors.join("; "))
+        RunFailure::Unreadable(format!(
+            "the stored scenario is invalid: {}",
+            errors.join("; ")
+        ))
     })?;
     if fault_injection && job.label.as_deref() == Some("panic") {
         panic!("fault injection: job {} asked to panic", job.id);
     }
-    match runner::execute(&scenario, analysis, |fraction| control.report(fraction)) {
-        Ok(Report::Transient { outcome, trace }) => Ok(Finish::Transient {
-            metrics: to_json(&outcome.metrics),
-            verdicts: to_json(&outcome.verdicts),
-            disturbances: to_json(&outcome.disturbances),
-            chunks: trace,
-        }),
-        Ok(Report::Characteristic(characteristic)) => Ok(Finish::Characteristic {
-            characteristic: to_json(&characteristic),
-        }),
-        Err(SimError::Cancelled) => Err(String::new()),
-        Err(error) => Err(error.to_string()),
-    }
+    run::execute(&scenario, job.analysis.into(), |fraction| {
+        control.report(fraction)
+    })
+    .map_err(|error| match error {
+        SimError::Cancelled => RunFailure::Stopped,
+        error => RunFailure::Simulation(error),
+    })
 }
 
-async fn run(state: &AppState, owner: &str, job: JobRow) {
-    let id = job.id.clone();
-    tracing::info!(job = %id, attempt = job.attempts, analysis = %job.analysis, "run started");
-    let started = Instant::now();
-    let control = Arc::new(RunControl::default());
-    state.register_run(&id, &control);
-    state.publish(JobEvent::status(&job));
+impl Pool {
+    fn runs(&self) -> std::sync::MutexGuard<'_, HashMap<String, Arc<RunControl>>> {
+        self.runs
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
 
-    let time_cap = Duration::from_secs_f64(state.config.job_time_cap_s.max(0.0));
-    let fault_injection = state.config.fault_injection;
-    let run_control = Arc::clone(&control);
-    let mut handle =
-        tokio::task::spawn_blocking(move || compute(&job, &run_control, fault_injection));
-    let mut tick = tokio::time::interval_at(
-        tokio::time::Instant::now() + PROGRESS_PERIOD,
-        PROGRESS_PERIOD,
-    );
-    let mut reported = 0.0;
-    let joined = loop {
-        tokio::select! {
-            joined = &mut handle => break joined,
-            _ = state.shutdown.cancelled(), if control.reason().is_none() => {
-                control.stop(StopReason::Shutdown);
-            }
-            _ = tick.tick() => {
-                if started.elapsed() >= time_cap {
-                    control.stop(StopReason::TimeCap);
+    async fn work(&self, owner: String) {
+        tracing::info!(%owner, "worker started");
+        while !self.shutdown.is_cancelled() {
+            match self.store.claim(&owner, LEASE_MS).await {
+                Ok(Some(job)) => self.run(&owner, job).await,
+                Ok(None) => {
+                    tokio::select! {
+                        _ = self.queue.notified() => {}
+                        _ = tokio::time::sleep(IDLE_POLL) => {}
+                        _ = self.shutdown.cancelled() => {}
+                    }
                 }
-                let progress = control.progress();
-                match store::heartbeat(&state.db, &id, owner, progress, LEASE_MS).await {
-                    Ok(true) => {}
-                    Ok(false) => control.stop(StopReason::LeaseLost),
-                    Err(error) => tracing::warn!(job = %id, %error, "heartbeat failed"),
-                }
-                if progress != reported {
-                    reported = progress;
-                    state.publish(JobEvent::progress(&id, progress));
+                Err(error) => {
+                    tracing::warn!(%owner, %error, "claiming a job failed; retrying");
+                    tokio::time::sleep(IDLE_POLL).await;
                 }
             }
         }
-    };
-    let duration_s = started.elapsed().as_secs_f64();
-    state.unregister_run(&id);
-
-    let computed = match joined {
-        Ok(result) => result,
-        Err(error) => Err(match error.try_into_panic() {
-            Ok(payload) => format!(
-                "the simulation panicked: {}",
-                crate::error::panic_message(payload.as_ref())
-            ),
-            Err(error) => format!("the simulation thread failed: {error}"),
-        }),
-    };
-    let written = match (computed, control.reason()) {
-        (Ok(results), _) => store_results(state, &id, owner, duration_s, results).await,
-        (Err(_), Some(StopReason::Shutdown)) => {
-            tracing::info!(job = %id, "run interrupted by shutdown; back in the queue");
-            store::requeue(&state.db, &id, owner).await
-        }
-        (Err(_), Some(StopReason::Cancelled | StopReason::LeaseLost)) => Ok(false),
-        (Err(_), Some(StopReason::TimeCap)) => {
-            let error = format!(
-                "the run exceeded the per-job time cap of {} s and was stopped",
-                state.config.job_time_cap_s
-            );
-            fail(state, &id, owner, duration_s, error).await
-        }
-        (Err(error), None) => fail(state, &id, owner, duration_s, error).await,
-    };
-    match written {
-        Ok(true) => {}
-        Ok(false) => {
-            tracing::info!(job = %id, "run ended without its lease (cancelled or deleted)")
-        }
-        Err(error) => tracing::error!(job = %id, %error, "storing the run's outcome failed"),
+        tracing::info!(%owner, "worker stopped");
     }
-    state.telemetry.observe_run(duration_s);
-    if let Ok(Some(row)) = store::get(&state.db, &id).await {
-        tracing::info!(job = %id, status = row.status.as_str(), duration_s, "run ended");
-        state.publish(JobEvent::status(&row));
+
+    async fn run(&self, owner: &str, job: JobRow) {
+        let id = job.id.clone();
+        tracing::info!(job = %id, attempt = job.attempts, analysis = job.analysis.as_str(), "run started");
+        let started = Instant::now();
+        let control = Arc::new(RunControl::default());
+        self.runs().insert(id.clone(), Arc::clone(&control));
+        self.events.publish(JobEvent::status(&job));
+
+        let time_cap = Duration::from_secs_f64(self.settings.time_cap_s.max(0.0));
+        let fault_injection = self.settings.fault_injection;
+        let run_control = Arc::clone(&control);
+        let mut handle =
+            tokio::task::spawn_blocking(move || compute(&job, &run_control, fault_injection));
+        let mut tick = tokio::time::interval_at(
+            tokio::time::Instant::now() + PROGRESS_PERIOD,
+            PROGRESS_PERIOD,
+        );
+        let mut reported = 0.0;
+        let joined = loop {
+            tokio::select! {
+                joined = &mut handle => break joined,
+                _ = self.shutdown.cancelled(), if control.reason().is_none() => {
+                    control.stop(StopReason::Shutdown);
+                }
+                _ = tick.tick() => {
+                    if started.elapsed() >= time_cap {
+                        control.stop(StopReason::TimeCap);
+                    }
+                    let progress = control.progress();
+                    match self.store.heartbeat(&id, owner, progress, LEASE_MS).await {
+                        Ok(true) => {}
+                        Ok(false) => control.stop(StopReason::LeaseLost),
+                        Err(error) => tracing::warn!(job = %id, %error, "heartbeat failed"),
+                    }
+                    if progress != reported {
+                        reported = progress;
+                        self.events.publish(JobEvent::progress(&id, progress));
+                    }
+                }
+            }
+        };
+        let duration_s = started.elapsed().as_secs_f64();
+        self.runs().remove(&id);
+
+        let computed = joined.unwrap_or_else(|error| {
+            Err(match error.try_into_panic() {
+                Ok(payload) => RunFailure::Panicked(panic_message(payload.as_ref())),
+                Err(error) => RunFailure::Thread(error.to_string()),
+            })
+        });
+        let written = match (computed, control.reason()) {
+            (Ok(results), _) => self.store_results(&id, owner, duration_s, &results).await,
+            (Err(_), Some(StopReason::Shutdown)) => {
+                tracing::info!(job = %id, "run interrupted by shutdown; back in the queue");
+                self.store.requeue(&id, owner).await
+            }
+            (Err(_), Some(StopReason::Cancelled | StopReason::LeaseLost)) => Ok(false),
+            (Err(_), Some(StopReason::TimeCap)) => {
+                let error = format!(
+                    "the run exceeded the per-job time cap of {} s and was stopped",
+                    self.settings.time_cap_s
+                );
+                self.fail(&id, owner, duration_s, &error).await
+            }
+            (Err(failure), None) => {
+                self.fail(&id, owner, duration_s, &failure.to_string())
+                    .await
+            }
+        };
+        match written {
+            Ok(true) => {}
+            Ok(false) => {
+                tracing::info!(job = %id, "run ended without its lease (cancelled or deleted)")
+            }
+            Err(error) => tracing::error!(job = %id, %error, "storing the run's outcome failed"),
+        }
+        self.telemetry.observe_run(duration_s);
+        if let Ok(Some(row)) = self.store.get(&id).await {
+            tracing::info!(job = %id, status = row.status.as_str(), duration_s, "run ended");
+            self.events.publish(JobEvent::status(&row));
+        }
     }
-}
 
-async fn fail(
-    state: &AppState,
-    id: &str,
-    owner: &str,
-    duration_s: f64,
-    error: String,
-) -> sqlx::Result<bool> {
-    tracing::warn!(job = %id, %error, "run failed");
-    store::finish(&state.db, id, owner, duration_s, &Finish::Failed { error }).await
-}
+    async fn fail(&self, id: &str, owner: &str, duration_s: f64, error: &str) -> StoreResult<bool> {
+        tracing::warn!(job = %id, %error, "run failed");
+        self.store.finish(id, owner, duration_s, Err(error)).await
+    }
 
-async fn store_results(
-    state: &AppState,
-    id: &str,
-    owner: &str,
-    duration_s: f64,
-    results: Finish,
-) -> sqlx::Result<bool> {
-    let storing = Instant::now();
-    let written = store::finish(&state.db, id, owner, duration_s, &results).await;
-    let store_s = storing.elapsed().as_secs_f64();
-    state.telemetry.observe_store(store_s);
-    tracing::info!(job = %id, compute_s = duration_s, store_s, "results stored");
-    written
+    async fn store_results(
+        &self,
+        id: &str,
+        owner: &str,
+        duration_s: f64,
+        results: &Results,
+    ) -> StoreResult<bool> {
+        let storing = Instant::now();
+        let written = self.store.finish(id, owner, duration_s, Ok(results)).await;
+        let store_s = storing.elapsed().as_secs_f64();
+        self.telemetry.observe_store(store_s);
+        tracing::info!(job = %id, compute_s = duration_s, store_s, "results stored");
+        written
+    }
 }

@@ -1,10 +1,11 @@
 //! The archived scenario as stored, as written by clients and as served.
 
 use serde::{Deserialize, Serialize};
-use sim_core::FieldError;
-use utoipa::ToSchema;
+use sim_core::{Checker, FieldError, ValidScenario};
+use utoipa::{IntoParams, ToSchema};
 
 use crate::input::stored_json;
+use crate::pagination::PageRequest;
 
 /// Longest accepted name, characters.
 pub const MAX_NAME_CHARS: usize = 200;
@@ -15,6 +16,10 @@ pub const MAX_TAG_CHARS: usize = 50;
 pub const MAX_AUTHOR_CHARS: usize = 200;
 /// The author of a write that names none and carries no `X-Csdlab-User` header.
 pub const ANONYMOUS: &str = "anonymous";
+/// Longest accepted search text, characters.
+const MAX_QUERY_CHARS: usize = 200;
+const DEFAULT_PAGE: i64 = 20;
+const MAX_PAGE: i64 = 100;
 
 /// A row of the `scenarios` table.
 #[derive(Debug, Clone, sqlx::FromRow)]
@@ -78,95 +83,191 @@ pub struct Metadata {
     pub author: String,
 }
 
-impl Metadata {
-    /// Checks the fields, pushing every problem onto `errors` with its path after
-    /// `prefix` (e.g. `versions[2].`); `None` if there were any. A missing author is
-    /// `default_author`.
-    pub fn check(
-        prefix: &str,
-        name: Option<String>,
-        description: Option<String>,
-        tags: Option<Vec<String>>,
-        author: Option<String>,
-        default_author: &str,
-        errors: &mut Vec<FieldError>,
-    ) -> Option<Metadata> {
-        let before = errors.len();
-        let mut error = |field: &str, message: String| {
-            errors.push(FieldError::new(format!("{prefix}{field}"), message))
-        };
-        let name = name.map(|n| n.trim().to_string()).unwrap_or_default();
-        if let Some(problem) = name_problem(&name) {
-            error("name", problem);
-        }
-        let description = description.unwrap_or_default();
-        if description.chars().count() > MAX_DESCRIPTION_CHARS {
-            error(
-                "description",
-                format!("must be at most {MAX_DESCRIPTION_CHARS} characters"),
-            );
-        }
-        let tags: Vec<String> = tags
+/// A version's fields as sent, before they are checked.
+pub struct MetadataFields {
+    pub name: Option<String>,
+    pub description: Option<String>,
+    pub tags: Option<Vec<String>>,
+    pub author: Option<String>,
+}
+
+impl MetadataFields {
+    /// Checks the fields, reporting every problem in `c`'s scope; `None` if there were
+    /// any. A missing author is `default_author`.
+    pub fn check(self, c: &mut Checker, default_author: &str) -> Option<Metadata> {
+        let before = c.error_count();
+        let name = self.name.map(|n| n.trim().to_string()).unwrap_or_default();
+        check_name(c, "name", &name);
+        let description = self.description.unwrap_or_default();
+        c.max_chars("description", &description, MAX_DESCRIPTION_CHARS);
+        let tags: Vec<String> = self
+            .tags
             .unwrap_or_default()
             .into_iter()
             .map(|t| t.trim().to_string())
             .collect();
         if tags.len() > MAX_TAGS {
-            error("tags", format!("at most {MAX_TAGS} tags"));
+            c.push("tags", format!("at most {MAX_TAGS} tags"));
         }
-        for (i, tag) in tags.iter().enumerate() {
-            let problem = if tag.is_empty() {
-                Some("must not be empty".to_string())
-            } else if tags[..i].iter().any(|t| t.eq_ignore_ascii_case(tag)) {
-                Some(format!("{tag:?} is listed twice"))
-            } else {
-                text_problem(tag, MAX_TAG_CHARS)
-            };
-            if let Some(problem) = problem {
-                error(&format!("tags[{i}]"), problem);
+        {
+            let mut list = c.at("tags");
+            for (i, tag) in tags.iter().enumerate() {
+                let mut item = list.index(i);
+                if tag.is_empty() {
+                    item.push("", "must not be empty");
+                } else if tags[..i].iter().any(|t| t.eq_ignore_ascii_case(tag)) {
+                    item.push("", format!("{tag:?} is listed twice"));
+                } else {
+                    check_line(&mut item, "", tag, MAX_TAG_CHARS);
+                }
             }
         }
-        let author = author.map(|a| a.trim().to_string());
+        let author = self.author.map(|a| a.trim().to_string());
         if let Some(author) = &author {
             if author.is_empty() {
-                error(
-                    "author",
-                    "must not be empty; leave it out for the default".to_string(),
-                );
-            } else if let Some(problem) = text_problem(author, MAX_AUTHOR_CHARS) {
-                error("author", problem);
+                c.push("author", "must not be empty; leave it out for the default");
+            } else {
+                check_line(c, "author", author, MAX_AUTHOR_CHARS);
             }
         }
-        (errors.len() == before).then(|| Metadata {
+        (c.error_count() == before).then(|| Metadata {
             name,
             description,
             tags,
             author: author.unwrap_or_else(|| default_author.to_string()),
         })
     }
+}
 
+impl Metadata {
     pub fn tags_json(&self) -> String {
         serde_json::to_string(&self.tags).expect("tags serialise")
     }
 }
 
-/// Why `name` (trimmed) cannot name a scenario, if it cannot.
-pub fn name_problem(name: &str) -> Option<String> {
+/// `name` (trimmed) must name a scenario.
+pub fn check_name(c: &mut Checker, field: &str, name: &str) {
     if name.is_empty() {
-        Some("required: a name for the scenario".to_string())
+        c.push(field, "required: a name for the scenario");
     } else {
-        text_problem(name, MAX_NAME_CHARS)
+        check_line(c, field, name, MAX_NAME_CHARS);
     }
 }
 
-/// Why a one-line text field is unacceptable, if it is.
-fn text_problem(text: &str, max_chars: usize) -> Option<String> {
-    if text.chars().count() > max_chars {
-        Some(format!("must be at most {max_chars} characters"))
-    } else if text.chars().any(char::is_control) {
-        Some("must not contain control characters".to_string())
-    } else {
-        None
+/// A one-line text field: not too long, no control characters.
+fn check_line(c: &mut Checker, field: &str, text: &str, max_chars: usize) {
+    if c.max_chars(field, text, max_chars) && text.chars().any(char::is_control) {
+        c.push(field, "must not contain control characters");
+    }
+}
+
+/// A scenario document at `field` resolved and validated; its problems are reported at
+/// their paths below `field`.
+pub fn check_document(
+    c: &mut Checker,
+    field: &str,
+    document: Option<serde_json::Value>,
+) -> Option<ValidScenario> {
+    let mut scope = c.at(field);
+    let Some(document) = document else {
+        scope.push("", "required: the scenario document");
+        return None;
+    };
+    crate::input::scenario(document)
+        .map_err(|errors| scope.extend(errors))
+        .ok()
+}
+
+/// A version to write: its fields, its resolved document, and (import only) its number
+/// and timestamp.
+pub struct NewVersion {
+    pub version: i64,
+    pub metadata: Metadata,
+    /// The resolved scenario, JSON.
+    pub scenario: String,
+    /// `None`: now.
+    pub created_at: Option<String>,
+}
+
+/// A version to write: checked fields and a validated scenario.
+pub struct Draft {
+    pub metadata: Metadata,
+    /// The resolved scenario, JSON.
+    pub scenario: String,
+}
+
+impl ScenarioBody {
+    /// The version to write, or every problem with the body. Scenario fields are named
+    /// relative to the scenario, as `POST /api/v1/jobs` names them.
+    pub fn parse(self, default_author: &str) -> Result<Draft, Vec<FieldError>> {
+        let mut c = Checker::new();
+        let fields = MetadataFields {
+            name: self.name,
+            description: self.description,
+            tags: self.tags,
+            author: self.author,
+        };
+        let metadata = fields.check(&mut c, default_author);
+        let scenario = match self.scenario {
+            Some(document) => crate::input::scenario(document)
+                .map_err(|errors| c.extend(errors))
+                .ok(),
+            None => {
+                c.push("scenario", "required: the scenario document");
+                None
+            }
+        };
+        let draft = metadata.zip(scenario).map(|(metadata, scenario)| Draft {
+            metadata,
+            scenario: crate::input::stored(&scenario),
+        });
+        c.into_result(draft)
+            .map(|draft| draft.expect("a draft when nothing was reported"))
+    }
+}
+
+/// `GET /api/v1/scenarios`, as sent.
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct ListQuery {
+    /// Text to find in the name or description (case-insensitive substring).
+    q: Option<String>,
+    /// Only scenarios with this tag (ignoring case).
+    tag: Option<String>,
+    /// Page size, 1 to 100 (default 20).
+    limit: Option<String>,
+    /// The `next_cursor` of the previous page.
+    cursor: Option<String>,
+}
+
+/// An archive listing, checked.
+#[derive(Debug, Clone)]
+pub struct ScenarioList {
+    pub text: Option<String>,
+    pub tag: Option<String>,
+    pub page: PageRequest,
+}
+
+impl ListQuery {
+    pub fn parse(&self) -> Result<ScenarioList, Vec<FieldError>> {
+        let mut c = Checker::new();
+        let text = self.q.as_deref().map(str::trim).filter(|q| !q.is_empty());
+        if let Some(text) = text {
+            c.max_chars("q", text, MAX_QUERY_CHARS);
+        }
+        let tag = self.tag.as_deref().map(str::trim).filter(|t| !t.is_empty());
+        let page = PageRequest::parse(
+            self.limit.as_deref(),
+            self.cursor.as_deref(),
+            DEFAULT_PAGE,
+            MAX_PAGE,
+            &mut c,
+        );
+        c.into_result(ScenarioList {
+            text: text.map(str::to_string),
+            tag: tag.map(str::to_string),
+            page,
+        })
     }
 }
 
@@ -296,45 +397,4 @@ pub struct Change {
 #[derive(Debug, Serialize, ToSchema)]
 pub struct Diff {
     pub changes: Vec<Change>,
-}
-
-pub const EXPORT_FORMAT: &str = "csdlab-scenario-export";
-pub const EXPORT_FORMAT_VERSION: i64 = 1;
-
-/// The scenario as a whole, in an export file.
-#[derive(Debug, Serialize, Deserialize, ToSchema)]
-#[serde(deny_unknown_fields)]
-pub struct ExportedScenario {
-    pub name: Option<String>,
-    pub description: Option<String>,
-    pub tags: Option<Vec<String>>,
-    pub author: Option<String>,
-    pub created_at: Option<String>,
-}
-
-/// One version in an export file.
-#[derive(Debug, Serialize, Deserialize, ToSchema)]
-#[serde(deny_unknown_fields)]
-pub struct ExportedVersion {
-    pub version: Option<i64>,
-    pub created_at: Option<String>,
-    pub author: Option<String>,
-    pub name: Option<String>,
-    pub description: Option<String>,
-    pub tags: Option<Vec<String>>,
-    #[schema(value_type = Option<Object>)]
-    pub scenario: Option<serde_json::Value>,
-}
-
-/// `GET /api/v1/scenarios/{id}/export`, `POST /api/v1/scenarios/import`: a scenario with
-/// its whole history, oldest version first.
-#[derive(Debug, Serialize, Deserialize, ToSchema)]
-#[serde(deny_unknown_fields)]
-pub struct ExportFile {
-    /// Always "csdlab-scenario-export".
-    pub format: Option<String>,
-    /// Always 1.
-    pub format_version: Option<i64>,
-    pub scenario: Option<ExportedScenario>,
-    pub versions: Option<Vec<ExportedVersion>>,
 }

@@ -1,7 +1,7 @@
 //! Cursor pagination shared by the list endpoints: `limit` and an opaque `cursor` that is
 //! the ordering key of the last row of the previous page.
 
-use sim_core::FieldError;
+use sim_core::Checker;
 
 /// A validated page request.
 #[derive(Debug, Clone, Copy)]
@@ -11,23 +11,20 @@ pub struct PageRequest {
 }
 
 impl PageRequest {
-    /// Reads `limit` (default `default`, at most `max`) and `cursor`, adding a field error
-    /// for each that is malformed.
+    /// Reads `limit` (default `default`, at most `max`) and `cursor`, reporting each that
+    /// is malformed.
     pub fn parse(
         limit: Option<&str>,
         cursor: Option<&str>,
         default: i64,
         max: i64,
-        errors: &mut Vec<FieldError>,
+        c: &mut Checker,
     ) -> PageRequest {
         let limit = match limit.map(str::parse::<i64>) {
             None => default,
             Some(Ok(n)) if (1..=max).contains(&n) => n,
             Some(_) => {
-                errors.push(FieldError::new(
-                    "limit",
-                    format!("must be a whole number from 1 to {max}"),
-                ));
+                c.push("limit", format!("must be a whole number from 1 to {max}"));
                 default
             }
         };
@@ -35,10 +32,7 @@ impl PageRequest {
             None => None,
             Some(Ok(key)) => Some(key),
             Some(Err(_)) => {
-                errors.push(FieldError::new(
-                    "cursor",
-                    "not a cursor this server handed out",
-                ));
+                c.push("cursor", "not a cursor this server handed out");
                 None
             }
         };

@@ -2,7 +2,8 @@
 
 pub mod diff;
 pub mod model;
-pub mod routes;
+pub mod service;
 pub mod store;
+pub mod transfer;
 
-pub use routes::router;
+pub use service::{ArchiveError, ArchiveService};

@@ -1,24 +1,24 @@
-//! One analysis of one scenario, as the CLI and the workers run it.
+//! One analysis of one scenario, as the command line and the workers run it.
 
 use sim_core::{
     Analysis, Characteristic, Flow, Observer, Outcome, SimError, TraceRow, ValidScenario,
 };
 
-use crate::trace::{EncodedChunk, TraceBlocks};
+use crate::traces::{BlockWriter, TraceBlock};
 
-/// What a finished run produced.
-pub enum Report {
+/// What a finished run produced: the one name for a run's result in every layer.
+pub enum Results {
     Transient {
         outcome: Outcome,
         /// The trace in its stored form.
-        trace: Vec<EncodedChunk>,
+        trace: Vec<TraceBlock>,
     },
     Characteristic(Characteristic),
 }
 
 /// Keeps the trace and hands progress to a callback that may stop the run.
 struct Recorder<F> {
-    trace: TraceBlocks,
+    trace: BlockWriter,
     on_progress: F,
 }
 
@@ -37,21 +37,21 @@ pub fn execute(
     scenario: &ValidScenario,
     analysis: Analysis,
     on_progress: impl FnMut(f64) -> Flow,
-) -> Result<Report, SimError> {
+) -> Result<Results, SimError> {
     let mut recorder = Recorder {
-        trace: TraceBlocks::default(),
+        trace: BlockWriter::default(),
         on_progress,
     };
     match analysis {
         Analysis::Transient => {
             let outcome = sim_core::run(scenario, &mut recorder)?;
-            Ok(Report::Transient {
+            Ok(Results::Transient {
                 outcome,
                 trace: recorder.trace.finish(),
             })
         }
         Analysis::Characteristic => {
-            sim_core::characteristic(scenario, &mut recorder).map(Report::Characteristic)
+            sim_core::characteristic(scenario, &mut recorder).map(Results::Characteristic)
         }
     }
 }

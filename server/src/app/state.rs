@@ -1,0 +1,25 @@
+//! What every handler shares: the domain services, wired once by [`super::Application`].
+
+use std::sync::Arc;
+
+use tokio_util::sync::CancellationToken;
+
+use crate::archive::ArchiveService;
+use crate::config::ServeConfig;
+use crate::db::Database;
+use crate::jobs::JobService;
+use crate::jobs::worker::Workers;
+use crate::telemetry::Telemetry;
+use crate::traces::TraceService;
+
+#[derive(Clone)]
+pub struct AppState {
+    pub jobs: JobService,
+    pub archive: ArchiveService,
+    pub traces: TraceService,
+    pub workers: Workers,
+    pub database: Database,
+    pub config: Arc<ServeConfig>,
+    pub shutdown: CancellationToken,
+    pub telemetry: Arc<Telemetry>,
+}

@@ -1,0 +1,262 @@
+//! The SQL of the archive. Every write is one `BEGIN IMMEDIATE` transaction that checks
+//! the name and writes the scenario row and its version rows together; version rows are
+//! only ever inserted.
+
+use sqlx::{Sqlite, SqlitePool, Transaction};
+
+use super::model::{Metadata, NewVersion, ScenarioRow, VersionRow};
+use crate::db::StoreResult;
+
+#[derive(Debug, Clone)]
+pub struct ArchiveStore {
+    pool: SqlitePool,
+}
+
+/// The columns of [`ScenarioRow`] and [`VersionRow`] (macros so that `concat!` can build
+/// static SQL from them).
+macro_rules! scenario_columns {
+    () => {
+        "id, name, description, tags, author, created_at, updated_at, latest_version, touched"
+    };
+}
+macro_rules! version_columns {
+    () => {
+        "scenario_id, version, name, description, tags, author, created_at, scenario"
+    };
+}
+
+pub enum Write {
+    Done {
+        latest: VersionRow,
+    },
+    /// Another scenario has this name already (its id).
+    NameTaken {
+        other: String,
+    },
+    NotFound,
+    /// A `PUT` that changed nothing: no new version.
+    Unchanged {
+        latest: VersionRow,
+    },
+}
+
+impl ArchiveStore {
+    pub fn new(pool: SqlitePool) -> ArchiveStore {
+        ArchiveStore { pool }
+    }
+
+    pub async fn get(&self, id: &str) -> StoreResult<Option<ScenarioRow>> {
+        Ok(sqlx::query_as(concat!(
+            "SELECT ",
+            scenario_columns!(),
+            " FROM scenarios WHERE id = ?"
+        ))
+        .bind(id)
+        .fetch_optional(&self.pool)
+        .await?)
+    }
+
+    pub async fn version(&self, id: &str, version: i64) -> StoreResult<Option<VersionRow>> {
+        Ok(sqlx::query_as(concat!(
+            "SELECT ",
+            version_columns!(),
+            " FROM scenario_versions WHERE scenario_id = ? AND version = ?"
+        ))
+        .bind(id)
+        .bind(version)
+        .fetch_optional(&self.pool)
+        .await?)
+    }
+
+    /// The whole history of scenario `id`, newest first.
+    pub async fn versions(&self, id: &str) -> StoreResult<Vec<VersionRow>> {
+        Ok(sqlx::query_as(concat!(
+            "SELECT ",
+            version_columns!(),
+            " FROM scenario_versions WHERE scenario_id = ? ORDER BY version DESC"
+        ))
+        .bind(id)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    /// Most recently changed first, strictly before `before_touched`; `text` is searched in
+    /// name and description (case-insensitive substring), `tag` must be one of the tags.
+    pub async fn list(
+        &self,
+        text: Option<&str>,
+        tag: Option<&str>,
+        before_touched: Option<i64>,
+        limit: i64,
+    ) -> StoreResult<Vec<ScenarioRow>> {
+        let pattern = text.map(|t| format!("%{}%", escape_like(t)));
+        Ok(sqlx::query_as(concat!(
+            "SELECT ",
+            scenario_columns!(),
+            " FROM scenarios WHERE (?1 IS NULL OR name LIKE ?1 ESCAPE '\\' OR description LIKE ?1 ESCAPE '\\') \
+             AND (?2 IS NULL OR EXISTS \
+                  (SELECT 1 FROM json_each(scenarios.tags) WHERE lower(value) = lower(?2))) \
+             AND (?3 IS NULL OR touched < ?3) \
+             ORDER BY touched DESC LIMIT ?4"
+        ))
+        .bind(pattern)
+        .bind(tag)
+        .bind(before_touched)
+        .bind(limit)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    /// Creates scenario `id` with `versions` (oldest first; one for a new scenario, the whole
+    /// history for an import). The scenario row takes its creator and creation time from the
+    /// first version and everything else from the last.
+    pub async fn create(&self, id: &str, versions: &[NewVersion]) -> StoreResult<Write> {
+        let (Some(first), Some(last)) = (versions.first(), versions.last()) else {
+            return Ok(Write::NotFound);
+        };
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        if let Some(other) = name_owner(&mut tx, &last.metadata.name, id).await? {
+            return Ok(Write::NameTaken { other });
+        }
+        let now = now(&mut tx).await?;
+        let created_at = first.created_at.clone().unwrap_or_else(|| now.clone());
+        let updated_at = last.created_at.clone().unwrap_or(now);
+        sqlx::query(
+            "INSERT INTO scenarios \
+             (id, name, description, tags, author, created_at, updated_at, latest_version, touched) \
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?, (SELECT coalesce(max(touched), 0) + 1 FROM scenarios))",
+        )
+        .bind(id)
+        .bind(&last.metadata.name)
+        .bind(&last.metadata.description)
+        .bind(last.metadata.tags_json())
+        .bind(&first.metadata.author)
+        .bind(&created_at)
+        .bind(&updated_at)
+        .bind(last.version)
+        .execute(&mut *tx)
+        .await?;
+        let mut latest = None;
+        for version in versions {
+            let at = version.created_at.as_deref().unwrap_or(&updated_at);
+            latest = Some(insert_version(&mut tx, id, version, at).await?);
+        }
+        tx.commit().await?;
+        Ok(Write::Done {
+            latest: latest.expect("at least one version"),
+        })
+    }
+
+    /// Adds a version to scenario `id` unless it would equal the latest one.
+    pub async fn update(
+        &self,
+        id: &str,
+        metadata: &Metadata,
+        scenario: &str,
+    ) -> StoreResult<Write> {
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let latest: Option<VersionRow> = sqlx::query_as(concat!(
+            "SELECT ",
+            version_columns!(),
+            " FROM scenario_versions WHERE scenario_id = ? ORDER BY version DESC LIMIT 1"
+        ))
+        .bind(id)
+        .fetch_optional(&mut *tx)
+        .await?;
+        let Some(latest) = latest else {
+            return Ok(Write::NotFound);
+        };
+        // Who writes is not part of what is written: the same content is no new version.
+        if latest.name == metadata.name
+            && latest.description == metadata.description
+            && latest.tags == metadata.tags_json()
+            && latest.scenario == scenario
+        {
+            return Ok(Write::Unchanged { latest });
+        }
+        if let Some(other) = name_owner(&mut tx, &metadata.name, id).await? {
+            return Ok(Write::NameTaken { other });
+        }
+        let now = now(&mut tx).await?;
+        let version = NewVersion {
+            version: latest.version + 1,
+            metadata: metadata.clone(),
+            scenario: scenario.to_string(),
+            created_at: None,
+        };
+        let row = insert_version(&mut tx, id, &version, &now).await?;
+        sqlx::query(
+            "UPDATE scenarios SET name = ?, description = ?, tags = ?, updated_at = ?, \
+             latest_version = ?, touched = (SELECT max(touched) + 1 FROM scenarios) WHERE id = ?",
+        )
+        .bind(&metadata.name)
+        .bind(&metadata.description)
+        .bind(metadata.tags_json())
+        .bind(&now)
+        .bind(row.version)
+        .bind(id)
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(Write::Done { latest: row })
+    }
+
+    /// Deletes scenario `id` and (by cascade) its versions; jobs that ran it stay.
+    pub async fn delete(&self, id: &str) -> StoreResult<bool> {
+        let result = sqlx::query("DELETE FROM scenarios WHERE id = ?")
+            .bind(id)
+            .execute(&self.pool)
+            .await?;
+        Ok(result.rows_affected() == 1)
+    }
+}
+
+/// `%`, `_` and the escape character itself match literally.
+fn escape_like(text: &str) -> String {
+    text.replace('\\', "\\\\")
+        .replace('%', "\\%")
+        .replace('_', "\\_")
+}
+
+/// The id of another scenario named `name` (ignoring case), if there is one.
+async fn name_owner(
+    tx: &mut Transaction<'_, Sqlite>,
+    name: &str,
+    id: &str,
+) -> sqlx::Result<Option<String>> {
+    sqlx::query_scalar("SELECT id FROM scenarios WHERE name = ? AND id != ?")
+        .bind(name)
+        .bind(id)
+        .fetch_optional(&mut **tx)
+        .await
+}
+
+async fn now(tx: &mut Transaction<'_, Sqlite>) -> sqlx::Result<String> {
+    sqlx::query_scalar("SELECT strftime('%Y-%m-%dT%H:%M:%fZ', 'now')")
+        .fetch_one(&mut **tx)
+        .await
+}
+
+async fn insert_version(
+    tx: &mut Transaction<'_, Sqlite>,
+    id: &str,
+    version: &NewVersion,
+    created_at: &str,
+) -> sqlx::Result<VersionRow> {
+    sqlx::query_as(concat!(
+        "INSERT INTO scenario_versions (",
+        version_columns!(),
+        ") VALUES (?, ?, ?, ?, ?, ?, ?, ?) RETURNING ",
+        version_columns!()
+    ))
+    .bind(id)
+    .bind(version.version)
+    .bind(&version.metadata.name)
+    .bind(&version.metadata.description)
+    .bind(version.metadata.tags_json())
+    .bind(&version.metadata.author)
+    .bind(created_at)
+    .bind(&version.scenario)
+    .fetch_one(&mut **tx)
+    .await
+}

@@ -1,0 +1,211 @@
+//! The export file: a scenario with its whole history, written by one csdlab server and
+//! read, validated like any input, by another.
+
+use serde::{Deserialize, Serialize};
+use sim_core::{Checker, FieldError};
+use utoipa::{IntoParams, ToSchema};
+
+use super::model::{
+    ANONYMOUS, MetadataFields, NewVersion, ScenarioRow, VersionRow, check_document, check_name,
+};
+
+pub const EXPORT_FORMAT: &str = "csdlab-scenario-export";
+pub const EXPORT_FORMAT_VERSION: i64 = 1;
+
+/// The scenario as a whole, in an export file.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ExportedScenario {
+    pub name: Option<String>,
+    pub description: Option<String>,
+    pub tags: Option<Vec<String>>,
+    pub author: Option<String>,
+    pub created_at: Option<String>,
+}
+
+/// One version in an export file.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ExportedVersion {
+    pub version: Option<i64>,
+    pub created_at: Option<String>,
+    pub author: Option<String>,
+    pub name: Option<String>,
+    pub description: Option<String>,
+    pub tags: Option<Vec<String>>,
+    #[schema(value_type = Option<Object>)]
+    pub scenario: Option<serde_json::Value>,
+}
+
+/// `GET /api/v1/scenarios/{id}/export`, `POST /api/v1/scenarios/import`: a scenario with
+/// its whole history, oldest version first.
+#[derive(Debug, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct ExportFile {
+    /// Always "csdlab-scenario-export".
+    pub format: Option<String>,
+    /// Always 1.
+    pub format_version: Option<i64>,
+    pub scenario: Option<ExportedScenario>,
+    pub versions: Option<Vec<ExportedVersion>>,
+}
+
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct ImportQuery {
+    /// Store the scenario under this name instead (its latest version takes it), e.g.
+    /// when the archive already has one by the file's name.
+    pub rename: Option<String>,
+}
+
+impl ExportFile {
+    /// The file of scenario `scenario` with its history `versions`, oldest first.
+    pub fn new(scenario: ScenarioRow, versions: Vec<VersionRow>) -> ExportFile {
+        let tags = |text: &str| serde_json::from_str(text).ok();
+        ExportFile {
+            format: Some(EXPORT_FORMAT.to_string()),
+            format_version: Some(EXPORT_FORMAT_VERSION),
+            scenario: Some(ExportedScenario {
+                name: Some(scenario.name),
+                description: Some(scenario.description),
+                tags: tags(&scenario.tags),
+                author: Some(scenario.author),
+                created_at: Some(scenario.created_at),
+            }),
+            versions: Some(
+                versions
+                    .into_iter()
+                    .map(|row| ExportedVersion {
+                        version: Some(row.version),
+                        created_at: Some(row.created_at),
+                        author: Some(row.author),
+                        tags: tags(&row.tags),
+                        name: Some(row.name),
+                        description: Some(row.description),
+                        scenario: serde_json::from_str(&row.scenario).ok(),
+                    })
+                    .collect(),
+            ),
+        }
+    }
+
+    /// Every version checked (documents validated like any input), paths relative to
+    /// the file; the versions to store only if all of it is good.
+    pub fn parse(self, rename: Option<String>) -> Result<Vec<NewVersion>, Vec<FieldError>> {
+        let mut c = Checker::new();
+        if self.format.as_deref() != Some(EXPORT_FORMAT) {
+            c.push("format", format!("must be {EXPORT_FORMAT:?}"));
+        }
+        if self.format_version != Some(EXPORT_FORMAT_VERSION) {
+            c.push(
+                "format_version",
+                format!("must be {EXPORT_FORMAT_VERSION}; this server reads no other"),
+            );
+        }
+        if self.scenario.is_none() {
+            c.push(
+                "scenario",
+                "required: the scenario's current name, tags and author",
+            );
+        }
+        let rename = rename.map(|name| name.trim().to_string());
+        if let Some(rename) = &rename {
+            check_name(&mut c, "rename", rename);
+        }
+        let versions = self.versions.unwrap_or_default();
+        if versions.is_empty() {
+            c.push("versions", "required: at least one version");
+        }
+        let count = versions.len();
+        let mut checked = Vec::with_capacity(count);
+        let mut list = c.at("versions");
+        for (index, version) in versions.into_iter().enumerate() {
+            let mut item = list.index(index);
+            let expected = index as i64 + 1;
+            if version.version != Some(expected) {
+                item.push(
+                    "version",
+                    format!("must be {expected}: versions are numbered 1, 2, 3… oldest first"),
+                );
+            }
+            let created_at = version.created_at.filter(|at| is_timestamp(at));
+            if created_at.is_none() {
+                item.push(
+                    "created_at",
+                    "required: an RFC 3339 UTC timestamp like 2025-01-31T12:00:00.000Z",
+                );
+            }
+            if version.author.is_none() {
+                item.push("author", "required: who wrote this version");
+            }
+            let name = match &rename {
+                Some(rename) if index + 1 == count => Some(rename.clone()),
+                _ => version.name,
+            };
+            let fields = MetadataFields {
+                name,
+                description: version.description,
+                tags: version.tags,
+                author: version.author,
+            };
+            let metadata = fields.check(&mut item, ANONYMOUS);
+            let scenario = check_document(&mut item, "scenario", version.scenario);
+            if let (Some(metadata), Some(scenario)) = (metadata, scenario) {
+                checked.push(NewVersion {
+                    version: expected,
+                    metadata,
+                    scenario: crate::input::stored(&scenario),
+                    created_at,
+                });
+            }
+        }
+        drop(list);
+        c.into_result(checked)
+    }
+}
+
+/// A file name made of the scenario's name.
+pub fn file_name(name: &str) -> String {
+    let stem: String = name
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '-'
+            }
+        })
+        .collect();
+    format!("{}.csdlab-scenario.json", stem.trim_matches('-'))
+}
+
+/// Whether `text` is an RFC 3339 UTC timestamp as csdlab writes them,
+/// `2025-01-31T12:00:00.000Z` (fraction optional).
+fn is_timestamp(text: &str) -> bool {
+    let bytes = text.as_bytes();
+    let digits = |range: std::ops::Range<usize>| {
+        bytes
+            .get(range)
+            .is_some_and(|b| b.iter().all(u8::is_ascii_digit))
+    };
+    let fixed = digits(0..4)
+        && bytes.get(4) == Some(&b'-')
+        && digits(5..7)
+        && bytes.get(7) == Some(&b'-')
+        && digits(8..10)
+        && bytes.get(10) == Some(&b'T')
+        && digits(11..13)
+        && bytes.get(13) == Some(&b':')
+        && digits(14..16)
+        && bytes.get(16) == Some(&b':')
+        && digits(17..19);
+    let rest = bytes.get(19..).unwrap_or_default();
+    let fraction_ok = match rest {
+        [b'Z'] => true,
+        [b'.', middle @ .., b'Z'] => {
+            (1..=9).contains(&middle.len()) && middle.iter().all(u8::is_ascii_digit)
+        }
+        _ => false,
+    };
+    fixed && fraction_ok
+}

@@ -1,0 +1,162 @@
+//! What every store shares: the database pool, and how its failures are told apart.
+
+use std::time::Duration;
+
+use sqlx::SqlitePool;
+use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
+
+/// How long a writer waits for SQLite's lock before giving up.
+const BUSY_TIMEOUT: Duration = Duration::from_secs(10);
+/// SQLite's primary result codes for "another connection holds the lock".
+const SQLITE_BUSY: i64 = 5;
+const SQLITE_LOCKED: i64 = 6;
+
+/// A store's failure: the database is busy (worth a retry), or something is wrong.
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    #[error("the database is busy: {0}")]
+    Busy(#[source] sqlx::Error),
+    #[error("database error: {0}")]
+    Database(#[source] sqlx::Error),
+    /// Stored data that does not read back (only a database edited by hand holds it).
+    #[error("stored data is corrupt: {0}")]
+    Corrupt(String),
+}
+
+impl From<sqlx::Error> for StoreError {
+    fn from(error: sqlx::Error) -> Self {
+        if is_busy(&error) {
+            StoreError::Busy(error)
+        } else {
+            StoreError::Database(error)
+        }
+    }
+}
+
+pub type StoreResult<T> = Result<T, StoreError>;
+
+/// Busy by SQLite's result code (the extended code's low byte is the primary one), or a
+/// pool with no free connection in time.
+fn is_busy(error: &sqlx::Error) -> bool {
+    match error {
+        sqlx::Error::Database(e) => e
+            .code()
+            .and_then(|code| code.parse::<i64>().ok())
+            .is_some_and(|code| matches!(code & 0xff, SQLITE_BUSY | SQLITE_LOCKED)),
+        sqlx::Error::PoolTimedOut => true,
+        _ => false,
+    }
+}
+
+/// Now as Unix milliseconds (lease expiry times).
+pub fn now_ms() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis() as i64)
+}
+
+/// The database every store works in.
+#[derive(Debug, Clone)]
+pub struct Database {
+    pub pool: SqlitePool,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum OpenError {
+    #[error("cannot open the database {path}: {source}")]
+    Open { path: String, source: sqlx::Error },
+    #[error("cannot migrate the database: {0}")]
+    Migrate(#[from] sqlx::migrate::MigrateError),
+}
+
+impl Database {
+    /// Opens (creating it if needed) and migrates the database file: WAL, a busy timeout,
+    /// and a full sync at commit so that an accepted job survives a crash, even of the
+    /// machine.
+    ///
+    /// One connection: SQLite has one writer anyway, and waiting in the pool's fair async
+    /// queue beats SQLite's busy handler, whose sleeps gave POST a 1 s tail under load.
+    /// Nothing may hold a transaction while it queries the pool.
+    pub async fn open(path: &std::path::Path) -> Result<Database, OpenError> {
+        let options = SqliteConnectOptions::new()
+            .filename(path)
+            .create_if_missing(true)
+            .journal_mode(SqliteJournalMode::Wal)
+            .synchronous(SqliteSynchronous::Full)
+            .busy_timeout(BUSY_TIMEOUT)
+            .foreign_keys(true);
+        let pool = SqlitePoolOptions::new()
+            .max_connections(1)
+            .connect_with(options)
+            .await
+            .map_err(|source| OpenError::Open {
+                path: path.display().to_string(),
+                source,
+            })?;
+        Database::migrated(pool).await
+    }
+
+    /// A private in-memory database, migrated (unit tests).
+    pub async fn in_memory() -> Result<Database, OpenError> {
+        let pool = SqlitePoolOptions::new()
+            .max_connections(1)
+            .connect("sqlite::memory:")
+            .await
+            .map_err(|source| OpenError::Open {
+                path: ":memory:".to_string(),
+                source,
+            })?;
+        Database::migrated(pool).await
+    }
+
+    async fn migrated(pool: SqlitePool) -> Result<Database, OpenError> {
+        sqlx::migrate!("../migrations").run(&pool).await?;
+        Ok(Database { pool })
+    }
+
+    /// The database answers a query.
+    pub async fn ping(&self) -> StoreResult<()> {
+        sqlx::query("SELECT 1").execute(&self.pool).await?;
+        Ok(())
+    }
+
+    pub async fn close(&self) {
+        self.pool.close().await;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[tokio::test]
+    async fn a_held_write_lock_is_busy_by_its_code() {
+        let dir = std::env::temp_dir().join(format!("csdlab-busy-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("busy.db");
+        let _ = std::fs::remove_file(&path);
+        let holder = Database::open(&path).await.unwrap();
+        let mut tx = holder.pool.begin_with("BEGIN IMMEDIATE").await.unwrap();
+        sqlx::query("SELECT 1").execute(&mut *tx).await.unwrap();
+        let options = SqliteConnectOptions::new()
+            .filename(&path)
+            .busy_timeout(Duration::ZERO);
+        let other = SqlitePoolOptions::new()
+            .max_connections(1)
+            .connect_with(options)
+            .await
+            .unwrap();
+        let error = other.begin_with("BEGIN IMMEDIATE").await.unwrap_err();
+        assert!(
+            matches!(StoreError::from(error), StoreError::Busy(_)),
+            "a second writer is told the database is busy"
+        );
+        let missing = sqlx::query("SELECT * FROM no_such_table")
+            .execute(&other)
+            .await
+            .unwrap_err();
+        assert!(matches!(StoreError::from(missing), StoreError::Database(_)));
+        tx.rollback().await.unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -1,0 +1,211 @@
+//! Every error answer is RFC 9457 problem+json; [`AppError`] decides which, and each
+//! domain error maps onto it here.
+
+use axum::http::{HeaderValue, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use serde::Serialize;
+use sim_core::FieldError;
+use utoipa::ToSchema;
+
+use crate::archive::ArchiveError;
+use crate::db::StoreError;
+use crate::jobs::JobError;
+use crate::traces::TraceError;
+
+type Source = Box<dyn std::error::Error + Send + Sync>;
+
+#[derive(Debug, thiserror::Error)]
+pub enum AppError {
+    #[error("the body is not valid JSON: {0}")]
+    MalformedJson(String),
+    #[error("the request has invalid fields")]
+    Invalid(Vec<FieldError>),
+    #[error("the request body is larger than {limit_bytes} bytes")]
+    PayloadTooLarge { limit_bytes: usize },
+    #[error("{0}")]
+    NotFound(String),
+    #[error("{0}")]
+    Conflict(String),
+    #[error("this resource does not answer that method")]
+    MethodNotAllowed,
+    #[error("{0}")]
+    QueueFull(String),
+    #[error("the database is busy")]
+    Busy(#[source] Source),
+    #[error("the service is not ready: {0}")]
+    NotReady(&'static str),
+    /// Logged with its source; the client sees only that it happened.
+    #[error("internal error: {0}")]
+    Internal(#[source] Source),
+}
+
+impl AppError {
+    /// One invalid field.
+    pub fn invalid(field: &str, message: impl Into<String>) -> AppError {
+        AppError::Invalid(vec![FieldError::new(field, message)])
+    }
+
+    pub fn internal(error: impl Into<Source>) -> AppError {
+        AppError::Internal(error.into())
+    }
+
+    fn status(&self) -> StatusCode {
+        match self {
+            AppError::MalformedJson(_) => StatusCode::BAD_REQUEST,
+            AppError::Invalid(_) => StatusCode::UNPROCESSABLE_ENTITY,
+            AppError::PayloadTooLarge { .. } => StatusCode::PAYLOAD_TOO_LARGE,
+            AppError::NotFound(_) => StatusCode::NOT_FOUND,
+            AppError::Conflict(_) => StatusCode::CONFLICT,
+            AppError::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
+            AppError::QueueFull(_) => StatusCode::TOO_MANY_REQUESTS,
+            AppError::Busy(_) | AppError::NotReady(_) => StatusCode::SERVICE_UNAVAILABLE,
+            AppError::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
+        }
+    }
+
+    fn kind(&self) -> &'static str {
+        match self {
+            AppError::MalformedJson(_) => "malformed-json",
+            AppError::Invalid(_) => "validation-error",
+            AppError::PayloadTooLarge { .. } => "payload-too-large",
+            AppError::NotFound(_) => "not-found",
+            AppError::Conflict(_) => "conflict",
+            AppError::MethodNotAllowed => "method-not-allowed",
+            AppError::QueueFull(_) => "queue-full",
+            AppError::Busy(_) | AppError::NotReady(_) => "busy",
+            AppError::Internal(_) => "internal-error",
+        }
+    }
+
+    /// The detail a client is shown: never the cause of a server error.
+    fn detail(&self) -> String {
+        match self {
+            AppError::Busy(_) => "the database is busy; retry shortly".to_string(),
+            AppError::Internal(_) => "an internal error occurred; it has been logged".to_string(),
+            client => client.to_string(),
+        }
+    }
+}
+
+impl From<StoreError> for AppError {
+    fn from(error: StoreError) -> Self {
+        match error {
+            StoreError::Busy(_) => AppError::Busy(error.into()),
+            error => AppError::internal(error),
+        }
+    }
+}
+
+impl From<JobError> for AppError {
+    fn from(error: JobError) -> Self {
+        match error {
+            JobError::NotFound(_) => AppError::NotFound(error.to_string()),
+            JobError::Invalid(errors) => AppError::Invalid(errors),
+            JobError::QueueFull { .. } => AppError::QueueFull(error.to_string()),
+            JobError::AlreadyFinished { .. }
+            | JobError::OtherAnalysis { .. }
+            | JobError::NotSucceeded { .. } => AppError::Conflict(error.to_string()),
+            JobError::Archive(error) => error.into(),
+            JobError::Store(error) => error.into(),
+        }
+    }
+}
+
+impl From<ArchiveError> for AppError {
+    fn from(error: ArchiveError) -> Self {
+        match error {
+            ArchiveError::NotFound(_) | ArchiveError::NoVersion { .. } => {
+                AppError::NotFound(error.to_string())
+            }
+            ArchiveError::NameTaken { .. } | ArchiveError::ImportNameTaken { .. } => {
+                AppError::Conflict(error.to_string())
+            }
+            ArchiveError::Invalid(errors) => AppError::Invalid(errors),
+            ArchiveError::Store(error) => error.into(),
+        }
+    }
+}
+
+impl From<TraceError> for AppError {
+    fn from(error: TraceError) -> Self {
+        match error {
+            TraceError::Gone(_) => AppError::NotFound(error.to_string()),
+            TraceError::Store(error) => error.into(),
+        }
+    }
+}
+
+impl From<Vec<FieldError>> for AppError {
+    fn from(errors: Vec<FieldError>) -> Self {
+        AppError::Invalid(errors)
+    }
+}
+
+/// The problem+json body (RFC 9457).
+#[derive(Debug, Serialize, ToSchema)]
+pub struct Problem {
+    /// A relative URI naming the kind of problem, e.g. `/problems/validation-error`.
+    #[serde(rename = "type")]
+    pub kind: String,
+    pub title: String,
+    pub status: u16,
+    pub detail: String,
+    /// Every bad field, by dotted path (validation errors only).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    #[schema(value_type = Vec<FieldErrorBody>)]
+    pub errors: Vec<FieldError>,
+}
+
+/// One bad field of a request.
+#[derive(Debug, Serialize, ToSchema)]
+pub struct FieldErrorBody {
+    /// Dotted path, e.g. `hydraulics.leakage_coefficient` or `engine.n2_rpm[2]`.
+    pub field: String,
+    pub message: String,
+}
+
+/// Seconds a client should wait before retrying a refused submission.
+const RETRY_AFTER_S: &str = "5";
+
+/// The error and the chain of its causes, for the log.
+fn causes(error: &AppError) -> String {
+    let mut text = error.to_string();
+    let mut source = std::error::Error::source(error);
+    while let Some(cause) = source {
+        text.push_str(": ");
+        text.push_str(&cause.to_string());
+        source = cause.source();
+    }
+    text
+}
+
+impl IntoResponse for AppError {
+    fn into_response(self) -> Response {
+        let status = self.status();
+        if status.is_server_error() {
+            // The cause is logged once here and never shown to the client.
+            tracing::error!(error = %causes(&self), "request failed");
+        }
+        let retry = matches!(self, AppError::QueueFull(_) | AppError::Busy(_));
+        let problem = Problem {
+            kind: format!("/problems/{}", self.kind()),
+            title: status.canonical_reason().unwrap_or("Error").to_string(),
+            status: status.as_u16(),
+            detail: self.detail(),
+            errors: match self {
+                AppError::Invalid(errors) => errors,
+                _ => Vec::new(),
+            },
+        };
+        let mut response = (status, axum::Json(problem)).into_response();
+        let headers = response.headers_mut();
+        headers.insert(
+            header::CONTENT_TYPE,
+            HeaderValue::from_static("application/problem+json"),
+        );
+        if retry {
+            headers.insert(header::RETRY_AFTER, HeaderValue::from_static(RETRY_AFTER_S));
+        }
+        response
+    }
+}

@@ -1,0 +1,104 @@
+//! The HTTP adapter: routes, extractors, problem+json errors and the OpenAPI document.
+//! Each resource module turns requests into calls of the domain services and their
+//! answers into responses; no resource module imports another.
+
+pub mod error;
+pub mod extract;
+pub mod jobs;
+pub mod ops;
+pub mod scenarios;
+pub mod traces;
+
+use std::sync::LazyLock;
+
+use axum::Router;
+use axum::extract::{DefaultBodyLimit, Request, State};
+use axum::middleware::{self, Next};
+use axum::response::{IntoResponse, Response};
+use axum::routing::any;
+use tower_http::catch_panic::CatchPanicLayer;
+use tower_http::services::ServeDir;
+use tower_http::trace::TraceLayer;
+use utoipa::OpenApi;
+use utoipa_axum::router::OpenApiRouter;
+
+use self::error::{AppError, FieldErrorBody, Problem};
+use crate::app::state::AppState;
+use crate::telemetry::panic_message;
+
+/// Largest accepted request body.
+pub const BODY_LIMIT_BYTES: usize = 1 << 20;
+
+#[derive(OpenApi)]
+#[openapi(
+    info(
+        title = "csdlab",
+        description = "Aircraft constant-speed-drive simulation jobs and the team-shared \
+                       scenario archive. csdlab has no accounts yet: an archived version's \
+                       `author` is a label (the body's `author`, else the `X-Csdlab-User` \
+                       header, else \"anonymous\"), not an authenticated identity."
+    ),
+    components(schemas(Problem, FieldErrorBody, crate::jobs::events::JobEvent))
+)]
+struct ApiDoc;
+
+/// Every documented route, each resource's own, with the document they make up.
+fn documented() -> OpenApiRouter<AppState> {
+    OpenApiRouter::with_openapi(ApiDoc::openapi())
+        .merge(jobs::router())
+        .merge(traces::router())
+        .merge(scenarios::router())
+        .merge(ops::router())
+}
+
+/// The OpenAPI document, built once per process and kept as its text.
+pub fn openapi_json() -> &'static str {
+    static DOCUMENT: LazyLock<String> = LazyLock::new(|| {
+        documented()
+            .into_openapi()
+            .to_json()
+            .expect("the OpenAPI document serialises")
+    });
+    DOCUMENT.as_str()
+}
+
+/// The whole service: the API, the operations endpoints, the page at `/`.
+pub fn router(state: AppState) -> Router {
+    let (routes, _) = documented().split_for_parts();
+    routes
+        .route("/api/v1", any(not_found))
+        .route("/api/v1/{*rest}", any(not_found))
+        .fallback_service(ServeDir::new(&state.config.static_dir))
+        .method_not_allowed_fallback(method_not_allowed)
+        .layer(DefaultBodyLimit::max(BODY_LIMIT_BYTES))
+        .layer(CatchPanicLayer::custom(panic_response))
+        .layer(middleware::from_fn_with_state(
+            state.clone(),
+            count_requests,
+        ))
+        .layer(TraceLayer::new_for_http())
+        .with_state(state)
+}
+
+async fn not_found() -> AppError {
+    AppError::NotFound("no such resource".to_string())
+}
+
+async fn method_not_allowed() -> AppError {
+    AppError::MethodNotAllowed
+}
+
+/// A panicking handler answers a logged 500 problem, never a dropped connection.
+fn panic_response(panic: Box<dyn std::any::Any + Send>) -> Response {
+    let message = panic_message(panic.as_ref());
+    AppError::internal(format!("a handler panicked: {message}")).into_response()
+}
+
+async fn count_requests(State(state): State<AppState>, request: Request, next: Next) -> Response {
+    let method = request.method().to_string();
+    let response = next.run(request).await;
+    state
+        .telemetry
+        .count_request(&method, response.status().as_u16());
+    response
+}

@@ -1,0 +1,112 @@
+//! Operations: health, readiness, Prometheus metrics, the OpenAPI document, presets.
+
+use std::fmt::Write as _;
+
+use axum::Json;
+use axum::extract::State;
+use axum::http::{StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
+
+use super::error::{AppError, Problem};
+use crate::app::state::AppState;
+use crate::jobs::model::JobStatus;
+
+pub fn router() -> OpenApiRouter<AppState> {
+    OpenApiRouter::new()
+        .routes(routes!(healthz))
+        .routes(routes!(readyz))
+        .routes(routes!(metrics))
+        .routes(routes!(presets))
+        .routes(routes!(openapi))
+}
+
+/// The process is up.
+#[utoipa::path(get, path = "/healthz", tag = "operations",
+    responses((status = 200, description = "ok", body = String)))]
+async fn healthz() -> &'static str {
+    "ok"
+}
+
+/// The database answers and the workers are running.
+#[utoipa::path(get, path = "/readyz", tag = "operations",
+    responses((status = 200, description = "ready", body = String),
+              (status = 503, description = "not ready", body = Problem)))]
+async fn readyz(State(state): State<AppState>) -> Result<&'static str, AppError> {
+    state.database.ping().await?;
+    if state.shutdown.is_cancelled() {
+        return Err(AppError::NotReady("shutting down"));
+    }
+    if state.workers.running() == 0 {
+        return Err(AppError::NotReady("no worker is running"));
+    }
+    Ok("ready")
+}
+
+/// Prometheus text: queue depth, jobs by status, run seconds, HTTP requests.
+#[utoipa::path(get, path = "/metrics", tag = "operations",
+    responses((status = 200, description = "Prometheus text exposition", body = String,
+               content_type = "text/plain")))]
+async fn metrics(State(state): State<AppState>) -> Result<Response, AppError> {
+    let counts = state.jobs.count_by_status().await?;
+    let count = |status: JobStatus| {
+        counts
+            .iter()
+            .find(|(s, _)| *s == status)
+            .map_or(0, |(_, n)| *n)
+    };
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "# HELP csdlab_queue_depth Jobs waiting for a worker.\n\
+         # TYPE csdlab_queue_depth gauge\ncsdlab_queue_depth {}",
+        count(JobStatus::Queued)
+    );
+    let _ = writeln!(
+        out,
+        "# HELP csdlab_jobs Jobs in the database by status.\n# TYPE csdlab_jobs gauge"
+    );
+    for status in JobStatus::ALL {
+        let _ = writeln!(
+            out,
+            "csdlab_jobs{{status=\"{}\"}} {}",
+            status.as_str(),
+            count(status)
+        );
+    }
+    let _ = writeln!(
+        out,
+        "# HELP csdlab_workers Workers running.\n# TYPE csdlab_workers gauge\ncsdlab_workers {}",
+        state.workers.running()
+    );
+    state.telemetry.render(&mut out);
+    Ok((
+        [(
+            header::CONTENT_TYPE,
+            "text/plain; version=0.0.4; charset=utf-8",
+        )],
+        out,
+    )
+        .into_response())
+}
+
+/// Every preset scenario (MODEL.md §10), all defaults filled in.
+#[utoipa::path(get, path = "/api/v1/presets", tag = "presets",
+    responses((status = 200, description = "`[{name, description, analysis, scenario}]`",
+               body = Vec<Object>)))]
+async fn presets() -> Json<serde_json::Value> {
+    Json(serde_json::to_value(sim_core::presets()).expect("presets serialise"))
+}
+
+/// This document.
+#[utoipa::path(get, path = "/api/v1/openapi.json", tag = "operations",
+    responses((status = 200, description = "OpenAPI 3 document", body = Object)))]
+async fn openapi() -> Response {
+    (
+        StatusCode::OK,
+        [(header::CONTENT_TYPE, "application/json")],
+        super::openapi_json(),
+    )
+        .into_response()
+}

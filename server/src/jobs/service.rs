@@ -1,0 +1,227 @@
+//! The rules of jobs: what may be submitted, cancelled and deleted, and when a job's
+//! results may be read. Handlers call this; this calls the stores and the worker pool.
+
+use sim_core::FieldError;
+
+use super::events::{Events, JobEvent};
+use super::model::{JobAnalysis, JobList, JobRequest, JobRow, JobSource, JobStatus};
+use super::store::{Insert, JobStore, NewJob};
+use super::worker::{StopReason, Workers};
+use crate::archive::{ArchiveError, ArchiveService};
+use crate::db::StoreError;
+
+/// Longest accepted `Idempotency-Key`, bytes.
+pub const MAX_IDEMPOTENCY_KEY_BYTES: usize = 200;
+
+#[derive(Debug, thiserror::Error)]
+pub enum JobError {
+    #[error("there is no job {0}")]
+    NotFound(String),
+    #[error("the request has invalid fields")]
+    Invalid(Vec<FieldError>),
+    #[error("the job queue is full ({queued} jobs queued)")]
+    QueueFull { queued: i64 },
+    #[error("job {id} has already finished ({}); it cannot be cancelled", status.as_str())]
+    AlreadyFinished { id: String, status: JobStatus },
+    #[error("job {id} is a {} analysis; {}", analysis.as_str(), where_results_are(id, *analysis))]
+    OtherAnalysis { id: String, analysis: JobAnalysis },
+    #[error("job {id} is {}; its {} is available once it has succeeded",
+            status.as_str(), results_name(*wanted))]
+    NotSucceeded {
+        id: String,
+        status: JobStatus,
+        wanted: JobAnalysis,
+    },
+    #[error(transparent)]
+    Archive(#[from] ArchiveError),
+    #[error(transparent)]
+    Store(#[from] StoreError),
+}
+
+fn where_results_are(id: &str, analysis: JobAnalysis) -> String {
+    match analysis {
+        JobAnalysis::Transient => "its results are its trace and metrics".to_string(),
+        JobAnalysis::Characteristic => {
+            format!("it has no trace; see /api/v1/jobs/{id}/characteristic")
+        }
+    }
+}
+
+fn results_name(analysis: JobAnalysis) -> &'static str {
+    match analysis {
+        JobAnalysis::Transient => "trace",
+        JobAnalysis::Characteristic => "characteristic",
+    }
+}
+
+/// A submission's answer: the job, and whether this request created it.
+pub struct Submitted {
+    pub job: JobRow,
+    /// False when the idempotency key named a job submitted before.
+    pub created: bool,
+}
+
+#[derive(Clone)]
+pub struct JobService {
+    store: JobStore,
+    archive: ArchiveService,
+    events: Events,
+    workers: Workers,
+    /// Queued jobs beyond which a submission is refused.
+    queue_cap: u32,
+}
+
+impl JobService {
+    pub fn new(
+        store: JobStore,
+        archive: ArchiveService,
+        events: Events,
+        workers: Workers,
+        queue_cap: u32,
+    ) -> JobService {
+        JobService {
+            store,
+            archive,
+            events,
+            workers,
+            queue_cap,
+        }
+    }
+
+    /// Queues the job, stored before this returns; an idempotency key seen before hands
+    /// back that key's job instead.
+    pub async fn submit(
+        &self,
+        request: JobRequest,
+        idempotency_key: Option<&str>,
+    ) -> Result<Submitted, JobError> {
+        if let Some(key) = idempotency_key
+            && (key.is_empty() || key.len() > MAX_IDEMPOTENCY_KEY_BYTES)
+        {
+            return Err(JobError::Invalid(vec![FieldError::new(
+                "Idempotency-Key",
+                format!("must be 1 to {MAX_IDEMPOTENCY_KEY_BYTES} visible ASCII characters"),
+            )]));
+        }
+        let (scenario, archived) = match request.source {
+            JobSource::Document(scenario) => (*scenario, None),
+            JobSource::Archived {
+                scenario_id,
+                version,
+            } => {
+                let (scenario, version) =
+                    self.archive.resolve_for_job(&scenario_id, version).await?;
+                (scenario, Some((scenario_id, version)))
+            }
+        };
+        let document = crate::input::stored(&scenario);
+        let id = uuid::Uuid::now_v7().to_string();
+        let job = NewJob {
+            id: &id,
+            analysis: request.analysis,
+            label: request.label.as_deref(),
+            scenario: &document,
+            scenario_id: archived.as_ref().map(|(id, _)| id.as_str()),
+            scenario_version: archived.as_ref().map(|(_, version)| *version),
+            idempotency_key,
+        };
+        match self.store.insert(job, self.queue_cap).await? {
+            Insert::Created(job) => {
+                tracing::info!(job = %job.id, analysis = job.analysis.as_str(), "job queued");
+                self.workers.wake();
+                self.events.publish(JobEvent::status(&job));
+                Ok(Submitted { job, created: true })
+            }
+            Insert::Existing(job) => Ok(Submitted {
+                job,
+                created: false,
+            }),
+            Insert::QueueFull { queued } => Err(JobError::QueueFull { queued }),
+        }
+    }
+
+    pub async fn get(&self, id: &str) -> Result<JobRow, JobError> {
+        self.store
+            .get(id)
+            .await?
+            .ok_or_else(|| JobError::NotFound(id.to_string()))
+    }
+
+    /// A page of jobs, newest first, and the cursor of the next page.
+    pub async fn list(&self, query: JobList) -> Result<(Vec<JobRow>, Option<String>), JobError> {
+        let page = query.page;
+        let mut rows = self
+            .store
+            .list(query.status, page.cursor, page.fetch())
+            .await?;
+        let next_cursor = page.next_cursor(&mut rows, |row| row.seq);
+        Ok((rows, next_cursor))
+    }
+
+    /// Cancels a queued or running job; a running one stops within a second.
+    pub async fn cancel(&self, id: &str) -> Result<JobRow, JobError> {
+        let row = self
+            .store
+            .cancel(id)
+            .await?
+            .ok_or_else(|| JobError::NotFound(id.to_string()))?;
+        self.workers.stop_run(id, StopReason::Cancelled);
+        match row.status {
+            JobStatus::Cancelled => {
+                self.events.publish(JobEvent::status(&row));
+                Ok(row)
+            }
+            status => Err(JobError::AlreadyFinished {
+                id: id.to_string(),
+                status,
+            }),
+        }
+    }
+
+    /// Deletes a job and its trace; a running one is stopped first.
+    pub async fn delete(&self, id: &str) -> Result<(), JobError> {
+        if !self.store.delete(id).await? {
+            return Err(JobError::NotFound(id.to_string()));
+        }
+        self.workers.stop_run(id, StopReason::Cancelled);
+        self.events.publish(JobEvent::deleted(id));
+        Ok(())
+    }
+
+    /// The job, if it ran `analysis` and has succeeded: only then are its results there.
+    pub async fn succeeded(&self, id: &str, analysis: JobAnalysis) -> Result<JobRow, JobError> {
+        let row = self.get(id).await?;
+        if row.analysis != analysis {
+            return Err(JobError::OtherAnalysis {
+                id: id.to_string(),
+                analysis: row.analysis,
+            });
+        }
+        if row.status != JobStatus::Succeeded {
+            return Err(JobError::NotSucceeded {
+                id: id.to_string(),
+                status: row.status,
+                wanted: analysis,
+            });
+        }
+        Ok(row)
+    }
+
+    /// A succeeded characteristic job's curves, as the JSON text stored.
+    pub async fn characteristic(&self, id: &str) -> Result<String, JobError> {
+        self.succeeded(id, JobAnalysis::Characteristic).await?;
+        self.store.characteristic(id).await?.ok_or_else(|| {
+            StoreError::Corrupt(format!("job {id} succeeded without its curves")).into()
+        })
+    }
+
+    /// The job's events from now on (subscribe before reading the job, so that no
+    /// change falls between the two).
+    pub fn subscribe(&self) -> tokio::sync::broadcast::Receiver<JobEvent> {
+        self.events.subscribe()
+    }
+
+    pub async fn count_by_status(&self) -> Result<Vec<(JobStatus, i64)>, JobError> {
+        Ok(self.store.count_by_status().await?)
+    }
+}
