@@ -4,8 +4,9 @@
 // borrow: a link to the archived version a job ran, "run again", and the jobs' diff.
 
 import * as api from "./api.js";
-import { errorItems, formatTime, h, jobHref, jobTitle, nextId } from "./dom.js";
+import { errorItems, formatTime, h, jobTitle, nextId } from "./dom.js";
 import { track } from "./jobs.js";
+import * as routes from "./routes.js";
 
 const PAGE = 20;
 const JSON_SHORT = 80;
@@ -41,7 +42,7 @@ function errorList(error) {
 async function runAndShow(submission) {
   const job = await api.submitJob(submission);
   track(job);
-  location.hash = jobHref(job.id);
+  routes.navigate(routes.job(job.id));
 }
 
 /**
@@ -190,7 +191,7 @@ function renderList(container) {
           h(
             "tr",
             { dataset: { id: s.id } },
-            h("th", { scope: "row" }, h("a", { href: `#/archive/${encodeURIComponent(s.id)}` }, s.name)),
+            h("th", { scope: "row" }, h("a", { href: routes.archive(s.id) }, s.name)),
             h("td", {}, s.description),
             h("td", {}, s.tags.join(", ")),
             h("td", { class: "num" }, `v${s.latest_version}`),
@@ -234,7 +235,7 @@ function renderList(container) {
     importStatus.replaceChildren(h("p", { class: "hint" }, "Importing…"));
     try {
       const doc = await api.importScenario(parsed, rename);
-      location.hash = `#/archive/${encodeURIComponent(doc.id)}`;
+      routes.navigate(routes.archive(doc.id));
     } catch (e) {
       if (e instanceof api.ApiError && e.status === 409) {
         const renameId = nextId("rename");
@@ -286,7 +287,7 @@ async function renderScenario(container, id, { onLoad }) {
     [latest, history] = await Promise.all([api.getScenario(id), api.scenarioVersions(id)]);
   } catch (e) {
     const gone = e instanceof api.ApiError && e.status === 404;
-    container.replaceChildren(h("div", { class: "card" }, h("h2", {}, gone ? "Scenario not found" : "Could not load the scenario"), h("p", {}, gone ? "It may have been deleted; jobs that ran it keep their document." : e.message), h("a", { href: "#/archive" }, "Back to the archive")));
+    container.replaceChildren(h("div", { class: "card" }, h("h2", {}, gone ? "Scenario not found" : "Could not load the scenario"), h("p", {}, gone ? "It may have been deleted; jobs that ran it keep their document." : e.message), h("a", { href: routes.archive() }, "Back to the archive")));
     return;
   }
   const problems = h("div", { class: "problems", role: "alert" });
@@ -354,7 +355,7 @@ async function renderScenario(container, id, { onLoad }) {
     h(
       "section",
       { class: "card archive" },
-      h("p", {}, h("a", { href: "#/archive" }, "← Scenario archive")),
+      h("p", {}, h("a", { href: routes.archive() }, "← Scenario archive")),
       h("div", { class: "job-title-row" }, h("h2", {}, latest.name), h("span", { class: "badge" }, `v${latest.version}`), h("span", { class: "hint" }, latest.tags.join(", "))),
       latest.description ? h("p", {}, latest.description) : null,
       h(
@@ -364,7 +365,7 @@ async function renderScenario(container, id, { onLoad }) {
         act("Delete", async () => {
           if (!confirm(`Delete “${latest.name}” and all ${versions.length} versions? Jobs that ran it are kept.`)) return;
           await api.deleteScenario(id);
-          location.hash = "#/archive";
+          routes.navigate(routes.archive());
         }),
       ),
       problems,
@@ -399,7 +400,7 @@ export function scenarioLink(job) {
   versionCache.get(key).then((doc) => {
     if (doc instanceof api.ApiError && doc.status === 404) slot.replaceChildren(`from the archive (v${job.scenario_version}; scenario deleted)`);
     else if (doc instanceof Error) slot.replaceChildren(`from the archive (v${job.scenario_version})`);
-    else slot.replaceChildren("from ", h("a", { href: `#/archive/${encodeURIComponent(job.scenario_id)}` }, `${doc.name} v${doc.version}`));
+    else slot.replaceChildren("from ", h("a", { href: routes.archive(job.scenario_id) }, `${doc.name} v${doc.version}`));
   });
   return slot;
 }

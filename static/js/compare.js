@@ -3,9 +3,10 @@
 
 import * as api from "./api.js";
 import { differingPaths } from "./archive.js";
-import { h, jobHref, jobTitle } from "./dom.js";
+import { h, jobTitle } from "./dom.js";
 import { flatten, metricLabel, metricValue, orderedMetrics, verdictBadge, verdictMargin } from "./metrics.js";
 import { createPlot, destroyPlots, seriesColour, uPlot, widthOf } from "./plots.js";
+import * as routes from "./routes.js";
 
 /** Trace channels of MODEL.md §7 other than time. */
 const CHANNELS = [
@@ -93,7 +94,7 @@ function jobHeader(jobs) {
     "tr",
     {},
     h("th", { scope: "col" }, ""),
-    ...jobs.map((j, i) => h("th", { scope: "col" }, h("span", { class: "swatch", style: `background:${seriesColour(i)}` }), h("a", { href: jobHref(j.id) }, jobTitle(j)))),
+    ...jobs.map((j, i) => h("th", { scope: "col" }, h("span", { class: "swatch", style: `background:${seriesColour(i)}` }), h("a", { href: routes.job(j.id) }, jobTitle(j)))),
   );
 }
 

@@ -131,9 +131,6 @@ export function runSeconds(job) {
   return (end - new Date(job.started_at)) / 1000;
 }
 
-/** The page's route to one job (main.js: `#/jobs/{id}`). */
-export const jobHref = (id) => `#/jobs/${encodeURIComponent(id)}`;
-
 export function jobTitle(job) {
   return job.label || `job ${String(job.id).slice(0, 8)}`;
 }

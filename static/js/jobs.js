@@ -3,7 +3,8 @@
 // however many views show it; other views hear about changes through `onJobChange`.
 
 import * as api from "./api.js";
-import { formatDuration, h, jobHref, jobTitle, runSeconds } from "./dom.js";
+import { formatDuration, h, jobTitle, runSeconds } from "./dom.js";
+import * as routes from "./routes.js";
 
 /** At most this many streams at once: a browser allows six HTTP/1.1 connections per host. */
 const MAX_STREAMS = 3;
@@ -233,7 +234,7 @@ function buildItem(job) {
   return h(
     "li",
     { dataset: { id } },
-    h("div", { class: "job-row" }, box, h("a", { class: "job-title", href: jobHref(id) })),
+    h("div", { class: "job-row" }, box, h("a", { class: "job-title", href: routes.job(id) })),
     h("progress", { max: 1, value: 0 }),
     h(
       "div",

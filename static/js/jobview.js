@@ -8,6 +8,7 @@ import { copyText, formatDuration, formatTime, h, jobTitle, runSeconds, titledCa
 import { cancel, onJobChange, remove, track } from "./jobs.js";
 import { metricRows, verdictList } from "./metrics.js";
 import { createPlot, cssVar, destroyPlots, formatNumber, registry, widthOf } from "./plots.js";
+import * as routes from "./routes.js";
 
 /** The stacked plots of a transient job, top to bottom. */
 const PANELS = [
@@ -69,7 +70,7 @@ export async function renderJobView(container, id, { onEdit }) {
     onJobChange((j, { deleted }) => {
       if (j.id !== id) return;
       if (deleted) {
-        location.hash = "#/new";
+        routes.navigate(routes.editor());
         return;
       }
       show({ ...job, ...j });

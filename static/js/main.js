@@ -1,16 +1,13 @@
-// Page bootstrap: hash routes, colour scheme, plot resizing and the test hook.
-//   #/new                 the scenario editor
-//   #/jobs/{id}           one job (link to it by URL)
-//   #/compare/{id},{id}   several jobs overlaid
-//   #/archive[/{id}]      the scenario archive, one archived scenario
+// Page bootstrap: the router (URL shapes in routes.js), colour scheme, plot resizing and
+// the test hook.
 
 import { renderArchive } from "./archive.js";
-import { jobHref } from "./dom.js";
 import { loadIntoEditor, renderEditor } from "./editor.js";
 import { leaveCompare, renderCompare } from "./compare.js";
 import { initJobs, setCurrent, track } from "./jobs.js";
 import { leaveJobView, renderJobView } from "./jobview.js";
 import { destroyPlots, registry, widthOf } from "./plots.js";
+import * as routes from "./routes.js";
 
 // An honest hook for tests and curious users: the live uPlot instances, by name.
 window.csdlab = { plots: registry };
@@ -18,41 +15,38 @@ window.csdlab = { plots: registry };
 const view = document.getElementById("view");
 
 async function route() {
-  const hash = location.hash || "#/new";
   leaveJobView();
   leaveCompare();
   destroyPlots();
-  const job = hash.match(/^#\/jobs\/([^/?#]+)$/);
-  const compare = hash.match(/^#\/compare\/([^/?#]+)$/);
-  const archive = hash.match(/^#\/archive(?:\/([^/?#]+))?$/);
-  setCurrent(job ? decodeURIComponent(job[1]) : null);
+  const { name, params } = routes.current();
+  setCurrent(name === "job" ? params.id : null);
+  const here = name === "archive" ? routes.archive() : name === "editor" ? routes.editor() : null;
   document.querySelectorAll(".topbar nav a").forEach((a) => {
-    const here = archive ? "#/archive" : !job && !compare ? "#/new" : null;
     if (a.getAttribute("href") === here) a.setAttribute("aria-current", "page");
     else a.removeAttribute("aria-current");
   });
   try {
-    if (job) {
-      await renderJobView(view, decodeURIComponent(job[1]), {
+    if (name === "job") {
+      await renderJobView(view, params.id, {
         onEdit: (j) => {
           loadIntoEditor({ scenario: j.scenario, analysis: j.analysis, label: j.label ? `${j.label} (edited)` : "", source: `job ${j.id}` });
-          location.hash = "#/new";
+          routes.navigate(routes.editor());
         },
       });
-    } else if (archive) {
-      await renderArchive(view, archive[1] ? decodeURIComponent(archive[1]) : null, {
+    } else if (name === "archive") {
+      await renderArchive(view, params.id, {
         onLoad: (picked) => {
           loadIntoEditor(picked);
-          location.hash = "#/new";
+          routes.navigate(routes.editor());
         },
       });
-    } else if (compare) {
-      await renderCompare(view, compare[1].split(",").map(decodeURIComponent).filter(Boolean));
+    } else if (name === "compare") {
+      await renderCompare(view, params.ids);
     } else {
       await renderEditor(view, {
         onSubmitted: (j) => {
           track(j);
-          location.hash = jobHref(j.id);
+          routes.navigate(routes.job(j.id));
         },
       });
     }
@@ -97,8 +91,8 @@ addEventListener("resize", () => {
 });
 
 initJobs(document.getElementById("jobs"), {
-  onCompare: (ids) => (location.hash = `#/compare/${ids.map(encodeURIComponent).join(",")}`),
+  onCompare: (ids) => routes.navigate(routes.compare(ids)),
 });
 // After navigation the keyboard continues in the new content, not in the link just used.
-addEventListener("hashchange", () => route().then(() => view.contains(document.activeElement) || view.focus({ preventScroll: true })));
+routes.onNavigate(() => route().then(() => view.contains(document.activeElement) || view.focus({ preventScroll: true })));
 route();
