@@ -1,168 +1,20 @@
-// The team-shared scenario archive (API "Scenario archive", issue 5): the picker and the
-// "save to archive" dialog in the editor, the archive view (#/archive, #/archive/{id}) with
-// search, versions, diff, run, export and import, and the pieces the job and compare views
-// borrow: a link to the archived version a job ran, "run again", and the jobs' diff.
+// The team-shared scenario archive (API "Scenario archive", issue 5): the archive view
+// (#/archive, #/archive/{id}) with search, versions, diff, run, export and import. Its
+// pieces shown in other views are in archive-widgets.js.
 
 import * as api from "./api.js";
-import { errorItems, formatTime, h, jobTitle, nextId } from "./dom.js";
-import { track } from "./jobs.js";
+import { errorList, picked } from "./archive-widgets.js";
+import { formatTime, h, nextId } from "./dom.js";
+import { run } from "./jobs.js";
 import * as routes from "./routes.js";
 
 const PAGE = 20;
 const JSON_SHORT = 80;
 
-const archivedSource = (doc) => `archive ${doc.name} v${doc.version}`;
-const parseTags = (text) => text.split(",").map((t) => t.trim()).filter(Boolean);
 const short = (value) => {
   const text = JSON.stringify(value);
   return text === undefined ? "–" : text.length > JSON_SHORT ? `${text.slice(0, JSON_SHORT)}…` : text;
 };
-
-/** What the editor loads for version `doc` of an archived scenario. */
-function picked(doc, analysis) {
-  return {
-    scenario: doc.scenario,
-    analysis,
-    label: doc.name,
-    source: archivedSource(doc),
-    archived: { scenario_id: doc.id, version: doc.version },
-  };
-}
-
-function errorList(error) {
-  return h(
-    "div",
-    {},
-    h("p", {}, h("strong", {}, error.message)),
-    errorItems(error.errors),
-  );
-}
-
-/** Submit a job and go to it. */
-async function runAndShow(submission) {
-  const job = await api.submitJob(submission);
-  track(job);
-  routes.navigate(routes.job(job.id));
-}
-
-/**
- * The editor's archive slot: a picker of archived scenarios and, with `current` (a function
- * returning `{scenario, analysis, archived}` or null if the editor's JSON does not parse), a
- * "Save to archive…" button. `onPick` takes `{scenario, analysis, label, source, archived}`.
- * Where the server has no archive (404), the slot stays hidden.
- */
-export async function mountArchivePicker(slot, onPick, current) {
-  let listing;
-  try {
-    listing = await api.listScenarios({ limit: 100 });
-  } catch (e) {
-    if (!(e instanceof api.ApiError) || e.status !== 404) console.warn("scenario archive unavailable:", e.message);
-    slot.hidden = true;
-    return;
-  }
-  const items = listing?.items || [];
-  const select = h(
-    "select",
-    { id: "archive" },
-    h("option", { value: "" }, items.length ? "— choose —" : "(archive is empty)"),
-    ...items.map((s) => h("option", { value: s.id }, `${s.name} (v${s.latest_version})`)),
-  );
-  const error = h("p", { class: "field-error", role: "alert" });
-  select.addEventListener("change", async () => {
-    error.textContent = "";
-    if (!select.value) return;
-    try {
-      const doc = await api.getScenario(select.value);
-      onPick(picked(doc, current?.()?.analysis));
-    } catch (e) {
-      error.textContent = `Could not load it: ${e.message}`;
-    }
-  });
-  const save = current
-    ? h("button", { type: "button", class: "small", id: "save-to-archive", onclick: () => openSaveDialog(current, onPick, error) }, "Save to archive…")
-    : null;
-  slot.replaceChildren(h("label", { for: "archive" }, "Archived scenario"), select, save, error);
-  slot.hidden = false;
-}
-
-/** The "save to archive" dialog: a new scenario, or a new version of the one loaded. */
-async function openSaveDialog(current, onPick, error) {
-  const now = current();
-  if (!now?.scenario) {
-    error.textContent = "Fix the scenario JSON first.";
-    return;
-  }
-  let base = null;
-  if (now.archived) {
-    try {
-      base = await api.getScenario(now.archived.scenario_id);
-    } catch {
-      base = null; // deleted meanwhile: it can only be saved as a new scenario
-    }
-  }
-  const ids = { name: nextId("a"), description: nextId("a"), tags: nextId("a"), author: nextId("a") };
-  const field = (key, label, control) => h("div", { class: "field", dataset: { field: key } }, h("label", { for: ids[key] }, label), control, h("p", { class: "field-error", role: "alert" }));
-  const name = h("input", { type: "text", id: ids.name, maxlength: "200", value: base?.name || "", required: true });
-  const description = h("textarea", { id: ids.description, rows: "3" }, base?.description || "");
-  const tags = h("input", { type: "text", id: ids.tags, value: (base?.tags || []).join(", "), placeholder: "comma separated" });
-  const author = h("input", { type: "text", id: ids.author, value: localStorage.getItem("csdlab-author") || "", placeholder: "anonymous" });
-  const asVersion = h("input", { type: "radio", name: "save-as", id: "save-as-version", checked: Boolean(base), disabled: !base });
-  const asNew = h("input", { type: "radio", name: "save-as", id: "save-as-new", checked: !base });
-  const problems = h("div", { class: "problems", role: "alert" });
-  const dialog = h(
-    "dialog",
-    { class: "card archive-dialog", "aria-labelledby": "save-title" },
-    h(
-      "form",
-      { method: "dialog", onsubmit: submit },
-      h("h3", { id: "save-title" }, "Save to the scenario archive"),
-      h(
-        "p",
-        {},
-        asVersion, " ", h("label", { for: "save-as-version" }, base ? `as version ${base.latest_version + 1} of “${base.name}”` : "as a new version (load an archived scenario first)"),
-        h("br"),
-        asNew, " ", h("label", { for: "save-as-new" }, "as a new scenario"),
-      ),
-      field("name", "Name (unique in the archive)", name),
-      field("description", "Description", description),
-      field("tags", "Tags", tags),
-      field("author", "Author", author),
-      problems,
-      h("div", { class: "actions" }, h("button", { type: "submit", class: "primary" }, "Save"), h("button", { type: "button", onclick: () => dialog.close() }, "Cancel")),
-    ),
-  );
-  dialog.addEventListener("close", () => dialog.remove());
-  document.body.append(dialog);
-  dialog.showModal();
-  name.focus();
-
-  async function submit(event) {
-    event.preventDefault();
-    problems.replaceChildren();
-    dialog.querySelectorAll(".field-error").forEach((p) => (p.textContent = ""));
-    const body = { name: name.value, description: description.value, tags: parseTags(tags.value), scenario: now.scenario };
-    if (author.value.trim()) body.author = author.value.trim();
-    localStorage.setItem("csdlab-author", author.value.trim());
-    try {
-      const saved = asVersion.checked && base ? await api.updateScenario(base.id, body) : await api.createScenario(body);
-      dialog.close();
-      onPick(picked(saved, now.analysis));
-      error.textContent = saved.changed === false ? `Nothing changed: still version ${saved.version}.` : `Saved as “${saved.name}” v${saved.version}.`;
-    } catch (e) {
-      if (!(e instanceof api.ApiError)) {
-        problems.replaceChildren(h("p", {}, `Could not reach the server: ${e.message}`));
-        return;
-      }
-      const unplaced = [];
-      for (const err of e.errors) {
-        const slot = dialog.querySelector(`[data-field="${CSS.escape(String(err.field).replace(/\[\d+\]$/, ""))}"] .field-error`);
-        if (slot) slot.textContent = err.message;
-        else unplaced.push(err);
-      }
-      if (unplaced.length || !e.errors.length) problems.replaceChildren(errorList({ message: e.message, errors: unplaced }));
-    }
-  }
-}
 
 /** `#/archive` (the list) or `#/archive/{id}` (one scenario); `onLoad` opens a version in the editor. */
 export async function renderArchive(container, id, { onLoad }) {
@@ -324,7 +176,7 @@ async function renderScenario(container, id, { onLoad }) {
         {},
         act("Load into editor", async () => onLoad(picked(await api.scenarioVersion(id, v.version)))),
         " ",
-        act("Run", () => runAndShow({ scenario_id: id, version: v.version, label: `${v.name} v${v.version}` })),
+        act("Run", () => run({ scenario_id: id, version: v.version, label: `${v.name} v${v.version}` })),
       ),
     ),
   );
@@ -384,67 +236,4 @@ async function renderScenario(container, id, { onLoad }) {
       diffOut,
     ),
   );
-}
-
-const versionCache = new Map();
-
-/**
- * Where a job's scenario came from: a link to the archived version it ran, "scenario
- * deleted" if that is gone, or null for a job that sent its own document.
- */
-export function scenarioLink(job) {
-  if (!job.scenario_id) return null;
-  const key = `${job.scenario_id}/${job.scenario_version}`;
-  if (!versionCache.has(key)) versionCache.set(key, api.scenarioVersion(job.scenario_id, job.scenario_version).catch((e) => e));
-  const slot = h("span", { class: "hint scenario-link" }, `archive v${job.scenario_version}`);
-  versionCache.get(key).then((doc) => {
-    if (doc instanceof api.ApiError && doc.status === 404) slot.replaceChildren(`from the archive (v${job.scenario_version}; scenario deleted)`);
-    else if (doc instanceof Error) slot.replaceChildren(`from the archive (v${job.scenario_version})`);
-    else slot.replaceChildren("from ", h("a", { href: routes.archive(job.scenario_id) }, `${doc.name} v${doc.version}`));
-  });
-  return slot;
-}
-
-/** "Run again": the same archived version if the job ran one (and it still exists), else its document. */
-export function runAgainButton(job) {
-  const note = h("span", { class: "hint", role: "status" });
-  const again = { analysis: job.analysis, label: job.label ? `${job.label} (again)` : undefined };
-  const button = h(
-    "button",
-    {
-      type: "button",
-      onclick: async () => {
-        note.textContent = "";
-        try {
-          if (job.scenario_id) {
-            try {
-              await runAndShow({ ...again, scenario_id: job.scenario_id, version: job.scenario_version });
-              return;
-            } catch (e) {
-              if (!(e instanceof api.ApiError) || e.status !== 422) throw e;
-            }
-          }
-          await runAndShow({ ...again, scenario: job.scenario });
-        } catch (e) {
-          note.textContent = `Could not run it again: ${e.message}`;
-        }
-      },
-    },
-    "Run again",
-  );
-  return [button, note];
-}
-
-/**
- * The scenario paths in which the other jobs differ from the first, by the server's diff
- * (lists and the feedforward choice are one path each); null if the server cannot say.
- */
-export async function differingPaths(jobs) {
-  try {
-    const diffs = await Promise.all(jobs.slice(1).map((j) => api.jobsDiff(jobs[0].id, j.id)));
-    return new Set(diffs.flatMap((d) => d.changes.map((c) => c.path)));
-  } catch (e) {
-    console.warn(`no scenario diff for ${jobs.map(jobTitle).join(", ")}:`, e.message);
-    return null;
-  }
 }

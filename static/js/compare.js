@@ -2,7 +2,6 @@
 // verdicts side by side, and the scenario parameters in which they differ.
 
 import * as api from "./api.js";
-import { differingPaths } from "./archive.js";
 import { h, jobTitle } from "./dom.js";
 import { flatten, metricLabel, metricValue, orderedMetrics, verdictBadge, verdictMargin } from "./metrics.js";
 import { createPlot, destroyPlots, seriesColour, uPlot, widthOf } from "./plots.js";
@@ -84,6 +83,20 @@ export async function renderCompare(container, ids) {
     });
   }
   drawPlot();
+}
+
+/**
+ * The scenario paths in which the other jobs differ from the first, by the server's diff
+ * (lists and the feedforward choice are one path each); null if the server cannot say.
+ */
+async function differingPaths(jobs) {
+  try {
+    const diffs = await Promise.all(jobs.slice(1).map((j) => api.jobsDiff(jobs[0].id, j.id)));
+    return new Set(diffs.flatMap((d) => d.changes.map((c) => c.path)));
+  } catch (e) {
+    console.warn(`no scenario diff for ${jobs.map(jobTitle).join(", ")}:`, e.message);
+    return null;
+  }
 }
 
 /** The keys of all `maps`, each once, in first-seen order. */

@@ -3,7 +3,7 @@
 // validation errors beside the fields they name.
 
 import * as api from "./api.js";
-import { mountArchivePicker } from "./archive.js";
+import { mountArchivePicker } from "./archive-widgets.js";
 import { breakpointTable } from "./breakpoints.js";
 import { clearFieldErrors, errorItems, h, nextId, showFieldErrors } from "./dom.js";
 import { createPlot, destroyPlots, widthOf } from "./plots.js";

@@ -247,6 +247,13 @@ function buildItem(job) {
   );
 }
 
+/** Submit a job, follow it in the list and open it; a rejection (ApiError) is the caller's to show. */
+export async function run(submission) {
+  const job = await api.submitJob(submission);
+  track(job);
+  routes.navigate(routes.job(job.id));
+}
+
 export async function cancel(id) {
   try {
     upsert(await api.cancelJob(id));

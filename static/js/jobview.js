@@ -2,7 +2,7 @@
 // metrics, verdicts and disturbances; zooming refetches the window at higher resolution.
 
 import * as api from "./api.js";
-import { runAgainButton, scenarioLink } from "./archive.js";
+import { runAgainButton, scenarioLink } from "./archive-widgets.js";
 import { renderCharacteristic } from "./characteristic.js";
 import { copyText, formatDuration, formatTime, h, jobTitle, runSeconds, titledCard } from "./dom.js";
 import { cancel, onJobChange, remove, track } from "./jobs.js";
