@@ -4,7 +4,8 @@
 
 import * as api from "./api.js";
 import { errorList, picked } from "./archive-widgets.js";
-import { formatTime, h, nextId } from "./dom.js";
+import { formatTime, h, nextId, routedView } from "./dom.js";
+import { openInEditor } from "./editor.js";
 import { run } from "./jobs.js";
 import * as routes from "./routes.js";
 
@@ -16,11 +17,11 @@ const short = (value) => {
   return text === undefined ? "–" : text.length > JSON_SHORT ? `${text.slice(0, JSON_SHORT)}…` : text;
 };
 
-/** `#/archive` (the list) or `#/archive/{id}` (one scenario); `onLoad` opens a version in the editor. */
-export async function renderArchive(container, id, { onLoad }) {
-  if (id) await renderScenario(container, id, { onLoad });
+/** `#/archive` (the list) or `#/archive/{id}` (one scenario). */
+export const render = routedView(async (container, { id }, life) => {
+  if (id) await renderScenario(container, id, life);
   else renderList(container);
-}
+});
 
 const listQuery = { q: "", tag: "" };
 
@@ -132,16 +133,18 @@ function renderList(container) {
   load(false);
 }
 
-async function renderScenario(container, id, { onLoad }) {
+async function renderScenario(container, id, life) {
   let latest;
   let history;
   try {
     [latest, history] = await Promise.all([api.getScenario(id), api.scenarioVersions(id)]);
   } catch (e) {
+    if (life.ended) return;
     const gone = e instanceof api.ApiError && e.status === 404;
     container.replaceChildren(h("div", { class: "card" }, h("h2", {}, gone ? "Scenario not found" : "Could not load the scenario"), h("p", {}, gone ? "It may have been deleted; jobs that ran it keep their document." : e.message), h("a", { href: routes.archive() }, "Back to the archive")));
     return;
   }
+  if (life.ended) return;
   const problems = h("div", { class: "problems", role: "alert" });
   const diffOut = h("div", { class: "diff", "aria-live": "polite" });
   const versions = history.items;
@@ -174,7 +177,7 @@ async function renderScenario(container, id, { onLoad }) {
       h(
         "td",
         {},
-        act("Load into editor", async () => onLoad(picked(await api.scenarioVersion(id, v.version)))),
+        act("Load into editor", async () => openInEditor(picked(await api.scenarioVersion(id, v.version)))),
         " ",
         act("Run", () => run({ scenario_id: id, version: v.version, label: `${v.name} v${v.version}` })),
       ),

@@ -3,10 +3,13 @@
 
 import * as api from "./api.js";
 import { h } from "./dom.js";
-import { createPlot, destroyPlots, formatNumber, seriesColour, uPlot, widthOf } from "./plots.js";
+import { createPlot, formatNumber, seriesColour, uPlot, widthOf } from "./plots.js";
 
-export async function renderCharacteristic(body, job) {
-  destroyPlots(["characteristic", "characteristic-residual"]);
+/** The plots `renderCharacteristic` draws; the job view destroys them. */
+export const CHARACTERISTIC_PLOTS = { curves: "characteristic", residual: "characteristic-residual" };
+
+/** Draw into `body` of the job view; `life` is that view's (routedView in dom.js). */
+export async function renderCharacteristic(body, job, life) {
   const target = h("div", { class: "plot" });
   const residualTarget = h("div", { class: "plot" });
   const table = h("div");
@@ -34,6 +37,7 @@ export async function renderCharacteristic(body, job) {
     target.replaceChildren(h("p", { class: "problems" }, `Could not load the curves: ${e.message}`));
     return;
   }
+  if (life.ended) return;
   const curves = result?.curves || result?.characteristic?.curves || [];
   const tables = curves.map((c) => {
     const xs = c.points.map((p) => p[0]);
@@ -50,7 +54,7 @@ export async function renderCharacteristic(body, job) {
     { label: `eq. (10), ${formatNumber(c.input_rpm)} rpm`, colour: seriesColour(i), dash: [6, 4], width: 1 },
   ]);
   createPlot(target, {
-    name: "characteristic",
+    name: CHARACTERISTIC_PLOTS.curves,
     xLabel: "output torque (N·m)",
     yLabel: "output speed (rpm)",
     series,
@@ -59,7 +63,7 @@ export async function renderCharacteristic(body, job) {
     height: 360,
   });
   createPlot(residualTarget, {
-    name: "characteristic-residual",
+    name: CHARACTERISTIC_PLOTS.residual,
     xLabel: "output torque (N·m)",
     yLabel: "Δ speed (rpm)",
     series: curves.map((c, i) => ({ label: `${formatNumber(c.input_rpm)} rpm`, colour: seriesColour(i), points: true, width: 1 })),

@@ -2,7 +2,7 @@
 // verdicts side by side, and the scenario parameters in which they differ.
 
 import * as api from "./api.js";
-import { h, jobTitle } from "./dom.js";
+import { h, jobTitle, routedView } from "./dom.js";
 import { flatten, metricLabel, metricValue, orderedMetrics, verdictBadge, verdictMargin } from "./metrics.js";
 import { createPlot, destroyPlots, seriesColour, uPlot, widthOf } from "./plots.js";
 import * as routes from "./routes.js";
@@ -16,20 +16,18 @@ const CHANNELS = [
 
 let channel = "frequency_hz";
 
-export function leaveCompare() {
-  destroyPlots(["compare"]);
-}
-
-export async function renderCompare(container, ids) {
-  leaveCompare();
+/** `#/compare/{id},{id}`: the jobs side by side. */
+export const render = routedView(async (container, { ids }, life) => {
+  life.add(() => destroyPlots(["compare"]));
   let jobs;
   try {
     jobs = await Promise.all(ids.map((id) => api.getJob(id)));
   } catch (e) {
-    container.replaceChildren(h("div", { class: "card problems" }, h("p", {}, `Could not load the jobs: ${e.message}`)));
+    if (!life.ended) container.replaceChildren(h("div", { class: "card problems" }, h("p", {}, `Could not load the jobs: ${e.message}`)));
     return;
   }
   const serverDiff = await differingPaths(jobs);
+  if (life.ended) return;
   const usable = jobs.filter((j) => j.status === "succeeded" && j.analysis !== "characteristic");
   const select = h(
     "select",
@@ -71,6 +69,7 @@ export async function renderCompare(container, ids) {
       note.textContent = `Could not load traces: ${e.message}`;
       return;
     }
+    if (life.ended) return;
     note.textContent = "drag to zoom, double-click to reset";
     const tables = traces.map((t) => [t.columns.time_s, t.columns[channel]]);
     createPlot(target, {
@@ -83,7 +82,7 @@ export async function renderCompare(container, ids) {
     });
   }
   drawPlot();
-}
+});
 
 /**
  * The scenario paths in which the other jobs differ from the first, by the server's diff

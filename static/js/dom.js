@@ -27,6 +27,26 @@ export function h(tag, attrs = {}, ...children) {
   return el;
 }
 
+/**
+ * A routed view, `render(container, params) → dispose`, from `body(container, params, life)`:
+ * an async function that draws the view and hands `life.add(teardown)` what it sets up
+ * (streams, plots, listeners). `dispose` runs the teardowns, newest first, and sets
+ * `life.ended`, which the body checks after each await so that a late answer draws nothing.
+ */
+export function routedView(body) {
+  return (container, params) => {
+    const teardowns = [];
+    const life = { ended: false, add: (teardown) => teardowns.push(teardown) };
+    body(container, params, life).catch((e) => {
+      if (!life.ended) container.replaceChildren(h("p", { class: "problems" }, `Could not show this page: ${e.message}`));
+    });
+    return () => {
+      life.ended = true;
+      for (const teardown of teardowns.reverse()) teardown();
+    };
+  };
+}
+
 let uid = 0;
 /** A unique id for label/aria wiring. */
 export const nextId = (prefix) => `${prefix}-${++uid}`;

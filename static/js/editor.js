@@ -5,8 +5,12 @@
 import * as api from "./api.js";
 import { mountArchivePicker } from "./archive-widgets.js";
 import { breakpointTable } from "./breakpoints.js";
-import { clearFieldErrors, errorItems, h, nextId, showFieldErrors } from "./dom.js";
+import { clearFieldErrors, errorItems, h, nextId, routedView, showFieldErrors } from "./dom.js";
+import { run } from "./jobs.js";
 import { createPlot, destroyPlots, widthOf } from "./plots.js";
+import * as routes from "./routes.js";
+
+const PREVIEWS = ["preview-n2", "preview-load"];
 
 /** What the editor holds between visits: the scenario being edited and how it is shown. */
 const state = {
@@ -22,16 +26,22 @@ let presetsPromise = null;
 const loadPresets = () => (presetsPromise ??= api.presets());
 
 /**
- * Replace what the editor holds (e.g. "edit as new run" from a job). `archived` =
- * `{scenario_id, version}` when the scenario comes from the archive: submitted unchanged,
- * the job then points at that version instead of carrying a copy.
+ * Replace what the editor holds. `archived` = `{scenario_id, version}` when the scenario
+ * comes from the archive: submitted unchanged, the job then points at that version instead
+ * of carrying a copy.
  */
-export function loadIntoEditor({ scenario, analysis, label, source, archived }) {
+function loadIntoEditor({ scenario, analysis, label, source, archived }) {
   state.scenario = structuredClone(scenario);
   state.analysis = analysis || "transient";
   state.label = label || "";
   state.source = source || "";
   state.archived = archived ? { ...archived, document: JSON.stringify(scenario) } : null;
+}
+
+/** Open the editor on `{scenario, analysis, label, source, archived}` (e.g. "edit as new run" from a job). */
+export function openInEditor(picked) {
+  loadIntoEditor(picked);
+  routes.navigate(routes.editor());
 }
 
 const get = (obj, path) => path.split(".").reduce((o, k) => (o == null ? undefined : o[k]), obj);
@@ -43,9 +53,11 @@ function set(obj, path, value) {
   o[last] = value;
 }
 
-/** Render the editor into `container`; `onSubmitted(job)` runs after a 202. */
-export async function renderEditor(container, { onSubmitted }) {
+/** `#/new`: the editor; a submitted job opens in its own view. */
+export const render = routedView(async (container, params, life) => {
+  life.add(() => destroyPlots(PREVIEWS));
   const presets = await loadPresets();
+  if (life.ended) return;
   if (!state.scenario) {
     const first = presets.find((p) => p.name === "b737-mission") || presets[0];
     applyPreset(first);
@@ -184,7 +196,7 @@ export async function renderEditor(container, { onSubmitted }) {
   }
 
   function renderBody() {
-    destroyPlots(["preview-n2", "preview-load"]);
+    destroyPlots(PREVIEWS);
     clearFieldErrors(form);
     problems.replaceChildren();
     analysisSelect.value = state.analysis;
@@ -381,9 +393,8 @@ export async function renderEditor(container, { onSubmitted }) {
     submitButton.disabled = true;
     submitStatus.textContent = "Submitting…";
     try {
-      const job = await api.submitJob(submission);
+      await run(submission);
       submitStatus.textContent = "";
-      onSubmitted(job);
     } catch (e) {
       submitStatus.textContent = "";
       if (!(e instanceof api.ApiError)) {
@@ -405,4 +416,4 @@ export async function renderEditor(container, { onSubmitted }) {
   }
 
   renderBody();
-}
+});

@@ -3,8 +3,9 @@
 
 import * as api from "./api.js";
 import { runAgainButton, scenarioLink } from "./archive-widgets.js";
-import { renderCharacteristic } from "./characteristic.js";
-import { copyText, formatDuration, formatTime, h, jobTitle, runSeconds, titledCard } from "./dom.js";
+import { CHARACTERISTIC_PLOTS, renderCharacteristic } from "./characteristic.js";
+import { copyText, formatDuration, formatTime, h, jobTitle, routedView, runSeconds, titledCard } from "./dom.js";
+import { openInEditor } from "./editor.js";
 import { cancel, onJobChange, remove, track } from "./jobs.js";
 import { metricRows, verdictList } from "./metrics.js";
 import { createPlot, cssVar, destroyPlots, formatNumber, registry, widthOf } from "./plots.js";
@@ -18,29 +19,24 @@ const PANELS = [
   { name: "pressure", title: "Loop pressure", yLabel: "p (MPa)", channels: ["pressure_mpa"], labels: ["loop pressure (MPa)"], height: 135 },
   { name: "load", title: "Load", yLabel: "load (kW)", channels: ["load_kw"], labels: ["load (kW)"], height: 135 },
 ];
-const PANEL_NAMES = PANELS.map((p) => p.name);
 const CHANNELS = PANELS.flatMap((p) => p.channels);
+/** Every plot this view may draw, for a job of either analysis. */
+const PLOTS = [...PANELS.map((p) => p.name), ...Object.values(CHARACTERISTIC_PLOTS)];
 
 /** A job's progress as the waiting card shows it. */
 const percent = (job) => `${Math.round((job.progress || 0) * 100)} %`;
 
-let teardown = [];
+/** "Edit as new run": the job's scenario in the editor, labelled as an edit of it. */
+const editAsNew = (job) => openInEditor({ scenario: job.scenario, analysis: job.analysis, label: job.label ? `${job.label} (edited)` : "", source: `job ${job.id}` });
 
-/** Stop whatever the previous job view left running. */
-export function leaveJobView() {
-  for (const f of teardown) f();
-  teardown = [];
-  destroyPlots(PANEL_NAMES);
-}
-
-export async function renderJobView(container, id, { onEdit }) {
-  leaveJobView();
-  let job;
-  try {
-    job = await api.getJob(id);
-  } catch (e) {
+/** `#/jobs/{id}`: the job, followed through the job list until it ends. */
+export const render = routedView(async (container, { id }, life) => {
+  life.add(() => destroyPlots(PLOTS));
+  let job = await api.getJob(id).catch((e) => e);
+  if (life.ended) return;
+  if (job instanceof Error) {
     container.replaceChildren(
-      h("div", { class: "card" }, h("h2", {}, "Job not found"), h("p", {}, e instanceof api.ApiError && e.status === 404 ? `There is no job ${id}; it may have been deleted.` : `Could not load job ${id}: ${e.message}`)),
+      h("div", { class: "card" }, h("h2", {}, "Job not found"), h("p", {}, job instanceof api.ApiError && job.status === 404 ? `There is no job ${id}; it may have been deleted.` : `Could not load job ${id}: ${job.message}`)),
     );
     return;
   }
@@ -53,11 +49,11 @@ export async function renderJobView(container, id, { onEdit }) {
   let shown = null;
   const show = (j) => {
     job = j;
-    renderHeader(header, job, { onEdit });
+    renderHeader(header, job);
     const key = `${job.status}:${Boolean(job.metrics)}`;
     if (key !== shown) {
       shown = key;
-      renderBody(body, job);
+      renderBody(body, job, life);
     } else if (!api.isTerminal(job.status)) {
       const bar = body.querySelector("progress");
       if (bar) bar.value = job.progress || 0;
@@ -66,7 +62,7 @@ export async function renderJobView(container, id, { onEdit }) {
     }
   };
   show(job);
-  teardown.push(
+  life.add(
     onJobChange((j, { deleted }) => {
       if (j.id !== id) return;
       if (deleted) {
@@ -76,9 +72,9 @@ export async function renderJobView(container, id, { onEdit }) {
       show({ ...job, ...j });
     }),
   );
-}
+});
 
-function renderHeader(header, job, { onEdit }) {
+function renderHeader(header, job) {
   const copied = h("span", { class: "hint", role: "status" });
   const flash = (text) => {
     copied.textContent = text;
@@ -102,7 +98,7 @@ function renderHeader(header, job, { onEdit }) {
       succeeded && transient ? h("a", { class: "button", href: api.traceCsvUrl(job.id), download: `${job.label || job.id}.csv` }, "Download trace CSV") : null,
       h("button", { type: "button", onclick: async () => flash((await copyText(JSON.stringify(job.scenario, null, 2))) ? "Scenario JSON copied." : "Copy failed.") }, "Copy scenario JSON"),
       h("button", { type: "button", onclick: async () => flash((await copyText(location.href)) ? "Link copied." : "Copy failed.") }, "Copy link"),
-      h("button", { type: "button", onclick: () => onEdit(job) }, "Edit as new run"),
+      h("button", { type: "button", onclick: () => editAsNew(job) }, "Edit as new run"),
       runAgainButton(job),
       api.isTerminal(job.status) ? null : h("button", { type: "button", onclick: () => cancel(job.id) }, "Cancel"),
       h("button", { type: "button", class: "danger", onclick: () => remove(job.id) }, "Delete"),
@@ -111,8 +107,8 @@ function renderHeader(header, job, { onEdit }) {
   );
 }
 
-function renderBody(body, job) {
-  destroyPlots(PANEL_NAMES);
+function renderBody(body, job, life) {
+  destroyPlots(PLOTS);
   if (job.status === "queued" || job.status === "running") {
     body.replaceChildren(
       h(
@@ -128,9 +124,9 @@ function renderBody(body, job) {
   } else if (job.status === "cancelled") {
     body.replaceChildren(h("div", { class: "card" }, h("p", {}, "This job was cancelled before it finished.")));
   } else if (job.analysis === "characteristic") {
-    renderCharacteristic(body, job);
+    renderCharacteristic(body, job, life);
   } else {
-    renderTransient(body, job);
+    renderTransient(body, job, life);
   }
 }
 
@@ -157,7 +153,7 @@ function decorFor(job, panel) {
   return decor;
 }
 
-function renderTransient(body, job) {
+function renderTransient(body, job, life) {
   const plotsCol = h("div", { class: "plots", role: "group", "aria-label": "Trace plots" });
   const windowNote = h("span", { class: "hint", role: "status" });
   const duration = job.scenario?.duration_s ?? 0;
@@ -219,7 +215,7 @@ function renderTransient(body, job) {
       windowNote.textContent = `Could not load the trace: ${e.message}`;
       return;
     }
-    if (seq !== view.seq) return;
+    if (life.ended || seq !== view.seq) return;
     view.from = from;
     view.to = to;
     const time = trace.columns.time_s || [];

@@ -1,23 +1,23 @@
 // Page bootstrap: the router (URL shapes in routes.js), colour scheme, plot resizing and
 // the test hook.
 
-import { renderArchive } from "./archive.js";
-import { loadIntoEditor, renderEditor } from "./editor.js";
-import { leaveCompare, renderCompare } from "./compare.js";
-import { initJobs, setCurrent, track } from "./jobs.js";
-import { leaveJobView, renderJobView } from "./jobview.js";
-import { destroyPlots, registry, widthOf } from "./plots.js";
+import { render as archive } from "./archive.js";
+import { render as compare } from "./compare.js";
+import { render as editor } from "./editor.js";
+import { initJobs, setCurrent } from "./jobs.js";
+import { render as job } from "./jobview.js";
+import { registry, widthOf } from "./plots.js";
 import * as routes from "./routes.js";
 
 // An honest hook for tests and curious users: the live uPlot instances, by name.
 window.csdlab = { plots: registry };
 
+const VIEWS = { archive, compare, editor, job };
 const view = document.getElementById("view");
+let dispose = () => {};
 
-async function route() {
-  leaveJobView();
-  leaveCompare();
-  destroyPlots();
+function route() {
+  dispose();
   const { name, params } = routes.current();
   setCurrent(name === "job" ? params.id : null);
   const here = name === "archive" ? routes.archive() : name === "editor" ? routes.editor() : null;
@@ -25,34 +25,7 @@ async function route() {
     if (a.getAttribute("href") === here) a.setAttribute("aria-current", "page");
     else a.removeAttribute("aria-current");
   });
-  try {
-    if (name === "job") {
-      await renderJobView(view, params.id, {
-        onEdit: (j) => {
-          loadIntoEditor({ scenario: j.scenario, analysis: j.analysis, label: j.label ? `${j.label} (edited)` : "", source: `job ${j.id}` });
-          routes.navigate(routes.editor());
-        },
-      });
-    } else if (name === "archive") {
-      await renderArchive(view, params.id, {
-        onLoad: (picked) => {
-          loadIntoEditor(picked);
-          routes.navigate(routes.editor());
-        },
-      });
-    } else if (name === "compare") {
-      await renderCompare(view, params.ids);
-    } else {
-      await renderEditor(view, {
-        onSubmitted: (j) => {
-          track(j);
-          routes.navigate(routes.job(j.id));
-        },
-      });
-    }
-  } catch (e) {
-    view.replaceChildren(Object.assign(document.createElement("p"), { className: "problems", textContent: `Could not show this page: ${e.message}` }));
-  }
+  dispose = VIEWS[name](view, params);
 }
 
 // Colour scheme: follows the system unless the user picks one; remembered per browser.
@@ -94,5 +67,8 @@ initJobs(document.getElementById("jobs"), {
   onCompare: (ids) => routes.navigate(routes.compare(ids)),
 });
 // After navigation the keyboard continues in the new content, not in the link just used.
-routes.onNavigate(() => route().then(() => view.contains(document.activeElement) || view.focus({ preventScroll: true })));
+routes.onNavigate(() => {
+  route();
+  view.focus({ preventScroll: true });
+});
 route();
