@@ -37,7 +37,36 @@ function query(params) {
   return entries.length ? "?" + new URLSearchParams(entries).toString() : "";
 }
 
-export const presets = () => request("GET", "/presets");
+/** `fetcher()` once per page: later calls share its answer; a failure is forgotten, so the next call asks again. */
+function once(fetcher) {
+  let promise = null;
+  return () =>
+    (promise ??= fetcher().catch((e) => {
+      promise = null;
+      throw e;
+    }));
+}
+
+export const presets = once(() => request("GET", "/presets"));
+
+/** The trace channels `[{name, unit}]` in MODEL.md §7 order, `time_s` first. */
+export const channels = once(() => request("GET", "/channels"));
+
+/**
+ * The text limits the server enforces, as its OpenAPI document states them: characters of a
+ * job's label and of an archived scenario's name, description and author; its number of tags.
+ */
+export const limits = once(async () => {
+  const { SubmitJob, ScenarioBody } = (await request("GET", "/openapi.json")).components.schemas;
+  const scenario = ScenarioBody.properties;
+  return {
+    labelChars: SubmitJob.properties.label.maxLength,
+    nameChars: scenario.name.maxLength,
+    descriptionChars: scenario.description.maxLength,
+    authorChars: scenario.author.maxLength,
+    tagsCount: scenario.tags.maxItems,
+  };
+});
 
 /** `submission` = `{scenario, analysis?, label?}` or `{scenario_id, version?, analysis?, label?}`. */
 export const submitJob = (submission) => request("POST", "/jobs", submission);

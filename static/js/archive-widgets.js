@@ -37,9 +37,9 @@ export function errorList(error) {
  * Where the server has no archive (404), the slot stays hidden.
  */
 export async function mountArchivePicker(slot, onPick, current) {
-  let listing;
+  let listing, limits;
   try {
-    listing = await api.listScenarios({ limit: 100 });
+    [listing, limits] = await Promise.all([api.listScenarios({ limit: 100 }), api.limits()]);
   } catch (e) {
     if (!(e instanceof api.ApiError) || e.status !== 404) console.warn("scenario archive unavailable:", e.message);
     slot.hidden = true;
@@ -64,14 +64,14 @@ export async function mountArchivePicker(slot, onPick, current) {
     }
   });
   const save = current
-    ? h("button", { type: "button", class: "small", id: "save-to-archive", onclick: () => openSaveDialog(current, onPick, error) }, "Save to archive…")
+    ? h("button", { type: "button", class: "small", id: "save-to-archive", onclick: () => openSaveDialog(current, onPick, error, limits) }, "Save to archive…")
     : null;
   slot.replaceChildren(h("label", { for: "archive" }, "Archived scenario"), select, save, error);
   slot.hidden = false;
 }
 
-/** The "save to archive" dialog: a new scenario, or a new version of the one loaded. */
-async function openSaveDialog(current, onPick, error) {
+/** The "save to archive" dialog: a new scenario, or a new version of the one loaded; `limits` from `api.limits()`. */
+async function openSaveDialog(current, onPick, error, limits) {
   const now = current();
   if (!now?.scenario) {
     error.textContent = "Fix the scenario JSON first.";
@@ -87,10 +87,10 @@ async function openSaveDialog(current, onPick, error) {
   }
   const ids = { name: nextId("a"), description: nextId("a"), tags: nextId("a"), author: nextId("a") };
   const field = (key, label, control) => h("div", { class: "field", dataset: { field: key } }, h("label", { for: ids[key] }, label), control, h("p", { class: "field-error", role: "alert" }));
-  const name = h("input", { type: "text", id: ids.name, maxlength: "200", value: base?.name || "", required: true });
-  const description = h("textarea", { id: ids.description, rows: "3" }, base?.description || "");
-  const tags = h("input", { type: "text", id: ids.tags, value: (base?.tags || []).join(", "), placeholder: "comma separated" });
-  const author = h("input", { type: "text", id: ids.author, value: localStorage.getItem("csdlab-author") || "", placeholder: "anonymous" });
+  const name = h("input", { type: "text", id: ids.name, maxlength: limits.nameChars, value: base?.name || "", required: true });
+  const description = h("textarea", { id: ids.description, rows: "3", maxlength: limits.descriptionChars }, base?.description || "");
+  const tags = h("input", { type: "text", id: ids.tags, value: (base?.tags || []).join(", "), placeholder: `comma separated, at most ${limits.tagsCount}` });
+  const author = h("input", { type: "text", id: ids.author, maxlength: limits.authorChars, value: localStorage.getItem("csdlab-author") || "", placeholder: "anonymous" });
   const asVersion = h("input", { type: "radio", name: "save-as", id: "save-as-version", checked: Boolean(base), disabled: !base });
   const asNew = h("input", { type: "radio", name: "save-as", id: "save-as-new", checked: !base });
   const problems = h("div", { class: "problems", role: "alert" });

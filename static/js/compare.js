@@ -7,21 +7,14 @@ import { flatten, metricLabel, metricValue, orderedMetrics, verdictBadge, verdic
 import { createPlot, destroyPlots, seriesColour, uPlot, widthOf } from "./plots.js";
 import * as routes from "./routes.js";
 
-/** Trace channels of MODEL.md §7 other than time. */
-const CHANNELS = [
-  "frequency_hz", "output_rpm", "input_rpm", "engine_n2_rpm", "swashplate_deg", "actuator_mm",
-  "actuator_cmd_mm", "pressure_mpa", "pump_flow_lpm", "motor_flow_lpm", "leakage_lpm", "motor_rpm",
-  "load_kw", "load_torque_nm", "motor_torque_nm", "input_power_kw", "pid_output_mm", "pid_active",
-];
-
 let channel = "frequency_hz";
 
 /** `#/compare/{id},{id}`: the jobs side by side. */
 export const render = routedView(async (container, { ids }, life) => {
   life.add(() => destroyPlots(["compare"]));
-  let jobs;
+  let jobs, channels;
   try {
-    jobs = await Promise.all(ids.map((id) => api.getJob(id)));
+    [jobs, channels] = await Promise.all([Promise.all(ids.map((id) => api.getJob(id))), api.channels()]);
   } catch (e) {
     if (!life.ended) container.replaceChildren(h("div", { class: "card problems" }, h("p", {}, `Could not load the jobs: ${e.message}`)));
     return;
@@ -32,7 +25,8 @@ export const render = routedView(async (container, { ids }, life) => {
   const select = h(
     "select",
     { id: "compare-channel", onchange: () => ((channel = select.value), drawPlot()) },
-    ...CHANNELS.map((c) => h("option", { value: c, selected: c === channel }, c)),
+    // Time is the x axis, not a channel to overlay.
+    ...channels.filter((c) => c.name !== "time_s").map((c) => h("option", { value: c.name, selected: c.name === channel }, c.name)),
   );
   const target = h("div", { class: "plot" });
   const note = h("span", { class: "hint", role: "status" });

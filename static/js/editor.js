@@ -22,9 +22,6 @@ const state = {
   mode: "form",
 };
 
-let presetsPromise = null;
-const loadPresets = () => (presetsPromise ??= api.presets());
-
 /**
  * Replace what the editor holds. `archived` = `{scenario_id, version}` when the scenario
  * comes from the archive: submitted unchanged, the job then points at that version instead
@@ -56,7 +53,7 @@ function set(obj, path, value) {
 /** `#/new`: the editor; a submitted job opens in its own view. */
 export const render = routedView(async (container, params, life) => {
   life.add(() => destroyPlots(PREVIEWS));
-  const presets = await loadPresets();
+  const [presets, limits] = await Promise.all([api.presets(), api.limits()]);
   if (life.ended) return;
   if (!state.scenario) {
     const first = presets.find((p) => p.name === "b737-mission") || presets[0];
@@ -123,7 +120,7 @@ export const render = routedView(async (container, params, life) => {
   const labelInput = h("input", {
     id: "label",
     type: "text",
-    maxlength: "120",
+    maxlength: limits.labelChars,
     autocomplete: "off",
     oninput: () => (state.label = labelInput.value),
   });
