@@ -2,7 +2,7 @@
 // "save to archive" dialog, and on a job the link to the archived version it ran and "run again".
 
 import * as api from "./api.js";
-import { errorItems, h, nextId } from "./dom.js";
+import { h, nextId, problemList } from "./dom.js";
 import { run } from "./jobs.js";
 import * as routes from "./routes.js";
 
@@ -18,16 +18,6 @@ export function picked(doc, analysis) {
     source: archivedSource(doc),
     archived: { scenario_id: doc.id, version: doc.version },
   };
-}
-
-/** An API error as a problems box shows it: its message, then the errors by field. */
-export function errorList(error) {
-  return h(
-    "div",
-    {},
-    h("p", {}, h("strong", {}, error.message)),
-    errorItems(error.errors),
-  );
 }
 
 /**
@@ -144,7 +134,7 @@ async function openSaveDialog(current, onPick, error, limits) {
         if (slot) slot.textContent = err.message;
         else unplaced.push(err);
       }
-      if (unplaced.length || !e.errors.length) problems.replaceChildren(errorList({ message: e.message, errors: unplaced }));
+      if (unplaced.length || !e.errors.length) problems.replaceChildren(problemList(e.message, unplaced));
     }
   }
 }

@@ -3,8 +3,8 @@
 // pieces shown in other views are in archive-widgets.js.
 
 import * as api from "./api.js";
-import { errorList, picked } from "./archive-widgets.js";
-import { formatTime, h, nextId, routedView } from "./dom.js";
+import { picked } from "./archive-widgets.js";
+import { formatTime, h, nextId, problemList, routedView } from "./dom.js";
 import { openInEditor } from "./editor.js";
 import { run } from "./jobs.js";
 import * as routes from "./routes.js";
@@ -57,7 +57,7 @@ function renderList(container) {
       more.hidden = !cursor;
       status.textContent = rows.children.length ? `${rows.children.length} scenario${rows.children.length > 1 ? "s" : ""}${cursor ? " so far" : ""}.` : "No scenario matches.";
     } catch (e) {
-      problems.replaceChildren(errorList(e));
+      problems.replaceChildren(problemList(e.message, e.errors));
     }
   }
   more.addEventListener("click", () => load(true));
@@ -97,7 +97,7 @@ function renderList(container) {
           h("div", { class: "problems" }, h("p", {}, e.message), h("label", { for: renameId }, "Import as "), input, " ", h("button", { type: "button", onclick: () => importFile(parsed, input.value) }, "Import renamed")),
         );
       } else {
-        importStatus.replaceChildren(h("div", { class: "problems" }, errorList(e)));
+        importStatus.replaceChildren(h("div", { class: "problems" }, problemList(e.message, e.errors)));
       }
     }
   }
@@ -159,7 +159,7 @@ async function renderScenario(container, id, life) {
         try {
           await f();
         } catch (e) {
-          problems.replaceChildren(errorList(e));
+          problems.replaceChildren(problemList(e.message, e.errors));
         }
       },
     }, label);

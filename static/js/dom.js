@@ -123,10 +123,14 @@ export function titledCard(title, content, emptyText) {
   return h("section", { class: "card" }, h("h3", {}, title), content ?? h("p", { class: "hint" }, emptyText));
 }
 
-/** A list of API errors `[{field?, message}]` for a general problems box; null when there are none. */
-export function errorItems(errors) {
-  if (!errors?.length) return null;
-  return h("ul", {}, ...errors.map((e) => h("li", {}, e.field ? [h("code", {}, e.field), " — "] : null, e.message)));
+/** A problems box's content: `title` in bold, then the API's errors `[{field?, message}]`, if any. */
+export function problemList(title, errors) {
+  return h(
+    "div",
+    {},
+    h("p", {}, h("strong", {}, title)),
+    errors?.length ? h("ul", {}, ...errors.map((e) => h("li", {}, e.field ? [h("code", {}, e.field), " — "] : null, e.message))) : null,
+  );
 }
 
 export function formatDuration(seconds) {

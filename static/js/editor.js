@@ -5,7 +5,7 @@
 import * as api from "./api.js";
 import { mountArchivePicker } from "./archive-widgets.js";
 import { breakpointTable } from "./breakpoints.js";
-import { clearFieldErrors, errorItems, h, nextId, routedView, showFieldErrors } from "./dom.js";
+import { clearFieldErrors, h, nextId, problemList, routedView, showFieldErrors } from "./dom.js";
 import { run } from "./jobs.js";
 import { createPlot, destroyPlots, widthOf } from "./plots.js";
 import * as routes from "./routes.js";
@@ -362,10 +362,7 @@ export const render = routedView(async (container, params, life) => {
   }
 
   function showProblems(title, errors) {
-    problems.replaceChildren(
-      h("p", {}, h("strong", {}, title)),
-      errorItems(errors),
-    );
+    problems.replaceChildren(problemList(title, errors));
   }
 
   async function submit(event) {
