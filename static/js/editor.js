@@ -51,7 +51,7 @@ function set(obj, path, value) {
 }
 
 /** `#/new`: the editor; a submitted job opens in its own view. */
-export const render = routedView(async (container, params, life) => {
+export const render = routedView(async (container, _params, life) => {
   life.add(() => destroyPlots(PREVIEWS));
   const [presets, limits] = await Promise.all([api.presets(), api.limits()]);
   if (life.ended) return;
