@@ -2,39 +2,31 @@
 // verdicts side by side, and the scenario parameters in which they differ.
 
 import * as api from "./api.js";
-import { differingPaths } from "./archive.js";
-import { h, jobHref, jobTitle } from "./dom.js";
+import { h, jobTitle, routedView } from "./dom.js";
 import { flatten, metricLabel, metricValue, orderedMetrics, verdictBadge, verdictMargin } from "./metrics.js";
 import { createPlot, destroyPlots, seriesColour, uPlot, widthOf } from "./plots.js";
-
-/** Trace channels of MODEL.md §7 other than time. */
-const CHANNELS = [
-  "frequency_hz", "output_rpm", "input_rpm", "engine_n2_rpm", "swashplate_deg", "actuator_mm",
-  "actuator_cmd_mm", "pressure_mpa", "pump_flow_lpm", "motor_flow_lpm", "leakage_lpm", "motor_rpm",
-  "load_kw", "load_torque_nm", "motor_torque_nm", "input_power_kw", "pid_output_mm", "pid_active",
-];
+import * as routes from "./routes.js";
 
 let channel = "frequency_hz";
 
-export function leaveCompare() {
-  destroyPlots(["compare"]);
-}
-
-export async function renderCompare(container, ids) {
-  leaveCompare();
-  let jobs;
+/** `#/compare/{id},{id}`: the jobs side by side. */
+export const render = routedView(async (container, { ids }, life) => {
+  life.add(() => destroyPlots(["compare"]));
+  let jobs, channels;
   try {
-    jobs = await Promise.all(ids.map((id) => api.getJob(id)));
+    [jobs, channels] = await Promise.all([Promise.all(ids.map((id) => api.getJob(id))), api.channels()]);
   } catch (e) {
-    container.replaceChildren(h("div", { class: "card problems" }, h("p", {}, `Could not load the jobs: ${e.message}`)));
+    if (!life.ended) container.replaceChildren(h("div", { class: "card problems" }, h("p", {}, `Could not load the jobs: ${e.message}`)));
     return;
   }
   const serverDiff = await differingPaths(jobs);
+  if (life.ended) return;
   const usable = jobs.filter((j) => j.status === "succeeded" && j.analysis !== "characteristic");
   const select = h(
     "select",
     { id: "compare-channel", onchange: () => ((channel = select.value), drawPlot()) },
-    ...CHANNELS.map((c) => h("option", { value: c, selected: c === channel }, c)),
+    // Time is the x axis, not a channel to overlay.
+    ...channels.filter((c) => c.name !== "time_s").map((c) => h("option", { value: c.name, selected: c.name === channel }, c.name)),
   );
   const target = h("div", { class: "plot" });
   const note = h("span", { class: "hint", role: "status" });
@@ -71,6 +63,7 @@ export async function renderCompare(container, ids) {
       note.textContent = `Could not load traces: ${e.message}`;
       return;
     }
+    if (life.ended) return;
     note.textContent = "drag to zoom, double-click to reset";
     const tables = traces.map((t) => [t.columns.time_s, t.columns[channel]]);
     createPlot(target, {
@@ -83,6 +76,20 @@ export async function renderCompare(container, ids) {
     });
   }
   drawPlot();
+});
+
+/**
+ * The scenario paths in which the other jobs differ from the first, by the server's diff
+ * (lists and the feedforward choice are one path each); null if the server cannot say.
+ */
+async function differingPaths(jobs) {
+  try {
+    const diffs = await Promise.all(jobs.slice(1).map((j) => api.jobsDiff(jobs[0].id, j.id)));
+    return new Set(diffs.flatMap((d) => d.changes.map((c) => c.path)));
+  } catch (e) {
+    console.warn(`no scenario diff for ${jobs.map(jobTitle).join(", ")}:`, e.message);
+    return null;
+  }
 }
 
 /** The keys of all `maps`, each once, in first-seen order. */
@@ -93,7 +100,7 @@ function jobHeader(jobs) {
     "tr",
     {},
     h("th", { scope: "col" }, ""),
-    ...jobs.map((j, i) => h("th", { scope: "col" }, h("span", { class: "swatch", style: `background:${seriesColour(i)}` }), h("a", { href: jobHref(j.id) }, jobTitle(j)))),
+    ...jobs.map((j, i) => h("th", { scope: "col" }, h("span", { class: "swatch", style: `background:${seriesColour(i)}` }), h("a", { href: routes.job(j.id) }, jobTitle(j)))),
   );
 }
 

@@ -27,6 +27,26 @@ export function h(tag, attrs = {}, ...children) {
   return el;
 }
 
+/**
+ * A routed view, `render(container, params) → dispose`, from `body(container, params, life)`:
+ * an async function that draws the view and hands `life.add(teardown)` what it sets up
+ * (streams, plots, listeners). `dispose` runs the teardowns, newest first, and sets
+ * `life.ended`, which the body checks after each await so that a late answer draws nothing.
+ */
+export function routedView(body) {
+  return (container, params) => {
+    const teardowns = [];
+    const life = { ended: false, add: (teardown) => teardowns.push(teardown) };
+    body(container, params, life).catch((e) => {
+      if (!life.ended) container.replaceChildren(h("p", { class: "problems" }, `Could not show this page: ${e.message}`));
+    });
+    return () => {
+      life.ended = true;
+      for (const teardown of teardowns.reverse()) teardown();
+    };
+  };
+}
+
 let uid = 0;
 /** A unique id for label/aria wiring. */
 export const nextId = (prefix) => `${prefix}-${++uid}`;
@@ -103,10 +123,14 @@ export function titledCard(title, content, emptyText) {
   return h("section", { class: "card" }, h("h3", {}, title), content ?? h("p", { class: "hint" }, emptyText));
 }
 
-/** A list of API errors `[{field?, message}]` for a general problems box; null when there are none. */
-export function errorItems(errors) {
-  if (!errors?.length) return null;
-  return h("ul", {}, ...errors.map((e) => h("li", {}, e.field ? [h("code", {}, e.field), " — "] : null, e.message)));
+/** A problems box's content: `title` in bold, then the API's errors `[{field?, message}]`, if any. */
+export function problemList(title, errors) {
+  return h(
+    "div",
+    {},
+    h("p", {}, h("strong", {}, title)),
+    errors?.length ? h("ul", {}, ...errors.map((e) => h("li", {}, e.field ? [h("code", {}, e.field), " — "] : null, e.message))) : null,
+  );
 }
 
 export function formatDuration(seconds) {
@@ -130,9 +154,6 @@ export function runSeconds(job) {
   const end = job.finished_at ? new Date(job.finished_at) : new Date();
   return (end - new Date(job.started_at)) / 1000;
 }
-
-/** The page's route to one job (main.js: `#/jobs/{id}`). */
-export const jobHref = (id) => `#/jobs/${encodeURIComponent(id)}`;
 
 export function jobTitle(job) {
   return job.label || `job ${String(job.id).slice(0, 8)}`;
