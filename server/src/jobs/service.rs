@@ -225,3 +225,118 @@ impl JobService {
         Ok(self.store.count_by_status().await?)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Arc;
+
+    use serde_json::json;
+    use tokio_util::sync::CancellationToken;
+
+    use super::*;
+    use crate::archive::model::ScenarioBody;
+    use crate::archive::store::ArchiveStore;
+    use crate::db::Database;
+    use crate::jobs::worker::WorkerSettings;
+    use crate::telemetry::Telemetry;
+
+    /// A job service over a fresh in-memory database, its pool not started.
+    async fn service() -> (JobService, ArchiveService) {
+        let database = Database::in_memory().await.unwrap();
+        let store = JobStore::new(database.pool.clone());
+        let events = Events::default();
+        let settings = WorkerSettings {
+            count: 1,
+            time_cap_s: 60.0,
+            fault_injection: false,
+        };
+        let workers = Workers::new(
+            store.clone(),
+            events.clone(),
+            settings,
+            Arc::new(Telemetry::default()),
+            CancellationToken::new(),
+        );
+        let archive = ArchiveService::new(ArchiveStore::new(database.pool));
+        let jobs = JobService::new(store, archive.clone(), events, workers, 10);
+        (jobs, archive)
+    }
+
+    fn body(leakage: f64) -> ScenarioBody {
+        serde_json::from_value(json!({
+            "name": "worn pump",
+            "scenario": {"duration_s": 0.1, "hydraulics": {"leakage_coefficient": leakage}},
+        }))
+        .unwrap()
+    }
+
+    fn archived(scenario_id: &str, version: Option<i64>) -> JobRequest {
+        JobRequest {
+            source: JobSource::Archived {
+                scenario_id: scenario_id.to_string(),
+                version,
+            },
+            analysis: JobAnalysis::Transient,
+            label: None,
+        }
+    }
+
+    #[tokio::test]
+    async fn a_job_runs_the_archive_version_it_names_and_cancels() {
+        let (jobs, archive) = service().await;
+        let first = archive
+            .create(body(2e-12).parse("alice").unwrap())
+            .await
+            .unwrap();
+        let id = first.scenario_id.clone();
+        let second = archive
+            .update(&id, body(6e-12).parse("bob").unwrap())
+            .await
+            .unwrap();
+        assert_eq!((second.version.version, second.changed), (2, true));
+
+        let submitted = jobs.submit(archived(&id, Some(1)), None).await.unwrap();
+        let job = submitted.job;
+        assert!(submitted.created);
+        assert_eq!(job.status, JobStatus::Queued);
+        assert_eq!(
+            (job.scenario_id.as_deref(), job.scenario_version),
+            (Some(id.as_str()), Some(1))
+        );
+        let scenario: serde_json::Value = serde_json::from_str(&job.scenario).unwrap();
+        assert_eq!(scenario["hydraulics"]["leakage_coefficient"], 2e-12);
+        let latest = jobs.submit(archived(&id, None), None).await.unwrap().job;
+        assert_eq!(latest.scenario_version, Some(2));
+
+        let cancelled = jobs.cancel(&job.id).await.unwrap();
+        assert_eq!(cancelled.status, JobStatus::Cancelled);
+        assert_eq!(
+            jobs.get(&job.id).await.unwrap().status,
+            JobStatus::Cancelled
+        );
+        assert!(matches!(
+            jobs.succeeded(&job.id, JobAnalysis::Transient).await,
+            Err(JobError::NotSucceeded {
+                status: JobStatus::Cancelled,
+                ..
+            })
+        ));
+
+        match jobs.submit(archived(&id, Some(3)), None).await {
+            Err(JobError::Archive(ArchiveError::Invalid(errors))) => {
+                assert_eq!(errors.len(), 1);
+                assert_eq!(errors[0].field, "version");
+                assert!(
+                    errors[0].message.contains("1 to 2"),
+                    "{}",
+                    errors[0].message
+                );
+            }
+            other => panic!("version 3 does not exist: {:?}", other.map(|s| s.job.id)),
+        }
+        assert!(matches!(
+            jobs.cancel("no-such-job").await,
+            Err(JobError::NotFound(_))
+        ));
+    }
+}

@@ -356,3 +356,97 @@ impl Pool {
         written
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::db::Database;
+    use crate::jobs::model::{JobAnalysis, JobStatus};
+    use crate::jobs::store::{Insert, NewJob};
+    use crate::traces::TraceRequest;
+    use crate::traces::TraceService;
+    use crate::traces::store::TraceStore;
+
+    /// A hang guard for the run, not a speed requirement.
+    const RUN_TIMEOUT: Duration = Duration::from_secs(120);
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_worker_runs_a_queued_job_to_its_results() {
+        let database = Database::in_memory().await.unwrap();
+        let store = JobStore::new(database.pool.clone());
+        let scenario = sim_core::Scenario {
+            duration_s: 0.2,
+            ..sim_core::Scenario::default()
+        }
+        .validate()
+        .unwrap();
+        let document = crate::input::stored(&scenario);
+        let job = NewJob {
+            id: "job-1",
+            analysis: JobAnalysis::Transient,
+            label: None,
+            scenario: &document,
+            scenario_id: None,
+            scenario_version: None,
+            idempotency_key: None,
+        };
+        assert!(matches!(
+            store.insert(job, 10).await.unwrap(),
+            Insert::Created(_)
+        ));
+
+        let events = Events::default();
+        let mut received = events.subscribe();
+        let shutdown = CancellationToken::new();
+        let settings = WorkerSettings {
+            count: 1,
+            time_cap_s: 60.0,
+            fault_injection: false,
+        };
+        let workers = Workers::new(
+            store.clone(),
+            events,
+            settings,
+            Arc::new(Telemetry::default()),
+            shutdown.clone(),
+        );
+        let started = workers.start();
+        assert_eq!(workers.running(), 1);
+        let last = tokio::time::timeout(RUN_TIMEOUT, async {
+            loop {
+                let event = received.recv().await.unwrap();
+                if event.is_final() {
+                    return event;
+                }
+            }
+        })
+        .await
+        .expect("the run ends");
+        assert_eq!(
+            (last.id.as_str(), last.status),
+            ("job-1", JobStatus::Succeeded)
+        );
+
+        let row = store.get("job-1").await.unwrap().unwrap();
+        assert_eq!(
+            (row.status, row.attempts, row.progress),
+            (JobStatus::Succeeded, 1, 1.0)
+        );
+        let metrics: serde_json::Value =
+            serde_json::from_str(row.metrics.as_deref().unwrap()).unwrap();
+        assert!((metrics["frequency_mean_hz"].as_f64().unwrap() - 400.0).abs() < 0.5);
+        // The whole trace is stored: 0.2 s at the default 1 ms interval is 201 samples.
+        let traces = TraceService::new(TraceStore::new(database.pool.clone()));
+        let request = TraceRequest {
+            selection: crate::traces::Selection::everything(),
+            max_points: None,
+        };
+        let columns = traces.columns("job-1", &request).await.unwrap();
+        assert_eq!(columns.len(), sim_core::CHANNEL_COUNT);
+        assert_eq!(columns[0].len(), 201);
+
+        shutdown.cancel();
+        started.stopped().await;
+        assert_eq!(workers.running(), 0);
+    }
+}
