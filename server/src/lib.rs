@@ -51,6 +51,7 @@ pub fn serve(config: ServeConfig) -> ExitCode {
             }
         };
         println!("csdlab listening on http://{}", app.local_addr());
+        tokio::spawn(app::stop_on_signal(app.shutdown_token()));
         match app.run_until_stopped().await {
             Ok(()) => ExitCode::SUCCESS,
             Err(error) => {

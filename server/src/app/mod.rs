@@ -115,8 +115,8 @@ impl Application {
         self.state.shutdown.clone()
     }
 
-    /// Serves until SIGTERM, Ctrl-C or the shutdown token; running jobs go back to the
-    /// queue on the way out.
+    /// Serves until the shutdown token is cancelled; running jobs go back to the queue
+    /// on the way out.
     pub async fn run_until_stopped(self) -> std::io::Result<()> {
         let Application { listener, state } = self;
         tracing::info!(
@@ -125,7 +125,6 @@ impl Application {
             "starting"
         );
         let workers = state.workers.start();
-        tokio::spawn(stop_on_signal(state.shutdown.clone()));
         let shutdown = state.shutdown.clone();
         let served = axum::serve(listener, crate::http::router(state.clone()))
             .with_graceful_shutdown(async move { shutdown.cancelled().await })
@@ -137,7 +136,9 @@ impl Application {
     }
 }
 
-async fn stop_on_signal(shutdown: CancellationToken) {
+/// Cancels `shutdown` on SIGTERM or Ctrl-C: the binary's way to stop, not an in-process
+/// test's, whose process-wide signals are not the application's.
+pub async fn stop_on_signal(shutdown: CancellationToken) {
     let terminate = async {
         match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
             Ok(mut signal) => {

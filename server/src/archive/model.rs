@@ -271,6 +271,30 @@ impl ListQuery {
     }
 }
 
+/// `GET /api/v1/scenarios/diff`, as sent.
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct JobsDiffQuery {
+    /// The first job's id: the `a` values.
+    a_job: Option<String>,
+    /// The second job's id: the `b` values.
+    b_job: Option<String>,
+}
+
+impl JobsDiffQuery {
+    /// The two job ids.
+    pub fn parse(self) -> Result<(String, String), Vec<FieldError>> {
+        let mut c = Checker::new();
+        if self.a_job.is_none() || self.b_job.is_none() {
+            for field in ["a_job", "b_job"] {
+                c.push(field, "required: two job ids, a_job and b_job");
+            }
+        }
+        c.into_result(self.a_job.zip(self.b_job))
+            .map(|ids| ids.expect("both ids when nothing was reported"))
+    }
+}
+
 /// A scenario in the archive listing (its latest version, without the document).
 #[derive(Debug, Serialize, ToSchema)]
 pub struct ScenarioSummary {

@@ -4,9 +4,6 @@ use axum::Json;
 use axum::extract::{Path, State};
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
-use serde::Deserialize;
-use sim_core::FieldError;
-use utoipa::IntoParams;
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
@@ -14,7 +11,7 @@ use super::error::{AppError, Problem};
 use super::extract::{ApiJson, ApiQuery};
 use crate::app::state::AppState;
 use crate::archive::model::{
-    ANONYMOUS, Diff, ListQuery, MAX_AUTHOR_CHARS, ScenarioBody, ScenarioPage, ScenarioSummary,
+    ANONYMOUS, Diff, JobsDiffQuery, ListQuery, MAX_AUTHOR_CHARS, ScenarioBody, ScenarioPage, ScenarioSummary,
     ScenarioVersion, VersionList, VersionRow, VersionSummary,
 };
 use crate::archive::service::diff_documents;
@@ -186,26 +183,6 @@ async fn versions_diff(
 ) -> Result<Json<Diff>, AppError> {
     let changes = state.archive.diff_versions(&id, &a, &b).await?;
     Ok(Json(Diff { changes }))
-}
-
-#[derive(Debug, Deserialize, IntoParams)]
-#[into_params(parameter_in = Query)]
-struct JobsDiffQuery {
-    /// The first job's id: the `a` values.
-    a_job: Option<String>,
-    /// The second job's id: the `b` values.
-    b_job: Option<String>,
-}
-
-impl JobsDiffQuery {
-    fn parse(self) -> Result<(String, String), Vec<FieldError>> {
-        match (self.a_job, self.b_job) {
-            (Some(a), Some(b)) => Ok((a, b)),
-            _ => Err(["a_job", "b_job"]
-                .map(|field| FieldError::new(field, "required: two job ids, a_job and b_job"))
-                .into()),
-        }
-    }
 }
 
 /// Every scenario field that differs between the documents two jobs ran (the compare
