@@ -2,8 +2,8 @@
 
 use std::process::{Command, Output};
 
+use crate::harness::csdlab_bin;
 use serde_json::Value;
-use tests::csdlab_bin;
 
 fn csdlab(args: &[&str], dir: &std::path::Path) -> Output {
     Command::new(csdlab_bin())

@@ -3,8 +3,8 @@
 
 use std::collections::BTreeSet;
 
+use crate::harness::TestServer;
 use serde_json::{Value, json};
-use tests::TestServer;
 
 use crate::{error_fields, expect_problem, id_of};
 

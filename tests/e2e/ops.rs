@@ -1,6 +1,6 @@
 //! Health, readiness, metrics, OpenAPI, presets and the page.
 
-use tests::TestServer;
+use crate::harness::TestServer;
 
 #[tokio::test]
 async fn operations_endpoints_answer() {

@@ -1,6 +1,6 @@
 //! Cancel and graceful shutdown.
 
-use tests::TestServer;
+use crate::harness::TestServer;
 
 use crate::{cancel, delete_job, expect_problem, long_scenario, short_scenario, submit_scenario};
 

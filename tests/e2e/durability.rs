@@ -2,9 +2,9 @@
 
 use std::collections::HashSet;
 
+use crate::harness::TestServer;
 use serde_json::{Value, json};
 use sqlx::Connection;
-use tests::TestServer;
 
 use crate::{id_of, short_scenario};
 

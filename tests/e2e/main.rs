@@ -5,6 +5,7 @@ mod browser;
 mod cli;
 mod durability;
 mod errors;
+mod harness;
 mod jobs;
 mod lifecycle;
 mod ops;
@@ -52,12 +53,12 @@ pub fn id_of(job: &Value) -> String {
 }
 
 /// Submits a job that runs `scenario` (no label, the default analysis); returns its id.
-pub async fn submit_scenario(server: &tests::TestServer, scenario: Value) -> String {
+pub async fn submit_scenario(server: &crate::harness::TestServer, scenario: Value) -> String {
     id_of(&server.submit(&json!({ "scenario": scenario })).await)
 }
 
 /// POST /api/v1/jobs/{id}/cancel, whatever it answers.
-pub async fn cancel(server: &tests::TestServer, id: &str) -> reqwest::Response {
+pub async fn cancel(server: &crate::harness::TestServer, id: &str) -> reqwest::Response {
     server
         .client()
         .post(server.url(&format!("/api/v1/jobs/{id}/cancel")))
@@ -67,7 +68,7 @@ pub async fn cancel(server: &tests::TestServer, id: &str) -> reqwest::Response {
 }
 
 /// DELETE /api/v1/jobs/{id}, whatever it answers.
-pub async fn delete_job(server: &tests::TestServer, id: &str) -> reqwest::Response {
+pub async fn delete_job(server: &crate::harness::TestServer, id: &str) -> reqwest::Response {
     server
         .client()
         .delete(server.url(&format!("/api/v1/jobs/{id}")))

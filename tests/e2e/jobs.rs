@@ -2,9 +2,9 @@
 
 use std::collections::HashSet;
 
+use crate::harness::{TestServer, csdlab_bin};
 use futures_util::StreamExt;
 use serde_json::{Value, json};
-use tests::{TestServer, csdlab_bin};
 
 use crate::{
     CHANNEL_NAMES, cancel, delete_job, id_of, long_scenario, short_scenario, submit_scenario,

@@ -1,7 +1,7 @@
 //! Every error class answers with its status and a problem+json body, never a 500.
 
+use crate::harness::TestServer;
 use serde_json::{Value, json};
-use tests::TestServer;
 
 use crate::{
     cancel, error_fields, expect_problem, id_of, long_scenario, short_scenario, submit_scenario,

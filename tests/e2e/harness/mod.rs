@@ -1,10 +1,9 @@
-//! The shared end-to-end harness: starts the real `csdlab serve` binary on port 0 with a
+//! The end-to-end harness: starts the real `csdlab serve` binary on port 0 with a
 //! fresh SQLite file in a temp dir, and hands out its address and an HTTP client.
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
-use std::sync::OnceLock;
 use std::time::Duration;
 
 /// How long a server may take to print its listening line.
@@ -232,47 +231,15 @@ impl Drop for TestServer {
     }
 }
 
-/// The workspace root (the parent of this package).
+/// The workspace root (the parent of the server package).
 pub fn workspace_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .parent()
-        .expect("tests/ has a parent")
+        .expect("server/ has a parent")
         .to_path_buf()
 }
 
-/// The `csdlab` binary of the profile this test was built with, built (once per test
-/// process) by cargo so that it is never stale. Cargo releases its build lock before it
-/// runs the tests, so building from here does not deadlock.
-pub fn csdlab_bin() -> PathBuf {
-    static BIN: OnceLock<PathBuf> = OnceLock::new();
-    BIN.get_or_init(|| {
-        // The test executable lives in target/<profile>/deps/.
-        let exe = std::env::current_exe().expect("the test executable's path");
-        let profile_dir = exe
-            .parent()
-            .and_then(Path::parent)
-            .expect("target/<profile>/deps/<test>");
-        let target_dir = profile_dir.parent().expect("target/<profile>");
-        let profile = match profile_dir.file_name().and_then(|n| n.to_str()) {
-            Some("debug") => "dev".to_string(),
-            Some(name) => name.to_string(),
-            None => panic!("no profile directory above {}", exe.display()),
-        };
-        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-        let status = Command::new(cargo)
-            .current_dir(workspace_root())
-            // --workspace unifies features as `cargo test --workspace` does, so this
-            // reuses the test build's artifacts instead of compiling another set.
-            .args(["build", "--quiet", "--workspace", "--bin", "csdlab"])
-            .args(["--profile", &profile])
-            .arg("--target-dir")
-            .arg(target_dir)
-            .status()
-            .expect("run cargo build");
-        assert!(status.success(), "cargo build of csdlab failed");
-        let bin = profile_dir.join(format!("csdlab{}", std::env::consts::EXE_SUFFIX));
-        assert!(bin.exists(), "{} was not built", bin.display());
-        bin
-    })
-    .clone()
+/// The `csdlab` binary cargo built for this test run.
+pub fn csdlab_bin() -> &'static Path {
+    Path::new(env!("CARGO_BIN_EXE_csdlab"))
 }

@@ -11,8 +11,8 @@ mod webdriver;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+use crate::harness::TestServer;
 use serde_json::{Value, json};
-use tests::TestServer;
 use webdriver::{ChromeDriver, LogEntry, Session};
 
 const CHROMIUM: &str = "/usr/bin/chromium";
@@ -160,7 +160,7 @@ async fn plotted_frequency(session: &Session) -> Vec<f64> {
 }
 
 async fn save_screenshot(session: &Session, name: &str) -> PathBuf {
-    let dir = tests::workspace_root().join("target/screenshots");
+    let dir = crate::harness::workspace_root().join("target/screenshots");
     std::fs::create_dir_all(&dir).expect("create target/screenshots");
     let path = dir.join(name);
     std::fs::write(&path, session.screenshot().await).expect("write the screenshot");
