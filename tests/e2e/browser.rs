@@ -11,9 +11,10 @@ mod webdriver;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use crate::harness::TestServer;
 use serde_json::{Value, json};
 use webdriver::{ChromeDriver, LogEntry, Session};
+
+use crate::harness::TestServer;
 
 const CHROMIUM: &str = "/usr/bin/chromium";
 const CHROMEDRIVER: &str = "/usr/bin/chromedriver";
@@ -174,22 +175,18 @@ async fn page_loads_cleanly_and_shows_the_apis_validation_message_beside_the_fie
         return;
     };
     let session = &browser.session;
-    let server = TestServer::start().await;
+    let server = TestServer::start(&[]).await;
 
     open_editor(session, &server).await;
     let errors = console_errors(session.browser_log().await, &server, &[]);
     assert!(errors.is_empty(), "console errors on load: {errors:#?}");
 
     // What the API says about a negative leakage coefficient, asked directly.
-    let response = server
-        .client()
-        .post(server.url("/api/v1/jobs"))
-        .json(&json!({ "scenario": { "hydraulics": { "leakage_coefficient": -1.0 } } }))
-        .send()
+    let problem = server
+        .jobs()
+        .submit(&json!({ "scenario": { "hydraulics": { "leakage_coefficient": -1.0 } } }))
         .await
-        .expect("POST /api/v1/jobs");
-    assert_eq!(response.status(), 422);
-    let problem: Value = response.json().await.expect("problem+json");
+        .expect(422);
     let api_message = problem["errors"]
         .as_array()
         .expect("errors")
@@ -240,7 +237,7 @@ async fn a_preset_submitted_through_the_form_is_plotted_and_two_runs_overlay() {
         return;
     };
     let session = &browser.session;
-    let server = TestServer::start().await;
+    let server = TestServer::start(&[]).await;
 
     // First run: the load-steps preset shortened to 1 s (before its first step).
     open_editor(session, &server).await;
@@ -259,7 +256,7 @@ async fn a_preset_submitted_through_the_form_is_plotted_and_two_runs_overlay() {
         (mean - 400.0).abs() < 2.0 && min > 390.0 && max < 410.0,
         "frequency near 400 Hz: mean {mean}, min {min}, max {max}"
     );
-    let job = server.job(&first).await;
+    let job = server.jobs().get(&first).await.expect(200);
     assert_eq!(job["status"], "succeeded");
     assert_eq!(
         job["scenario"]["duration_s"], 1.0,

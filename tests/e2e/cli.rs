@@ -1,17 +1,8 @@
 //! `csdlab run` and `csdlab presets`.
 
-use std::process::{Command, Output};
-
-use crate::harness::csdlab_bin;
 use serde_json::Value;
 
-fn csdlab(args: &[&str], dir: &std::path::Path) -> Output {
-    Command::new(csdlab_bin())
-        .args(args)
-        .current_dir(dir)
-        .output()
-        .expect("run csdlab")
-}
+use crate::harness::csdlab;
 
 #[test]
 fn invalid_input_exits_2_lists_every_field_and_writes_nothing() {
@@ -29,7 +20,7 @@ fn invalid_input_exits_2_lists_every_field_and_writes_nothing() {
     ];
     for (text, expected) in cases {
         std::fs::write(dir.path().join("scenario.json"), text).unwrap();
-        let output = csdlab(&["run", "scenario.json", "--csv", "trace.csv"], dir.path());
+        let output = csdlab(["run", "scenario.json", "--csv", "trace.csv"], dir.path());
         let stderr = String::from_utf8_lossy(&output.stderr);
         assert_eq!(output.status.code(), Some(2), "{text}: {stderr}");
         for line in expected {
@@ -44,22 +35,22 @@ fn invalid_input_exits_2_lists_every_field_and_writes_nothing() {
             "no CSV for invalid input"
         );
     }
-    let missing = csdlab(&["run", "missing.json"], dir.path());
+    let missing = csdlab(["run", "missing.json"], dir.path());
     assert_eq!(missing.status.code(), Some(2));
-    let unknown_preset = csdlab(&["run", "--preset", "nope"], dir.path());
+    let unknown_preset = csdlab(["run", "--preset", "nope"], dir.path());
     assert_eq!(unknown_preset.status.code(), Some(2));
 }
 
 #[test]
 fn presets_run_with_their_own_analysis_and_piped_output_is_only_the_result() {
     let dir = tempfile::tempdir().unwrap();
-    let presets = csdlab(&["presets"], dir.path());
+    let presets = csdlab(["presets"], dir.path());
     assert!(presets.status.success());
     let presets: Value = serde_json::from_slice(&presets.stdout).unwrap();
     assert!(presets.as_array().unwrap().len() >= 7);
 
     let run = csdlab(
-        &["run", "--preset", "load-steps", "--csv", "steps.csv"],
+        ["run", "--preset", "load-steps", "--csv", "steps.csv"],
         dir.path(),
     );
     assert!(run.status.success());
@@ -71,7 +62,7 @@ fn presets_run_with_their_own_analysis_and_piped_output_is_only_the_result() {
     let csv = std::fs::read_to_string(dir.path().join("steps.csv")).unwrap();
     assert_eq!(csv.lines().count(), 20_002);
 
-    let characteristic = csdlab(&["run", "--preset", "characteristic-table1"], dir.path());
+    let characteristic = csdlab(["run", "--preset", "characteristic-table1"], dir.path());
     assert!(characteristic.status.success());
     let result: Value = serde_json::from_slice(&characteristic.stdout).unwrap();
     assert_eq!(result["analysis"], "characteristic");

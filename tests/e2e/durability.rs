@@ -2,11 +2,11 @@
 
 use std::collections::HashSet;
 
-use crate::harness::TestServer;
-use serde_json::{Value, json};
+use serde_json::json;
 use sqlx::Connection;
 
-use crate::{id_of, short_scenario};
+use crate::fixtures::{id_of, short_scenario};
+use crate::harness::TestServer;
 
 /// Simulated seconds per job: long enough that a run reports progress (every 250 ms)
 /// before it ends, even on a machine a few times faster than this one.
@@ -15,23 +15,18 @@ const DURATION_S: i64 = 100;
 const SAMPLES: i64 = DURATION_S * 1000 + 1;
 const BLOCKS: i64 = (SAMPLES + 4095) / 4096;
 
-async fn list_all(server: &TestServer) -> Vec<Value> {
-    let page = server.get_json("/api/v1/jobs?limit=500").await;
-    page["items"].as_array().unwrap().clone()
-}
-
 #[tokio::test]
 async fn kill_9_mid_run_loses_no_job_and_gives_none_two_results() {
-    let mut server = TestServer::start_with(&["--workers", "2"]).await;
+    let mut server = TestServer::start(&["--workers", "2"]).await;
     let mut ids = Vec::new();
     for n in 0..20 {
         let job = json!({ "scenario": { "duration_s": DURATION_S }, "label": format!("job {n}") });
-        ids.push(id_of(&server.submit(&job).await));
+        ids.push(id_of(&server.jobs().submit(&job).await.expect(202)));
     }
     // Kill once some jobs are done and a run is well under way but far from done.
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(240);
     loop {
-        let jobs = list_all(&server).await;
+        let jobs = server.jobs().list_all("", 100).await;
         let succeeded = jobs.iter().filter(|j| j["status"] == "succeeded").count();
         let midway = jobs.iter().any(|j| {
             j["status"] == "running" && (0.01..0.9).contains(&j["progress"].as_f64().unwrap())
@@ -49,10 +44,10 @@ async fn kill_9_mid_run_loses_no_job_and_gives_none_two_results() {
 
     server.restart().await;
     for id in &ids {
-        let job = server.wait_finished(id).await;
+        let job = server.jobs().wait_finished(id).await;
         assert_eq!(job["status"], "succeeded", "{job}");
     }
-    let jobs = list_all(&server).await;
+    let jobs = server.jobs().list_all("", 100).await;
     assert_eq!(jobs.len(), 20, "no job lost, none added");
     let attempts: i64 = jobs.iter().map(|j| j["attempts"].as_i64().unwrap()).sum();
     assert!(
@@ -92,13 +87,15 @@ async fn kill_9_mid_run_loses_no_job_and_gives_none_two_results() {
 
 #[tokio::test]
 async fn fifty_concurrent_submissions_all_complete_with_runs_in_parallel() {
-    let server = TestServer::start_with(&["--workers", "2"]).await;
+    let server = TestServer::start(&["--workers", "2"]).await;
     let submissions = (0..50).map(|n| {
         let server = &server;
         async move {
             server
+                .jobs()
                 .submit(&json!({ "scenario": short_scenario(2.0), "label": format!("burst {n}") }))
                 .await
+                .expect(202)
         }
     });
     let accepted = futures_util::future::join_all(submissions).await;
@@ -106,7 +103,7 @@ async fn fifty_concurrent_submissions_all_complete_with_runs_in_parallel() {
     assert_eq!(ids.len(), 50);
     let mut runs = Vec::new();
     for id in &ids {
-        let job = server.wait_finished(id).await;
+        let job = server.jobs().wait_finished(id).await;
         assert_eq!(job["status"], "succeeded", "{job}");
         assert_eq!(job["attempts"], 1);
         runs.push((

@@ -1,36 +1,18 @@
 //! Every error class answers with its status and a problem+json body, never a 500.
 
-use crate::harness::TestServer;
-use serde_json::{Value, json};
+use serde_json::json;
 
-use crate::{
-    cancel, error_fields, expect_problem, id_of, long_scenario, short_scenario, submit_scenario,
-};
-
-async fn post_raw(server: &TestServer, body: impl Into<reqwest::Body>) -> reqwest::Response {
-    server
-        .client()
-        .post(server.url("/api/v1/jobs"))
-        .header("content-type", "application/json")
-        .body(body)
-        .send()
-        .await
-        .unwrap()
-}
-
-async fn post(server: &TestServer, body: &Value) -> reqwest::Response {
-    post_raw(server, body.to_string()).await
-}
+use crate::fixtures::{error_fields, id_of, long_scenario, short_scenario};
+use crate::harness::TestApp;
 
 #[tokio::test]
 async fn bad_requests_get_400_413_422_and_404_as_problem_json() {
-    let server = TestServer::start().await;
+    let app = TestApp::spawn(&[]).await;
 
-    let malformed = expect_problem(
-        post_raw(&server, r#"{"scenario": {"duration_s": 1"#).await,
-        400,
-    )
-    .await;
+    let malformed = app
+        .post_raw("/api/v1/jobs", r#"{"scenario": {"duration_s": 1"#)
+        .await
+        .expect_problem(400);
     assert!(
         malformed["detail"].as_str().unwrap().contains("JSON"),
         "{malformed}"
@@ -41,7 +23,7 @@ async fn bad_requests_get_400_413_422_and_404_as_problem_json() {
         "hydraulics": { "leakage_coefficient": -1e-12 },
         "engine": { "n2_rpm": [[0, 11000], [1, 11000], [1, 12000]] },
     }});
-    let problem = expect_problem(post(&server, &invalid).await, 422).await;
+    let problem = app.jobs().submit(&invalid).await.expect_problem(422);
     let fields = error_fields(&problem);
     assert!(fields.contains(&"duration_s".to_string()), "{problem}");
     assert!(
@@ -55,7 +37,7 @@ async fn bad_requests_get_400_413_422_and_404_as_problem_json() {
     assert!(fields.len() >= 3, "every error is listed: {problem}");
 
     let unknown = json!({ "scenario": { "hydraulics": { "leakage_coefficent": 1e-12 } } });
-    let problem = expect_problem(post(&server, &unknown).await, 422).await;
+    let problem = app.jobs().submit(&unknown).await.expect_problem(422);
     assert_eq!(error_fields(&problem), ["hydraulics.leakage_coefficent"]);
     assert!(
         problem["errors"][0]["message"]
@@ -65,38 +47,38 @@ async fn bad_requests_get_400_413_422_and_404_as_problem_json() {
     );
 
     let unknown_top = json!({ "scenaro": {} });
-    let problem = expect_problem(post(&server, &unknown_top).await, 422).await;
+    let problem = app.jobs().submit(&unknown_top).await.expect_problem(422);
     assert_eq!(error_fields(&problem), ["scenaro"]);
 
     let wrong_type = json!({ "scenario": { "duration_s": "ten" } });
-    let problem = expect_problem(post(&server, &wrong_type).await, 422).await;
+    let problem = app.jobs().submit(&wrong_type).await.expect_problem(422);
     assert_eq!(error_fields(&problem), ["duration_s"]);
 
     let bad_analysis = json!({ "scenario": {}, "analysis": "steady" });
-    let problem = expect_problem(post(&server, &bad_analysis).await, 422).await;
+    let problem = app.jobs().submit(&bad_analysis).await.expect_problem(422);
     assert_eq!(error_fields(&problem), ["analysis"]);
 
-    let no_scenario = expect_problem(post(&server, &json!({})).await, 422).await;
+    let no_scenario = app.jobs().submit(&json!({})).await.expect_problem(422);
     assert_eq!(error_fields(&no_scenario), ["scenario"]);
 
     let huge = json!({ "scenario": {}, "label": "x".repeat(1_200_000) });
-    expect_problem(post(&server, &huge).await, 413).await;
+    app.jobs().submit(&huge).await.expect_problem(413);
 
     let missing = "01a272a1-0000-7000-8000-000000000000";
     for path in ["", "/trace", "/trace.csv", "/events", "/characteristic"] {
-        let response = server.get(&format!("/api/v1/jobs/{missing}{path}")).await;
-        expect_problem(response, 404).await;
+        app.get(&format!("/api/v1/jobs/{missing}{path}"))
+            .await
+            .expect_problem(404);
     }
-    expect_problem(cancel(&server, missing).await, 404).await;
-    expect_problem(server.get("/api/v1/no-such-thing").await, 404).await;
+    app.jobs().cancel(missing).await.expect_problem(404);
+    app.get("/api/v1/no-such-thing").await.expect_problem(404);
 
-    let id = submit_scenario(&server, short_scenario(0.1)).await;
-    let response = server
-        .get(&format!(
-            "/api/v1/jobs/{id}/trace?max_points=1&channels=nope"
-        ))
-        .await;
-    let problem = expect_problem(response, 422).await;
+    let id = app.jobs().submit_scenario(short_scenario(0.1)).await;
+    let problem = app
+        .jobs()
+        .trace(&id, "max_points=1&channels=nope")
+        .await
+        .expect_problem(422);
     let mut fields = error_fields(&problem);
     fields.sort();
     assert_eq!(fields, ["channels", "max_points"]);
@@ -108,43 +90,36 @@ async fn bad_requests_get_400_413_422_and_404_as_problem_json() {
         "/api/v1/scenarios?tag=a&tag=b",
         "/api/v1/scenarios/diff?a_job=x&a_job=y",
     ] {
-        let problem = expect_problem(server.get(path).await, 422).await;
+        let problem = app.get(path).await.expect_problem(422);
         assert_eq!(error_fields(&problem), ["query"], "{path}: {problem}");
     }
-    let import = server
-        .client()
-        .post(server.url("/api/v1/scenarios/import?rename=a&rename=b"))
-        .json(&json!({}))
-        .send()
+    let problem = app
+        .post_json("/api/v1/scenarios/import?rename=a&rename=b", &json!({}))
         .await
-        .unwrap();
-    let problem = expect_problem(import, 422).await;
+        .expect_problem(422);
     assert_eq!(error_fields(&problem), ["query"], "{problem}");
 }
 
 #[tokio::test]
 async fn a_full_queue_answers_429_with_retry_after_and_unfinished_traces_409() {
-    let server = TestServer::start_with(&["--workers", "1", "--queue-cap", "2"]).await;
-    let running = submit_scenario(&server, long_scenario()).await;
-    server
+    let app = TestApp::spawn(&["--workers", "1", "--queue-cap", "2"]).await;
+    let running = app.jobs().submit_scenario(long_scenario()).await;
+    app.jobs()
         .wait_until(&running, "running", |job| job["status"] == "running")
         .await;
-    let queued = submit_scenario(&server, short_scenario(0.1)).await;
-    submit_scenario(&server, short_scenario(0.1)).await;
+    let queued = app.jobs().submit_scenario(short_scenario(0.1)).await;
+    app.jobs().submit_scenario(short_scenario(0.1)).await;
 
-    let refused = post(&server, &json!({ "scenario": short_scenario(0.1) })).await;
-    assert!(refused.headers().contains_key("retry-after"));
-    let retry: u64 = refused.headers()["retry-after"]
-        .to_str()
-        .unwrap()
-        .parse()
-        .unwrap();
+    let refused = app
+        .jobs()
+        .submit(&json!({ "scenario": short_scenario(0.1) }))
+        .await;
+    let retry: u64 = refused.header("retry-after").parse().unwrap();
     assert!(retry >= 1);
-    expect_problem(refused, 429).await;
+    refused.expect_problem(429);
 
     for id in [&running, &queued] {
-        let response = server.get(&format!("/api/v1/jobs/{id}/trace")).await;
-        let problem = expect_problem(response, 409).await;
+        let problem = app.jobs().trace(id, "").await.expect_problem(409);
         let detail = problem["detail"].as_str().unwrap();
         assert!(
             detail.contains("running") || detail.contains("queued"),
@@ -155,7 +130,7 @@ async fn a_full_queue_answers_429_with_retry_after_and_unfinished_traces_409() {
 
 #[tokio::test]
 async fn unstable_runs_time_caps_and_panics_fail_only_their_own_job() {
-    let server = TestServer::start_with(&[
+    let app = TestApp::spawn(&[
         "--workers",
         "1",
         "--job-time-cap-s",
@@ -164,19 +139,21 @@ async fn unstable_runs_time_caps_and_panics_fail_only_their_own_job() {
     ])
     .await;
     let unstable = id_of(
-        &server
+        &app.jobs()
             .submit(&json!({ "scenario": { "duration_s": 0.5, "hydraulics": { "bulk_modulus_pa": 1e14 } } }))
-            .await,
+            .await
+            .expect(202),
     );
-    let capped = submit_scenario(&server, long_scenario()).await;
+    let capped = app.jobs().submit_scenario(long_scenario()).await;
     let panics = id_of(
-        &server
+        &app.jobs()
             .submit(&json!({ "scenario": short_scenario(0.1), "label": "panic" }))
-            .await,
+            .await
+            .expect(202),
     );
-    let fine = submit_scenario(&server, short_scenario(0.1)).await;
+    let fine = app.jobs().submit_scenario(short_scenario(0.1)).await;
 
-    let job = server.wait_finished(&unstable).await;
+    let job = app.jobs().wait_finished(&unstable).await;
     assert_eq!(job["status"], "failed");
     assert!(
         job["error"]
@@ -186,17 +163,17 @@ async fn unstable_runs_time_caps_and_panics_fail_only_their_own_job() {
         "{job}"
     );
 
-    let job = server.wait_finished(&capped).await;
+    let job = app.jobs().wait_finished(&capped).await;
     assert_eq!(job["status"], "failed");
     assert!(job["error"].as_str().unwrap().contains("time cap"), "{job}");
 
-    let job = server.wait_finished(&panics).await;
+    let job = app.jobs().wait_finished(&panics).await;
     assert_eq!(job["status"], "failed");
     assert!(job["error"].as_str().unwrap().contains("panicked"), "{job}");
 
-    assert_eq!(server.wait_finished(&fine).await["status"], "succeeded");
+    assert_eq!(app.jobs().wait_finished(&fine).await["status"], "succeeded");
 
-    let metrics = server.get("/metrics").await.text().await.unwrap();
+    let metrics = app.get("/metrics").await.text();
     assert!(
         !metrics.contains("status=\"500\""),
         "no request answered 500:\n{metrics}"

@@ -1,14 +1,14 @@
 //! Health, readiness, metrics, OpenAPI, presets and the page.
 
-use crate::harness::TestServer;
+use crate::harness::TestApp;
 
 #[tokio::test]
 async fn operations_endpoints_answer() {
-    let server = TestServer::start().await;
-    assert_eq!(server.get("/healthz").await.status(), 200);
-    assert_eq!(server.get("/readyz").await.status(), 200);
+    let app = TestApp::spawn(&[]).await;
+    assert_eq!(app.get("/healthz").await.status(), 200);
+    assert_eq!(app.get("/readyz").await.status(), 200);
 
-    let metrics = server.get("/metrics").await.text().await.unwrap();
+    let metrics = app.get("/metrics").await.text();
     for name in [
         "csdlab_queue_depth",
         "csdlab_jobs{status=\"succeeded\"}",
@@ -18,7 +18,7 @@ async fn operations_endpoints_answer() {
         assert!(metrics.contains(name), "{name} missing from\n{metrics}");
     }
 
-    let openapi = server.get_json("/api/v1/openapi.json").await;
+    let openapi = app.get("/api/v1/openapi.json").await.expect(200);
     assert!(openapi["openapi"].as_str().unwrap().starts_with("3."));
     for path in [
         "/api/v1/jobs",
@@ -40,7 +40,7 @@ async fn operations_endpoints_answer() {
     }
     assert!(openapi["components"]["schemas"]["JobResource"].is_object());
 
-    let presets = server.get_json("/api/v1/presets").await;
+    let presets = app.get("/api/v1/presets").await.expect(200);
     let names: Vec<&str> = presets
         .as_array()
         .unwrap()
@@ -64,12 +64,7 @@ async fn operations_endpoints_answer() {
     );
 
     // The harness always serves the workspace's static/, whose index.html is tracked.
-    let page = server.get("/").await;
+    let page = app.get("/").await;
     assert_eq!(page.status(), 200);
-    assert!(
-        page.headers()["content-type"]
-            .to_str()
-            .unwrap()
-            .starts_with("text/html")
-    );
+    assert!(page.header("content-type").starts_with("text/html"));
 }

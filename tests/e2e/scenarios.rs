@@ -3,10 +3,10 @@
 
 use std::collections::BTreeSet;
 
-use crate::harness::TestServer;
 use serde_json::{Value, json};
 
-use crate::{error_fields, expect_problem, id_of};
+use crate::fixtures::{error_fields, id_of, names};
+use crate::harness::TestApp;
 
 /// A short scenario (0.2 simulated seconds) with a given leakage coefficient and PID kp.
 fn document(leakage: f64, kp: f64) -> Value {
@@ -17,101 +17,23 @@ fn document(leakage: f64, kp: f64) -> Value {
     })
 }
 
-async fn send(
-    server: &TestServer,
-    method: reqwest::Method,
-    path: &str,
-    body: Option<&Value>,
-) -> reqwest::Response {
-    let mut request = server.client().request(method, server.url(path));
-    if let Some(body) = body {
-        request = request.json(body);
-    }
-    request.send().await.expect("the request is answered")
-}
-
-async fn post_to(server: &TestServer, path: &str, body: Value) -> reqwest::Response {
-    send(server, reqwest::Method::POST, path, Some(&body)).await
-}
-
-/// Reads a JSON answer, asserting its status first.
-async fn expect_json(response: reqwest::Response, status: u16) -> Value {
-    let actual = response.status().as_u16();
-    let text = response.text().await.expect("a body");
-    assert_eq!(actual, status, "unexpected status; body: {text}");
-    serde_json::from_str(&text).expect("a JSON body")
-}
-
-async fn create(server: &TestServer, body: &Value) -> Value {
-    expect_json(
-        post_to(server, "/api/v1/scenarios", body.clone()).await,
-        201,
-    )
-    .await
-}
-
-async fn put(server: &TestServer, id: &str, body: &Value) -> reqwest::Response {
-    let path = format!("/api/v1/scenarios/{id}");
-    send(server, reqwest::Method::PUT, &path, Some(body)).await
-}
-
-async fn delete(server: &TestServer, id: &str) -> reqwest::Response {
-    let path = format!("/api/v1/scenarios/{id}");
-    send(server, reqwest::Method::DELETE, &path, None).await
-}
-
-/// Every page of `GET /api/v1/scenarios?{query}` (with `limit`), names in order.
-async fn list_all(server: &TestServer, query: &str, limit: usize) -> Vec<String> {
-    let mut names = Vec::new();
-    let mut cursor: Option<String> = None;
-    let mut pages = 0;
-    loop {
-        let mut path = format!("/api/v1/scenarios?limit={limit}&{query}");
-        if let Some(cursor) = &cursor {
-            path.push_str(&format!("&cursor={cursor}"));
-        }
-        let page = server.get_json(&path).await;
-        let items = page["items"].as_array().unwrap();
-        assert!(
-            items.len() <= limit,
-            "a page holds at most `limit` items: {page}"
-        );
-        names.extend(
-            items
-                .iter()
-                .map(|s| s["name"].as_str().unwrap().to_string()),
-        );
-        pages += 1;
-        assert!(pages < 50, "pagination does not end");
-        match page["next_cursor"].as_str() {
-            Some(next) => cursor = Some(next.to_string()),
-            None => return names,
-        }
-    }
-}
-
-async fn scenario_count(server: &TestServer) -> usize {
-    list_all(server, "", 100).await.len()
-}
-
 #[tokio::test]
 async fn create_and_two_updates_give_three_readable_runnable_versions() {
-    let server = TestServer::start().await;
-    let first = server
-        .client()
-        .post(server.url("/api/v1/scenarios"))
-        .header("X-Csdlab-User", "ana")
-        .json(&json!({
-            "name": "Leaky pump",
-            "description": "worn pump, high leakage",
-            "tags": ["pump", "leakage"],
-            "scenario": document(4e-12, 2e-6),
-        }))
-        .send()
-        .await
-        .unwrap();
-    let location = first.headers()["location"].to_str().unwrap().to_string();
-    let v1 = expect_json(first, 201).await;
+    let app = TestApp::spawn(&[]).await;
+    let first = app
+        .archive()
+        .create_as(
+            "ana",
+            &json!({
+                "name": "Leaky pump",
+                "description": "worn pump, high leakage",
+                "tags": ["pump", "leakage"],
+                "scenario": document(4e-12, 2e-6),
+            }),
+        )
+        .await;
+    let location = first.header("location").to_string();
+    let v1 = first.expect(201);
     let id = id_of(&v1);
     assert_eq!(location, format!("/api/v1/scenarios/{id}/versions/1"));
     assert_eq!(v1["version"], 1);
@@ -124,9 +46,9 @@ async fn create_and_two_updates_give_three_readable_runnable_versions() {
         "stored resolved: defaults filled in"
     );
 
-    let v2 = expect_json(
-        put(
-            &server,
+    let v2 = app
+        .archive()
+        .put(
             &id,
             &json!({
                 "name": "Leaky pump",
@@ -136,10 +58,8 @@ async fn create_and_two_updates_give_three_readable_runnable_versions() {
                 "scenario": document(6e-12, 2e-6),
             }),
         )
-        .await,
-        201,
-    )
-    .await;
+        .await
+        .expect(201);
     assert_eq!(
         (v2["version"].as_i64(), v2["author"].as_str()),
         (Some(2), Some("ben"))
@@ -149,21 +69,19 @@ async fn create_and_two_updates_give_three_readable_runnable_versions() {
         "tags": ["pump", "pid"],
         "scenario": document(6e-12, 3e-6),
     });
-    let v3 = expect_json(put(&server, &id, &v3_body).await, 201).await;
+    let v3 = app.archive().put(&id, &v3_body).await.expect(201);
     assert_eq!(v3["version"], 3);
     assert_eq!(v3["author"], "anonymous");
     assert_eq!(v3["changed"], true);
 
     // The same content again makes no version.
-    let same = expect_json(put(&server, &id, &v3_body).await, 200).await;
+    let same = app.archive().put(&id, &v3_body).await.expect(200);
     assert_eq!(
         (same["version"].as_i64(), same["changed"].as_bool()),
         (Some(3), Some(false))
     );
 
-    let history = server
-        .get_json(&format!("/api/v1/scenarios/{id}/versions"))
-        .await;
+    let history = app.archive().versions(&id).await.expect(200);
     let numbers: Vec<i64> = history["items"]
         .as_array()
         .unwrap()
@@ -176,16 +94,14 @@ async fn create_and_two_updates_give_three_readable_runnable_versions() {
         "worn pump, high leakage"
     );
 
-    let latest = server.get_json(&format!("/api/v1/scenarios/{id}")).await;
+    let latest = app.archive().get(&id).await.expect(200);
     assert_eq!(latest["version"], 3);
     assert_eq!(latest["name"], "Leaky pump, new PID");
 
     let expected = [(1, 4e-12, 2e-6), (2, 6e-12, 2e-6), (3, 6e-12, 3e-6)];
     let mut jobs = Vec::new();
     for (number, leakage, kp) in expected {
-        let version = server
-            .get_json(&format!("/api/v1/scenarios/{id}/versions/{number}"))
-            .await;
+        let version = app.archive().version(&id, number).await.expect(200);
         assert_eq!(version["version"], number);
         assert_eq!(version["latest_version"], 3);
         assert_eq!(
@@ -193,17 +109,23 @@ async fn create_and_two_updates_give_three_readable_runnable_versions() {
             leakage
         );
         assert_eq!(version["scenario"]["controller"]["pid"]["kp"], kp);
-        let job = server
+        let job = app
+            .jobs()
             .submit(&json!({ "scenario_id": id, "version": number }))
-            .await;
+            .await
+            .expect(202);
         jobs.push((number, id_of(&job), version["scenario"].clone()));
     }
     // Without a version, a job runs the latest.
-    let latest_job = server.submit(&json!({ "scenario_id": id })).await;
+    let latest_job = app
+        .jobs()
+        .submit(&json!({ "scenario_id": id }))
+        .await
+        .expect(202);
     jobs.push((3, id_of(&latest_job), latest["scenario"].clone()));
 
     for (number, job_id, scenario) in jobs {
-        let job = server.wait_finished(&job_id).await;
+        let job = app.jobs().wait_finished(&job_id).await;
         assert_eq!(job["status"], "succeeded", "{job}");
         assert_eq!(job["scenario_id"], id.as_str());
         assert_eq!(job["scenario_version"], number);
@@ -216,7 +138,7 @@ async fn create_and_two_updates_give_three_readable_runnable_versions() {
 
 #[tokio::test]
 async fn search_and_tag_filter_find_exactly_the_expected_scenarios_across_pages() {
-    let server = TestServer::start().await;
+    let app = TestApp::spawn(&[]).await;
     let archive = [
         ("Leaky pump", "worn pump", &["pump", "leakage"][..]),
         (
@@ -231,14 +153,14 @@ async fn search_and_tag_filter_find_exactly_the_expected_scenarios_across_pages(
         ("100% load", "literal percent in the name", &["load"][..]),
     ];
     for (name, description, tags) in archive {
-        create(&server, &json!({
+        let body = json!({
             "name": name, "description": description, "tags": tags, "scenario": document(2e-12, 2e-6),
-        }))
-        .await;
+        });
+        app.archive().create(&body).await.expect(201);
     }
 
     // Newest first, three pages of at most 3.
-    let all = list_all(&server, "", 3).await;
+    let all = names(&app.archive().list_all("", 3).await);
     let expected: Vec<String> = archive
         .iter()
         .rev()
@@ -247,81 +169,77 @@ async fn search_and_tag_filter_find_exactly_the_expected_scenarios_across_pages(
     assert_eq!(all, expected);
 
     // Name or description, ignoring case.
-    let found = list_all(&server, "q=PUMP", 2).await;
+    let found = names(&app.archive().list_all("q=PUMP", 2).await);
     assert_eq!(
         found,
         ["Pump relief", "Cold start", "Leaky pump"].map(String::from)
     );
-    let found: BTreeSet<String> = list_all(&server, "q=gain", 1).await.into_iter().collect();
+    let found: BTreeSet<String> = names(&app.archive().list_all("q=gain", 1).await)
+        .into_iter()
+        .collect();
     assert_eq!(
         found,
         BTreeSet::from(["Gain study 1".to_string(), "Gain study 2".to_string()])
     );
     // `%` is a character to find, not a wildcard.
-    assert_eq!(list_all(&server, "q=%25", 2).await, ["100% load"]);
+    assert_eq!(
+        names(&app.archive().list_all("q=%25", 2).await),
+        ["100% load"]
+    );
 
     // A tag, ignoring case; tag and text together.
-    let tagged = list_all(&server, "tag=pump", 2).await;
+    let tagged = names(&app.archive().list_all("tag=pump", 2).await);
     assert_eq!(
         tagged,
         ["Gain study 2", "Pump relief", "Leaky pump"].map(String::from)
     );
     assert_eq!(
-        list_all(&server, "tag=pump&q=gain", 2).await,
+        names(&app.archive().list_all("tag=pump&q=gain", 2).await),
         ["Gain study 2"]
     );
-    assert!(list_all(&server, "tag=nothing", 2).await.is_empty());
+    assert!(names(&app.archive().list_all("tag=nothing", 2).await).is_empty());
 
     // A new version moves a scenario to the front.
-    let leaky = server.get_json("/api/v1/scenarios?q=leaky").await;
+    let leaky = app.archive().list("q=leaky").await.expect(200);
     let id = id_of(&leaky["items"][0]);
-    expect_json(
-        put(
-            &server,
+    app.archive()
+        .put(
             &id,
             &json!({
                 "name": "Leaky pump", "tags": ["pump"], "scenario": document(5e-12, 2e-6),
             }),
         )
-        .await,
-        201,
-    )
-    .await;
-    assert_eq!(list_all(&server, "tag=pump", 2).await[0], "Leaky pump");
+        .await
+        .expect(201);
+    assert_eq!(
+        names(&app.archive().list_all("tag=pump", 2).await)[0],
+        "Leaky pump"
+    );
 
     for bad in ["limit=0", "limit=101", "cursor=abc"] {
-        let problem =
-            expect_problem(server.get(&format!("/api/v1/scenarios?{bad}")).await, 422).await;
+        let problem = app.archive().list(bad).await.expect_problem(422);
         assert_eq!(error_fields(&problem), [bad.split('=').next().unwrap()]);
     }
 }
 
 #[tokio::test]
 async fn a_diff_names_exactly_the_changed_fields() {
-    let server = TestServer::start().await;
-    let v1 = create(
-        &server,
-        &json!({ "name": "Diffed", "scenario": document(4e-12, 2e-6) }),
-    )
-    .await;
+    let app = TestApp::spawn(&[]).await;
+    let v1 = app
+        .archive()
+        .create(&json!({ "name": "Diffed", "scenario": document(4e-12, 2e-6) }))
+        .await
+        .expect(201);
     let id = id_of(&v1);
     let mut changed = document(6e-12, 2e-6);
     changed["engine"] = json!({ "n2_rpm": [[0, 11000], [0.1, 11500]] });
     changed["controller"]["feedforward"] = json!("none");
-    expect_json(
-        put(
-            &server,
-            &id,
-            &json!({ "name": "Diffed", "scenario": changed }),
-        )
-        .await,
-        201,
-    )
-    .await;
+    app.archive()
+        .put(&id, &json!({ "name": "Diffed", "scenario": changed }))
+        .await
+        .expect(201);
 
-    let diff = server
-        .get_json(&format!("/api/v1/scenarios/{id}/versions/1/diff/2"))
-        .await;
+    let diff = app.archive().diff(&id, 1, 2).await.expect(200);
     assert_eq!(
         diff,
         json!({ "changes": [
@@ -331,114 +249,89 @@ async fn a_diff_names_exactly_the_changed_fields() {
         ]}),
         "only the changed leaves, in document order"
     );
-    let reverse = server
-        .get_json(&format!("/api/v1/scenarios/{id}/versions/2/diff/1"))
-        .await;
+    let reverse = app.archive().diff(&id, 2, 1).await.expect(200);
     assert_eq!(
         reverse["changes"][1],
         json!({ "path": "hydraulics.leakage_coefficient", "a": 6e-12, "b": 4e-12 })
     );
-    let none = server
-        .get_json(&format!("/api/v1/scenarios/{id}/versions/2/diff/2"))
-        .await;
+    let none = app.archive().diff(&id, 2, 2).await.expect(200);
     assert_eq!(none, json!({ "changes": [] }));
-    expect_problem(
-        server
-            .get(&format!("/api/v1/scenarios/{id}/versions/1/diff/3"))
-            .await,
-        404,
-    )
-    .await;
+    app.archive().diff(&id, 1, 3).await.expect_problem(404);
 
     // The compare view's diff: the documents two jobs ran.
-    let a = server
+    let a = app
+        .jobs()
         .submit(&json!({ "scenario_id": id, "version": 1 }))
-        .await;
-    let b = server
+        .await
+        .expect(202);
+    let b = app
+        .jobs()
         .submit(&json!({ "scenario": document(4e-12, 3e-6) }))
-        .await;
-    let path = format!(
-        "/api/v1/scenarios/diff?a_job={}&b_job={}",
-        id_of(&a),
-        id_of(&b)
-    );
-    let jobs = server.get_json(&path).await;
+        .await
+        .expect(202);
+    let jobs = app
+        .archive()
+        .diff_jobs(&id_of(&a), &id_of(&b))
+        .await
+        .expect(200);
     assert_eq!(
         jobs,
         json!({ "changes": [{ "path": "controller.pid.kp", "a": 2e-6, "b": 3e-6 }] })
     );
-    let missing = expect_problem(server.get("/api/v1/scenarios/diff?a_job=x").await, 422).await;
+    let missing = app
+        .get("/api/v1/scenarios/diff?a_job=x")
+        .await
+        .expect_problem(422);
     assert_eq!(error_fields(&missing), ["a_job", "b_job"]);
-    expect_problem(
-        server
-            .get(&format!(
-                "/api/v1/scenarios/diff?a_job={}&b_job=nope",
-                id_of(&a)
-            ))
-            .await,
-        404,
-    )
-    .await;
+    app.archive()
+        .diff_jobs(&id_of(&a), "nope")
+        .await
+        .expect_problem(404);
 }
 
 #[tokio::test]
 async fn export_then_import_into_a_fresh_database_reproduces_the_history() {
-    let source = TestServer::start().await;
-    let v1 = create(
-        &source,
-        &json!({
+    let source = TestApp::spawn(&[]).await;
+    let v1 = source
+        .archive()
+        .create(&json!({
             "name": "Travelling", "description": "v1", "tags": ["a"], "author": "ana",
             "scenario": document(2e-12, 2e-6),
-        }),
-    )
-    .await;
+        }))
+        .await
+        .expect(201);
     let id = id_of(&v1);
     for (n, author) in [(2, "ben"), (3, "cy")] {
         let body = json!({
             "name": "Travelling", "description": format!("v{n}"), "tags": ["a", format!("t{n}")],
             "author": author, "scenario": document(f64::from(n) * 1e-12, 2e-6),
         });
-        expect_json(put(&source, &id, &body).await, 201).await;
+        source.archive().put(&id, &body).await.expect(201);
     }
-    let response = source.get(&format!("/api/v1/scenarios/{id}/export")).await;
-    let disposition = response.headers()["content-disposition"]
-        .to_str()
-        .unwrap()
-        .to_string();
+    let response = source.archive().export(&id).await;
+    let disposition = response.header("content-disposition").to_string();
     assert_eq!(
         disposition,
         "attachment; filename=\"Travelling.csdlab-scenario.json\""
     );
-    let file = expect_json(response, 200).await;
+    let file = response.expect(200);
     assert_eq!(file["format"], "csdlab-scenario-export");
     assert_eq!(file["format_version"], 1);
     assert_eq!(file["versions"].as_array().unwrap().len(), 3);
 
-    let target = TestServer::start().await;
-    let imported = expect_json(
-        post_to(&target, "/api/v1/scenarios/import", file.clone()).await,
-        201,
-    )
-    .await;
+    let target = TestApp::spawn(&[]).await;
+    let imported = target.archive().import(&file, None).await.expect(201);
     let new_id = id_of(&imported);
     assert_eq!(imported["version"], 3);
 
     assert_eq!(
-        source
-            .get_json(&format!("/api/v1/scenarios/{id}/versions"))
-            .await,
-        target
-            .get_json(&format!("/api/v1/scenarios/{new_id}/versions"))
-            .await,
+        source.archive().versions(&id).await.expect(200),
+        target.archive().versions(&new_id).await.expect(200),
         "the same history: numbers, names, tags, authors, timestamps"
     );
     for n in 1..=3 {
-        let mut a = source
-            .get_json(&format!("/api/v1/scenarios/{id}/versions/{n}"))
-            .await;
-        let mut b = target
-            .get_json(&format!("/api/v1/scenarios/{new_id}/versions/{n}"))
-            .await;
+        let mut a = source.archive().version(&id, n).await.expect(200);
+        let mut b = target.archive().version(&new_id, n).await.expect(200);
         a["id"] = Value::Null;
         b["id"] = Value::Null;
         assert_eq!(a, b, "version {n} is the same after the round trip");
@@ -449,121 +342,102 @@ async fn export_then_import_into_a_fresh_database_reproduces_the_history() {
         item
     };
     assert_eq!(
-        summary(source.get_json("/api/v1/scenarios").await),
-        summary(target.get_json("/api/v1/scenarios").await),
+        summary(source.archive().list("").await.expect(200)),
+        summary(target.archive().list("").await.expect(200)),
         "the listing agrees: name, author, timestamps, latest version"
     );
-    let export_again = target
-        .get_json(&format!("/api/v1/scenarios/{new_id}/export"))
-        .await;
+    let export_again = target.archive().export(&new_id).await.expect(200);
     assert_eq!(
         export_again, file,
         "the imported scenario exports the same file"
     );
 
     // A second import of the same file clashes by name unless renamed.
-    let clash = expect_problem(
-        post_to(&target, "/api/v1/scenarios/import", file.clone()).await,
-        409,
-    )
-    .await;
+    let clash = target
+        .archive()
+        .import(&file, None)
+        .await
+        .expect_problem(409);
     assert!(
         clash["detail"].as_str().unwrap().contains("rename"),
         "{clash}"
     );
-    let renamed = expect_json(
-        post_to(
-            &target,
-            "/api/v1/scenarios/import?rename=Travelling%202",
-            file.clone(),
-        )
-        .await,
-        201,
-    )
-    .await;
+    let renamed = target
+        .archive()
+        .import(&file, Some("Travelling 2"))
+        .await
+        .expect(201);
     assert_eq!(renamed["name"], "Travelling 2");
-    assert_eq!(scenario_count(&target).await, 2);
+    assert_eq!(target.archive().list_all("", 100).await.len(), 2);
 }
 
 #[tokio::test]
 async fn bad_input_is_refused_as_problem_json_and_nothing_is_stored() {
-    let server = TestServer::start().await;
-    let v1 = create(
-        &server,
-        &json!({ "name": "Only one", "scenario": document(2e-12, 2e-6) }),
-    )
-    .await;
+    let app = TestApp::spawn(&[]).await;
+    let v1 = app
+        .archive()
+        .create(&json!({ "name": "Only one", "scenario": document(2e-12, 2e-6) }))
+        .await
+        .expect(201);
     let id = id_of(&v1);
-    let post = |body: Value| post_to(&server, "/api/v1/scenarios", body);
 
     // An invalid scenario document: every bad field, by its path in the scenario.
-    let invalid = expect_problem(
-        post(json!({
+    let invalid = app
+        .archive()
+        .create(&json!({
             "name": "Broken",
             "scenario": { "duration_s": -1, "hydraulics": { "leakage_coefficient": -1e-12 } },
         }))
-        .await,
-        422,
-    )
-    .await;
+        .await
+        .expect_problem(422);
     let fields = error_fields(&invalid);
     assert!(fields.contains(&"duration_s".to_string()), "{invalid}");
     assert!(
         fields.contains(&"hydraulics.leakage_coefficient".to_string()),
         "{invalid}"
     );
-    let unknown = expect_problem(
-        post(json!({ "name": "Typo", "scenario": { "hydraulics": { "leakage": 1 } } })).await,
-        422,
-    )
-    .await;
+    let unknown = app
+        .archive()
+        .create(&json!({ "name": "Typo", "scenario": { "hydraulics": { "leakage": 1 } } }))
+        .await
+        .expect_problem(422);
     assert_eq!(error_fields(&unknown), ["hydraulics.leakage"]);
-    let unknown_top = expect_problem(
-        post(json!({ "name": "Typo", "tag": ["x"], "scenario": {} })).await,
-        422,
-    )
-    .await;
+    let unknown_top = app
+        .archive()
+        .create(&json!({ "name": "Typo", "tag": ["x"], "scenario": {} }))
+        .await
+        .expect_problem(422);
     assert_eq!(error_fields(&unknown_top), ["tag"]);
 
     // Name, tags, description, scenario: all problems at once.
     let tags: Vec<String> = (0..21).map(|i| format!("t{i}")).collect();
-    let metadata = expect_problem(
-        post(json!({ "name": "  ", "tags": tags, "description": "x".repeat(10_001) })).await,
-        422,
-    )
-    .await;
+    let metadata = app
+        .archive()
+        .create(&json!({ "name": "  ", "tags": tags, "description": "x".repeat(10_001) }))
+        .await
+        .expect_problem(422);
     assert_eq!(
         error_fields(&metadata),
         ["name", "description", "tags", "scenario"]
     );
-    let long_tag = expect_problem(
-        post(json!({
+    let long_tag = app
+        .archive()
+        .create(&json!({
             "name": "x".repeat(201), "tags": ["ok", "y".repeat(51), "OK"], "scenario": {},
         }))
-        .await,
-        422,
-    )
-    .await;
+        .await
+        .expect_problem(422);
     assert_eq!(error_fields(&long_tag), ["name", "tags[1]", "tags[2]"]);
-    expect_problem(
-        server
-            .client()
-            .post(server.url("/api/v1/scenarios"))
-            .header("content-type", "application/json")
-            .body("{\"name\": ")
-            .send()
-            .await
-            .unwrap(),
-        400,
-    )
-    .await;
+    app.post_raw("/api/v1/scenarios", "{\"name\": ")
+        .await
+        .expect_problem(400);
 
     // Names are unique ignoring case, on create and on rename.
-    let clash = expect_problem(
-        post(json!({ "name": "ONLY ONE", "scenario": {} })).await,
-        409,
-    )
-    .await;
+    let clash = app
+        .archive()
+        .create(&json!({ "name": "ONLY ONE", "scenario": {} }))
+        .await
+        .expect_problem(409);
     assert!(
         clash["detail"]
             .as_str()
@@ -571,17 +445,19 @@ async fn bad_input_is_refused_as_problem_json_and_nothing_is_stored() {
             .contains("already has a scenario named"),
         "{clash}"
     );
-    let other = create(&server, &json!({ "name": "Second", "scenario": {} })).await;
-    let rename = expect_problem(
-        put(
-            &server,
+    let other = app
+        .archive()
+        .create(&json!({ "name": "Second", "scenario": {} }))
+        .await
+        .expect(201);
+    let rename = app
+        .archive()
+        .put(
             &id_of(&other),
             &json!({ "name": "only one", "scenario": {} }),
         )
-        .await,
-        409,
-    )
-    .await;
+        .await
+        .expect_problem(409);
     assert!(
         rename["detail"]
             .as_str()
@@ -589,73 +465,68 @@ async fn bad_input_is_refused_as_problem_json_and_nothing_is_stored() {
             .contains("already has a scenario named"),
         "{rename}"
     );
-    expect_problem(
-        put(
-            &server,
+    app.archive()
+        .put(
             &id,
             &json!({ "name": "Only one", "scenario": { "duration_s": 0 } }),
         )
-        .await,
-        422,
-    )
-    .await;
+        .await
+        .expect_problem(422);
 
     // Unknown scenarios and versions.
-    expect_problem(server.get("/api/v1/scenarios/nope").await, 404).await;
-    expect_problem(server.get("/api/v1/scenarios/nope/versions").await, 404).await;
-    expect_problem(
-        put(&server, "nope", &json!({ "name": "X", "scenario": {} })).await,
-        404,
-    )
-    .await;
-    let missing = expect_problem(
-        server
-            .get(&format!("/api/v1/scenarios/{id}/versions/2"))
-            .await,
-        404,
-    )
-    .await;
+    app.archive().get("nope").await.expect_problem(404);
+    app.archive().versions("nope").await.expect_problem(404);
+    app.archive()
+        .put("nope", &json!({ "name": "X", "scenario": {} }))
+        .await
+        .expect_problem(404);
+    let missing = app.archive().version(&id, 2).await.expect_problem(404);
     assert!(
         missing["detail"].as_str().unwrap().contains("no version 2"),
         "{missing}"
     );
-    expect_problem(
-        server
-            .get(&format!("/api/v1/scenarios/{id}/versions/one"))
-            .await,
-        404,
-    )
-    .await;
-    let jobs = |body: Value| post_to(&server, "/api/v1/jobs", body);
-    let no_version =
-        expect_problem(jobs(json!({ "scenario_id": id, "version": 2 })).await, 422).await;
+    app.archive().version(&id, "one").await.expect_problem(404);
+    let no_version = app
+        .jobs()
+        .submit(&json!({ "scenario_id": id, "version": 2 }))
+        .await
+        .expect_problem(422);
     assert_eq!(error_fields(&no_version), ["version"]);
-    let no_scenario = expect_problem(jobs(json!({ "scenario_id": "nope" })).await, 422).await;
+    let no_scenario = app
+        .jobs()
+        .submit(&json!({ "scenario_id": "nope" }))
+        .await
+        .expect_problem(422);
     assert_eq!(error_fields(&no_scenario), ["scenario_id"]);
-    let both = expect_problem(
-        jobs(json!({ "scenario_id": id, "scenario": {} })).await,
-        422,
-    )
-    .await;
+    let both = app
+        .jobs()
+        .submit(&json!({ "scenario_id": id, "scenario": {} }))
+        .await
+        .expect_problem(422);
     assert_eq!(error_fields(&both), ["scenario_id"]);
 
     // An import file with one bad version stores nothing at all.
-    let mut file = server
-        .get_json(&format!("/api/v1/scenarios/{id}/export"))
-        .await;
+    let mut file = app.archive().export(&id).await.expect(200);
     let mut second = file["versions"][0].clone();
     second["version"] = json!(2);
     second["scenario"]["hydraulics"]["leakage_coefficient"] = json!(-1);
     file["versions"].as_array_mut().unwrap().push(second);
-    let rename = "/api/v1/scenarios/import?rename=Imported";
-    let bad_file = expect_problem(post_to(&server, rename, file.clone()).await, 422).await;
+    let bad_file = app
+        .archive()
+        .import(&file, Some("Imported"))
+        .await
+        .expect_problem(422);
     assert_eq!(
         error_fields(&bad_file),
         ["versions[1].scenario.hydraulics.leakage_coefficient"]
     );
     file["format_version"] = json!(2);
     file["versions"][1]["version"] = json!(5);
-    let bad_file = expect_problem(post_to(&server, rename, file.clone()).await, 422).await;
+    let bad_file = app
+        .archive()
+        .import(&file, Some("Imported"))
+        .await
+        .expect_problem(422);
     assert_eq!(
         error_fields(&bad_file),
         [
@@ -664,34 +535,30 @@ async fn bad_input_is_refused_as_problem_json_and_nothing_is_stored() {
             "versions[1].scenario.hydraulics.leakage_coefficient"
         ]
     );
-    let clash = expect_problem(
-        post_to(
-            &server,
-            "/api/v1/scenarios/import",
-            json!({
+    let clash = app
+        .archive()
+        .import(
+            &json!({
                 "format": "csdlab-scenario-export", "format_version": 1,
                 "scenario": file["scenario"], "versions": [file["versions"][0]],
             }),
+            None,
         )
-        .await,
-        409,
-    )
-    .await;
+        .await
+        .expect_problem(409);
     assert!(
         clash["detail"].as_str().unwrap().contains("rename"),
         "{clash}"
     );
 
     assert_eq!(
-        list_all(&server, "", 10).await,
+        names(&app.archive().list_all("", 10).await),
         ["Second", "Only one"],
         "nothing else was stored"
     );
-    let history = server
-        .get_json(&format!("/api/v1/scenarios/{id}/versions"))
-        .await;
+    let history = app.archive().versions(&id).await.expect(200);
     assert_eq!(history["items"].as_array().unwrap().len(), 1);
-    let all_jobs = server.get_json("/api/v1/jobs").await;
+    let all_jobs = app.jobs().list("").await.expect(200);
     assert!(
         all_jobs["items"].as_array().unwrap().is_empty(),
         "no job was queued"
@@ -700,31 +567,29 @@ async fn bad_input_is_refused_as_problem_json_and_nothing_is_stored() {
 
 #[tokio::test]
 async fn deleting_a_scenario_keeps_the_jobs_that_ran_it() {
-    let server = TestServer::start().await;
-    let v1 = create(
-        &server,
-        &json!({ "name": "Short-lived", "scenario": document(3e-12, 2e-6) }),
-    )
-    .await;
+    let app = TestApp::spawn(&[]).await;
+    let v1 = app
+        .archive()
+        .create(&json!({ "name": "Short-lived", "scenario": document(3e-12, 2e-6) }))
+        .await
+        .expect(201);
     let id = id_of(&v1);
-    let job = server.submit(&json!({ "scenario_id": id })).await;
-    let job = server.wait_finished(&id_of(&job)).await;
+    let job = app
+        .jobs()
+        .submit(&json!({ "scenario_id": id }))
+        .await
+        .expect(202);
+    let job = app.jobs().wait_finished(&id_of(&job)).await;
     assert_eq!(job["status"], "succeeded", "{job}");
 
-    let deleted = delete(&server, &id).await;
+    let deleted = app.archive().delete(&id).await;
     assert_eq!(deleted.status(), 204);
-    expect_problem(server.get(&format!("/api/v1/scenarios/{id}")).await, 404).await;
-    expect_problem(
-        server
-            .get(&format!("/api/v1/scenarios/{id}/versions/1"))
-            .await,
-        404,
-    )
-    .await;
-    expect_problem(delete(&server, &id).await, 404).await;
-    assert_eq!(scenario_count(&server).await, 0);
+    app.archive().get(&id).await.expect_problem(404);
+    app.archive().version(&id, 1).await.expect_problem(404);
+    app.archive().delete(&id).await.expect_problem(404);
+    assert_eq!(app.archive().list_all("", 100).await.len(), 0);
 
-    let kept = server.job(&id_of(&job)).await;
+    let kept = app.jobs().get(&id_of(&job)).await.expect(200);
     assert_eq!(kept["status"], "succeeded");
     assert_eq!(kept["scenario_id"], id.as_str());
     assert_eq!(kept["scenario_version"], 1);
@@ -733,13 +598,16 @@ async fn deleting_a_scenario_keeps_the_jobs_that_ran_it() {
         "the job still shows the document it ran"
     );
     // The name is free again.
-    create(&server, &json!({ "name": "Short-lived", "scenario": {} })).await;
+    app.archive()
+        .create(&json!({ "name": "Short-lived", "scenario": {} }))
+        .await
+        .expect(201);
 }
 
 #[tokio::test]
 async fn the_openapi_document_describes_the_archive() {
-    let server = TestServer::start().await;
-    let doc = server.get_json("/api/v1/openapi.json").await;
+    let app = TestApp::spawn(&[]).await;
+    let doc = app.get("/api/v1/openapi.json").await.expect(200);
     for path in [
         "/api/v1/scenarios",
         "/api/v1/scenarios/{id}",

@@ -1,20 +1,126 @@
-//! The end-to-end harness: starts the real `csdlab serve` binary on port 0 with a
-//! fresh SQLite file in a temp dir, and hands out its address and an HTTP client.
+//! The end-to-end harness: the app on port 0 with a fresh SQLite file in a temp dir, in
+//! one of two modes that hand out the same typed client ([`Api`], through `Deref`):
+//!
+//! - [`TestApp`]: in this process (`Application::build`), for the API suites;
+//! - [`TestServer`]: the real `csdlab serve` child process, for what needs a process
+//!   (SIGKILL, SIGTERM, restarts, its logs) and for the browser test.
 
+mod client;
+
+use std::ffi::{OsStr, OsString};
 use std::io::{BufRead, BufReader};
+use std::ops::Deref;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::{Child, Command, ExitStatus, Output, Stdio};
 use std::time::Duration;
 
-/// How long a server may take to print its listening line.
-const START_TIMEOUT: Duration = Duration::from_secs(60);
-/// A hang guard for waiting on a job, not a speed requirement.
-const JOB_TIMEOUT: Duration = Duration::from_secs(240);
+use clap::Parser;
+use tokio_util::sync::CancellationToken;
 
-/// One running `csdlab serve` child process and the temp dir that holds its database.
+use client::Api;
+
+/// How long a server may take to start listening, or to stop: hang guards.
+const START_TIMEOUT: Duration = Duration::from_secs(60);
+const STOP_TIMEOUT: Duration = Duration::from_secs(60);
+
+/// The `csdlab` flags of a test server on `db` with `extra` flags (e.g. `--workers 1`).
+fn serve_args(db: &Path, extra: &[&str]) -> Vec<OsString> {
+    let mut args: Vec<OsString> = ["serve", "--listen", "127.0.0.1:0", "--db"]
+        .map(OsString::from)
+        .into();
+    args.push(db.into());
+    args.push("--static-dir".into());
+    args.push(workspace_root().join("static").into());
+    args.extend(extra.iter().map(OsString::from));
+    args
+}
+
+/// The application in this process, on its own runtime as in the binary, so that the
+/// test's runtime (whatever its flavour) and its end do not change how the app runs.
+/// Dropping it stops it as SIGTERM does, and waits until it has.
+pub struct TestApp {
+    api: Api,
+    shutdown: CancellationToken,
+    stopped: std::sync::mpsc::Receiver<()>,
+    thread: Option<std::thread::JoinHandle<()>>,
+    _dir: tempfile::TempDir,
+}
+
+impl TestApp {
+    /// The app on a fresh database with extra `csdlab serve` flags, parsed as the binary
+    /// parses them.
+    pub async fn spawn(args: &[&str]) -> TestApp {
+        let dir = tempfile::tempdir().expect("create a temp dir");
+        let db_path = dir.path().join("csdlab.db");
+        let argv = std::iter::once(OsString::from("csdlab")).chain(serve_args(&db_path, args));
+        let config = match server::config::Cli::try_parse_from(argv) {
+            Ok(server::config::Cli {
+                command: Some(server::config::Command::Serve(config)),
+                ..
+            }) => config,
+            Ok(cli) => panic!("not a serve command: {cli:?}"),
+            Err(error) => panic!("bad serve flags {args:?}: {error}"),
+        };
+        let (ready_tx, ready) = tokio::sync::oneshot::channel();
+        let (stopped_tx, stopped) = std::sync::mpsc::channel();
+        let thread = std::thread::spawn(move || {
+            let runtime = tokio::runtime::Runtime::new().expect("start the app's runtime");
+            runtime.block_on(async move {
+                let app = match server::app::Application::build(config).await {
+                    Ok(app) => app,
+                    Err(error) => {
+                        let _ = ready_tx.send(Err(error.to_string()));
+                        return;
+                    }
+                };
+                let _ = ready_tx.send(Ok((app.local_addr(), app.shutdown_token())));
+                app.run_until_stopped().await.expect("the app serves");
+            });
+            drop(runtime);
+            let _ = stopped_tx.send(());
+        });
+        let started = tokio::time::timeout(START_TIMEOUT, ready)
+            .await
+            .expect("the app starts within the hang guard")
+            .expect("the app's thread reports its start");
+        let (addr, shutdown) = started.unwrap_or_else(|error| panic!("the app failed: {error}"));
+        TestApp {
+            api: Api::new(format!("http://{addr}")),
+            shutdown,
+            stopped,
+            thread: Some(thread),
+            _dir: dir,
+        }
+    }
+}
+
+impl Deref for TestApp {
+    type Target = Api;
+
+    fn deref(&self) -> &Api {
+        &self.api
+    }
+}
+
+impl Drop for TestApp {
+    fn drop(&mut self) {
+        self.shutdown.cancel();
+        let stopped = self.stopped.recv_timeout(STOP_TIMEOUT);
+        let joined = self.thread.take().map(std::thread::JoinHandle::join);
+        if !std::thread::panicking() {
+            assert!(
+                !matches!(stopped, Err(std::sync::mpsc::RecvTimeoutError::Timeout)),
+                "the app did not stop within the hang guard"
+            );
+            assert!(matches!(joined, Some(Ok(()))), "the app's thread panicked");
+        }
+    }
+}
+
+/// One running `csdlab serve` child process and the temp dir that holds its database
+/// and its log.
 pub struct TestServer {
-    pub base_url: String,
-    pub port: u16,
+    api: Api,
     pub db_path: PathBuf,
     args: Vec<String>,
     child: Option<Child>,
@@ -22,18 +128,12 @@ pub struct TestServer {
 }
 
 impl TestServer {
-    /// A server on a fresh database with the default flags.
-    pub async fn start() -> TestServer {
-        TestServer::start_with(&[]).await
-    }
-
-    /// A server on a fresh database with extra `csdlab serve` flags (e.g. `--workers 1`).
-    pub async fn start_with(args: &[&str]) -> TestServer {
+    /// A server on a fresh database with extra `csdlab serve` flags.
+    pub async fn start(args: &[&str]) -> TestServer {
         let dir = tempfile::tempdir().expect("create a temp dir");
         let db_path = dir.path().join("csdlab.db");
         let mut server = TestServer {
-            base_url: String::new(),
-            port: 0,
+            api: Api::new(String::new()),
             db_path,
             args: args.iter().map(|a| a.to_string()).collect(),
             child: None,
@@ -69,88 +169,6 @@ impl TestServer {
         self.spawn().await;
     }
 
-    pub fn client(&self) -> reqwest::Client {
-        reqwest::Client::builder()
-            .timeout(Duration::from_secs(120))
-            .build()
-            .expect("build an HTTP client")
-    }
-
-    /// The absolute URL of `path` (which starts with `/`).
-    pub fn url(&self, path: &str) -> String {
-        format!("{}{}", self.base_url, path)
-    }
-
-    /// POSTs a job and returns the job resource; panics unless the answer is 202.
-    pub async fn submit(&self, body: &serde_json::Value) -> serde_json::Value {
-        let response = self
-            .client()
-            .post(self.url("/api/v1/jobs"))
-            .json(body)
-            .send()
-            .await
-            .expect("POST /api/v1/jobs");
-        let status = response.status();
-        let text = response.text().await.expect("the answer's body");
-        assert_eq!(
-            status,
-            reqwest::StatusCode::ACCEPTED,
-            "submit answered {text}"
-        );
-        serde_json::from_str(&text).expect("a JSON job resource")
-    }
-
-    /// GET `path`, whatever it answers.
-    pub async fn get(&self, path: &str) -> reqwest::Response {
-        self.client().get(self.url(path)).send().await.expect("GET")
-    }
-
-    /// GET `path`, which must answer 200 with JSON.
-    pub async fn get_json(&self, path: &str) -> serde_json::Value {
-        let response = self.get(path).await;
-        let status = response.status();
-        let text = response.text().await.expect("the answer's body");
-        assert_eq!(status, 200, "GET {path} answered {text}");
-        serde_json::from_str(&text).expect("a JSON body")
-    }
-
-    /// GET /api/v1/jobs/{id}.
-    pub async fn job(&self, id: &str) -> serde_json::Value {
-        self.get_json(&format!("/api/v1/jobs/{id}")).await
-    }
-
-    /// Polls job `id` until `done` holds for it; panics after a generous hang guard.
-    pub async fn wait_until(
-        &self,
-        id: &str,
-        what: &str,
-        done: impl Fn(&serde_json::Value) -> bool,
-    ) -> serde_json::Value {
-        let deadline = std::time::Instant::now() + JOB_TIMEOUT;
-        loop {
-            let job = self.job(id).await;
-            if done(&job) {
-                return job;
-            }
-            assert!(
-                std::time::Instant::now() < deadline,
-                "job {id} never became {what}: {job}"
-            );
-            tokio::time::sleep(Duration::from_millis(50)).await;
-        }
-    }
-
-    /// Waits until job `id` has succeeded, failed or been cancelled.
-    pub async fn wait_finished(&self, id: &str) -> serde_json::Value {
-        self.wait_until(id, "finished", |job| {
-            matches!(
-                job["status"].as_str(),
-                Some("succeeded" | "failed" | "cancelled")
-            )
-        })
-        .await
-    }
-
     /// The server's stderr (its logs) so far.
     pub fn logs(&self) -> String {
         std::fs::read_to_string(self.log_path()).unwrap_or_default()
@@ -166,14 +184,9 @@ impl TestServer {
             .append(true)
             .open(self.log_path())
             .expect("open the server log");
+        let extra: Vec<&str> = self.args.iter().map(String::as_str).collect();
         let mut child = Command::new(csdlab_bin())
-            .arg("serve")
-            .args(["--listen", "127.0.0.1:0"])
-            .arg("--db")
-            .arg(&self.db_path)
-            .arg("--static-dir")
-            .arg(workspace_root().join("static"))
-            .args(&self.args)
+            .args(serve_args(&self.db_path, &extra))
             .env(
                 "RUST_LOG",
                 std::env::var("CSDLAB_TEST_LOG").unwrap_or("info".into()),
@@ -208,13 +221,16 @@ impl TestServer {
             .unwrap_or_else(|| panic!("unexpected first line from csdlab serve: {line:?}"))
             .trim()
             .to_string();
-        self.port = base_url
-            .rsplit(':')
-            .next()
-            .and_then(|p| p.parse().ok())
-            .unwrap_or_else(|| panic!("no port in {base_url:?}"));
-        self.base_url = base_url;
+        self.api = Api::new(base_url);
         self.child = Some(child);
+    }
+}
+
+impl Deref for TestServer {
+    type Target = Api;
+
+    fn deref(&self) -> &Api {
+        &self.api
     }
 }
 
@@ -224,7 +240,7 @@ impl Drop for TestServer {
         if std::thread::panicking() {
             eprintln!(
                 "--- csdlab serve log ({}) ---\n{}",
-                self.base_url,
+                self.api.base_url(),
                 self.logs()
             );
         }
@@ -242,4 +258,13 @@ pub fn workspace_root() -> PathBuf {
 /// The `csdlab` binary cargo built for this test run.
 pub fn csdlab_bin() -> &'static Path {
     Path::new(env!("CARGO_BIN_EXE_csdlab"))
+}
+
+/// Runs `csdlab {args}` in `dir` to its end.
+pub fn csdlab(args: impl IntoIterator<Item = impl AsRef<OsStr>>, dir: &Path) -> Output {
+    Command::new(csdlab_bin())
+        .args(args)
+        .current_dir(dir)
+        .output()
+        .expect("run csdlab")
 }
