@@ -11,9 +11,8 @@ use crate::harness::TestServer;
 /// Simulated seconds per job: long enough that a run reports progress (every 250 ms)
 /// before it ends, even on a machine a few times faster than this one.
 const DURATION_S: i64 = 100;
-/// Samples of its trace at 1 ms, and the blocks of 4096 samples they are stored in.
+/// Samples of its trace at the default output interval of 1 ms, both ends included.
 const SAMPLES: i64 = DURATION_S * 1000 + 1;
-const BLOCKS: i64 = (SAMPLES + 4095) / 4096;
 
 #[tokio::test]
 async fn kill_9_mid_run_loses_no_job_and_gives_none_two_results() {
@@ -55,11 +54,13 @@ async fn kill_9_mid_run_loses_no_job_and_gives_none_two_results() {
         "the interrupted runs ran again from the start"
     );
 
-    // Every job has exactly one stored trace: all of its blocks, once.
+    // Every job has exactly one stored trace: its blocks numbered 0, 1, ... without a gap
+    // or a repeat, holding every sample once (whatever the block size).
     let url = format!("sqlite://{}?mode=ro", server.db_path.display());
     let mut db = sqlx::SqliteConnection::connect(&url).await.unwrap();
-    let rows: Vec<(String, i64, i64, i64)> = sqlx::query_as(
-        "SELECT job_id, count(*), count(DISTINCT block), sum(samples) FROM trace_blocks GROUP BY job_id",
+    let rows: Vec<(String, i64, i64, i64, i64, i64)> = sqlx::query_as(
+        "SELECT job_id, count(*), count(DISTINCT block), min(block), max(block), sum(samples) \
+         FROM trace_blocks GROUP BY job_id",
     )
     .fetch_all(&mut db)
     .await
@@ -69,12 +70,16 @@ async fn kill_9_mid_run_loses_no_job_and_gives_none_two_results() {
         traced,
         ids.iter().map(String::as_str).collect::<HashSet<_>>()
     );
-    for (id, blocks, distinct, samples) in &rows {
+    for (id, blocks, distinct, first, last, samples) in &rows {
+        assert_eq!(blocks, distinct, "job {id}: a block stored twice");
         assert_eq!(
-            (*blocks, *distinct, *samples),
-            (BLOCKS, BLOCKS, SAMPLES),
-            "job {id}"
+            (*first, *last),
+            (0, blocks - 1),
+            "job {id}: blocks 0..{blocks}"
         );
+        assert_eq!(*samples, SAMPLES, "job {id}: every sample once");
+        let trace = server.jobs().trace(id, "channels=time_s").await.expect(200);
+        assert_eq!(trace["points"], SAMPLES, "job {id}: the served trace");
     }
     let results: i64 = sqlx::query_scalar(
         "SELECT count(*) FROM jobs WHERE status = 'succeeded' AND metrics IS NOT NULL",
