@@ -1,5 +1,6 @@
-//! Health, readiness, metrics, OpenAPI, presets and the page.
+//! Health, readiness, metrics, OpenAPI, presets, channels and the page.
 
+use crate::fixtures::CHANNEL_NAMES;
 use crate::harness::TestApp;
 
 #[tokio::test]
@@ -67,4 +68,22 @@ async fn operations_endpoints_answer() {
     let page = app.get("/").await;
     assert_eq!(page.status(), 200);
     assert!(page.header("content-type").starts_with("text/html"));
+}
+
+#[tokio::test]
+async fn the_channel_list_names_the_trace_columns_in_order_with_their_units() {
+    let app = TestApp::spawn(&[]).await;
+    let answer = app.get("/api/v1/channels").await;
+    assert_eq!(answer.header("content-type"), "application/json");
+    let channels = answer.expect(200);
+    let channels = channels.as_array().expect("a list of channels");
+    let names: Vec<&str> = channels
+        .iter()
+        .map(|c| c["name"].as_str().expect("a channel has a name"))
+        .collect();
+    assert_eq!(names, CHANNEL_NAMES, "the CSV header, in order");
+    for channel in channels {
+        let unit = channel["unit"].as_str();
+        assert!(unit.is_some_and(|u| !u.is_empty()), "{channel}");
+    }
 }
