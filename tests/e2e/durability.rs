@@ -2,36 +2,30 @@
 
 use std::collections::HashSet;
 
-use serde_json::{Value, json};
+use serde_json::json;
 use sqlx::Connection;
-use tests::TestServer;
 
-use crate::{id_of, short_scenario};
+use crate::fixtures::{id_of, short_scenario};
+use crate::harness::TestServer;
 
 /// Simulated seconds per job: long enough that a run reports progress (every 250 ms)
 /// before it ends, even on a machine a few times faster than this one.
 const DURATION_S: i64 = 100;
-/// Samples of its trace at 1 ms, and the blocks of 4096 samples they are stored in.
+/// Samples of its trace at the default output interval of 1 ms, both ends included.
 const SAMPLES: i64 = DURATION_S * 1000 + 1;
-const BLOCKS: i64 = (SAMPLES + 4095) / 4096;
-
-async fn list_all(server: &TestServer) -> Vec<Value> {
-    let page = server.get_json("/api/v1/jobs?limit=500").await;
-    page["items"].as_array().unwrap().clone()
-}
 
 #[tokio::test]
 async fn kill_9_mid_run_loses_no_job_and_gives_none_two_results() {
-    let mut server = TestServer::start_with(&["--workers", "2"]).await;
+    let mut server = TestServer::start(&["--workers", "2"]).await;
     let mut ids = Vec::new();
     for n in 0..20 {
         let job = json!({ "scenario": { "duration_s": DURATION_S }, "label": format!("job {n}") });
-        ids.push(id_of(&server.submit(&job).await));
+        ids.push(id_of(&server.jobs().submit(&job).await.expect(202)));
     }
     // Kill once some jobs are done and a run is well under way but far from done.
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(240);
     loop {
-        let jobs = list_all(&server).await;
+        let jobs = server.jobs().list_all("", 100).await;
         let succeeded = jobs.iter().filter(|j| j["status"] == "succeeded").count();
         let midway = jobs.iter().any(|j| {
             j["status"] == "running" && (0.01..0.9).contains(&j["progress"].as_f64().unwrap())
@@ -49,10 +43,10 @@ async fn kill_9_mid_run_loses_no_job_and_gives_none_two_results() {
 
     server.restart().await;
     for id in &ids {
-        let job = server.wait_finished(id).await;
+        let job = server.jobs().wait_finished(id).await;
         assert_eq!(job["status"], "succeeded", "{job}");
     }
-    let jobs = list_all(&server).await;
+    let jobs = server.jobs().list_all("", 100).await;
     assert_eq!(jobs.len(), 20, "no job lost, none added");
     let attempts: i64 = jobs.iter().map(|j| j["attempts"].as_i64().unwrap()).sum();
     assert!(
@@ -60,11 +54,13 @@ async fn kill_9_mid_run_loses_no_job_and_gives_none_two_results() {
         "the interrupted runs ran again from the start"
     );
 
-    // Every job has exactly one stored trace: all of its blocks, once.
+    // Every job has exactly one stored trace: its blocks numbered 0, 1, ... without a gap
+    // or a repeat, holding every sample once (whatever the block size).
     let url = format!("sqlite://{}?mode=ro", server.db_path.display());
     let mut db = sqlx::SqliteConnection::connect(&url).await.unwrap();
-    let rows: Vec<(String, i64, i64, i64)> = sqlx::query_as(
-        "SELECT job_id, count(*), count(DISTINCT block), sum(samples) FROM trace_blocks GROUP BY job_id",
+    let rows: Vec<(String, i64, i64, i64, i64, i64)> = sqlx::query_as(
+        "SELECT job_id, count(*), count(DISTINCT block), min(block), max(block), sum(samples) \
+         FROM trace_blocks GROUP BY job_id",
     )
     .fetch_all(&mut db)
     .await
@@ -74,12 +70,16 @@ async fn kill_9_mid_run_loses_no_job_and_gives_none_two_results() {
         traced,
         ids.iter().map(String::as_str).collect::<HashSet<_>>()
     );
-    for (id, blocks, distinct, samples) in &rows {
+    for (id, blocks, distinct, first, last, samples) in &rows {
+        assert_eq!(blocks, distinct, "job {id}: a block stored twice");
         assert_eq!(
-            (*blocks, *distinct, *samples),
-            (BLOCKS, BLOCKS, SAMPLES),
-            "job {id}"
+            (*first, *last),
+            (0, blocks - 1),
+            "job {id}: blocks 0..{blocks}"
         );
+        assert_eq!(*samples, SAMPLES, "job {id}: every sample once");
+        let trace = server.jobs().trace(id, "channels=time_s").await.expect(200);
+        assert_eq!(trace["points"], SAMPLES, "job {id}: the served trace");
     }
     let results: i64 = sqlx::query_scalar(
         "SELECT count(*) FROM jobs WHERE status = 'succeeded' AND metrics IS NOT NULL",
@@ -92,13 +92,15 @@ async fn kill_9_mid_run_loses_no_job_and_gives_none_two_results() {
 
 #[tokio::test]
 async fn fifty_concurrent_submissions_all_complete_with_runs_in_parallel() {
-    let server = TestServer::start_with(&["--workers", "2"]).await;
+    let server = TestServer::start(&["--workers", "2"]).await;
     let submissions = (0..50).map(|n| {
         let server = &server;
         async move {
             server
+                .jobs()
                 .submit(&json!({ "scenario": short_scenario(2.0), "label": format!("burst {n}") }))
                 .await
+                .expect(202)
         }
     });
     let accepted = futures_util::future::join_all(submissions).await;
@@ -106,7 +108,7 @@ async fn fifty_concurrent_submissions_all_complete_with_runs_in_parallel() {
     assert_eq!(ids.len(), 50);
     let mut runs = Vec::new();
     for id in &ids {
-        let job = server.wait_finished(id).await;
+        let job = server.jobs().wait_finished(id).await;
         assert_eq!(job["status"], "succeeded", "{job}");
         assert_eq!(job["attempts"], 1);
         runs.push((

@@ -1,0 +1,16 @@
+//! End-to-end tests: the app on port 0, a temp SQLite file, a real HTTP client. The API
+//! suites run the app in this process ([`harness::TestApp`]); lifecycle, durability, the
+//! browser and the command line run the real binary ([`harness::TestServer`]).
+//! Timeouts in here are hang guards, never speed requirements.
+
+mod fixtures;
+mod harness;
+
+mod browser;
+mod cli;
+mod durability;
+mod errors;
+mod jobs;
+mod lifecycle;
+mod ops;
+mod scenarios;
