@@ -11,8 +11,8 @@ use super::error::{AppError, Problem};
 use super::extract::{ApiJson, ApiQuery};
 use crate::app::state::AppState;
 use crate::archive::model::{
-    ANONYMOUS, Diff, JobsDiffQuery, ListQuery, MAX_AUTHOR_CHARS, ScenarioBody, ScenarioPage, ScenarioSummary,
-    ScenarioVersion, VersionList, VersionRow, VersionSummary,
+    ANONYMOUS, Diff, JobsDiffQuery, ListQuery, MAX_AUTHOR_CHARS, ScenarioBody, ScenarioPage,
+    ScenarioSummary, ScenarioVersion, VersionList, VersionRow, VersionSummary,
 };
 use crate::archive::service::diff_documents;
 use crate::archive::transfer::{ExportFile, ImportQuery};
