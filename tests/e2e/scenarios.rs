@@ -8,6 +8,31 @@ use serde_json::{Value, json};
 use crate::fixtures::{error_fields, id_of, names};
 use crate::harness::TestApp;
 
+/// The fields of a scenario or version resource that say who made it, when and where
+/// (its id): what differs between an exported scenario and its import.
+const PROVENANCE: [&str; 9] = [
+    "id",
+    "author",
+    "created_at",
+    "updated_at",
+    "original_author",
+    "original_created_at",
+    "owner",
+    "grants",
+    "my_access",
+];
+
+/// `resource` without the fields `keys`.
+fn without(resource: &Value, keys: &[&str]) -> Value {
+    let mut resource = resource.clone();
+    if let Some(object) = resource.as_object_mut() {
+        for key in keys {
+            object.remove(*key);
+        }
+    }
+    resource
+}
+
 /// A short scenario (0.2 simulated seconds) with a given leakage coefficient and PID kp.
 fn document(leakage: f64, kp: f64) -> Value {
     json!({
@@ -20,17 +45,16 @@ fn document(leakage: f64, kp: f64) -> Value {
 #[tokio::test]
 async fn create_and_two_updates_give_three_readable_runnable_versions() {
     let app = TestApp::spawn(&[]).await;
+    // The author is whoever is authenticated: a header naming someone else is ignored.
     let first = app
-        .archive()
-        .create_as(
-            "ana",
-            &json!({
+        .send(reqwest::Method::POST, "/api/v1/scenarios", |r| {
+            r.header("X-Csdlab-User", "ana").json(&json!({
                 "name": "Leaky pump",
                 "description": "worn pump, high leakage",
                 "tags": ["pump", "leakage"],
                 "scenario": document(4e-12, 2e-6),
-            }),
-        )
+            }))
+        })
         .await;
     let location = first.header("location").to_string();
     let v1 = first.expect(201);
@@ -38,40 +62,52 @@ async fn create_and_two_updates_give_three_readable_runnable_versions() {
     assert_eq!(location, format!("/api/v1/scenarios/{id}/versions/1"));
     assert_eq!(v1["version"], 1);
     assert_eq!(
-        v1["author"], "ana",
-        "the X-Csdlab-User header names the author"
+        v1["author"], "tester",
+        "the authenticated user is the author, not the X-Csdlab-User header"
     );
     assert_eq!(
         v1["scenario"]["solver"]["step_s"], 1e-5,
         "stored resolved: defaults filled in"
     );
 
-    let v2 = app
+    // A body cannot name the author.
+    let v2_body = json!({
+        "name": "Leaky pump",
+        "description": "worn pump, higher leakage",
+        "tags": ["pump", "leakage"],
+        "scenario": document(6e-12, 2e-6),
+    });
+    let mut with_author = v2_body.clone();
+    with_author["author"] = json!("ben");
+    let refused = app
         .archive()
-        .put(
-            &id,
-            &json!({
-                "name": "Leaky pump",
-                "description": "worn pump, higher leakage",
-                "tags": ["pump", "leakage"],
-                "author": "ben",
-                "scenario": document(6e-12, 2e-6),
-            }),
-        )
+        .put(&id, &with_author)
         .await
-        .expect(201);
+        .expect_problem(422);
+    assert_eq!(error_fields(&refused), ["author"], "{refused}");
+    assert!(
+        refused["errors"][0]["message"]
+            .as_str()
+            .unwrap()
+            .contains("unknown field"),
+        "{refused}"
+    );
+    let v2 = app.archive().put(&id, &v2_body).await.expect(201);
     assert_eq!(
         (v2["version"].as_i64(), v2["author"].as_str()),
-        (Some(2), Some("ben"))
+        (Some(2), Some("tester")),
+        "the refused write made no version"
     );
+    // Another user's version is theirs.
+    let ada = app.user("ada", "admin").await;
     let v3_body = json!({
         "name": "Leaky pump, new PID",
         "tags": ["pump", "pid"],
         "scenario": document(6e-12, 3e-6),
     });
-    let v3 = app.archive().put(&id, &v3_body).await.expect(201);
+    let v3 = ada.archive().put(&id, &v3_body).await.expect(201);
     assert_eq!(v3["version"], 3);
-    assert_eq!(v3["author"], "anonymous");
+    assert_eq!(v3["author"], "ada");
     assert_eq!(v3["changed"], true);
 
     // The same content again makes no version.
@@ -295,7 +331,7 @@ async fn export_then_import_into_a_fresh_database_reproduces_the_history() {
     let v1 = source
         .archive()
         .create(&json!({
-            "name": "Travelling", "description": "v1", "tags": ["a"], "author": "ana",
+            "name": "Travelling", "description": "v1", "tags": ["a"],
             "scenario": document(2e-12, 2e-6),
         }))
         .await
@@ -304,9 +340,11 @@ async fn export_then_import_into_a_fresh_database_reproduces_the_history() {
     for (n, author) in [(2, "ben"), (3, "cy")] {
         let body = json!({
             "name": "Travelling", "description": format!("v{n}"), "tags": ["a", format!("t{n}")],
-            "author": author, "scenario": document(f64::from(n) * 1e-12, 2e-6),
+            "scenario": document(f64::from(n) * 1e-12, 2e-6),
         });
-        source.archive().put(&id, &body).await.expect(201);
+        let writer = source.user(author, "admin").await;
+        let version = writer.archive().put(&id, &body).await.expect(201);
+        assert_eq!(version["author"], author);
     }
     let response = source.archive().export(&id).await;
     let disposition = response.header("content-disposition").to_string();
@@ -319,37 +357,79 @@ async fn export_then_import_into_a_fresh_database_reproduces_the_history() {
     assert_eq!(file["format_version"], 1);
     assert_eq!(file["versions"].as_array().unwrap().len(), 3);
 
+    // The importer authors every imported version now; the file's authors and dates are
+    // kept as the originals.
     let target = TestApp::spawn(&[]).await;
-    let imported = target.archive().import(&file, None).await.expect(201);
+    let ida = target.user("ida", "editor").await;
+    let imported = ida.archive().import(&file, None).await.expect(201);
     let new_id = id_of(&imported);
     assert_eq!(imported["version"], 3);
+    assert_eq!(imported["owner"], "ida", "{imported}");
 
-    assert_eq!(
-        source.archive().versions(&id).await.expect(200),
-        target.archive().versions(&new_id).await.expect(200),
-        "the same history: numbers, names, tags, authors, timestamps"
-    );
-    for n in 1..=3 {
-        let mut a = source.archive().version(&id, n).await.expect(200);
-        let mut b = target.archive().version(&new_id, n).await.expect(200);
-        a["id"] = Value::Null;
-        b["id"] = Value::Null;
-        assert_eq!(a, b, "version {n} is the same after the round trip");
-    }
-    let summary = |page: Value| {
-        let mut item = page["items"][0].clone();
-        item["id"] = Value::Null;
-        item
+    let history = |page: Value| -> Vec<Value> {
+        page["items"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| without(v, &PROVENANCE))
+            .collect()
     };
+    assert_eq!(
+        history(source.archive().versions(&id).await.expect(200)),
+        history(target.archive().versions(&new_id).await.expect(200)),
+        "the same history: numbers, names, descriptions, tags"
+    );
+    for (n, author) in [(1, "tester"), (2, "ben"), (3, "cy")] {
+        let a = source.archive().version(&id, n).await.expect(200);
+        let b = target.archive().version(&new_id, n).await.expect(200);
+        assert_eq!(
+            without(&a, &PROVENANCE),
+            without(&b, &PROVENANCE),
+            "version {n} is the same after the round trip"
+        );
+        assert_eq!(a["author"], author);
+        assert_eq!(b["author"], "ida", "the importing user authors version {n}");
+        assert_eq!(b["original_author"], author, "version {n}: {b}");
+        assert_eq!(
+            b["original_created_at"], a["created_at"],
+            "version {n}: {b}"
+        );
+        assert!(
+            b["created_at"].as_str().unwrap() >= a["created_at"].as_str().unwrap(),
+            "version {n} is stored at import time: {b}"
+        );
+    }
+    let summary = |page: Value| without(&page["items"][0], &PROVENANCE);
     assert_eq!(
         summary(source.archive().list("").await.expect(200)),
         summary(target.archive().list("").await.expect(200)),
-        "the listing agrees: name, author, timestamps, latest version"
+        "the listing agrees: name, tags, latest version"
     );
+    // Exported again, the file holds the same history (its authors and dates are now
+    // the import's).
     let export_again = target.archive().export(&new_id).await.expect(200);
+    let content = |file: &Value| -> Value {
+        let versions: Vec<Value> = file["versions"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| {
+                json!([
+                    v["version"],
+                    v["name"],
+                    v["description"],
+                    v["tags"],
+                    v["scenario"]
+                ])
+            })
+            .collect();
+        let s = &file["scenario"];
+        json!({ "scenario": [s["name"], s["description"], s["tags"]], "versions": versions })
+    };
     assert_eq!(
-        export_again, file,
-        "the imported scenario exports the same file"
+        content(&export_again),
+        content(&file),
+        "the imported scenario exports the same history"
     );
 
     // A second import of the same file clashes by name unless renamed.

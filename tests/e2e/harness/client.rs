@@ -1,6 +1,9 @@
 //! The typed HTTP client of the API: one method per endpoint, grouped by resource
 //! (`api.jobs()`, `api.archive()`), plus plain `get`/`post_json`/`post_raw` for the
-//! operations routes and for requests that are odd on purpose.
+//! operations routes and [`Api::send`] for requests that are odd on purpose.
+//!
+//! An [`Api`] acts as one principal: a bearer token, a browser-like session (its cookie,
+//! plus `X-CSRF-Token` and `Origin` on every unsafe method) or nobody at all.
 
 use std::fmt::Display;
 use std::time::{Duration, Instant};
@@ -16,19 +19,128 @@ const JOB_TIMEOUT: Duration = Duration::from_secs(240);
 /// A hang guard for paging through a listing.
 const MAX_PAGES: usize = 50;
 
-/// The API of one running server at `base_url`.
+/// The name of the session cookie.
+pub const SESSION_COOKIE: &str = "csdlab_session";
+
+/// Who an [`Api`] is.
+#[derive(Clone, Debug)]
+enum Credentials {
+    /// Nothing: an anonymous caller.
+    None,
+    /// `Authorization: Bearer {token}`.
+    Bearer(String),
+    /// The session cookie, and the CSRF token that unsafe methods send back.
+    Session { cookie: String, csrf: String },
+}
+
+/// The API of one running server at `base_url`, as one principal.
+#[derive(Clone)]
 pub struct Api {
     base_url: String,
     http: reqwest::Client,
+    credentials: Credentials,
 }
 
 impl Api {
+    /// An anonymous client of the server at `base_url`. It never follows redirects, so
+    /// that a test sees a 303 as it is.
     pub fn new(base_url: String) -> Api {
         let http = reqwest::Client::builder()
             .timeout(REQUEST_TIMEOUT)
+            .redirect(reqwest::redirect::Policy::none())
             .build()
             .expect("build an HTTP client");
-        Api { base_url, http }
+        Api {
+            base_url,
+            http,
+            credentials: Credentials::None,
+        }
+    }
+
+    /// The same principal at another address (after a restart).
+    pub fn at(&self, base_url: String) -> Api {
+        Api {
+            base_url,
+            ..self.clone()
+        }
+    }
+
+    /// A client of the same server with no credentials at all.
+    pub fn anonymous(&self) -> Api {
+        Api {
+            credentials: Credentials::None,
+            ..self.clone()
+        }
+    }
+
+    /// A client of the same server that sends `Authorization: Bearer {token}`.
+    pub fn with_token(&self, token: &str) -> Api {
+        Api {
+            credentials: Credentials::Bearer(token.to_string()),
+            ..self.clone()
+        }
+    }
+
+    /// A client of the same server that acts as a browser with session cookie `cookie`:
+    /// it sends the cookie on every request, and `X-CSRF-Token: {csrf}` and its own
+    /// `Origin` on every unsafe one.
+    pub fn with_session(&self, cookie: &str, csrf: &str) -> Api {
+        Api {
+            credentials: Credentials::Session {
+                cookie: cookie.to_string(),
+                csrf: csrf.to_string(),
+            },
+            ..self.clone()
+        }
+    }
+
+    /// The bearer token this client sends, if any.
+    pub fn token(&self) -> Option<&str> {
+        match &self.credentials {
+            Credentials::Bearer(token) => Some(token),
+            _ => None,
+        }
+    }
+
+    /// The session cookie's value and the CSRF token, if this client is a session.
+    pub fn session(&self) -> Option<(&str, &str)> {
+        match &self.credentials {
+            Credentials::Session { cookie, csrf } => Some((cookie, csrf)),
+            _ => None,
+        }
+    }
+
+    /// `POST /api/v1/login` as `user` with `password`, which must succeed; the session
+    /// it opens, as a client. Asserts the cookie's attributes.
+    pub async fn login(&self, user: &str, password: &str) -> Api {
+        let answer = self
+            .anonymous()
+            .post_json(
+                "/api/v1/login",
+                &json!({ "user": user, "password": password }),
+            )
+            .await;
+        let cookie = answer
+            .set_cookie(SESSION_COOKIE)
+            .unwrap_or_else(|| panic!("a login sets the {SESSION_COOKIE} cookie"));
+        let body = answer.expect(200);
+        assert_eq!(body["user"], user, "{body}");
+        assert_eq!(body["auth"], "session", "{body}");
+        let csrf = body["csrf_token"]
+            .as_str()
+            .unwrap_or_else(|| panic!("a login answers a csrf_token: {body}"));
+        self.with_session(&cookie.value, csrf)
+    }
+
+    /// This client's own origin, `http://IP:PORT`: what a browser on its page sends as
+    /// `Origin`.
+    pub fn origin(&self) -> &str {
+        &self.base_url
+    }
+
+    /// `GET /api/v1/me`, which must answer 200.
+    pub async fn me(&self) -> Value {
+        self.get("/api/v1/me").await.expect(200)
     }
 
     /// `http://IP:PORT`.
@@ -36,9 +148,13 @@ impl Api {
         &self.base_url
     }
 
-    /// The absolute URL of `path` (which starts with `/`).
+    /// The absolute URL of `path` (which starts with `/`, or is already absolute).
     pub fn url(&self, path: &str) -> String {
-        format!("{}{}", self.base_url, path)
+        if path.starts_with("http://") || path.starts_with("https://") {
+            path.to_string()
+        } else {
+            format!("{}{}", self.base_url, path)
+        }
     }
 
     pub fn jobs(&self) -> Jobs<'_> {
@@ -60,6 +176,23 @@ impl Api {
             .await
     }
 
+    /// PUT `body` as JSON to `path`, whatever it answers.
+    pub async fn put_json(&self, path: &str, body: &Value) -> Answer {
+        self.send(reqwest::Method::PUT, path, |r| r.json(body))
+            .await
+    }
+
+    /// PATCH `body` as JSON to `path`, whatever it answers.
+    pub async fn patch_json(&self, path: &str, body: &Value) -> Answer {
+        self.send(reqwest::Method::PATCH, path, |r| r.json(body))
+            .await
+    }
+
+    /// DELETE `path`, whatever it answers.
+    pub async fn delete(&self, path: &str) -> Answer {
+        self.send(reqwest::Method::DELETE, path, |r| r).await
+    }
+
     /// POST `body` as it is, labelled JSON, to `path` (for malformed bodies).
     pub async fn post_raw(&self, path: &str, body: impl Into<reqwest::Body>) -> Answer {
         self.send(reqwest::Method::POST, path, |r| {
@@ -68,18 +201,44 @@ impl Api {
         .await
     }
 
-    async fn send(
+    /// `METHOD path` with this client's credentials, shaped further by `build` (odd
+    /// headers, bodies, cookies), whatever it answers. On an anonymous client (see
+    /// [`Api::anonymous`]) `build` alone decides what the request carries.
+    pub async fn send(
         &self,
         method: reqwest::Method,
         path: &str,
         build: impl FnOnce(reqwest::RequestBuilder) -> reqwest::RequestBuilder,
     ) -> Answer {
         let request = format!("{method} {path}");
-        let response = build(self.http.request(method, self.url(path)))
+        let response = build(self.request(method, path))
             .send()
             .await
             .unwrap_or_else(|error| panic!("{request}: {error}"));
         Answer::read(request, response).await
+    }
+
+    /// A request with this client's credentials, not yet sent.
+    fn request(&self, method: reqwest::Method, path: &str) -> reqwest::RequestBuilder {
+        let unsafe_method = !matches!(
+            method,
+            reqwest::Method::GET | reqwest::Method::HEAD | reqwest::Method::OPTIONS
+        );
+        let builder = self.http.request(method, self.url(path));
+        match &self.credentials {
+            Credentials::None => builder,
+            Credentials::Bearer(token) => builder.bearer_auth(token),
+            Credentials::Session { cookie, csrf } => {
+                let builder = builder.header("cookie", format!("{SESSION_COOKIE}={cookie}"));
+                if unsafe_method {
+                    builder
+                        .header("x-csrf-token", csrf)
+                        .header("origin", self.origin())
+                } else {
+                    builder
+                }
+            }
+        }
     }
 
     /// Every item of a cursor-paged listing `path?limit={limit}&{query}`, in order;
@@ -156,6 +315,30 @@ impl Answer {
             .expect("a text header")
     }
 
+    /// The value of header `name`, if it is there (and text).
+    pub fn header_opt(&self, name: &str) -> Option<&str> {
+        self.headers.get(name).and_then(|v| v.to_str().ok())
+    }
+
+    /// Every header of the answer.
+    pub fn headers(&self) -> &HeaderMap {
+        &self.headers
+    }
+
+    /// `METHOD /path`, for failure messages.
+    pub fn request(&self) -> &str {
+        &self.request
+    }
+
+    /// The `Set-Cookie` of cookie `name`, if the answer sets it.
+    pub fn set_cookie(&self, name: &str) -> Option<SetCookie> {
+        self.headers
+            .get_all("set-cookie")
+            .iter()
+            .filter_map(|v| v.to_str().ok())
+            .find_map(|line| SetCookie::parse(line).filter(|c| c.name == name))
+    }
+
     pub fn text(&self) -> String {
         String::from_utf8_lossy(&self.body).into_owned()
     }
@@ -192,6 +375,35 @@ impl Answer {
             "{request}: {problem}"
         );
         problem
+    }
+}
+
+/// One `Set-Cookie` header, split.
+#[derive(Debug)]
+pub struct SetCookie {
+    pub name: String,
+    pub value: String,
+    /// The attributes as written, e.g. `HttpOnly`, `SameSite=Strict`, `Path=/`.
+    pub attributes: Vec<String>,
+}
+
+impl SetCookie {
+    fn parse(line: &str) -> Option<SetCookie> {
+        let mut parts = line.split(';').map(str::trim);
+        let (name, value) = parts.next()?.split_once('=')?;
+        Some(SetCookie {
+            name: name.to_string(),
+            value: value.to_string(),
+            attributes: parts.map(str::to_string).collect(),
+        })
+    }
+
+    /// Whether attribute `name` (`HttpOnly`) or `name=value` (`SameSite=Strict`) is
+    /// set, ignoring case.
+    pub fn has(&self, attribute: &str) -> bool {
+        self.attributes
+            .iter()
+            .any(|a| a.replace(' ', "").eq_ignore_ascii_case(attribute))
     }
 }
 
@@ -287,8 +499,7 @@ impl Jobs<'_> {
         let path = format!("/api/v1/jobs/{id}/events");
         let response = self
             .api
-            .http
-            .get(self.api.url(&path))
+            .request(reqwest::Method::GET, &path)
             .send()
             .await
             .unwrap_or_else(|error| panic!("GET {path}: {error}"));
@@ -389,15 +600,6 @@ impl Archive<'_> {
         self.api.post_json("/api/v1/scenarios", body).await
     }
 
-    /// POST /api/v1/scenarios as `user` (the `X-Csdlab-User` header).
-    pub async fn create_as(&self, user: &str, body: &Value) -> Answer {
-        self.api
-            .send(reqwest::Method::POST, "/api/v1/scenarios", |r| {
-                r.header("X-Csdlab-User", user).json(body)
-            })
-            .await
-    }
-
     /// PUT /api/v1/scenarios/{id}: a new version.
     pub async fn put(&self, id: &str, body: &Value) -> Answer {
         self.api
@@ -461,6 +663,13 @@ impl Archive<'_> {
                 }
                 .json(file)
             })
+            .await
+    }
+
+    /// PUT /api/v1/scenarios/{id}/access: visibility and grants.
+    pub async fn set_access(&self, id: &str, body: &Value) -> Answer {
+        self.api
+            .put_json(&format!("/api/v1/scenarios/{id}/access"), body)
             .await
     }
 

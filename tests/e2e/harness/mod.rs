@@ -4,8 +4,14 @@
 //! - [`TestApp`]: in this process (`Application::build`), for the API suites;
 //! - [`TestServer`]: the real `csdlab serve` child process, for what needs a process
 //!   (SIGKILL, SIGTERM, restarts, its logs) and for the browser test.
+//!
+//! Authentication is on, as in production: before the app starts, the harness makes the
+//! admin `tester` and a token for it with `csdlab token create`, and the client it hands
+//! out sends that token on every request. [`TestApp::user`] / [`TestServer::user`] make
+//! clients for other principals (the same command, which works while the server runs:
+//! SQLite in WAL mode), [`client::Api::anonymous`] one with no credentials at all.
 
-mod client;
+pub mod client;
 
 use std::ffi::{OsStr, OsString};
 use std::io::{BufRead, BufReader};
@@ -17,11 +23,80 @@ use std::time::Duration;
 use clap::Parser;
 use tokio_util::sync::CancellationToken;
 
-use client::Api;
+pub use client::Api;
 
 /// How long a server may take to start listening, or to stop: hang guards.
 const START_TIMEOUT: Duration = Duration::from_secs(60);
 const STOP_TIMEOUT: Duration = Duration::from_secs(60);
+
+/// The admin every test acts as unless it asks for another principal.
+pub const ADMIN: &str = "tester";
+
+/// `csdlab token create --db {db} --user {user} --role {role} {extra}`, which must
+/// succeed and print only the token; returns it.
+pub fn create_token(db: &Path, user: &str, role: &str, extra: &[&str]) -> String {
+    let mut args: Vec<OsString> = vec!["token".into(), "create".into(), "--db".into()];
+    args.push(db.into());
+    args.extend(["--user", user, "--role", role].map(OsString::from));
+    args.extend(extra.iter().map(OsString::from));
+    let output = csdlab(&args, db.parent().expect("the database is in a dir"));
+    assert!(
+        output.status.success(),
+        "csdlab token create {args:?}: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let stdout = String::from_utf8(output.stdout).expect("the token is text");
+    let token = stdout.trim();
+    assert!(
+        token.starts_with("csdlab_") && !token.contains(char::is_whitespace),
+        "csdlab token create prints only the token: {stdout:?}"
+    );
+    token.to_string()
+}
+
+/// `csdlab users add {name} --db {db} --role {role}`, with `--password-stdin` fed
+/// `password` if one is given; must succeed.
+pub fn add_user(db: &Path, name: &str, role: &str, password: Option<&str>) {
+    use std::io::Write;
+    let mut command = Command::new(csdlab_bin());
+    command
+        .args(["users", "add", name, "--role", role, "--db"])
+        .arg(db)
+        .current_dir(db.parent().expect("the database is in a dir"))
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped());
+    if password.is_some() {
+        command.arg("--password-stdin");
+    }
+    let mut child = command.spawn().expect("run csdlab users add");
+    let mut stdin = child.stdin.take().expect("piped stdin");
+    if let Some(password) = password {
+        writeln!(stdin, "{password}").expect("write the password");
+    }
+    drop(stdin);
+    let output = child.wait_with_output().expect("wait for csdlab users add");
+    assert!(
+        output.status.success(),
+        "csdlab users add {name}: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+}
+
+/// A client of `api`'s server as `user` with `role` (created if absent), by a fresh
+/// token from the command line.
+async fn principal(api: &Api, db: &Path, user: &str, role: &str) -> Api {
+    let (db, user, role) = (db.to_path_buf(), user.to_string(), role.to_string());
+    let token = tokio::task::spawn_blocking(move || create_token(&db, &user, &role, &[]))
+        .await
+        .expect("the token task");
+    api.with_token(&token)
+}
+
+/// The admin `tester`'s token on the database `db` (made before the app starts).
+fn admin_token(db: &Path) -> String {
+    create_token(db, ADMIN, "admin", &["--name", "e2e"])
+}
 
 /// The `csdlab` flags of a test server on `db` with `extra` flags (e.g. `--workers 1`).
 fn serve_args(db: &Path, extra: &[&str]) -> Vec<OsString> {
@@ -40,6 +115,7 @@ fn serve_args(db: &Path, extra: &[&str]) -> Vec<OsString> {
 /// Dropping it stops it as SIGTERM does, and waits until it has.
 pub struct TestApp {
     api: Api,
+    pub db_path: PathBuf,
     shutdown: CancellationToken,
     stopped: std::sync::mpsc::Receiver<()>,
     thread: Option<std::thread::JoinHandle<()>>,
@@ -52,6 +128,12 @@ impl TestApp {
     pub async fn spawn(args: &[&str]) -> TestApp {
         let dir = tempfile::tempdir().expect("create a temp dir");
         let db_path = dir.path().join("csdlab.db");
+        let token = {
+            let db_path = db_path.clone();
+            tokio::task::spawn_blocking(move || admin_token(&db_path))
+                .await
+                .expect("the token task")
+        };
         let argv = std::iter::once(OsString::from("csdlab")).chain(serve_args(&db_path, args));
         let config = match server::config::Cli::try_parse_from(argv) {
             Ok(server::config::Cli {
@@ -85,12 +167,27 @@ impl TestApp {
             .expect("the app's thread reports its start");
         let (addr, shutdown) = started.unwrap_or_else(|error| panic!("the app failed: {error}"));
         TestApp {
-            api: Api::new(format!("http://{addr}")),
+            api: Api::new(format!("http://{addr}")).with_token(&token),
+            db_path,
             shutdown,
             stopped,
             thread: Some(thread),
             _dir: dir,
         }
+    }
+
+    /// A client as `user` with `role` (`viewer`, `editor`, `admin`), made if absent.
+    pub async fn user(&self, user: &str, role: &str) -> Api {
+        principal(&self.api, &self.db_path, user, role).await
+    }
+
+    /// `csdlab users add` on this app's database.
+    pub async fn add_user(&self, name: &str, role: &str, password: Option<&str>) {
+        let (db, name, role) = (self.db_path.clone(), name.to_string(), role.to_string());
+        let password = password.map(str::to_string);
+        tokio::task::spawn_blocking(move || add_user(&db, &name, &role, password.as_deref()))
+            .await
+            .expect("the users add task");
     }
 }
 
@@ -124,23 +221,90 @@ pub struct TestServer {
     pub db_path: PathBuf,
     args: Vec<String>,
     child: Option<Child>,
+    /// The lines of its stdout after the first (`csdlab listening on …`).
+    stdout: tokio::sync::Mutex<tokio::sync::mpsc::UnboundedReceiver<String>>,
     dir: tempfile::TempDir,
 }
 
 impl TestServer {
-    /// A server on a fresh database with extra `csdlab serve` flags.
+    /// A server on a fresh database with extra `csdlab serve` flags; its client is the
+    /// admin `tester`.
     pub async fn start(args: &[&str]) -> TestServer {
+        TestServer::start_on(args, true).await
+    }
+
+    /// A server on an empty database (no user at all) with extra `csdlab serve` flags;
+    /// its client is anonymous.
+    pub async fn start_empty(args: &[&str]) -> TestServer {
+        TestServer::start_on(args, false).await
+    }
+
+    async fn start_on(args: &[&str], with_admin: bool) -> TestServer {
         let dir = tempfile::tempdir().expect("create a temp dir");
         let db_path = dir.path().join("csdlab.db");
+        let mut api = Api::new(String::new());
+        if with_admin {
+            let db_path = db_path.clone();
+            let token = tokio::task::spawn_blocking(move || admin_token(&db_path))
+                .await
+                .expect("the token task");
+            api = api.with_token(&token);
+        }
         let mut server = TestServer {
-            api: Api::new(String::new()),
+            api,
             db_path,
             args: args.iter().map(|a| a.to_string()).collect(),
             child: None,
+            stdout: tokio::sync::Mutex::new(tokio::sync::mpsc::unbounded_channel().1),
             dir,
         };
         server.spawn().await;
         server
+    }
+
+    /// The next line the server prints on stdout after its `csdlab listening on` line,
+    /// waiting up to `timeout` (a hang guard); `None` if there is none by then.
+    pub async fn next_stdout_line(&self, timeout: Duration) -> Option<String> {
+        let mut lines = self.stdout.lock().await;
+        tokio::time::timeout(timeout, lines.recv())
+            .await
+            .ok()
+            .flatten()
+    }
+
+    /// A client as `user` with `role` (`viewer`, `editor`, `admin`), made if absent.
+    pub async fn user(&self, user: &str, role: &str) -> Api {
+        principal(&self.api, &self.db_path, user, role).await
+    }
+
+    /// `csdlab users add` on this server's database.
+    pub async fn add_user(&self, name: &str, role: &str, password: Option<&str>) {
+        let (db, name, role) = (self.db_path.clone(), name.to_string(), role.to_string());
+        let password = password.map(str::to_string);
+        tokio::task::spawn_blocking(move || add_user(&db, &name, &role, password.as_deref()))
+            .await
+            .expect("the users add task");
+    }
+
+    /// `csdlab login-link --db DB --user {user} --public-url {base_url}`: a one-time
+    /// login link for the page (e.g. for a browser).
+    pub fn login_link(&self, user: &str) -> String {
+        let mut args: Vec<OsString> = ["login-link", "--user", user, "--public-url"]
+            .map(OsString::from)
+            .into();
+        args.push(self.api.base_url().into());
+        args.push("--db".into());
+        args.push(self.db_path.clone().into());
+        let output = csdlab(&args, self.dir.path());
+        assert!(
+            output.status.success(),
+            "csdlab login-link: {}",
+            String::from_utf8_lossy(&output.stderr)
+        );
+        String::from_utf8(output.stdout)
+            .expect("the link is text")
+            .trim()
+            .to_string()
     }
 
     /// SIGKILL: the process gets no chance to clean up.
@@ -198,14 +362,19 @@ impl TestServer {
             .expect("start csdlab serve");
         let stdout = child.stdout.take().expect("piped stdout");
         let (tx, rx) = std::sync::mpsc::channel();
-        // The reader keeps draining stdout after the first line so the server never blocks on it.
+        let (rest_tx, rest) = tokio::sync::mpsc::unbounded_channel();
+        // The reader keeps draining stdout after the first line so the server never blocks
+        // on it, and hands on every later line.
         std::thread::spawn(move || {
             let mut lines = BufReader::new(stdout).lines();
             if let Some(Ok(line)) = lines.next() {
                 let _ = tx.send(line);
             }
-            for _ in lines {}
+            for line in lines.map_while(Result::ok) {
+                let _ = rest_tx.send(line);
+            }
         });
+        *self.stdout.get_mut() = rest;
         let line = tokio::task::spawn_blocking(move || rx.recv_timeout(START_TIMEOUT))
             .await
             .expect("the reader task");
@@ -221,7 +390,7 @@ impl TestServer {
             .unwrap_or_else(|| panic!("unexpected first line from csdlab serve: {line:?}"))
             .trim()
             .to_string();
-        self.api = Api::new(base_url);
+        self.api = self.api.at(base_url);
         self.child = Some(child);
     }
 }
