@@ -6,6 +6,7 @@
 mod fixtures;
 mod harness;
 
+mod access;
 mod browser;
 mod cli;
 mod durability;
