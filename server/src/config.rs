@@ -28,6 +28,87 @@ pub enum Command {
     Run(RunArgs),
     /// Print every preset scenario as JSON.
     Presets,
+    /// Add or list users.
+    Users(UsersArgs),
+    /// Make API tokens.
+    Token(TokenArgs),
+    /// Print a one-time login URL for a user (valid 15 minutes, single use).
+    LoginLink(LoginLinkArgs),
+}
+
+/// The database the account commands work on.
+#[derive(Debug, Clone, Args)]
+pub struct DbArg {
+    /// SQLite database file, created and migrated if needed.
+    #[arg(long, env = "CSDLAB_DB", default_value = "csdlab.db")]
+    pub db: PathBuf,
+}
+
+#[derive(Debug, Args)]
+pub struct UsersArgs {
+    #[command(subcommand)]
+    pub command: UsersCommand,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum UsersCommand {
+    /// Add a user.
+    Add {
+        name: String,
+        #[arg(long, value_enum)]
+        role: crate::accounts::Role,
+        /// Read the user's password from the first line of standard input.
+        #[arg(long)]
+        password_stdin: bool,
+        #[command(flatten)]
+        db: DbArg,
+    },
+    /// List the users, one `NAME ROLE` line each.
+    List {
+        #[command(flatten)]
+        db: DbArg,
+    },
+}
+
+#[derive(Debug, Args)]
+pub struct TokenArgs {
+    #[command(subcommand)]
+    pub command: TokenCommand,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum TokenCommand {
+    /// Make a token for a user (created with --role if absent) and print only the token.
+    Create {
+        #[arg(long)]
+        user: String,
+        /// The role of a user this creates.
+        #[arg(long, value_enum, default_value = "editor")]
+        role: crate::accounts::Role,
+        /// What the token is for.
+        #[arg(long, default_value = "cli")]
+        name: String,
+        /// Days until it expires; absent: never.
+        #[arg(long)]
+        expires_days: Option<u32>,
+        #[command(flatten)]
+        db: DbArg,
+    },
+}
+
+#[derive(Debug, Args)]
+pub struct LoginLinkArgs {
+    #[arg(long)]
+    pub user: String,
+    /// The server's URL the link starts with.
+    #[arg(
+        long,
+        env = "CSDLAB_PUBLIC_URL",
+        default_value = "http://127.0.0.1:8080"
+    )]
+    pub public_url: String,
+    #[command(flatten)]
+    pub db: DbArg,
 }
 
 /// Settings of `csdlab serve`; every flag also reads an environment variable.
@@ -51,9 +132,26 @@ pub struct ServeConfig {
     /// Wall time one run may take before it fails, s.
     #[arg(long, env = "CSDLAB_JOB_TIME_CAP_S", default_value_t = 600.0)]
     pub job_time_cap_s: f64,
+    /// How requests prove who they are: `session` (sign-in and API tokens) or `none`
+    /// (one person on one machine: every request is the local admin; loopback only).
+    #[arg(long, env = "CSDLAB_AUTH", value_enum, default_value = "session")]
+    pub auth: AuthMode,
+    /// The URL users reach this server by (e.g. https://csdlab.example.com): its host is
+    /// accepted in `Host` besides the loopback names, and https makes cookies Secure.
+    #[arg(long, env = "CSDLAB_PUBLIC_URL")]
+    pub public_url: Option<String>,
+    /// Requests one principal may make per second (bursts of 4 s worth are let through).
+    #[arg(long, env = "CSDLAB_RATE_LIMIT_PER_S", default_value_t = 50)]
+    pub rate_limit_per_s: u32,
     /// Test hook: a job labelled `panic` panics inside its run.
     #[arg(long, env = "CSDLAB_FAULT_INJECTION", hide = true)]
     pub fault_injection: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum AuthMode {
+    Session,
+    None,
 }
 
 impl ServeConfig {

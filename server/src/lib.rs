@@ -5,11 +5,15 @@
 //! `http` → the domain (`jobs`, `archive`, `traces`) → {`db`, sim-core}; nothing below
 //! `http` imports it.
 
+pub mod accounts;
+pub mod admin;
 pub mod app;
 pub mod archive;
+pub mod audit;
 pub mod cli;
 pub mod config;
 pub mod db;
+pub mod gate;
 pub mod http;
 pub mod input;
 pub mod jobs;
@@ -28,6 +32,9 @@ pub fn main(cli: Cli) -> ExitCode {
         Some(Command::Run(args)) => cli::run(args),
         Some(Command::Presets) => cli::presets(),
         Some(Command::Serve(config)) => serve(config),
+        Some(Command::Users(args)) => admin::users(args.command),
+        Some(Command::Token(args)) => admin::token(args.command),
+        Some(Command::LoginLink(args)) => admin::login_link(args),
         None => serve(cli.serve),
     }
 }
@@ -51,6 +58,9 @@ pub fn serve(config: ServeConfig) -> ExitCode {
             }
         };
         println!("csdlab listening on http://{}", app.local_addr());
+        if let Some(url) = app.first_login_url() {
+            println!("csdlab: sign in as admin at {url}");
+        }
         tokio::spawn(app::stop_on_signal(app.shutdown_token()));
         match app.run_until_stopped().await {
             Ok(()) => ExitCode::SUCCESS,

@@ -9,10 +9,15 @@ use tokio::net::TcpListener;
 use tokio_util::sync::CancellationToken;
 
 use self::state::AppState;
+use crate::accounts::AccountError;
+use crate::accounts::AccountService;
+use crate::accounts::store::AccountStore;
 use crate::archive::ArchiveService;
 use crate::archive::store::ArchiveStore;
-use crate::config::ServeConfig;
+use crate::audit::Audit;
+use crate::config::{AuthMode, ServeConfig};
 use crate::db::{Database, OpenError, StoreError};
+use crate::gate::Gate;
 use crate::jobs::JobService;
 use crate::jobs::events::Events;
 use crate::jobs::store::JobStore;
@@ -27,6 +32,13 @@ pub enum StartupError {
     Database(#[from] OpenError),
     #[error("cannot return interrupted runs to the queue: {0}")]
     Requeue(#[from] StoreError),
+    #[error(
+        "--auth none is for one person on one machine: it needs a loopback --listen \
+         address, not {0}"
+    )]
+    AuthNoneExposed(std::net::SocketAddr),
+    #[error("cannot prepare the first sign-in: {0}")]
+    Bootstrap(#[from] AccountError),
     #[error("cannot listen on {addr}: {source}")]
     Bind {
         addr: std::net::SocketAddr,
@@ -37,6 +49,8 @@ pub enum StartupError {
 pub struct Application {
     listener: TcpListener,
     state: AppState,
+    /// On a database that had no user: the one-time sign-in link of the `admin` made.
+    first_login: Option<String>,
 }
 
 /// The services over one database, and the worker pool that runs its jobs.
@@ -45,6 +59,8 @@ pub fn services(database: Database, config: ServeConfig) -> AppState {
     let shutdown = CancellationToken::new();
     let telemetry = Arc::new(Telemetry::default());
     let events = Events::default();
+    let audit = Audit::new(pool.clone());
+    let accounts = AccountService::new(AccountStore::new(pool.clone()), audit.clone());
     let job_store = JobStore::new(pool.clone());
     let workers = Workers::new(
         job_store.clone(),
@@ -57,15 +73,27 @@ pub fn services(database: Database, config: ServeConfig) -> AppState {
         Arc::clone(&telemetry),
         shutdown.clone(),
     );
-    let archive = ArchiveService::new(ArchiveStore::new(pool.clone()));
+    let archive = ArchiveService::new(
+        ArchiveStore::new(pool.clone()),
+        accounts.clone(),
+        audit.clone(),
+    );
     let jobs = JobService::new(
         job_store,
         archive.clone(),
         events,
         workers.clone(),
+        audit.clone(),
         config.queue_cap,
     );
+    let gate = Gate::new(
+        config.auth,
+        config.public_url.as_deref(),
+        config.rate_limit_per_s,
+    );
     AppState {
+        accounts,
+        audit,
         jobs,
         archive,
         traces: TraceService::new(TraceStore::new(pool)),
@@ -74,12 +102,16 @@ pub fn services(database: Database, config: ServeConfig) -> AppState {
         config: Arc::new(config),
         shutdown,
         telemetry,
+        gate: Arc::new(gate),
     }
 }
 
 impl Application {
     /// Opens the database, returns interrupted runs to the queue, binds the listener.
     pub async fn build(config: ServeConfig) -> Result<Application, StartupError> {
+        if config.auth == AuthMode::None && !config.listen.ip().is_loopback() {
+            return Err(StartupError::AuthNoneExposed(config.listen));
+        }
         let database = Database::open(&config.db).await?;
         let requeued = JobStore::new(database.pool.clone())
             .requeue_all_running()
@@ -94,10 +126,31 @@ impl Application {
                     addr: config.listen,
                     source,
                 })?;
+        let state = services(database, config);
+        let first_login = match state.config.auth {
+            AuthMode::Session => state.accounts.bootstrap().await?,
+            AuthMode::None => None,
+        };
         Ok(Application {
             listener,
-            state: services(database, config),
+            state,
+            first_login,
         })
+    }
+
+    /// The URL of this server as users reach it: `--public-url`, else the bound address.
+    pub fn base_url(&self) -> String {
+        match &self.state.config.public_url {
+            Some(url) => url.trim_end_matches('/').to_string(),
+            None => format!("http://{}", self.local_addr()),
+        }
+    }
+
+    /// On a database that had no user: the one-time URL that signs its new `admin` in.
+    pub fn first_login_url(&self) -> Option<String> {
+        self.first_login
+            .as_ref()
+            .map(|secret| format!("{}/login?once={secret}", self.base_url()))
     }
 
     pub fn local_addr(&self) -> std::net::SocketAddr {
@@ -118,7 +171,9 @@ impl Application {
     /// Serves until the shutdown token is cancelled; running jobs go back to the queue
     /// on the way out.
     pub async fn run_until_stopped(self) -> std::io::Result<()> {
-        let Application { listener, state } = self;
+        let Application {
+            listener, state, ..
+        } = self;
         tracing::info!(
             workers = state.config.worker_count(),
             db = %state.config.db.display(),
@@ -126,7 +181,9 @@ impl Application {
         );
         let workers = state.workers.start();
         let shutdown = state.shutdown.clone();
-        let served = axum::serve(listener, crate::http::router(state.clone()))
+        let routes = crate::http::router(state.clone())
+            .into_make_service_with_connect_info::<std::net::SocketAddr>();
+        let served = axum::serve(listener, routes)
             .with_graceful_shutdown(async move { shutdown.cancelled().await })
             .await;
         workers.stopped().await;

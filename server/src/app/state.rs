@@ -4,9 +4,12 @@ use std::sync::Arc;
 
 use tokio_util::sync::CancellationToken;
 
+use crate::accounts::AccountService;
 use crate::archive::ArchiveService;
+use crate::audit::Audit;
 use crate::config::ServeConfig;
 use crate::db::Database;
+use crate::gate::Gate;
 use crate::jobs::JobService;
 use crate::jobs::worker::Workers;
 use crate::telemetry::Telemetry;
@@ -14,6 +17,8 @@ use crate::traces::TraceService;
 
 #[derive(Clone)]
 pub struct AppState {
+    pub accounts: AccountService,
+    pub audit: Audit,
     pub jobs: JobService,
     pub archive: ArchiveService,
     pub traces: TraceService,
@@ -22,4 +27,6 @@ pub struct AppState {
     pub config: Arc<ServeConfig>,
     pub shutdown: CancellationToken,
     pub telemetry: Arc<Telemetry>,
+    /// Who may in, and how often.
+    pub gate: Arc<Gate>,
 }

@@ -14,8 +14,8 @@ pub const MAX_DESCRIPTION_CHARS: usize = 10_000;
 pub const MAX_TAGS: usize = 20;
 pub const MAX_TAG_CHARS: usize = 50;
 pub const MAX_AUTHOR_CHARS: usize = 200;
-/// The author of a write that names none and carries no `X-Csdlab-User` header.
-pub const ANONYMOUS: &str = "anonymous";
+/// Grants one scenario may carry.
+pub const MAX_GRANTS: usize = 100;
 /// Longest accepted search text, characters.
 const MAX_QUERY_CHARS: usize = 200;
 const DEFAULT_PAGE: i64 = 20;
@@ -33,6 +33,9 @@ pub struct ScenarioRow {
     pub updated_at: String,
     pub latest_version: i64,
     pub touched: i64,
+    /// Who may manage it; `None` for a scenario archived before accounts (admins only).
+    pub owner: Option<String>,
+    pub visibility: Visibility,
 }
 
 /// A row of the `scenario_versions` table.
@@ -46,6 +49,9 @@ pub struct VersionRow {
     pub author: String,
     pub created_at: String,
     pub scenario: String,
+    /// An imported version's author and date in the file it came from.
+    pub original_author: Option<String>,
+    pub original_created_at: Option<String>,
 }
 
 fn parse_tags(text: &str) -> Vec<String> {
@@ -66,9 +72,6 @@ pub struct ScenarioBody {
     /// Up to 20 distinct tags of 1 to 50 characters; default none.
     #[schema(max_items = 20)]
     pub tags: Option<Vec<String>>,
-    /// Who writes this version; default the `X-Csdlab-User` header, else "anonymous".
-    #[schema(min_length = 1, max_length = 200)]
-    pub author: Option<String>,
     /// A (partial) scenario document; it is validated and stored resolved.
     #[schema(value_type = Option<Object>)]
     pub scenario: Option<serde_json::Value>,
@@ -88,13 +91,12 @@ pub struct MetadataFields {
     pub name: Option<String>,
     pub description: Option<String>,
     pub tags: Option<Vec<String>>,
-    pub author: Option<String>,
 }
 
 impl MetadataFields {
     /// Checks the fields, reporting every problem in `c`'s scope; `None` if there were
-    /// any. A missing author is `default_author`.
-    pub fn check(self, c: &mut Checker, default_author: &str) -> Option<Metadata> {
+    /// any. The author is who writes: the authenticated user, never a field.
+    pub fn check(self, c: &mut Checker, author: &str) -> Option<Metadata> {
         let before = c.error_count();
         let name = self.name.map(|n| n.trim().to_string()).unwrap_or_default();
         check_name(c, "name", &name);
@@ -122,19 +124,11 @@ impl MetadataFields {
                 }
             }
         }
-        let author = self.author.map(|a| a.trim().to_string());
-        if let Some(author) = &author {
-            if author.is_empty() {
-                c.push("author", "must not be empty; leave it out for the default");
-            } else {
-                check_line(c, "author", author, MAX_AUTHOR_CHARS);
-            }
-        }
         (c.error_count() == before).then(|| Metadata {
             name,
             description,
             tags,
-            author: author.unwrap_or_else(|| default_author.to_string()),
+            author: author.to_string(),
         })
     }
 }
@@ -155,7 +149,7 @@ pub fn check_name(c: &mut Checker, field: &str, name: &str) {
 }
 
 /// A one-line text field: not too long, no control characters.
-fn check_line(c: &mut Checker, field: &str, text: &str, max_chars: usize) {
+pub fn check_line(c: &mut Checker, field: &str, text: &str, max_chars: usize) {
     if c.max_chars(field, text, max_chars) && text.chars().any(char::is_control) {
         c.push(field, "must not contain control characters");
     }
@@ -185,8 +179,9 @@ pub struct NewVersion {
     pub metadata: Metadata,
     /// The resolved scenario, JSON.
     pub scenario: String,
-    /// `None`: now.
-    pub created_at: Option<String>,
+    /// An import's: the author and date its file gives for this version.
+    pub original_author: Option<String>,
+    pub original_created_at: Option<String>,
 }
 
 /// A version to write: checked fields and a validated scenario.
@@ -199,15 +194,14 @@ pub struct Draft {
 impl ScenarioBody {
     /// The version to write, or every problem with the body. Scenario fields are named
     /// relative to the scenario, as `POST /api/v1/jobs` names them.
-    pub fn parse(self, default_author: &str) -> Result<Draft, Vec<FieldError>> {
+    pub fn parse(self, author: &str) -> Result<Draft, Vec<FieldError>> {
         let mut c = Checker::new();
         let fields = MetadataFields {
             name: self.name,
             description: self.description,
             tags: self.tags,
-            author: self.author,
         };
-        let metadata = fields.check(&mut c, default_author);
+        let metadata = fields.check(&mut c, author);
         let scenario = match self.scenario {
             Some(document) => crate::input::scenario(document)
                 .map_err(|errors| c.extend(errors))
@@ -271,6 +265,82 @@ impl ListQuery {
     }
 }
 
+/// Who may read a scenario besides its owner, grantees and admins.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, sqlx::Type, ToSchema)]
+#[serde(rename_all = "lowercase")]
+#[sqlx(rename_all = "lowercase")]
+pub enum Visibility {
+    /// Every user (the default).
+    Team,
+    /// The owner, the grantees and admins.
+    Private,
+}
+
+/// What a principal may do with a scenario, each level including the ones before.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize, sqlx::Type, ToSchema,
+)]
+#[serde(rename_all = "lowercase")]
+#[sqlx(rename_all = "lowercase")]
+pub enum Level {
+    Read,
+    /// Write new versions.
+    Edit,
+    /// Grant, rename, delete.
+    Manage,
+}
+
+impl Level {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Level::Read => "read",
+            Level::Edit => "edit",
+            Level::Manage => "manage",
+        }
+    }
+}
+
+/// One user's access to a scenario.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, sqlx::FromRow, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Grant {
+    pub user: String,
+    pub level: Level,
+}
+
+/// `PUT /api/v1/scenarios/{id}/access`, and its answer.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Access {
+    pub visibility: Visibility,
+    #[serde(default)]
+    #[schema(max_items = 100)]
+    pub grants: Vec<Grant>,
+}
+
+impl Access {
+    /// Checks the grants' shape; whether their users exist is the service's to find out.
+    pub fn check(&self) -> Result<(), Vec<FieldError>> {
+        let mut c = Checker::new();
+        if self.grants.len() > MAX_GRANTS {
+            c.push("grants", format!("at most {MAX_GRANTS} grants"));
+        }
+        let mut list = c.at("grants");
+        for (i, grant) in self.grants.iter().enumerate() {
+            let mut item = list.index(i);
+            crate::accounts::model::check_user_name(&mut item, "user", &grant.user);
+            if self.grants[..i]
+                .iter()
+                .any(|g| g.user.eq_ignore_ascii_case(&grant.user))
+            {
+                item.push("user", format!("{:?} is granted twice", grant.user));
+            }
+        }
+        drop(list);
+        c.into_result(())
+    }
+}
+
 /// `GET /api/v1/scenarios/diff`, as sent.
 #[derive(Debug, Deserialize, IntoParams)]
 #[into_params(parameter_in = Query)]
@@ -308,6 +378,8 @@ pub struct ScenarioSummary {
     pub created_at: String,
     pub updated_at: String,
     pub latest_version: i64,
+    pub owner: Option<String>,
+    pub visibility: Visibility,
 }
 
 impl From<&ScenarioRow> for ScenarioSummary {
@@ -321,6 +393,8 @@ impl From<&ScenarioRow> for ScenarioSummary {
             created_at: row.created_at.clone(),
             updated_at: row.updated_at.clone(),
             latest_version: row.latest_version,
+            owner: row.owner.clone(),
+            visibility: row.visibility,
         }
     }
 }
@@ -340,26 +414,49 @@ pub struct ScenarioVersion {
     pub author: String,
     /// When this version was written (RFC 3339 UTC).
     pub created_at: String,
+    /// An imported version's author and date in the file it came from.
+    pub original_author: Option<String>,
+    pub original_created_at: Option<String>,
     /// The resolved scenario document (validated, every default filled in).
     #[schema(value_type = Object)]
     pub scenario: serde_json::Value,
+    /// Who manages the scenario (null: archived before accounts; admins do).
+    pub owner: Option<String>,
+    pub visibility: Visibility,
+    pub grants: Vec<Grant>,
+    /// What the caller may do with the scenario.
+    pub my_access: Level,
     /// Writes only: false when a `PUT` changed nothing and made no new version.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub changed: Option<bool>,
 }
 
+/// A scenario as one principal sees it: its row, its grants, and their access level.
+#[derive(Debug, Clone)]
+pub struct Archived {
+    pub row: ScenarioRow,
+    pub grants: Vec<Grant>,
+    pub level: Level,
+}
+
 impl ScenarioVersion {
-    pub fn new(row: &VersionRow, latest_version: i64) -> Self {
+    pub fn new(row: &VersionRow, archived: &Archived) -> Self {
         ScenarioVersion {
             id: row.scenario_id.clone(),
             version: row.version,
-            latest_version,
+            latest_version: archived.row.latest_version,
             name: row.name.clone(),
             description: row.description.clone(),
             tags: parse_tags(&row.tags),
             author: row.author.clone(),
             created_at: row.created_at.clone(),
+            original_author: row.original_author.clone(),
+            original_created_at: row.original_created_at.clone(),
             scenario: stored_json(&row.scenario),
+            owner: archived.row.owner.clone(),
+            visibility: archived.row.visibility,
+            grants: archived.grants.clone(),
+            my_access: archived.level,
             changed: None,
         }
     }
@@ -374,6 +471,8 @@ pub struct VersionSummary {
     pub tags: Vec<String>,
     pub author: String,
     pub created_at: String,
+    pub original_author: Option<String>,
+    pub original_created_at: Option<String>,
 }
 
 impl From<&VersionRow> for VersionSummary {
@@ -385,6 +484,8 @@ impl From<&VersionRow> for VersionSummary {
             tags: parse_tags(&row.tags),
             author: row.author.clone(),
             created_at: row.created_at.clone(),
+            original_author: row.original_author.clone(),
+            original_created_at: row.original_created_at.clone(),
         }
     }
 }

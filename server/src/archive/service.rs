@@ -4,9 +4,15 @@
 use sim_core::{FieldError, ValidScenario};
 
 use super::diff;
-use super::model::{Change, Draft, NewVersion, ScenarioList, ScenarioRow, VersionRow};
+use super::model::{
+    Access, Archived, Change, Draft, Level, NewVersion, ScenarioList, ScenarioRow, VersionRow,
+    Visibility,
+};
 use super::store::{ArchiveStore, Write};
 use super::transfer::ExportFile;
+use crate::accounts::model::Forbidden;
+use crate::accounts::{AccountService, Principal, Role};
+use crate::audit::Audit;
 use crate::db::StoreError;
 
 #[derive(Debug, thiserror::Error)]
@@ -32,7 +38,56 @@ pub enum ArchiveError {
     #[error("the request has invalid fields")]
     Invalid(Vec<FieldError>),
     #[error(transparent)]
+    Forbidden(#[from] Forbidden),
+    #[error(transparent)]
     Store(#[from] StoreError),
+}
+
+/// What `principal` may do with a scenario they can see, if they can see it at all.
+fn level(
+    principal: &Principal,
+    row: &ScenarioRow,
+    grants: &[super::model::Grant],
+) -> Option<Level> {
+    let owns = row
+        .owner
+        .as_deref()
+        .is_some_and(|owner| owner.eq_ignore_ascii_case(&principal.user));
+    if owns || principal.is_admin() {
+        return Some(Level::Manage);
+    }
+    let granted = grants
+        .iter()
+        .find(|g| g.user.eq_ignore_ascii_case(&principal.user))
+        .map(|g| g.level);
+    match (granted, row.visibility) {
+        (Some(level), _) => Some(level),
+        (None, Visibility::Team) => Some(Level::Read),
+        (None, Visibility::Private) => None,
+    }
+}
+
+/// Ok if `archived` allows `principal` to act at `needed`: the level, and the editor role
+/// for anything beyond reading.
+fn require(
+    principal: &Principal,
+    archived: &Archived,
+    needed: Level,
+    to: &str,
+) -> Result<(), Forbidden> {
+    if needed > Level::Read {
+        principal.require(Role::Editor, to)?;
+    }
+    if archived.level < needed {
+        return Err(Forbidden(format!(
+            "{to} needs {} access to scenario {}; {} has {}",
+            needed.as_str(),
+            archived.row.id,
+            principal.user,
+            archived.level.as_str()
+        )));
+    }
+    Ok(())
 }
 
 /// A write's answer: the version written, and whether it is new.
@@ -45,6 +100,8 @@ pub struct Written {
 #[derive(Debug, Clone)]
 pub struct ArchiveService {
     store: ArchiveStore,
+    accounts: AccountService,
+    audit: Audit,
 }
 
 /// The fields two resolved scenario documents (JSON text) differ in.
@@ -55,27 +112,49 @@ pub fn diff_documents(a: &str, b: &str) -> Result<Vec<Change>, ArchiveError> {
 }
 
 impl ArchiveService {
-    pub fn new(store: ArchiveStore) -> ArchiveService {
-        ArchiveService { store }
+    pub fn new(store: ArchiveStore, accounts: AccountService, audit: Audit) -> ArchiveService {
+        ArchiveService {
+            store,
+            accounts,
+            audit,
+        }
     }
 
-    /// Archives a new scenario as version 1.
-    pub async fn create(&self, draft: Draft) -> Result<VersionRow, ArchiveError> {
+    /// Scenario `id` as `principal` sees it; not found if they may not read it.
+    pub async fn find(&self, principal: &Principal, id: &str) -> Result<Archived, ArchiveError> {
+        let missing = || ArchiveError::NotFound(id.to_string());
+        let row = self.store.get(id).await?.ok_or_else(missing)?;
+        let grants = self.store.grants(id).await?;
+        let level = level(principal, &row, &grants).ok_or_else(missing)?;
+        Ok(Archived { row, grants, level })
+    }
+
+    /// Archives a new scenario as version 1, owned by `principal`.
+    pub async fn create(
+        &self,
+        principal: &Principal,
+        draft: Draft,
+    ) -> Result<(VersionRow, Archived), ArchiveError> {
+        principal.require(Role::Editor, "archiving a scenario")?;
         let id = uuid::Uuid::now_v7().to_string();
         let version = NewVersion {
             version: 1,
             metadata: draft.metadata,
             scenario: draft.scenario,
-            created_at: None,
+            original_author: None,
+            original_created_at: None,
         };
         match self
             .store
-            .create(&id, std::slice::from_ref(&version))
+            .create(&id, &principal.user, std::slice::from_ref(&version))
             .await?
         {
             Write::Done { latest } => {
                 tracing::info!(scenario = %id, name = %latest.name, "scenario archived");
-                Ok(latest)
+                self.audit
+                    .record(principal, "scenario.create", Some(&id), Some(&latest.name))
+                    .await?;
+                Ok((latest, self.find(principal, &id).await?))
             }
             Write::NameTaken { other } => Err(ArchiveError::NameTaken {
                 name: version.metadata.name,
@@ -88,40 +167,88 @@ impl ArchiveService {
     }
 
     /// Writes a new version of scenario `id`, unless it would equal the latest one.
-    pub async fn update(&self, id: &str, draft: Draft) -> Result<Written, ArchiveError> {
-        match self
+    pub async fn update(
+        &self,
+        principal: &Principal,
+        id: &str,
+        draft: Draft,
+    ) -> Result<(Written, Archived), ArchiveError> {
+        let archived = self.find(principal, id).await?;
+        require(principal, &archived, Level::Edit, "writing a version")?;
+        if draft.metadata.name != archived.row.name {
+            require(principal, &archived, Level::Manage, "renaming a scenario")?;
+        }
+        let written = match self
             .store
             .update(id, &draft.metadata, &draft.scenario)
             .await?
         {
             Write::Done { latest } => {
                 tracing::info!(scenario = %id, version = latest.version, "scenario version archived");
-                Ok(Written {
+                let version = latest.version.to_string();
+                self.audit
+                    .record(principal, "scenario.update", Some(id), Some(&version))
+                    .await?;
+                Written {
                     version: latest,
                     changed: true,
-                })
+                }
             }
-            Write::Unchanged { latest } => Ok(Written {
+            Write::Unchanged { latest } => Written {
                 version: latest,
                 changed: false,
-            }),
-            Write::NameTaken { other } => Err(ArchiveError::NameTaken {
-                name: draft.metadata.name,
-                other,
-            }),
-            Write::NotFound => Err(ArchiveError::NotFound(id.to_string())),
-        }
+            },
+            Write::NameTaken { other } => {
+                return Err(ArchiveError::NameTaken {
+                    name: draft.metadata.name,
+                    other,
+                });
+            }
+            Write::NotFound => return Err(ArchiveError::NotFound(id.to_string())),
+        };
+        Ok((written, self.find(principal, id).await?))
     }
 
-    /// A page of scenarios, most recently changed first, and the next page's cursor.
+    /// Replaces who may see and change scenario `id`: `manage` access.
+    pub async fn set_access(
+        &self,
+        principal: &Principal,
+        id: &str,
+        access: Access,
+    ) -> Result<Archived, ArchiveError> {
+        let archived = self.find(principal, id).await?;
+        require(principal, &archived, Level::Manage, "sharing a scenario")?;
+        access.check().map_err(ArchiveError::Invalid)?;
+        let mut c = sim_core::Checker::new();
+        for (i, grant) in access.grants.iter().enumerate() {
+            if !self.accounts.exists(&grant.user).await? {
+                c.at("grants")
+                    .index(i)
+                    .push("user", format!("there is no user {:?}", grant.user));
+            }
+        }
+        c.into_result(()).map_err(ArchiveError::Invalid)?;
+        self.store.set_access(id, &access).await?;
+        let detail = serde_json::to_string(&access).expect("access serialises");
+        self.audit
+            .record(principal, "scenario.access", Some(id), Some(&detail))
+            .await?;
+        self.find(principal, id).await
+    }
+
+    /// A page of the scenarios `principal` may read, most recently changed first, and the
+    /// next page's cursor.
     pub async fn list(
         &self,
+        principal: &Principal,
         query: &ScenarioList,
     ) -> Result<(Vec<ScenarioRow>, Option<String>), ArchiveError> {
         let page = query.page;
+        let reader = (!principal.is_admin()).then_some(principal.user.as_str());
         let mut rows = self
             .store
             .list(
+                reader,
                 query.text.as_deref(),
                 query.tag.as_deref(),
                 page.cursor,
@@ -136,15 +263,12 @@ impl ArchiveService {
     /// with the scenario's latest version number.
     pub async fn version(
         &self,
+        principal: &Principal,
         id: &str,
         version: Option<&str>,
-    ) -> Result<(VersionRow, i64), ArchiveError> {
-        let latest = self
-            .store
-            .get(id)
-            .await?
-            .ok_or_else(|| ArchiveError::NotFound(id.to_string()))?
-            .latest_version;
+    ) -> Result<(VersionRow, Archived), ArchiveError> {
+        let archived = self.find(principal, id).await?;
+        let latest = archived.row.latest_version;
         let missing = || ArchiveError::NoVersion {
             id: id.to_string(),
             asked: version.map_or_else(|| latest.to_string(), str::to_string),
@@ -155,59 +279,81 @@ impl ArchiveService {
             None => latest,
         };
         let row = self.store.version(id, number).await?.ok_or_else(missing)?;
-        Ok((row, latest))
+        Ok((row, archived))
     }
 
     /// The history of scenario `id`, newest first.
-    pub async fn versions(&self, id: &str) -> Result<Vec<VersionRow>, ArchiveError> {
-        let rows = self.store.versions(id).await?;
-        if rows.is_empty() {
-            return Err(ArchiveError::NotFound(id.to_string()));
-        }
-        Ok(rows)
+    pub async fn versions(
+        &self,
+        principal: &Principal,
+        id: &str,
+    ) -> Result<Vec<VersionRow>, ArchiveError> {
+        self.find(principal, id).await?;
+        Ok(self.store.versions(id).await?)
     }
 
     /// Every field that differs between versions `a` and `b` of scenario `id`.
     pub async fn diff_versions(
         &self,
+        principal: &Principal,
         id: &str,
         a: &str,
         b: &str,
     ) -> Result<Vec<Change>, ArchiveError> {
-        let (a, _) = self.version(id, Some(a)).await?;
-        let (b, _) = self.version(id, Some(b)).await?;
+        let (a, _) = self.version(principal, id, Some(a)).await?;
+        let (b, _) = self.version(principal, id, Some(b)).await?;
         diff_documents(&a.scenario, &b.scenario)
     }
 
     /// Deletes scenario `id` and its versions; jobs that ran it keep what they ran.
-    pub async fn delete(&self, id: &str) -> Result<(), ArchiveError> {
+    pub async fn delete(&self, principal: &Principal, id: &str) -> Result<(), ArchiveError> {
+        let archived = self.find(principal, id).await?;
+        require(principal, &archived, Level::Manage, "deleting a scenario")?;
         if !self.store.delete(id).await? {
             return Err(ArchiveError::NotFound(id.to_string()));
         }
         tracing::info!(scenario = %id, "scenario deleted");
+        self.audit
+            .record(
+                principal,
+                "scenario.delete",
+                Some(id),
+                Some(&archived.row.name),
+            )
+            .await?;
         Ok(())
     }
 
     /// Scenario `id` with its whole history, and a file name made of its name.
-    pub async fn export(&self, id: &str) -> Result<(ExportFile, String), ArchiveError> {
-        let scenario = self
-            .store
-            .get(id)
-            .await?
-            .ok_or_else(|| ArchiveError::NotFound(id.to_string()))?;
+    pub async fn export(
+        &self,
+        principal: &Principal,
+        id: &str,
+    ) -> Result<(ExportFile, String), ArchiveError> {
+        let scenario = self.find(principal, id).await?.row;
         let mut versions = self.store.versions(id).await?;
         versions.reverse();
         let file_name = super::transfer::file_name(&scenario.name);
         Ok((ExportFile::new(scenario, versions), file_name))
     }
 
-    /// Stores an imported history under a new id: all of it or nothing.
-    pub async fn import(&self, versions: Vec<NewVersion>) -> Result<VersionRow, ArchiveError> {
+    /// Stores an imported history under a new id, owned by `principal`: all of it or
+    /// nothing.
+    pub async fn import(
+        &self,
+        principal: &Principal,
+        versions: Vec<NewVersion>,
+    ) -> Result<(VersionRow, Archived), ArchiveError> {
+        principal.require(Role::Editor, "importing a scenario")?;
         let id = uuid::Uuid::now_v7().to_string();
-        match self.store.create(&id, &versions).await? {
+        match self.store.create(&id, &principal.user, &versions).await? {
             Write::Done { latest } => {
                 tracing::info!(scenario = %id, versions = versions.len(), "scenario imported");
-                Ok(latest)
+                let detail = format!("{} versions", versions.len());
+                self.audit
+                    .record(principal, "scenario.import", Some(&id), Some(&detail))
+                    .await?;
+                Ok((latest, self.find(principal, &id).await?))
             }
             Write::NameTaken { other } => Err(ArchiveError::ImportNameTaken {
                 name: versions
@@ -227,17 +373,22 @@ impl ArchiveService {
     /// or version, or that it no longer validates, is a problem with the job's fields.
     pub async fn resolve_for_job(
         &self,
+        principal: &Principal,
         id: &str,
         version: Option<i64>,
     ) -> Result<(ValidScenario, i64), ArchiveError> {
         let invalid = |field: &str, message: String| {
             ArchiveError::Invalid(vec![FieldError::new(field, message)])
         };
-        let Some(scenario) = self.store.get(id).await? else {
-            return Err(invalid(
-                "scenario_id",
-                format!("there is no archived scenario {id}"),
-            ));
+        let scenario = match self.find(principal, id).await {
+            Ok(archived) => archived.row,
+            Err(ArchiveError::NotFound(_)) => {
+                return Err(invalid(
+                    "scenario_id",
+                    format!("there is no archived scenario {id}"),
+                ));
+            }
+            Err(error) => return Err(error),
         };
         let number = version.unwrap_or(scenario.latest_version);
         let Some(row) = self.store.version(id, number).await? else {

@@ -4,7 +4,7 @@
 
 use sqlx::{Sqlite, SqlitePool, Transaction};
 
-use super::model::{Metadata, NewVersion, ScenarioRow, VersionRow};
+use super::model::{Access, Grant, Metadata, NewVersion, ScenarioRow, VersionRow};
 use crate::db::StoreResult;
 
 #[derive(Debug, Clone)]
@@ -16,12 +16,14 @@ pub struct ArchiveStore {
 /// static SQL from them).
 macro_rules! scenario_columns {
     () => {
-        "id, name, description, tags, author, created_at, updated_at, latest_version, touched"
+        "id, name, description, tags, author, created_at, updated_at, latest_version, touched, \
+         owner, visibility"
     };
 }
 macro_rules! version_columns {
     () => {
-        "scenario_id, version, name, description, tags, author, created_at, scenario"
+        "scenario_id, version, name, description, tags, author, created_at, scenario, \
+         original_author, original_created_at"
     };
 }
 
@@ -81,9 +83,11 @@ impl ArchiveStore {
     }
 
     /// Most recently changed first, strictly before `before_touched`; `text` is searched in
-    /// name and description (case-insensitive substring), `tag` must be one of the tags.
+    /// name and description (case-insensitive substring), `tag` must be one of the tags;
+    /// only what `reader` may read (`None`: everything, for an admin).
     pub async fn list(
         &self,
+        reader: Option<&str>,
         text: Option<&str>,
         tag: Option<&str>,
         before_touched: Option<i64>,
@@ -97,12 +101,16 @@ impl ArchiveStore {
              AND (?2 IS NULL OR EXISTS \
                   (SELECT 1 FROM json_each(scenarios.tags) WHERE lower(value) = lower(?2))) \
              AND (?3 IS NULL OR touched < ?3) \
+             AND (?5 IS NULL OR visibility = 'team' OR owner = ?5 \
+                  OR EXISTS (SELECT 1 FROM scenario_grants g \
+                             WHERE g.scenario_id = scenarios.id AND g.user_name = ?5)) \
              ORDER BY touched DESC LIMIT ?4"
         ))
         .bind(pattern)
         .bind(tag)
         .bind(before_touched)
         .bind(limit)
+        .bind(reader)
         .fetch_all(&self.pool)
         .await?)
     }
@@ -110,7 +118,12 @@ impl ArchiveStore {
     /// Creates scenario `id` with `versions` (oldest first; one for a new scenario, the whole
     /// history for an import). The scenario row takes its creator and creation time from the
     /// first version and everything else from the last.
-    pub async fn create(&self, id: &str, versions: &[NewVersion]) -> StoreResult<Write> {
+    pub async fn create(
+        &self,
+        id: &str,
+        owner: &str,
+        versions: &[NewVersion],
+    ) -> StoreResult<Write> {
         let (Some(first), Some(last)) = (versions.first(), versions.last()) else {
             return Ok(Write::NotFound);
         };
@@ -119,27 +132,27 @@ impl ArchiveStore {
             return Ok(Write::NameTaken { other });
         }
         let now = now(&mut tx).await?;
-        let created_at = first.created_at.clone().unwrap_or_else(|| now.clone());
-        let updated_at = last.created_at.clone().unwrap_or(now);
         sqlx::query(
             "INSERT INTO scenarios \
-             (id, name, description, tags, author, created_at, updated_at, latest_version, touched) \
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, (SELECT coalesce(max(touched), 0) + 1 FROM scenarios))",
+             (id, name, description, tags, author, created_at, updated_at, latest_version, touched, \
+              owner) \
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?, (SELECT coalesce(max(touched), 0) + 1 FROM scenarios), \
+              ?)",
         )
         .bind(id)
         .bind(&last.metadata.name)
         .bind(&last.metadata.description)
         .bind(last.metadata.tags_json())
         .bind(&first.metadata.author)
-        .bind(&created_at)
-        .bind(&updated_at)
+        .bind(&now)
+        .bind(&now)
         .bind(last.version)
+        .bind(owner)
         .execute(&mut *tx)
         .await?;
         let mut latest = None;
         for version in versions {
-            let at = version.created_at.as_deref().unwrap_or(&updated_at);
-            latest = Some(insert_version(&mut tx, id, version, at).await?);
+            latest = Some(insert_version(&mut tx, id, version, &now).await?);
         }
         tx.commit().await?;
         Ok(Write::Done {
@@ -182,7 +195,8 @@ impl ArchiveStore {
             version: latest.version + 1,
             metadata: metadata.clone(),
             scenario: scenario.to_string(),
-            created_at: None,
+            original_author: None,
+            original_created_at: None,
         };
         let row = insert_version(&mut tx, id, &version, &now).await?;
         sqlx::query(
@@ -199,6 +213,44 @@ impl ArchiveStore {
         .await?;
         tx.commit().await?;
         Ok(Write::Done { latest: row })
+    }
+
+    /// The users granted access to scenario `id`, by name.
+    pub async fn grants(&self, id: &str) -> StoreResult<Vec<Grant>> {
+        Ok(sqlx::query_as(
+            "SELECT user_name AS user, level FROM scenario_grants WHERE scenario_id = ? \
+             ORDER BY user_name",
+        )
+        .bind(id)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    /// Replaces scenario `id`'s visibility and grants in one transaction.
+    pub async fn set_access(&self, id: &str, access: &Access) -> StoreResult<()> {
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        sqlx::query("UPDATE scenarios SET visibility = ? WHERE id = ?")
+            .bind(access.visibility)
+            .bind(id)
+            .execute(&mut *tx)
+            .await?;
+        sqlx::query("DELETE FROM scenario_grants WHERE scenario_id = ?")
+            .bind(id)
+            .execute(&mut *tx)
+            .await?;
+        for grant in &access.grants {
+            sqlx::query(
+                "INSERT INTO scenario_grants (scenario_id, user_name, level) \
+                 VALUES (?, (SELECT name FROM users WHERE name = ?), ?)",
+            )
+            .bind(id)
+            .bind(&grant.user)
+            .bind(grant.level)
+            .execute(&mut *tx)
+            .await?;
+        }
+        tx.commit().await?;
+        Ok(())
     }
 
     /// Deletes scenario `id` and (by cascade) its versions; jobs that ran it stay.
@@ -246,7 +298,7 @@ async fn insert_version(
     sqlx::query_as(concat!(
         "INSERT INTO scenario_versions (",
         version_columns!(),
-        ") VALUES (?, ?, ?, ?, ?, ?, ?, ?) RETURNING ",
+        ") VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING ",
         version_columns!()
     ))
     .bind(id)
@@ -257,6 +309,8 @@ async fn insert_version(
     .bind(&version.metadata.author)
     .bind(created_at)
     .bind(&version.scenario)
+    .bind(&version.original_author)
+    .bind(&version.original_created_at)
     .fetch_one(&mut **tx)
     .await
 }

@@ -6,7 +6,8 @@ use sim_core::{Checker, FieldError};
 use utoipa::{IntoParams, ToSchema};
 
 use super::model::{
-    ANONYMOUS, MetadataFields, NewVersion, ScenarioRow, VersionRow, check_document, check_name,
+    MAX_AUTHOR_CHARS, MetadataFields, NewVersion, ScenarioRow, VersionRow, check_document,
+    check_line, check_name,
 };
 
 pub const EXPORT_FORMAT: &str = "csdlab-scenario-export";
@@ -75,10 +76,11 @@ impl ExportFile {
             versions: Some(
                 versions
                     .into_iter()
+                    // An imported version keeps the author and date it was first written with.
                     .map(|row| ExportedVersion {
                         version: Some(row.version),
-                        created_at: Some(row.created_at),
-                        author: Some(row.author),
+                        created_at: Some(row.original_created_at.unwrap_or(row.created_at)),
+                        author: Some(row.original_author.unwrap_or(row.author)),
                         tags: tags(&row.tags),
                         name: Some(row.name),
                         description: Some(row.description),
@@ -90,8 +92,13 @@ impl ExportFile {
     }
 
     /// Every version checked (documents validated like any input), paths relative to
-    /// the file; the versions to store only if all of it is good.
-    pub fn parse(self, rename: Option<String>) -> Result<Vec<NewVersion>, Vec<FieldError>> {
+    /// the file; the versions to store only if all of it is good. `importer` is the author
+    /// of every version stored; the file's authors and dates are kept as the originals.
+    pub fn parse(
+        self,
+        rename: Option<String>,
+        importer: &str,
+    ) -> Result<Vec<NewVersion>, Vec<FieldError>> {
         let mut c = Checker::new();
         if self.format.as_deref() != Some(EXPORT_FORMAT) {
             c.push("format", format!("must be {EXPORT_FORMAT:?}"));
@@ -135,8 +142,11 @@ impl ExportFile {
                     "required: an RFC 3339 UTC timestamp like 2025-01-31T12:00:00.000Z",
                 );
             }
-            if version.author.is_none() {
-                item.push("author", "required: who wrote this version");
+            let original_author = version.author.map(|a| a.trim().to_string());
+            match &original_author {
+                None => item.push("author", "required: who wrote this version"),
+                Some(author) if author.is_empty() => item.push("author", "must not be empty"),
+                Some(author) => check_line(&mut item, "author", author, MAX_AUTHOR_CHARS),
             }
             let name = match &rename {
                 Some(rename) if index + 1 == count => Some(rename.clone()),
@@ -146,16 +156,16 @@ impl ExportFile {
                 name,
                 description: version.description,
                 tags: version.tags,
-                author: version.author,
             };
-            let metadata = fields.check(&mut item, ANONYMOUS);
+            let metadata = fields.check(&mut item, importer);
             let scenario = check_document(&mut item, "scenario", version.scenario);
             if let (Some(metadata), Some(scenario)) = (metadata, scenario) {
                 checked.push(NewVersion {
                     version: expected,
                     metadata,
                     scenario: crate::input::stored(&scenario),
-                    created_at,
+                    original_author,
+                    original_created_at: created_at,
                 });
             }
         }

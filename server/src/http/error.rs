@@ -7,6 +7,7 @@ use serde::Serialize;
 use sim_core::FieldError;
 use utoipa::ToSchema;
 
+use crate::accounts::AccountError;
 use crate::archive::ArchiveError;
 use crate::db::StoreError;
 use crate::jobs::JobError;
@@ -22,6 +23,19 @@ pub enum AppError {
     Invalid(Vec<FieldError>),
     #[error("the request body is larger than {limit_bytes} bytes")]
     PayloadTooLarge { limit_bytes: usize },
+    #[error("{0}")]
+    Unauthenticated(&'static str),
+    #[error("{0}")]
+    Forbidden(String),
+    #[error("the body must be JSON, sent as Content-Type: application/json")]
+    UnsupportedMediaType,
+    #[error("this server does not answer for that Host; see --public-url")]
+    MisdirectedRequest,
+    #[error("too many {what}; retry in {retry_after_s} s")]
+    TooManyRequests {
+        what: &'static str,
+        retry_after_s: u64,
+    },
     #[error("{0}")]
     NotFound(String),
     #[error("{0}")]
@@ -54,6 +68,11 @@ impl AppError {
             AppError::MalformedJson(_) => StatusCode::BAD_REQUEST,
             AppError::Invalid(_) => StatusCode::UNPROCESSABLE_ENTITY,
             AppError::PayloadTooLarge { .. } => StatusCode::PAYLOAD_TOO_LARGE,
+            AppError::Unauthenticated(_) => StatusCode::UNAUTHORIZED,
+            AppError::Forbidden(_) => StatusCode::FORBIDDEN,
+            AppError::UnsupportedMediaType => StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            AppError::MisdirectedRequest => StatusCode::MISDIRECTED_REQUEST,
+            AppError::TooManyRequests { .. } => StatusCode::TOO_MANY_REQUESTS,
             AppError::NotFound(_) => StatusCode::NOT_FOUND,
             AppError::Conflict(_) => StatusCode::CONFLICT,
             AppError::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
@@ -68,6 +87,11 @@ impl AppError {
             AppError::MalformedJson(_) => "malformed-json",
             AppError::Invalid(_) => "validation-error",
             AppError::PayloadTooLarge { .. } => "payload-too-large",
+            AppError::Unauthenticated(_) => "unauthenticated",
+            AppError::Forbidden(_) => "forbidden",
+            AppError::UnsupportedMediaType => "unsupported-media-type",
+            AppError::MisdirectedRequest => "misdirected-request",
+            AppError::TooManyRequests { .. } => "too-many-requests",
             AppError::NotFound(_) => "not-found",
             AppError::Conflict(_) => "conflict",
             AppError::MethodNotAllowed => "method-not-allowed",
@@ -96,6 +120,25 @@ impl From<StoreError> for AppError {
     }
 }
 
+impl From<crate::accounts::model::Forbidden> for AppError {
+    fn from(error: crate::accounts::model::Forbidden) -> Self {
+        AppError::Forbidden(error.0)
+    }
+}
+
+impl From<AccountError> for AppError {
+    fn from(error: AccountError) -> Self {
+        match error {
+            AccountError::Unauthenticated(reason) => AppError::Unauthenticated(reason),
+            AccountError::Forbidden(error) => error.into(),
+            AccountError::NotFound(_) => AppError::NotFound(error.to_string()),
+            AccountError::Conflict(_) => AppError::Conflict(error.to_string()),
+            AccountError::Invalid(errors) => AppError::Invalid(errors),
+            AccountError::Store(error) => error.into(),
+        }
+    }
+}
+
 impl From<JobError> for AppError {
     fn from(error: JobError) -> Self {
         match error {
@@ -105,6 +148,7 @@ impl From<JobError> for AppError {
             JobError::AlreadyFinished { .. }
             | JobError::OtherAnalysis { .. }
             | JobError::NotSucceeded { .. } => AppError::Conflict(error.to_string()),
+            JobError::Forbidden(error) => error.into(),
             JobError::Archive(error) => error.into(),
             JobError::Store(error) => error.into(),
         }
@@ -121,6 +165,7 @@ impl From<ArchiveError> for AppError {
                 AppError::Conflict(error.to_string())
             }
             ArchiveError::Invalid(errors) => AppError::Invalid(errors),
+            ArchiveError::Forbidden(error) => error.into(),
             ArchiveError::Store(error) => error.into(),
         }
     }
@@ -186,7 +231,12 @@ impl IntoResponse for AppError {
             // The cause is logged once here and never shown to the client.
             tracing::error!(error = %causes(&self), "request failed");
         }
-        let retry = matches!(self, AppError::QueueFull(_) | AppError::Busy(_));
+        let retry_after_s = match &self {
+            AppError::QueueFull(_) | AppError::Busy(_) => Some(RETRY_AFTER_S.to_string()),
+            AppError::TooManyRequests { retry_after_s, .. } => Some(retry_after_s.to_string()),
+            _ => None,
+        };
+        let unauthenticated = matches!(self, AppError::Unauthenticated(_));
         let problem = Problem {
             kind: format!("/problems/{}", self.kind()),
             title: status.canonical_reason().unwrap_or("Error").to_string(),
@@ -203,8 +253,11 @@ impl IntoResponse for AppError {
             header::CONTENT_TYPE,
             HeaderValue::from_static("application/problem+json"),
         );
-        if retry {
-            headers.insert(header::RETRY_AFTER, HeaderValue::from_static(RETRY_AFTER_S));
+        if let Some(seconds) = retry_after_s.and_then(|s| HeaderValue::from_str(&s).ok()) {
+            headers.insert(header::RETRY_AFTER, seconds);
+        }
+        if unauthenticated {
+            headers.insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
         }
         response
     }

@@ -8,14 +8,23 @@ use serde::de::DeserializeOwned;
 use super::BODY_LIMIT_BYTES;
 use super::error::AppError;
 
-/// A JSON body: bad syntax 400, a field serde rejects (unknown, wrong type) 422 with its
-/// path, an oversized body 413.
+/// A JSON body: another content type 415, bad syntax 400, a field serde rejects (unknown,
+/// wrong type) 422 with its path, an oversized body 413.
 pub struct ApiJson<T>(pub T);
 
 impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for ApiJson<T> {
     type Rejection = AppError;
 
     async fn from_request(request: Request, state: &S) -> Result<Self, AppError> {
+        let json = request
+            .headers()
+            .get(axum::http::header::CONTENT_TYPE)
+            .and_then(|value| value.to_str().ok())
+            .and_then(|value| value.split(';').next())
+            .is_some_and(|mime| mime.trim().eq_ignore_ascii_case("application/json"));
+        if !json {
+            return Err(AppError::UnsupportedMediaType);
+        }
         let bytes = axum::body::Bytes::from_request(request, state)
             .await
             .map_err(|rejection| {

@@ -16,11 +16,13 @@ use utoipa_axum::routes;
 
 use super::error::{AppError, Problem};
 use super::extract::{ApiJson, ApiQuery};
+use crate::accounts::Principal;
 use crate::app::state::AppState;
 use crate::jobs::JobService;
 use crate::jobs::events::{EventKind, JobEvent};
 use crate::jobs::model::{JobPage, JobResource, JobRow, ListQuery, SubmitJob};
 use crate::jobs::service::MAX_IDEMPOTENCY_KEY_BYTES;
+use crate::jobs::store::Idempotency;
 
 pub fn router() -> OpenApiRouter<AppState> {
     OpenApiRouter::new()
@@ -69,12 +71,21 @@ fn idempotency_key(headers: &HeaderMap) -> Result<Option<&str>, AppError> {
     ))]
 async fn submit(
     State(state): State<AppState>,
+    principal: Principal,
     headers: HeaderMap,
-    ApiJson(body): ApiJson<SubmitJob>,
+    ApiJson(body): ApiJson<serde_json::Value>,
 ) -> Result<Response, AppError> {
     let key = idempotency_key(&headers)?;
-    let request = body.parse()?;
-    let submitted = state.jobs.submit(request, key).await?;
+    // A key stands for one request: the body it came with, as a hash.
+    let body_sha256 = crate::accounts::secrets::sha256_hex(&body.to_string());
+    let idempotency = key.map(|key| Idempotency {
+        key,
+        body_sha256: &body_sha256,
+    });
+    let request = crate::input::from_value::<SubmitJob>(body)
+        .map_err(|error| AppError::Invalid(vec![error]))?
+        .parse()?;
+    let submitted = state.jobs.submit(&principal, request, idempotency).await?;
     Ok(accepted(&submitted.job))
 }
 
@@ -111,9 +122,12 @@ async fn list(
               (status = 409, description = "The job has already succeeded or failed", body = Problem)))]
 async fn cancel(
     State(state): State<AppState>,
+    principal: Principal,
     Path(id): Path<String>,
 ) -> Result<Json<JobResource>, AppError> {
-    Ok(Json(JobResource::from(&state.jobs.cancel(&id).await?)))
+    Ok(Json(JobResource::from(
+        &state.jobs.cancel(&principal, &id).await?,
+    )))
 }
 
 /// Delete a job and its trace (a running job is stopped first).
@@ -122,9 +136,10 @@ async fn cancel(
     responses((status = 204, description = "Deleted"), (status = 404, body = Problem)))]
 async fn delete(
     State(state): State<AppState>,
+    principal: Principal,
     Path(id): Path<String>,
 ) -> Result<StatusCode, AppError> {
-    state.jobs.delete(&id).await?;
+    state.jobs.delete(&principal, &id).await?;
     Ok(StatusCode::NO_CONTENT)
 }
 

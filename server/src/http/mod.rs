@@ -2,6 +2,8 @@
 //! Each resource module turns requests into calls of the domain services and their
 //! answers into responses; no resource module imports another.
 
+pub mod accounts;
+pub mod auth;
 pub mod error;
 pub mod extract;
 pub mod jobs;
@@ -13,11 +15,13 @@ use std::sync::LazyLock;
 
 use axum::Router;
 use axum::extract::{DefaultBodyLimit, Request, State};
+use axum::http::{HeaderName, HeaderValue, header};
 use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::any;
 use tower_http::catch_panic::CatchPanicLayer;
 use tower_http::services::ServeDir;
+use tower_http::set_header::SetResponseHeaderLayer;
 use tower_http::trace::TraceLayer;
 use utoipa::OpenApi;
 use utoipa_axum::router::OpenApiRouter;
@@ -34,9 +38,10 @@ pub const BODY_LIMIT_BYTES: usize = 1 << 20;
     info(
         title = "csdlab",
         description = "Aircraft constant-speed-drive simulation jobs and the team-shared \
-                       scenario archive. csdlab has no accounts yet: an archived version's \
-                       `author` is a label (the body's `author`, else the `X-Csdlab-User` \
-                       header, else \"anonymous\"), not an authenticated identity."
+                       scenario archive. Every /api/v1 route but login and this document \
+                       needs a principal: `Authorization: Bearer csdlab_…` or the session \
+                       cookie of `POST /api/v1/login` (whose state changes carry \
+                       `X-CSRF-Token`)."
     ),
     components(schemas(Problem, FieldErrorBody, crate::jobs::events::JobEvent))
 )]
@@ -45,6 +50,7 @@ struct ApiDoc;
 /// Every documented route, each resource's own, with the document they make up.
 fn documented() -> OpenApiRouter<AppState> {
     OpenApiRouter::with_openapi(ApiDoc::openapi())
+        .merge(accounts::router())
         .merge(jobs::router())
         .merge(traces::router())
         .merge(scenarios::router())
@@ -72,12 +78,25 @@ pub fn router(state: AppState) -> Router {
         .method_not_allowed_fallback(method_not_allowed)
         .layer(DefaultBodyLimit::max(BODY_LIMIT_BYTES))
         .layer(CatchPanicLayer::custom(panic_response))
+        .layer(middleware::from_fn_with_state(state.clone(), auth::admit))
+        .layer(security_header(
+            header::CONTENT_SECURITY_POLICY,
+            "default-src 'self'; frame-ancestors 'none'",
+        ))
+        .layer(security_header(header::X_CONTENT_TYPE_OPTIONS, "nosniff"))
+        .layer(security_header(header::REFERRER_POLICY, "no-referrer"))
+        .layer(security_header(header::X_FRAME_OPTIONS, "DENY"))
         .layer(middleware::from_fn_with_state(
             state.clone(),
             count_requests,
         ))
         .layer(TraceLayer::new_for_http())
         .with_state(state)
+}
+
+/// Sets `name: value` on every answer, errors and static files included.
+fn security_header(name: HeaderName, value: &'static str) -> SetResponseHeaderLayer<HeaderValue> {
+    SetResponseHeaderLayer::overriding(name, HeaderValue::from_static(value))
 }
 
 async fn not_found() -> AppError {

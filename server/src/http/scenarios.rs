@@ -2,23 +2,21 @@
 
 use axum::Json;
 use axum::extract::{Path, State};
-use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
+use axum::http::{HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
 use super::error::{AppError, Problem};
 use super::extract::{ApiJson, ApiQuery};
+use crate::accounts::Principal;
 use crate::app::state::AppState;
 use crate::archive::model::{
-    ANONYMOUS, Diff, JobsDiffQuery, ListQuery, MAX_AUTHOR_CHARS, ScenarioBody, ScenarioPage,
-    ScenarioSummary, ScenarioVersion, VersionList, VersionRow, VersionSummary,
+    Access, Archived, Diff, JobsDiffQuery, ListQuery, ScenarioBody, ScenarioPage, ScenarioSummary,
+    ScenarioVersion, VersionList, VersionRow, VersionSummary,
 };
 use crate::archive::service::diff_documents;
 use crate::archive::transfer::{ExportFile, ImportQuery};
-
-/// The header that names the author of a write that names none.
-const USER_HEADER: &str = "x-csdlab-user";
 
 pub fn router() -> OpenApiRouter<AppState> {
     OpenApiRouter::new()
@@ -26,31 +24,16 @@ pub fn router() -> OpenApiRouter<AppState> {
         .routes(routes!(import))
         .routes(routes!(jobs_diff))
         .routes(routes!(read, update, delete))
+        .routes(routes!(set_access))
         .routes(routes!(versions))
         .routes(routes!(version))
         .routes(routes!(versions_diff))
         .routes(routes!(export))
 }
 
-/// The author for a write that names none: the `X-Csdlab-User` header, else "anonymous".
-fn default_author(headers: &HeaderMap) -> Result<String, AppError> {
-    let Some(value) = headers.get(USER_HEADER) else {
-        return Ok(ANONYMOUS.to_string());
-    };
-    match value.to_str().map(str::trim) {
-        Ok(user) if !user.is_empty() && user.chars().count() <= MAX_AUTHOR_CHARS => {
-            Ok(user.to_string())
-        }
-        _ => Err(AppError::invalid(
-            "X-Csdlab-User",
-            format!("must be 1 to {MAX_AUTHOR_CHARS} visible ASCII characters"),
-        )),
-    }
-}
-
 /// The answer to a write: the version written, with `Location`.
-fn written(row: &VersionRow, status: StatusCode, changed: bool) -> Response {
-    let mut resource = ScenarioVersion::new(row, row.version);
+fn written(row: &VersionRow, archived: &Archived, status: StatusCode, changed: bool) -> Response {
+    let mut resource = ScenarioVersion::new(row, archived);
     resource.changed = Some(changed);
     let location = format!(
         "/api/v1/scenarios/{}/versions/{}",
@@ -61,9 +44,6 @@ fn written(row: &VersionRow, status: StatusCode, changed: bool) -> Response {
 
 /// Archive a new scenario (version 1).
 #[utoipa::path(post, path = "/api/v1/scenarios", tag = "scenarios", request_body = ScenarioBody,
-    params(("X-Csdlab-User" = Option<String>, Header,
-            description = "The author when the body names none (default \"anonymous\"). \
-                           csdlab has no accounts yet: this is a label, not an identity.")),
     responses(
         (status = 201, description = "Stored as version 1", body = ScenarioVersion,
          headers(("Location" = String, description = "The version's URL"))),
@@ -73,20 +53,18 @@ fn written(row: &VersionRow, status: StatusCode, changed: bool) -> Response {
     ))]
 async fn create(
     State(state): State<AppState>,
-    headers: HeaderMap,
+    principal: Principal,
     ApiJson(body): ApiJson<ScenarioBody>,
 ) -> Result<Response, AppError> {
-    let draft = body.parse(&default_author(&headers)?)?;
-    let row = state.archive.create(draft).await?;
-    Ok(written(&row, StatusCode::CREATED, true))
+    let draft = body.parse(&principal.user)?;
+    let (row, archived) = state.archive.create(&principal, draft).await?;
+    Ok(written(&row, &archived, StatusCode::CREATED, true))
 }
 
 /// Write a new version of a scenario: same body as POST; name, description and tags are
 /// replaced. A body equal to the latest version (author aside) makes no new version.
 #[utoipa::path(put, path = "/api/v1/scenarios/{id}", tag = "scenarios", request_body = ScenarioBody,
-    params(("id" = String, Path, description = "Scenario id"),
-           ("X-Csdlab-User" = Option<String>, Header,
-            description = "The author when the body names none (default \"anonymous\")")),
+    params(("id" = String, Path, description = "Scenario id")),
     responses(
         (status = 201, description = "A new version", body = ScenarioVersion,
          headers(("Location" = String, description = "The version's URL"))),
@@ -98,22 +76,42 @@ async fn create(
     ))]
 async fn update(
     State(state): State<AppState>,
+    principal: Principal,
     Path(id): Path<String>,
-    headers: HeaderMap,
     ApiJson(body): ApiJson<ScenarioBody>,
 ) -> Result<Response, AppError> {
-    let draft = body.parse(&default_author(&headers)?)?;
-    let written_version = state.archive.update(&id, draft).await?;
-    let status = if written_version.changed {
+    let draft = body.parse(&principal.user)?;
+    let (version, archived) = state.archive.update(&principal, &id, draft).await?;
+    let status = if version.changed {
         StatusCode::CREATED
     } else {
         StatusCode::OK
     };
     Ok(written(
-        &written_version.version,
+        &version.version,
+        &archived,
         status,
-        written_version.changed,
+        version.changed,
     ))
+}
+
+/// Who may see and change a scenario: `manage` access.
+#[utoipa::path(put, path = "/api/v1/scenarios/{id}/access", tag = "scenarios", request_body = Access,
+    params(("id" = String, Path, description = "Scenario id")),
+    responses((status = 200, body = Access), (status = 403, body = Problem),
+              (status = 404, body = Problem),
+              (status = 422, description = "An unknown user or a bad level, by its path", body = Problem)))]
+async fn set_access(
+    State(state): State<AppState>,
+    principal: Principal,
+    Path(id): Path<String>,
+    ApiJson(access): ApiJson<Access>,
+) -> Result<Json<Access>, AppError> {
+    let archived = state.archive.set_access(&principal, &id, access).await?;
+    Ok(Json(Access {
+        visibility: archived.row.visibility,
+        grants: archived.grants,
+    }))
 }
 
 /// Archived scenarios, most recently changed first, a page at a time.
@@ -121,9 +119,10 @@ async fn update(
     responses((status = 200, body = ScenarioPage), (status = 422, body = Problem)))]
 async fn list(
     State(state): State<AppState>,
+    principal: Principal,
     ApiQuery(query): ApiQuery<ListQuery>,
 ) -> Result<Json<ScenarioPage>, AppError> {
-    let (rows, next_cursor) = state.archive.list(&query.parse()?).await?;
+    let (rows, next_cursor) = state.archive.list(&principal, &query.parse()?).await?;
     Ok(Json(ScenarioPage {
         items: rows.iter().map(ScenarioSummary::from).collect(),
         next_cursor,
@@ -136,10 +135,11 @@ async fn list(
     responses((status = 200, body = ScenarioVersion), (status = 404, body = Problem)))]
 async fn read(
     State(state): State<AppState>,
+    principal: Principal,
     Path(id): Path<String>,
 ) -> Result<Json<ScenarioVersion>, AppError> {
-    let (row, latest) = state.archive.version(&id, None).await?;
-    Ok(Json(ScenarioVersion::new(&row, latest)))
+    let (row, archived) = state.archive.version(&principal, &id, None).await?;
+    Ok(Json(ScenarioVersion::new(&row, &archived)))
 }
 
 /// One version of a scenario, with its document.
@@ -149,10 +149,14 @@ async fn read(
     responses((status = 200, body = ScenarioVersion), (status = 404, body = Problem)))]
 async fn version(
     State(state): State<AppState>,
+    principal: Principal,
     Path((id, version)): Path<(String, String)>,
 ) -> Result<Json<ScenarioVersion>, AppError> {
-    let (row, latest) = state.archive.version(&id, Some(&version)).await?;
-    Ok(Json(ScenarioVersion::new(&row, latest)))
+    let (row, archived) = state
+        .archive
+        .version(&principal, &id, Some(&version))
+        .await?;
+    Ok(Json(ScenarioVersion::new(&row, &archived)))
 }
 
 /// A scenario's history, newest first (documents left out).
@@ -161,9 +165,10 @@ async fn version(
     responses((status = 200, body = VersionList), (status = 404, body = Problem)))]
 async fn versions(
     State(state): State<AppState>,
+    principal: Principal,
     Path(id): Path<String>,
 ) -> Result<Json<VersionList>, AppError> {
-    let rows = state.archive.versions(&id).await?;
+    let rows = state.archive.versions(&principal, &id).await?;
     Ok(Json(VersionList {
         items: rows.iter().map(VersionSummary::from).collect(),
     }))
@@ -179,9 +184,10 @@ async fn versions(
     responses((status = 200, body = Diff), (status = 404, body = Problem)))]
 async fn versions_diff(
     State(state): State<AppState>,
+    principal: Principal,
     Path((id, a, b)): Path<(String, String, String)>,
 ) -> Result<Json<Diff>, AppError> {
-    let changes = state.archive.diff_versions(&id, &a, &b).await?;
+    let changes = state.archive.diff_versions(&principal, &id, &a, &b).await?;
     Ok(Json(Diff { changes }))
 }
 
@@ -192,6 +198,7 @@ async fn versions_diff(
               (status = 422, description = "a_job or b_job missing", body = Problem)))]
 async fn jobs_diff(
     State(state): State<AppState>,
+    _principal: Principal,
     ApiQuery(query): ApiQuery<JobsDiffQuery>,
 ) -> Result<Json<Diff>, AppError> {
     let (a, b) = query.parse()?;
@@ -208,9 +215,10 @@ async fn jobs_diff(
     responses((status = 204, description = "Deleted"), (status = 404, body = Problem)))]
 async fn delete(
     State(state): State<AppState>,
+    principal: Principal,
     Path(id): Path<String>,
 ) -> Result<StatusCode, AppError> {
-    state.archive.delete(&id).await?;
+    state.archive.delete(&principal, &id).await?;
     Ok(StatusCode::NO_CONTENT)
 }
 
@@ -221,9 +229,10 @@ async fn delete(
     responses((status = 200, body = ExportFile), (status = 404, body = Problem)))]
 async fn export(
     State(state): State<AppState>,
+    principal: Principal,
     Path(id): Path<String>,
 ) -> Result<Response, AppError> {
-    let (file, file_name) = state.archive.export(&id).await?;
+    let (file, file_name) = state.archive.export(&principal, &id).await?;
     let mut response = Json(file).into_response();
     let disposition = format!("attachment; filename=\"{file_name}\"");
     if let Ok(disposition) = HeaderValue::from_str(&disposition) {
@@ -248,10 +257,11 @@ async fn export(
     ))]
 async fn import(
     State(state): State<AppState>,
+    principal: Principal,
     ApiQuery(query): ApiQuery<ImportQuery>,
     ApiJson(file): ApiJson<ExportFile>,
 ) -> Result<Response, AppError> {
-    let versions = file.parse(query.rename)?;
-    let row = state.archive.import(versions).await?;
-    Ok(written(&row, StatusCode::CREATED, true))
+    let versions = file.parse(query.rename, &principal.user)?;
+    let (row, archived) = state.archive.import(&principal, versions).await?;
+    Ok(written(&row, &archived, StatusCode::CREATED, true))
 }

@@ -107,6 +107,9 @@ pub struct JobRow {
     pub metrics: Option<String>,
     pub verdicts: Option<String>,
     pub disturbances: Option<String>,
+    /// The submitter; `None` for a job from before accounts (admins manage it).
+    pub owner: Option<String>,
+    pub idempotency_sha256: Option<String>,
 }
 
 /// The columns of [`JobRow`], for `SELECT` and `RETURNING` lists (a macro so that
@@ -115,7 +118,7 @@ macro_rules! job_columns {
     () => {
         "seq, id, status, analysis, label, scenario, scenario_id, scenario_version, progress, \
          attempts, created_at, started_at, finished_at, duration_s, error, metrics, verdicts, \
-         disturbances"
+         disturbances, owner, idempotency_sha256"
     };
 }
 pub(crate) use job_columns;
@@ -124,6 +127,8 @@ pub(crate) use job_columns;
 #[derive(Debug, Clone, Serialize, ToSchema)]
 pub struct JobResource {
     pub id: String,
+    /// Who submitted it: they (and admins) may cancel and delete it.
+    pub owner: Option<String>,
     pub status: JobStatus,
     /// Fraction of the run done, in [0, 1].
     pub progress: f64,
@@ -153,6 +158,7 @@ impl From<&JobRow> for JobResource {
     fn from(row: &JobRow) -> Self {
         JobResource {
             id: row.id.clone(),
+            owner: row.owner.clone(),
             status: row.status,
             progress: row.progress,
             analysis: row.analysis,

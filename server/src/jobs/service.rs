@@ -5,9 +5,12 @@ use sim_core::FieldError;
 
 use super::events::{Events, JobEvent};
 use super::model::{JobAnalysis, JobList, JobRequest, JobRow, JobSource, JobStatus};
-use super::store::{Insert, JobStore, NewJob};
+use super::store::{Idempotency, Insert, JobStore, NewJob};
 use super::worker::{StopReason, Workers};
+use crate::accounts::model::Forbidden;
+use crate::accounts::{Principal, Role};
 use crate::archive::{ArchiveError, ArchiveService};
+use crate::audit::Audit;
 use crate::db::StoreError;
 
 /// Longest accepted `Idempotency-Key`, bytes.
@@ -32,6 +35,8 @@ pub enum JobError {
         status: JobStatus,
         wanted: JobAnalysis,
     },
+    #[error(transparent)]
+    Forbidden(#[from] Forbidden),
     #[error(transparent)]
     Archive(#[from] ArchiveError),
     #[error(transparent)]
@@ -67,8 +72,26 @@ pub struct JobService {
     archive: ArchiveService,
     events: Events,
     workers: Workers,
+    audit: Audit,
     /// Queued jobs beyond which a submission is refused.
     queue_cap: u32,
+}
+
+/// Ok if `principal` may cancel or delete `job`: its owner, or an admin.
+fn require_owner(principal: &Principal, job: &JobRow, to: &str) -> Result<(), Forbidden> {
+    let owns = job
+        .owner
+        .as_deref()
+        .is_some_and(|owner| owner.eq_ignore_ascii_case(&principal.user));
+    if owns || principal.is_admin() {
+        Ok(())
+    } else {
+        Err(Forbidden(format!(
+            "{to} job {} is for its owner ({}) or an admin",
+            job.id,
+            job.owner.as_deref().unwrap_or("nobody")
+        )))
+    }
 }
 
 impl JobService {
@@ -77,6 +100,7 @@ impl JobService {
         archive: ArchiveService,
         events: Events,
         workers: Workers,
+        audit: Audit,
         queue_cap: u32,
     ) -> JobService {
         JobService {
@@ -84,17 +108,21 @@ impl JobService {
             archive,
             events,
             workers,
+            audit,
             queue_cap,
         }
     }
 
-    /// Queues the job, stored before this returns; an idempotency key seen before hands
-    /// back that key's job instead.
+    /// Queues the job for `principal`, stored before this returns; an idempotency key the
+    /// principal used before hands back that key's job instead, if the body is the same.
     pub async fn submit(
         &self,
+        principal: &Principal,
         request: JobRequest,
-        idempotency_key: Option<&str>,
+        idempotency: Option<Idempotency<'_>>,
     ) -> Result<Submitted, JobError> {
+        principal.require(Role::Editor, "submitting a job")?;
+        let idempotency_key = idempotency.map(|i| i.key);
         if let Some(key) = idempotency_key
             && (key.is_empty() || key.len() > MAX_IDEMPOTENCY_KEY_BYTES)
         {
@@ -109,8 +137,10 @@ impl JobService {
                 scenario_id,
                 version,
             } => {
-                let (scenario, version) =
-                    self.archive.resolve_for_job(&scenario_id, version).await?;
+                let (scenario, version) = self
+                    .archive
+                    .resolve_for_job(principal, &scenario_id, version)
+                    .await?;
                 (scenario, Some((scenario_id, version)))
             }
         };
@@ -123,19 +153,36 @@ impl JobService {
             scenario: &document,
             scenario_id: archived.as_ref().map(|(id, _)| id.as_str()),
             scenario_version: archived.as_ref().map(|(_, version)| *version),
-            idempotency_key,
+            owner: &principal.user,
+            idempotency,
         };
         match self.store.insert(job, self.queue_cap).await? {
             Insert::Created(job) => {
                 tracing::info!(job = %job.id, analysis = job.analysis.as_str(), "job queued");
                 self.workers.wake();
                 self.events.publish(JobEvent::status(&job));
+                self.audit
+                    .record(principal, "job.submit", Some(&job.id), job.label.as_deref())
+                    .await?;
                 Ok(Submitted { job, created: true })
             }
-            Insert::Existing(job) => Ok(Submitted {
-                job,
-                created: false,
-            }),
+            Insert::Existing(job) => {
+                let same = idempotency.map(|i| i.body_sha256) == job.idempotency_sha256.as_deref();
+                if !same {
+                    return Err(JobError::Invalid(vec![FieldError::new(
+                        "Idempotency-Key",
+                        format!(
+                            "was used for job {} with a different body; use a new key for a new \
+                             request",
+                            job.id
+                        ),
+                    )]));
+                }
+                Ok(Submitted {
+                    job,
+                    created: false,
+                })
+            }
             Insert::QueueFull { queued } => Err(JobError::QueueFull { queued }),
         }
     }
@@ -158,8 +205,10 @@ impl JobService {
         Ok((rows, next_cursor))
     }
 
-    /// Cancels a queued or running job; a running one stops within a second.
-    pub async fn cancel(&self, id: &str) -> Result<JobRow, JobError> {
+    /// Cancels a queued or running job: its owner or an admin. A running one stops within
+    /// a second.
+    pub async fn cancel(&self, principal: &Principal, id: &str) -> Result<JobRow, JobError> {
+        require_owner(principal, &self.get(id).await?, "cancelling")?;
         let row = self
             .store
             .cancel(id)
@@ -169,6 +218,9 @@ impl JobService {
         match row.status {
             JobStatus::Cancelled => {
                 self.events.publish(JobEvent::status(&row));
+                self.audit
+                    .record(principal, "job.cancel", Some(id), None)
+                    .await?;
                 Ok(row)
             }
             status => Err(JobError::AlreadyFinished {
@@ -178,13 +230,18 @@ impl JobService {
         }
     }
 
-    /// Deletes a job and its trace; a running one is stopped first.
-    pub async fn delete(&self, id: &str) -> Result<(), JobError> {
+    /// Deletes a job and its trace: its owner or an admin. A running one is stopped
+    /// first.
+    pub async fn delete(&self, principal: &Principal, id: &str) -> Result<(), JobError> {
+        require_owner(principal, &self.get(id).await?, "deleting")?;
         if !self.store.delete(id).await? {
             return Err(JobError::NotFound(id.to_string()));
         }
         self.workers.stop_run(id, StopReason::Cancelled);
         self.events.publish(JobEvent::deleted(id));
+        self.audit
+            .record(principal, "job.delete", Some(id), None)
+            .await?;
         Ok(())
     }
 
@@ -234,6 +291,8 @@ mod tests {
     use tokio_util::sync::CancellationToken;
 
     use super::*;
+    use crate::accounts::AccountService;
+    use crate::accounts::store::AccountStore;
     use crate::archive::model::ScenarioBody;
     use crate::archive::store::ArchiveStore;
     use crate::db::Database;
@@ -257,8 +316,11 @@ mod tests {
             Arc::new(Telemetry::default()),
             CancellationToken::new(),
         );
-        let archive = ArchiveService::new(ArchiveStore::new(database.pool));
-        let jobs = JobService::new(store, archive.clone(), events, workers, 10);
+        let audit = Audit::new(database.pool.clone());
+        let accounts = AccountService::new(AccountStore::new(database.pool.clone()), audit.clone());
+        let archive =
+            ArchiveService::new(ArchiveStore::new(database.pool), accounts, audit.clone());
+        let jobs = JobService::new(store, archive.clone(), events, workers, audit, 10);
         (jobs, archive)
     }
 
@@ -284,18 +346,22 @@ mod tests {
     #[tokio::test]
     async fn a_job_runs_the_archive_version_it_names_and_cancels() {
         let (jobs, archive) = service().await;
-        let first = archive
-            .create(body(2e-12).parse("alice").unwrap())
+        let alice = Principal::system("alice", Role::Editor);
+        let (first, _) = archive
+            .create(&alice, body(2e-12).parse("alice").unwrap())
             .await
             .unwrap();
         let id = first.scenario_id.clone();
-        let second = archive
-            .update(&id, body(6e-12).parse("bob").unwrap())
+        let (second, _) = archive
+            .update(&alice, &id, body(6e-12).parse("alice").unwrap())
             .await
             .unwrap();
         assert_eq!((second.version.version, second.changed), (2, true));
 
-        let submitted = jobs.submit(archived(&id, Some(1)), None).await.unwrap();
+        let submitted = jobs
+            .submit(&alice, archived(&id, Some(1)), None)
+            .await
+            .unwrap();
         let job = submitted.job;
         assert!(submitted.created);
         assert_eq!(job.status, JobStatus::Queued);
@@ -305,10 +371,19 @@ mod tests {
         );
         let scenario: serde_json::Value = serde_json::from_str(&job.scenario).unwrap();
         assert_eq!(scenario["hydraulics"]["leakage_coefficient"], 2e-12);
-        let latest = jobs.submit(archived(&id, None), None).await.unwrap().job;
+        let latest = jobs
+            .submit(&alice, archived(&id, None), None)
+            .await
+            .unwrap()
+            .job;
         assert_eq!(latest.scenario_version, Some(2));
 
-        let cancelled = jobs.cancel(&job.id).await.unwrap();
+        let viewer = Principal::system("victor", Role::Viewer);
+        assert!(matches!(
+            jobs.cancel(&viewer, &job.id).await,
+            Err(JobError::Forbidden(_))
+        ));
+        let cancelled = jobs.cancel(&alice, &job.id).await.unwrap();
         assert_eq!(cancelled.status, JobStatus::Cancelled);
         assert_eq!(
             jobs.get(&job.id).await.unwrap().status,
@@ -322,7 +397,7 @@ mod tests {
             })
         ));
 
-        match jobs.submit(archived(&id, Some(3)), None).await {
+        match jobs.submit(&alice, archived(&id, Some(3)), None).await {
             Err(JobError::Archive(ArchiveError::Invalid(errors))) => {
                 assert_eq!(errors.len(), 1);
                 assert_eq!(errors[0].field, "version");
@@ -335,7 +410,7 @@ mod tests {
             other => panic!("version 3 does not exist: {:?}", other.map(|s| s.job.id)),
         }
         assert!(matches!(
-            jobs.cancel("no-such-job").await,
+            jobs.cancel(&alice, "no-such-job").await,
             Err(JobError::NotFound(_))
         ));
     }

@@ -22,7 +22,21 @@ pub struct NewJob<'a> {
     /// The archived scenario and version it runs, if it came from the archive.
     pub scenario_id: Option<&'a str>,
     pub scenario_version: Option<i64>,
-    pub idempotency_key: Option<&'a str>,
+    pub owner: &'a str,
+    /// The key and a hash of the body it came with.
+    pub idempotency: Option<Idempotency<'a>>,
+}
+
+/// An `Idempotency-Key` and what it stands for: one owner's one request body.
+#[derive(Debug, Clone, Copy)]
+pub struct Idempotency<'a> {
+    pub key: &'a str,
+    pub body_sha256: &'a str,
+}
+
+/// The key column holds the key scoped by its owner: two users' keys never meet.
+fn scoped_key(owner: &str, key: &str) -> String {
+    format!("{owner}\u{1f}{key}")
 }
 
 pub enum Insert {
@@ -43,11 +57,13 @@ impl JobStore {
         JobStore { pool }
     }
 
-    /// Inserts a queued job unless the queue holds `queue_cap` jobs or the idempotency key
-    /// was seen. `BEGIN IMMEDIATE` makes the cap check and the insert one step.
+    /// Inserts a queued job unless the queue holds `queue_cap` jobs or the owner's
+    /// idempotency key was seen. `BEGIN IMMEDIATE` makes the cap check and the insert one
+    /// step.
     pub async fn insert(&self, job: NewJob<'_>, queue_cap: u32) -> StoreResult<Insert> {
+        let key = job.idempotency.map(|i| scoped_key(job.owner, i.key));
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
-        if let Some(key) = job.idempotency_key {
+        if let Some(key) = &key {
             let existing: Option<JobRow> = sqlx::query_as(concat!(
                 "SELECT ",
                 job_columns!(),
@@ -68,7 +84,8 @@ impl JobStore {
         }
         let row: JobRow = sqlx::query_as(concat!(
             "INSERT INTO jobs (id, status, analysis, label, scenario, scenario_id, \
-             scenario_version, idempotency_key) VALUES (?, 'queued', ?, ?, ?, ?, ?, ?) RETURNING ",
+             scenario_version, owner, idempotency_key, idempotency_sha256) \
+             VALUES (?, 'queued', ?, ?, ?, ?, ?, ?, ?, ?) RETURNING ",
             job_columns!()
         ))
         .bind(job.id)
@@ -77,7 +94,9 @@ impl JobStore {
         .bind(job.scenario)
         .bind(job.scenario_id)
         .bind(job.scenario_version)
-        .bind(job.idempotency_key)
+        .bind(job.owner)
+        .bind(&key)
+        .bind(job.idempotency.map(|i| i.body_sha256))
         .fetch_one(&mut *tx)
         .await?;
         tx.commit().await?;
@@ -318,7 +337,8 @@ mod tests {
             scenario: "{}",
             scenario_id: None,
             scenario_version: None,
-            idempotency_key: None,
+            owner: "tester",
+            idempotency: None,
         };
         assert!(matches!(
             store.insert(job, 10).await.unwrap(),

@@ -388,7 +388,8 @@ mod tests {
             scenario: &document,
             scenario_id: None,
             scenario_version: None,
-            idempotency_key: None,
+            owner: "tester",
+            idempotency: None,
         };
         assert!(matches!(
             store.insert(job, 10).await.unwrap(),

@@ -1,0 +1,283 @@
+//! The SQL of `users`, `sessions`, `tokens` and `login_links`. Secrets are looked up by
+//! their hash; a session, token or link past its expiry is as good as absent.
+
+use sqlx::SqlitePool;
+
+use super::model::{Role, Token, User};
+use crate::db::{StoreResult, now_ms};
+
+#[derive(Debug, Clone)]
+pub struct AccountStore {
+    pool: SqlitePool,
+}
+
+/// A user with what authenticates them.
+#[derive(Debug, Clone, sqlx::FromRow)]
+pub struct Credentials {
+    pub name: String,
+    pub role: Role,
+    pub password_hash: Option<String>,
+}
+
+/// A session's user and the CSRF token its state changes must carry.
+#[derive(Debug, Clone, sqlx::FromRow)]
+pub struct SessionRow {
+    pub name: String,
+    pub role: Role,
+    pub csrf_token: String,
+}
+
+/// The columns of [`User`] and [`Token`] (macros so that `concat!` can build static SQL).
+macro_rules! user_columns {
+    () => {
+        "name, role, created_at, password_hash IS NOT NULL AS has_password"
+    };
+}
+macro_rules! token_columns {
+    () => {
+        "id, name, user_name AS user, created_at, \
+         CASE WHEN expires_ms IS NULL THEN NULL \
+              ELSE strftime('%Y-%m-%dT%H:%M:%fZ', expires_ms / 1000.0, 'unixepoch') END \
+              AS expires_at, \
+         last_used_at"
+    };
+}
+
+impl AccountStore {
+    pub fn new(pool: SqlitePool) -> AccountStore {
+        AccountStore { pool }
+    }
+
+    pub async fn count_users(&self) -> StoreResult<i64> {
+        Ok(sqlx::query_scalar("SELECT count(*) FROM users")
+            .fetch_one(&self.pool)
+            .await?)
+    }
+
+    pub async fn user(&self, name: &str) -> StoreResult<Option<User>> {
+        Ok(sqlx::query_as(concat!(
+            "SELECT ",
+            user_columns!(),
+            " FROM users WHERE name = ?"
+        ))
+        .bind(name)
+        .fetch_optional(&self.pool)
+        .await?)
+    }
+
+    pub async fn users(&self) -> StoreResult<Vec<User>> {
+        Ok(sqlx::query_as(concat!(
+            "SELECT ",
+            user_columns!(),
+            " FROM users ORDER BY name"
+        ))
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    pub async fn credentials(&self, name: &str) -> StoreResult<Option<Credentials>> {
+        Ok(
+            sqlx::query_as("SELECT name, role, password_hash FROM users WHERE name = ?")
+                .bind(name)
+                .fetch_optional(&self.pool)
+                .await?,
+        )
+    }
+
+    /// Inserts a user; false if the name is taken (ignoring case).
+    pub async fn insert_user(
+        &self,
+        name: &str,
+        role: Role,
+        password_hash: Option<&str>,
+    ) -> StoreResult<bool> {
+        let result = sqlx::query(
+            "INSERT INTO users (name, role, password_hash) VALUES (?, ?, ?) \
+             ON CONFLICT (name) DO NOTHING",
+        )
+        .bind(name)
+        .bind(role)
+        .bind(password_hash)
+        .execute(&self.pool)
+        .await?;
+        Ok(result.rows_affected() == 1)
+    }
+
+    /// Changes what is given; false if there is no such user. A new password ends the
+    /// user's sessions.
+    pub async fn update_user(
+        &self,
+        name: &str,
+        role: Option<Role>,
+        password_hash: Option<&str>,
+    ) -> StoreResult<bool> {
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let result = sqlx::query(
+            "UPDATE users SET role = coalesce(?, role), \
+             password_hash = coalesce(?, password_hash) WHERE name = ?",
+        )
+        .bind(role)
+        .bind(password_hash)
+        .bind(name)
+        .execute(&mut *tx)
+        .await?;
+        if password_hash.is_some() {
+            sqlx::query("DELETE FROM sessions WHERE user_name = ?")
+                .bind(name)
+                .execute(&mut *tx)
+                .await?;
+        }
+        tx.commit().await?;
+        Ok(result.rows_affected() == 1)
+    }
+
+    /// Deletes a user with their sessions, tokens, links and grants; false if absent.
+    pub async fn delete_user(&self, name: &str) -> StoreResult<bool> {
+        let result = sqlx::query("DELETE FROM users WHERE name = ?")
+            .bind(name)
+            .execute(&self.pool)
+            .await?;
+        Ok(result.rows_affected() == 1)
+    }
+
+    pub async fn insert_session(
+        &self,
+        secret_sha256: &str,
+        user: &str,
+        csrf_token: &str,
+        lifetime_ms: i64,
+    ) -> StoreResult<()> {
+        sqlx::query(
+            "INSERT INTO sessions (secret_sha256, user_name, csrf_token, expires_ms) \
+             VALUES (?, ?, ?, ?)",
+        )
+        .bind(secret_sha256)
+        .bind(user)
+        .bind(csrf_token)
+        .bind(now_ms() + lifetime_ms)
+        .execute(&self.pool)
+        .await?;
+        Ok(())
+    }
+
+    pub async fn session(&self, secret_sha256: &str) -> StoreResult<Option<SessionRow>> {
+        Ok(sqlx::query_as(
+            "SELECT users.name, users.role, sessions.csrf_token FROM sessions \
+             JOIN users ON users.name = sessions.user_name \
+             WHERE sessions.secret_sha256 = ? AND sessions.expires_ms > ?",
+        )
+        .bind(secret_sha256)
+        .bind(now_ms())
+        .fetch_optional(&self.pool)
+        .await?)
+    }
+
+    pub async fn delete_session(&self, secret_sha256: &str) -> StoreResult<()> {
+        sqlx::query("DELETE FROM sessions WHERE secret_sha256 = ? OR expires_ms <= ?")
+            .bind(secret_sha256)
+            .bind(now_ms())
+            .execute(&self.pool)
+            .await?;
+        Ok(())
+    }
+
+    pub async fn insert_token(
+        &self,
+        id: &str,
+        user: &str,
+        name: &str,
+        secret_sha256: &str,
+        expires_ms: Option<i64>,
+    ) -> StoreResult<Token> {
+        sqlx::query(
+            "INSERT INTO tokens (id, user_name, name, secret_sha256, expires_ms) \
+             VALUES (?, ?, ?, ?, ?)",
+        )
+        .bind(id)
+        .bind(user)
+        .bind(name)
+        .bind(secret_sha256)
+        .bind(expires_ms)
+        .execute(&self.pool)
+        .await?;
+        Ok(self.token(id).await?.expect("the token just inserted"))
+    }
+
+    pub async fn token(&self, id: &str) -> StoreResult<Option<Token>> {
+        Ok(sqlx::query_as(concat!(
+            "SELECT ",
+            token_columns!(),
+            " FROM tokens WHERE id = ?"
+        ))
+        .bind(id)
+        .fetch_optional(&self.pool)
+        .await?)
+    }
+
+    /// The user of an unexpired token, its use recorded.
+    pub async fn use_token(&self, secret_sha256: &str) -> StoreResult<Option<Credentials>> {
+        let user: Option<String> = sqlx::query_scalar(
+            "UPDATE tokens SET last_used_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') \
+             WHERE secret_sha256 = ? AND (expires_ms IS NULL OR expires_ms > ?) \
+             RETURNING user_name",
+        )
+        .bind(secret_sha256)
+        .bind(now_ms())
+        .fetch_optional(&self.pool)
+        .await?;
+        match user {
+            Some(user) => self.credentials(&user).await,
+            None => Ok(None),
+        }
+    }
+
+    pub async fn tokens_of(&self, user: &str) -> StoreResult<Vec<Token>> {
+        Ok(sqlx::query_as(concat!(
+            "SELECT ",
+            token_columns!(),
+            " FROM tokens WHERE user_name = ? ORDER BY created_at, id"
+        ))
+        .bind(user)
+        .fetch_all(&self.pool)
+        .await?)
+    }
+
+    pub async fn delete_token(&self, id: &str) -> StoreResult<bool> {
+        let result = sqlx::query("DELETE FROM tokens WHERE id = ?")
+            .bind(id)
+            .execute(&self.pool)
+            .await?;
+        Ok(result.rows_affected() == 1)
+    }
+
+    pub async fn insert_login_link(
+        &self,
+        secret_sha256: &str,
+        user: &str,
+        lifetime_ms: i64,
+    ) -> StoreResult<()> {
+        sqlx::query(
+            "INSERT INTO login_links (secret_sha256, user_name, expires_ms) VALUES (?, ?, ?)",
+        )
+        .bind(secret_sha256)
+        .bind(user)
+        .bind(now_ms() + lifetime_ms)
+        .execute(&self.pool)
+        .await?;
+        Ok(())
+    }
+
+    /// Uses up a login link: its user if it was unused and unexpired.
+    pub async fn take_login_link(&self, secret_sha256: &str) -> StoreResult<Option<Credentials>> {
+        let user: Option<(String, i64)> = sqlx::query_as(
+            "DELETE FROM login_links WHERE secret_sha256 = ? RETURNING user_name, expires_ms",
+        )
+        .bind(secret_sha256)
+        .fetch_optional(&self.pool)
+        .await?;
+        match user {
+            Some((user, expires_ms)) if expires_ms > now_ms() => self.credentials(&user).await,
+            _ => Ok(None),
+        }
+    }
+}

@@ -1,0 +1,138 @@
+//! The account commands: `csdlab users add|list`, `csdlab token create`,
+//! `csdlab login-link`. Each opens (and migrates) the database, does one thing, and says
+//! only its result on stdout.
+
+use std::io::BufRead;
+use std::process::ExitCode;
+
+use crate::accounts::model::NewUser;
+use crate::accounts::store::AccountStore;
+use crate::accounts::{AccountError, AccountService, Principal, Role};
+use crate::audit::Audit;
+use crate::config::{LoginLinkArgs, TokenCommand, UsersCommand};
+use crate::db::Database;
+
+/// Exit status for a command that could not do what it was asked.
+const EXIT_FAILED: u8 = 1;
+/// The actor the audit log names for what the command line does.
+const COMMAND_LINE: &str = "command-line";
+
+#[derive(Debug, thiserror::Error)]
+enum CommandError {
+    #[error(transparent)]
+    Open(#[from] crate::db::OpenError),
+    #[error("{}", describe(.0))]
+    Account(#[from] AccountError),
+    #[error("cannot read the password from standard input: {0}")]
+    Stdin(std::io::Error),
+}
+
+fn describe(error: &AccountError) -> String {
+    match error {
+        AccountError::Invalid(errors) => errors
+            .iter()
+            .map(ToString::to_string)
+            .collect::<Vec<_>>()
+            .join("; "),
+        other => other.to_string(),
+    }
+}
+
+/// Runs `command` on the database at `db` with an account service.
+fn with_accounts<F>(db: &std::path::Path, command: F) -> ExitCode
+where
+    F: AsyncFnOnce(AccountService) -> Result<String, CommandError>,
+{
+    let runtime = match tokio::runtime::Runtime::new() {
+        Ok(runtime) => runtime,
+        Err(error) => {
+            eprintln!("error: cannot start the async runtime: {error}");
+            return ExitCode::from(EXIT_FAILED);
+        }
+    };
+    let result = runtime.block_on(async {
+        let database = Database::open(db).await?;
+        let pool = database.pool.clone();
+        let accounts = AccountService::new(AccountStore::new(pool.clone()), Audit::new(pool));
+        let output = command(accounts).await;
+        database.close().await;
+        output
+    });
+    match result {
+        Ok(output) => {
+            println!("{output}");
+            ExitCode::SUCCESS
+        }
+        Err(error) => {
+            eprintln!("error: {error}");
+            ExitCode::from(EXIT_FAILED)
+        }
+    }
+}
+
+pub fn users(command: UsersCommand) -> ExitCode {
+    match command {
+        UsersCommand::Add {
+            name,
+            role,
+            password_stdin,
+            db,
+        } => {
+            let password = if password_stdin {
+                let mut line = String::new();
+                match std::io::stdin().lock().read_line(&mut line) {
+                    Ok(_) => Some(line.trim_end_matches(['\r', '\n']).to_string()),
+                    Err(error) => {
+                        eprintln!("error: {}", CommandError::Stdin(error));
+                        return ExitCode::from(EXIT_FAILED);
+                    }
+                }
+            } else {
+                None
+            };
+            with_accounts(&db.db, async move |accounts| {
+                let actor = Principal::system(COMMAND_LINE, Role::Admin);
+                let user = NewUser {
+                    name,
+                    role,
+                    password,
+                };
+                let user = accounts.add_user(&actor, user).await?;
+                Ok(format!("{} {}", user.name, user.role.as_str()))
+            })
+        }
+        UsersCommand::List { db } => with_accounts(&db.db, async |accounts| {
+            let actor = Principal::system(COMMAND_LINE, Role::Admin);
+            let users = accounts.users(&actor).await?;
+            Ok(users
+                .iter()
+                .map(|user| format!("{} {}", user.name, user.role.as_str()))
+                .collect::<Vec<_>>()
+                .join("\n"))
+        }),
+    }
+}
+
+pub fn token(command: TokenCommand) -> ExitCode {
+    let TokenCommand::Create {
+        user,
+        role,
+        name,
+        expires_days,
+        db,
+    } = command;
+    with_accounts(&db.db, async move |accounts| {
+        let created = accounts
+            .create_token_for(&user, role, &name, expires_days)
+            .await?;
+        Ok(created.secret)
+    })
+}
+
+pub fn login_link(args: LoginLinkArgs) -> ExitCode {
+    with_accounts(&args.db.db, async move |accounts| {
+        let secret = accounts.login_link(&args.user).await?;
+        let base = args.public_url.trim_end_matches('/');
+        Ok(format!("{base}/login?once={secret}"))
+    })
+}
