@@ -21,10 +21,7 @@ use crate::gate::Gate;
 /// The header a cookie-authenticated state change carries its CSRF token in.
 pub const CSRF_HEADER: &str = "x-csrf-token";
 /// API routes served without a principal.
-const OPEN_ROUTES: [(&Method, &str); 2] = [
-    (&Method::POST, "/api/v1/login"),
-    (&Method::GET, "/api/v1/openapi.json"),
-];
+const OPEN_ROUTES: [(&Method, &str); 1] = [(&Method::POST, "/api/v1/login")];
 
 /// The client's address, as the audit log records it.
 pub fn client_address(request: &Request) -> String {
