@@ -21,6 +21,7 @@ COPY static /app/static
 ENV CSDLAB_LISTEN=0.0.0.0:8080 \
     CSDLAB_DB=/data/csdlab.db \
     CSDLAB_STATIC_DIR=/app/static \
+    CSDLAB_AUTH=session \
     RUST_LOG=info
 VOLUME /data
 EXPOSE 8080

@@ -43,9 +43,38 @@ pub const BODY_LIMIT_BYTES: usize = 1 << 20;
                        cookie of `POST /api/v1/login` (whose state changes carry \
                        `X-CSRF-Token`)."
     ),
-    components(schemas(Problem, FieldErrorBody, crate::jobs::events::JobEvent))
+    components(schemas(Problem, FieldErrorBody, crate::jobs::events::JobEvent)),
+    modifiers(&Credentials),
+    security(("bearer" = []), ("session" = []))
 )]
 struct ApiDoc;
+
+/// The two ways to be a principal: an API token, or the session cookie of a sign-in.
+struct Credentials;
+
+impl utoipa::Modify for Credentials {
+    fn modify(&self, openapi: &mut utoipa::openapi::OpenApi) {
+        use utoipa::openapi::security::{
+            ApiKey, ApiKeyValue, HttpAuthScheme, HttpBuilder, SecurityScheme,
+        };
+        let components = openapi.components.get_or_insert_with(Default::default);
+        components.add_security_scheme(
+            "bearer",
+            SecurityScheme::Http(
+                HttpBuilder::new()
+                    .scheme(HttpAuthScheme::Bearer)
+                    .bearer_format("csdlab_…")
+                    .build(),
+            ),
+        );
+        components.add_security_scheme(
+            "session",
+            SecurityScheme::ApiKey(ApiKey::Cookie(ApiKeyValue::new(
+                crate::gate::SESSION_COOKIE,
+            ))),
+        );
+    }
+}
 
 /// Every documented route, each resource's own, with the document they make up.
 fn documented() -> OpenApiRouter<AppState> {
