@@ -66,7 +66,17 @@ pub async fn admit(State(state): State<AppState>, mut request: Request, next: Ne
     let open = OPEN_ROUTES
         .iter()
         .any(|(method, open)| *method == request.method() && *open == path);
-    if !path.starts_with("/api/v1") || open {
+    if !path.starts_with("/api/v1") {
+        return next.run(request).await;
+    }
+    if open {
+        // Signing in from another site's page would sign the browser in as someone else.
+        if let Some(origin) = request.headers().get(header::ORIGIN)
+            && origin.to_str().ok() != Some(gate.origin(&host).as_str())
+        {
+            return AppError::Forbidden("sign in from this server's own page".to_string())
+                .into_response();
+        }
         return next.run(request).await;
     }
     let address = client_address(&request);
