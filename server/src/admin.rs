@@ -5,7 +5,7 @@
 use std::io::BufRead;
 use std::process::ExitCode;
 
-use crate::accounts::model::NewUser;
+use crate::accounts::model::{COMMAND_LINE, NewUser};
 use crate::accounts::store::AccountStore;
 use crate::accounts::{AccountError, AccountService, Principal, Role};
 use crate::audit::Audit;
@@ -14,8 +14,6 @@ use crate::db::Database;
 
 /// Exit status for a command that could not do what it was asked.
 const EXIT_FAILED: u8 = 1;
-/// The actor the audit log names for what the command line does.
-const COMMAND_LINE: &str = "command-line";
 
 #[derive(Debug, thiserror::Error)]
 enum CommandError {

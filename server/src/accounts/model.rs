@@ -12,6 +12,9 @@ pub const MAX_TOKEN_NAME_CHARS: usize = 100;
 pub const MAX_PASSWORD_CHARS: usize = 1024;
 /// The principal of every request under `--auth none`.
 pub const LOCAL_USER: &str = "local";
+/// Who the audit log says acted when the command line did: whoever could open the
+/// database file.
+pub const COMMAND_LINE: &str = "command-line";
 
 /// Org-wide roles, each allowed what the one before it is and more.
 #[derive(
@@ -77,7 +80,7 @@ pub struct Principal {
 pub struct Forbidden(pub String);
 
 impl Principal {
-    /// A principal for work the server does on its own behalf (the command line).
+    /// The command line, acting with `role` (and `user`'s name where it acts for one).
     pub fn system(user: &str, role: Role) -> Principal {
         Principal {
             user: user.to_string(),
