@@ -702,18 +702,28 @@ async fn api2_admins_manage_users_and_a_deleted_user_loses_sessions_and_tokens()
     let carol = app.login("carol", PASSWORD).await;
     assert_eq!(carol.me().await["role"], "viewer");
     let promoted = app
-        .patch_json(
-            "/api/v1/users/carol",
-            &json!({ "role": "editor", "password": "new one" }),
-        )
+        .patch_json("/api/v1/users/carol", &json!({ "role": "editor" }))
         .await
         .expect(200);
     assert_eq!(promoted["role"], "editor");
     assert_eq!(
         carol.me().await["role"],
         "editor",
-        "the session sees the new role"
+        "the session sees the new role at once"
     );
+    // A new password signs every session out; the old one no longer signs in.
+    let changed = app
+        .patch_json(
+            "/api/v1/users/carol",
+            &json!({ "password": "a new passphrase" }),
+        )
+        .await
+        .expect(200);
+    assert_eq!(
+        (changed["role"].as_str(), changed["has_password"].as_bool()),
+        (Some("editor"), Some(true))
+    );
+    assert_unauthenticated(carol.get("/api/v1/me").await);
     app.anonymous()
         .post_json(
             "/api/v1/login",
@@ -721,12 +731,12 @@ async fn api2_admins_manage_users_and_a_deleted_user_loses_sessions_and_tokens()
         )
         .await
         .expect_problem(401);
-    let carol_again = app.login("carol", "new one").await;
+    let carol_again = app.login("carol", "a new passphrase").await;
+    assert_eq!(carol_again.me().await["role"], "editor");
     let carol_token = app.user("carol", "editor").await;
 
     let deleted = app.delete("/api/v1/users/carol").await;
     assert_eq!(deleted.status(), 204, "{}", deleted.text());
-    assert_unauthenticated(carol.get("/api/v1/me").await);
     assert_unauthenticated(carol_again.get("/api/v1/me").await);
     assert_unauthenticated(carol_token.get("/api/v1/me").await);
     let users = items(app.get("/api/v1/users").await).await;
@@ -824,7 +834,7 @@ async fn api3_owner_author_role_and_visibility_cannot_be_set_through_any_body() 
     for body in [
         json!({ "role": "admin", "name": "mallory" }),
         json!({ "role": "admin", "has_password": false }),
-        json!({ "password": "x", "owner": "tester" }),
+        json!({ "password": "long enough, surely", "owner": "tester" }),
     ] {
         let problem = app
             .patch_json("/api/v1/users/alice", &body)
@@ -1155,11 +1165,43 @@ async fn api8_a_foreign_host_header_is_refused() {
         format!("localhost.evil.example:{port}"),
     ] {
         let (status, answer) = status_with_host(app.base_url(), &host, token).await;
+        assert_eq!(status, 421, "Host: {host} is not ours: {answer}");
         assert!(
-            status == 421 || status == 400,
-            "Host: {host} is not ours: {answer}"
+            answer.contains("application/problem+json"),
+            "a problem: {answer}"
         );
         assert!(!answer.contains("\"user\""), "Host: {host}: {answer}");
+    }
+}
+
+#[tokio::test]
+async fn api8_behind_an_https_public_url_the_cookie_is_secure_and_that_host_is_served() {
+    let app = TestApp::spawn(&["--public-url", "https://csdlab.example.com"]).await;
+    app.add_user("alice", "editor", Some(PASSWORD)).await;
+    let answer = app
+        .anonymous()
+        .post_json(
+            "/api/v1/login",
+            &json!({ "user": "alice", "password": PASSWORD }),
+        )
+        .await;
+    let cookie = answer.set_cookie(SESSION_COOKIE).expect("a session cookie");
+    for attribute in ["Secure", "HttpOnly", "SameSite=Strict", "Path=/"] {
+        assert!(cookie.has(attribute), "{attribute} in {cookie:?}");
+    }
+    answer.expect(200);
+    let token = app.token().unwrap();
+    for host in ["csdlab.example.com", "CSDLAB.example.com:443", "localhost"] {
+        let (status, answer) = status_with_host(app.base_url(), host, token).await;
+        assert_eq!(status, 200, "Host: {host}: {answer}");
+    }
+    for host in [
+        "other.example.com",
+        "example.com",
+        "csdlab.example.com.evil.example",
+    ] {
+        let (status, answer) = status_with_host(app.base_url(), host, token).await;
+        assert_eq!(status, 421, "Host: {host}: {answer}");
     }
 }
 
@@ -1298,6 +1340,18 @@ async fn csrf_a_cookie_write_needs_the_csrf_token_and_the_servers_own_origin() {
     let tokens = items(app.get("/api/v1/tokens?user=alice").await).await;
     assert!(tokens.is_empty(), "{tokens:?}");
     assert_eq!(alice.me().await["user"], "alice", "the session survived");
+
+    // Signing in from another site's page would sign the browser in as someone else.
+    let credentials = json!({ "user": "alice", "password": PASSWORD });
+    for from in ["http://evil.example", "null"] {
+        let answer = nobody
+            .send(Method::POST, "/api/v1/login", |r| {
+                r.header("origin", from).json(&credentials)
+            })
+            .await;
+        assert!(answer.set_cookie(SESSION_COOKIE).is_none(), "Origin {from}");
+        answer.expect_problem(403);
+    }
 
     // The same request with both is what the page sends: it works.
     let made = nobody
@@ -1670,11 +1724,9 @@ async fn a_second_start_prints_no_login_link_and_the_cli_makes_principals_while_
 #[tokio::test]
 async fn api9_the_openapi_document_describes_the_access_endpoints() {
     let app = TestApp::spawn(&[]).await;
-    let doc = app
-        .anonymous()
-        .get("/api/v1/openapi.json")
-        .await
-        .expect(200);
+    // The document needs a principal, like the rest of /api/v1.
+    assert_unauthenticated(app.anonymous().get("/api/v1/openapi.json").await);
+    let doc = app.get("/api/v1/openapi.json").await.expect(200);
     for path in [
         "/api/v1/login",
         "/api/v1/logout",
