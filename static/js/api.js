@@ -3,22 +3,39 @@
 
 const BASE = "/api/v1";
 
-/** An error answer (problem+json): `status`, `title`, `detail`, `errors: [{field, message}]`. */
+/**
+ * An error answer (problem+json): `status`, `title`, `detail`, `errors: [{field, message}]`,
+ * and for a 429 `retryAfter` (seconds, from the Retry-After header) when the server gave one.
+ */
 export class ApiError extends Error {
-  constructor(status, problem) {
+  constructor(status, problem, retryAfter = null) {
     super(problem.detail || problem.title || `HTTP ${status}`);
     this.status = status;
     this.title = problem.title || `HTTP ${status}`;
     this.errors = Array.isArray(problem.errors) ? problem.errors : [];
+    this.retryAfter = retryAfter;
   }
 }
 
-async function request(method, path, body) {
-  const init = { method, headers: { Accept: "application/json" } };
+const MUTATING = new Set(["POST", "PUT", "PATCH", "DELETE"]);
+
+/** The session's CSRF token (ACCESS.md): from `me()` or `login()`, sent on every mutating request. */
+let csrfToken = null;
+/** Who hears of a 401 (no principal): main.js sends the user to the login screen. */
+let unauthorized = () => {};
+
+/** `fn(error)` whenever an API answer is 401, except the login's own. */
+export function onUnauthorized(fn) {
+  unauthorized = fn;
+}
+
+async function request(method, path, body, { quiet401 = false } = {}) {
+  const init = { method, headers: { Accept: "application/json" }, credentials: "same-origin" };
   if (body !== undefined) {
     init.headers["Content-Type"] = "application/json";
     init.body = JSON.stringify(body);
   }
+  if (MUTATING.has(method) && csrfToken) init.headers["X-CSRF-Token"] = csrfToken;
   const response = await fetch(BASE + path, init);
   if (response.status === 204) return null;
   const text = await response.text();
@@ -28,7 +45,15 @@ async function request(method, path, body) {
   } catch {
     parsed = { detail: text.slice(0, 200) };
   }
-  if (!response.ok) throw new ApiError(response.status, parsed || {});
+  if (!response.ok) {
+    const retry = Number.parseInt(response.headers.get("Retry-After") ?? "", 10);
+    const error = new ApiError(response.status, parsed || {}, Number.isFinite(retry) ? retry : null);
+    if (response.status === 401 && !quiet401) {
+      csrfToken = null;
+      unauthorized(error);
+    }
+    throw error;
+  }
   return parsed;
 }
 
@@ -47,6 +72,41 @@ function once(fetcher) {
     }));
 }
 
+/** Who is calling: `{user, role, auth: "session"|"token"|"none", csrf_token}`; a 401 when nobody is signed in. */
+export async function me() {
+  const who = await request("GET", "/me", undefined, { quiet401: true });
+  csrfToken = who.csrf_token || null;
+  return who;
+}
+
+/** Sign in with a password: `{user, role, csrf_token, auth}`; 401 wrong user or password, 429 too many attempts. */
+export async function login(user, password) {
+  const who = await request("POST", "/login", { user, password }, { quiet401: true });
+  csrfToken = who.csrf_token || null;
+  return who;
+}
+
+export async function logout() {
+  try {
+    await request("POST", "/logout", undefined, { quiet401: true });
+  } finally {
+    csrfToken = null;
+  }
+}
+
+/** The caller's API tokens (admins may name another `user`). */
+export const listTokens = (user) => request("GET", "/tokens" + query({ user }));
+/** `{name, expires_in_days?}` → the token with its secret in `token`, shown only this once. */
+export const createToken = (body) => request("POST", "/tokens", body);
+export const revokeToken = (id) => request("DELETE", `/tokens/${encodeURIComponent(id)}`);
+
+export const listUsers = () => request("GET", "/users");
+/** `{name, role, password?}`. */
+export const createUser = (body) => request("POST", "/users", body);
+/** `{role?, password?}`. */
+export const updateUser = (name, body) => request("PATCH", `/users/${encodeURIComponent(name)}`, body);
+export const deleteUser = (name) => request("DELETE", `/users/${encodeURIComponent(name)}`);
+
 export const presets = once(() => request("GET", "/presets"));
 
 /** The trace channels `[{name, unit}]` in MODEL.md §7 order, `time_s` first. */
@@ -54,7 +114,7 @@ export const channels = once(() => request("GET", "/channels"));
 
 /**
  * The text limits the server enforces, as its OpenAPI document states them: characters of a
- * job's label and of an archived scenario's name, description and author; its number of tags.
+ * job's label and of an archived scenario's name and description; its number of tags.
  */
 export const limits = once(async () => {
   const { SubmitJob, ScenarioBody } = (await request("GET", "/openapi.json")).components.schemas;
@@ -63,7 +123,6 @@ export const limits = once(async () => {
     labelChars: SubmitJob.properties.label.maxLength,
     nameChars: scenario.name.maxLength,
     descriptionChars: scenario.description.maxLength,
-    authorChars: scenario.author.maxLength,
     tagsCount: scenario.tags.maxItems,
   };
 });
@@ -95,7 +154,7 @@ export function jobEvents(id) {
 
 export const listScenarios = (params = {}) => request("GET", "/scenarios" + query(params));
 export const getScenario = (id) => request("GET", `/scenarios/${encodeURIComponent(id)}`);
-/** `body` = `{name, description?, tags?, author?, scenario}`; PUT answers `changed: false` for a no-op. */
+/** `body` = `{name, description?, tags?, scenario}` (the server records the author); PUT answers `changed: false` for a no-op. */
 export const createScenario = (body) => request("POST", "/scenarios", body);
 export const updateScenario = (id, body) => request("PUT", `/scenarios/${encodeURIComponent(id)}`, body);
 export const deleteScenario = (id) => request("DELETE", `/scenarios/${encodeURIComponent(id)}`);
@@ -104,6 +163,8 @@ export const scenarioVersion = (id, n) => request("GET", `/scenarios/${encodeURI
 export const versionDiff = (id, a, b) => request("GET", `/scenarios/${encodeURIComponent(id)}/versions/${a}/diff/${b}`);
 export const jobsDiff = (a, b) => request("GET", "/scenarios/diff" + query({ a_job: a, b_job: b }));
 export const scenarioExportUrl = (id) => `${BASE}/scenarios/${encodeURIComponent(id)}/export`;
+/** `{visibility: "team"|"private", grants: [{user, level: "read"|"edit"|"manage"}]}` → the same, as stored. */
+export const setScenarioAccess = (id, access) => request("PUT", `/scenarios/${encodeURIComponent(id)}/access`, access);
 export const importScenario = (file, rename) => request("POST", "/scenarios/import" + query({ rename }), file);
 
 export const isTerminal = (status) => status === "succeeded" || status === "failed" || status === "cancelled";

@@ -5,6 +5,7 @@ import * as api from "./api.js";
 import { h, nextId, problemList } from "./dom.js";
 import { run } from "./jobs.js";
 import * as routes from "./routes.js";
+import * as session from "./session.js";
 
 const archivedSource = (doc) => `archive ${doc.name} v${doc.version}`;
 const parseTags = (text) => text.split(",").map((t) => t.trim()).filter(Boolean);
@@ -54,7 +55,7 @@ export async function mountArchivePicker(slot, onPick, current) {
     }
   });
   const save = current
-    ? h("button", { type: "button", class: "small", id: "save-to-archive", onclick: () => openSaveDialog(current, onPick, error, limits) }, "Save to archive…")
+    ? h("button", session.guard({ type: "button", class: "small", id: "save-to-archive", onclick: () => openSaveDialog(current, onPick, error, limits) }, session.needsRole("editor")), "Save to archive…")
     : null;
   slot.replaceChildren(h("label", { for: "archive" }, "Archived scenario"), select, save, error);
   slot.hidden = false;
@@ -75,14 +76,32 @@ async function openSaveDialog(current, onPick, error, limits) {
       base = null; // deleted meanwhile: it can only be saved as a new scenario
     }
   }
-  const ids = { name: nextId("a"), description: nextId("a"), tags: nextId("a"), author: nextId("a") };
-  const field = (key, label, control) => h("div", { class: "field", dataset: { field: key } }, h("label", { for: ids[key] }, label), control, h("p", { class: "field-error", role: "alert" }));
+  // A new version needs edit access to the scenario; renaming it needs manage (ACCESS.md).
+  const versionRefusal = base ? session.scenarioReason(base, "edit") : null;
+  const renameRefusal = base ? session.scenarioReason(base, "manage") : null;
+  const mayVersion = Boolean(base) && !versionRefusal;
+  const ids = { name: nextId("a"), description: nextId("a"), tags: nextId("a") };
+  const field = (key, label, control, hint) => h("div", { class: "field", dataset: { field: key } }, h("label", { for: ids[key] }, label), control, hint, h("p", { class: "field-error", role: "alert" }));
   const name = h("input", { type: "text", id: ids.name, maxlength: limits.nameChars, value: base?.name || "", required: true });
   const description = h("textarea", { id: ids.description, rows: "3", maxlength: limits.descriptionChars }, base?.description || "");
   const tags = h("input", { type: "text", id: ids.tags, value: (base?.tags || []).join(", "), placeholder: `comma separated, at most ${limits.tagsCount}` });
-  const author = h("input", { type: "text", id: ids.author, maxlength: limits.authorChars, value: localStorage.getItem("csdlab-author") || "", placeholder: "anonymous" });
-  const asVersion = h("input", { type: "radio", name: "save-as", id: "save-as-version", checked: Boolean(base), disabled: !base });
-  const asNew = h("input", { type: "radio", name: "save-as", id: "save-as-new", checked: !base });
+  const nameHint = h("p", { class: "hint", id: nextId("a") });
+  const asVersion = h("input", { type: "radio", name: "save-as", id: "save-as-version", checked: mayVersion, disabled: !mayVersion });
+  const asNew = h("input", { type: "radio", name: "save-as", id: "save-as-new", checked: !mayVersion });
+  /** With edit but not manage access, a new version keeps the scenario's name. */
+  const lockName = () => {
+    const locked = asVersion.checked && Boolean(renameRefusal);
+    name.readOnly = locked;
+    if (locked) name.value = base.name;
+    nameHint.textContent = locked ? `Renaming ${renameRefusal}.` : "";
+  };
+  asVersion.addEventListener("change", lockName);
+  asNew.addEventListener("change", lockName);
+  const versionLabel = !base
+    ? "as a new version (load an archived scenario first)"
+    : versionRefusal
+      ? `as version ${base.latest_version + 1} of “${base.name}” — not available: ${versionRefusal}`
+      : `as version ${base.latest_version + 1} of “${base.name}”`;
   const problems = h("div", { class: "problems", role: "alert" });
   const dialog = h(
     "dialog",
@@ -94,14 +113,14 @@ async function openSaveDialog(current, onPick, error, limits) {
       h(
         "p",
         {},
-        asVersion, " ", h("label", { for: "save-as-version" }, base ? `as version ${base.latest_version + 1} of “${base.name}”` : "as a new version (load an archived scenario first)"),
+        asVersion, " ", h("label", { for: "save-as-version" }, versionLabel),
         h("br"),
         asNew, " ", h("label", { for: "save-as-new" }, "as a new scenario"),
       ),
-      field("name", "Name (unique in the archive)", name),
+      field("name", "Name (unique in the archive)", name, nameHint),
       field("description", "Description", description),
       field("tags", "Tags", tags),
-      field("author", "Author", author),
+      h("p", { class: "hint" }, `Saved as ${session.current()?.user ?? "you"}: the archive records who saves each version.`),
       problems,
       h("div", { class: "actions" }, h("button", { type: "submit", class: "primary" }, "Save"), h("button", { type: "button", onclick: () => dialog.close() }, "Cancel")),
     ),
@@ -109,6 +128,7 @@ async function openSaveDialog(current, onPick, error, limits) {
   dialog.addEventListener("close", () => dialog.remove());
   document.body.append(dialog);
   dialog.showModal();
+  lockName();
   name.focus();
 
   async function submit(event) {
@@ -116,8 +136,6 @@ async function openSaveDialog(current, onPick, error, limits) {
     problems.replaceChildren();
     dialog.querySelectorAll(".field-error").forEach((p) => (p.textContent = ""));
     const body = { name: name.value, description: description.value, tags: parseTags(tags.value), scenario: now.scenario };
-    if (author.value.trim()) body.author = author.value.trim();
-    localStorage.setItem("csdlab-author", author.value.trim());
     try {
       const saved = asVersion.checked && base ? await api.updateScenario(base.id, body) : await api.createScenario(body);
       dialog.close();
@@ -164,7 +182,7 @@ export function runAgainButton(job) {
   const again = { analysis: job.analysis, label: job.label ? `${job.label} (again)` : undefined };
   const button = h(
     "button",
-    {
+    session.guard({
       type: "button",
       onclick: async () => {
         note.textContent = "";
@@ -182,7 +200,7 @@ export function runAgainButton(job) {
           note.textContent = `Could not run it again: ${e.message}`;
         }
       },
-    },
+    }, session.needsRole("editor")),
     "Run again",
   );
   return [button, note];

@@ -8,6 +8,8 @@ import { formatTime, h, nextId, problemList, routedView } from "./dom.js";
 import { openInEditor } from "./editor.js";
 import { run } from "./jobs.js";
 import * as routes from "./routes.js";
+import * as session from "./session.js";
+import { openShareDialog, visibilityText } from "./share.js";
 
 const PAGE = 20;
 const JSON_SHORT = 80;
@@ -49,7 +51,7 @@ function renderList(container) {
             h("td", {}, s.tags.join(", ")),
             h("td", { class: "num" }, `v${s.latest_version}`),
             h("td", {}, formatTime(s.updated_at)),
-            h("td", {}, s.author),
+            h("td", {}, s.owner ?? s.author, s.visibility === "private" ? h("span", { class: "badge private" }, "private") : null),
           ),
         ),
       );
@@ -69,7 +71,11 @@ function renderList(container) {
     load(false);
   };
 
-  const file = h("input", { type: "file", id: "archive-import", accept: ".json,application/json", class: "offscreen" });
+  const importRefusal = session.needsRole("editor");
+  const file = h("input", { type: "file", id: "archive-import", accept: ".json,application/json", class: "offscreen", disabled: Boolean(importRefusal) });
+  const importButton = importRefusal
+    ? h("button", session.guard({ type: "button" }, importRefusal), "Import a scenario file…")
+    : h("label", { for: "archive-import", class: "button" }, "Import a scenario file…");
   const importStatus = h("div", { role: "status" });
   file.addEventListener("change", async () => {
     const chosen = file.files?.[0];
@@ -106,7 +112,7 @@ function renderList(container) {
     h(
       "section",
       { class: "card archive" },
-      h("div", { class: "job-title-row" }, h("h2", {}, "Scenario archive"), h("label", { for: "archive-import", class: "button" }, "Import a scenario file…"), file),
+      h("div", { class: "job-title-row" }, h("h2", {}, "Scenario archive"), importButton, file),
       importStatus,
       h(
         "form",
@@ -122,7 +128,7 @@ function renderList(container) {
         h(
           "table",
           { class: "compact", id: "archive-list" },
-          h("thead", {}, h("tr", {}, ...["Name", "Description", "Tags", "Latest", "Updated", "Author"].map((c) => h("th", { scope: "col" }, c)))),
+          h("thead", {}, h("tr", {}, ...["Name", "Description", "Tags", "Latest", "Updated", "Owner"].map((c) => h("th", { scope: "col" }, c)))),
           rows,
         ),
       ),
@@ -146,12 +152,19 @@ async function renderScenario(container, id, life) {
   }
   if (life.ended) return;
   const problems = h("div", { class: "problems", role: "alert" });
+  const accessParts = () => [
+    latest.owner ? `Owner ${latest.owner} · ` : "",
+    visibilityText(latest),
+    latest.my_access ? ` · you may ${latest.my_access === "read" ? "read it" : latest.my_access === "edit" ? "read and edit it" : "manage it"}` : "",
+  ];
+  const accessLine = h("p", { class: "hint access-line", id: "scenario-access" }, ...accessParts());
   const diffOut = h("div", { class: "diff", "aria-live": "polite" });
   const versions = history.items;
   const radio = (group, n, checked) => h("input", { type: "radio", name: `diff-${group}`, value: String(n), checked, "aria-label": `diff ${group.toUpperCase()}: version ${n}` });
 
-  const act = (label, f) =>
-    h("button", {
+  /** A button doing `f`, whose refusal shows in the problems box; `reason` disables it and says why. */
+  const act = (label, f, reason = null) =>
+    h("button", session.guard({
       type: "button",
       class: "small",
       onclick: async () => {
@@ -162,7 +175,8 @@ async function renderScenario(container, id, life) {
           problems.replaceChildren(problemList(e.message, e.errors));
         }
       },
-    }, label);
+    }, reason), label);
+  const runRefusal = session.needsRole("editor");
 
   const rows = versions.map((v, i) =>
     h(
@@ -170,7 +184,14 @@ async function renderScenario(container, id, life) {
       { dataset: { version: String(v.version) } },
       h("th", { scope: "row" }, `v${v.version}`),
       h("td", {}, formatTime(v.created_at)),
-      h("td", {}, v.author),
+      h(
+        "td",
+        {},
+        v.author,
+        v.original_author || v.original_created_at
+          ? h("div", { class: "hint original" }, `imported; originally ${v.original_author || "unknown"}${v.original_created_at ? `, ${formatTime(v.original_created_at)}` : ""}`)
+          : null,
+      ),
       h("td", {}, v.name, v.description ? h("div", { class: "hint" }, v.description) : null),
       h("td", {}, v.tags.join(", ")),
       h("td", {}, radio("a", v.version, i === Math.min(1, versions.length - 1)), " ", radio("b", v.version, i === 0)),
@@ -179,7 +200,7 @@ async function renderScenario(container, id, life) {
         {},
         act("Load into editor", async () => openInEditor(picked(await api.scenarioVersion(id, v.version)))),
         " ",
-        act("Run", () => run({ scenario_id: id, version: v.version, label: `${v.name} v${v.version}` })),
+        act("Run", () => run({ scenario_id: id, version: v.version, label: `${v.name} v${v.version}` }), runRefusal),
       ),
     ),
   );
@@ -213,15 +234,26 @@ async function renderScenario(container, id, life) {
       h("p", {}, h("a", { href: routes.archive() }, "← Scenario archive")),
       h("div", { class: "job-title-row" }, h("h2", {}, latest.name), h("span", { class: "badge" }, `v${latest.version}`), h("span", { class: "hint" }, latest.tags.join(", "))),
       latest.description ? h("p", {}, latest.description) : null,
+      accessLine,
       h(
         "div",
         { class: "actions" },
         h("a", { class: "button", href: api.scenarioExportUrl(id), download: "" }, "Export with history"),
-        act("Delete", async () => {
-          if (!confirm(`Delete “${latest.name}” and all ${versions.length} versions? Jobs that ran it are kept.`)) return;
-          await api.deleteScenario(id);
-          routes.navigate(routes.archive());
-        }),
+        latest.my_access === "manage"
+          ? act("Share…", async () => openShareDialog(latest, (access) => {
+              Object.assign(latest, access);
+              accessLine.replaceChildren(...accessParts());
+            }), session.needsRole("editor"))
+          : null,
+        act(
+          "Delete",
+          async () => {
+            if (!confirm(`Delete “${latest.name}” and all ${versions.length} versions? Jobs that ran it are kept.`)) return;
+            await api.deleteScenario(id);
+            routes.navigate(routes.archive());
+          },
+          session.scenarioReason(latest, "manage"),
+        ),
       ),
       problems,
       h("h3", {}, `History (${versions.length} version${versions.length > 1 ? "s" : ""})`),

@@ -9,6 +9,7 @@ import { clearFieldErrors, h, nextId, problemList, routedView, showFieldErrors }
 import { run } from "./jobs.js";
 import { createPlot, destroyPlots, widthOf } from "./plots.js";
 import * as routes from "./routes.js";
+import * as session from "./session.js";
 
 const PREVIEWS = ["preview-n2", "preview-load"];
 
@@ -63,8 +64,9 @@ export const render = routedView(async (container, _params, life) => {
   const problems = h("div", { class: "problems", role: "alert", "aria-live": "assertive" });
   const formPane = h("div", { class: "form-pane" });
   const jsonPane = h("div", { class: "json-pane" });
-  const submitButton = h("button", { type: "submit", class: "primary" }, "Run simulation");
-  const submitStatus = h("span", { class: "submit-status", role: "status" });
+  const submitRefusal = session.needsRole("editor");
+  const submitButton = h("button", session.guard({ type: "submit", class: "primary" }, submitRefusal), "Run simulation");
+  const submitStatus = h("span", { class: "submit-status", role: "status" }, submitRefusal ? `Running ${submitRefusal}.` : "");
 
   function applyPreset(preset) {
     loadIntoEditor({
@@ -405,7 +407,7 @@ export const render = routedView(async (container, _params, life) => {
       }
       if (state.mode === "json") jsonPane.querySelector("textarea")?.setAttribute("aria-invalid", "true");
     } finally {
-      submitButton.disabled = false;
+      submitButton.disabled = Boolean(submitRefusal);
     }
   }
 

@@ -5,6 +5,7 @@
 import * as api from "./api.js";
 import { formatDuration, h, jobTitle, runSeconds } from "./dom.js";
 import * as routes from "./routes.js";
+import * as session from "./session.js";
 
 /** At most this many streams at once: a browser allows six HTTP/1.1 connections per host. */
 const MAX_STREAMS = 3;
@@ -16,6 +17,8 @@ const streams = new Map();
 const selected = new Set();
 const pinned = new Set();
 let list, emptyNote, compareButton, currentId = null, pollTimer = null;
+/** Bumped by `stopJobs`, so that an answer asked for before it is dropped. */
+let generation = 0;
 
 const EVENT = "csdlab:job";
 
@@ -57,12 +60,28 @@ export function initJobs(container, { onCompare }) {
   refresh();
 }
 
+/** Forget every job and close every stream (on sign-out, before the next user's list). */
+export function stopJobs() {
+  generation += 1;
+  clearTimeout(pollTimer);
+  pollTimer = null;
+  for (const id of [...streams.keys()]) unwatch(id);
+  jobs.clear();
+  items.clear();
+  selected.clear();
+  pinned.clear();
+  list?.replaceChildren();
+}
+
 /** Reload the newest jobs from the server and keep streams on the running ones. */
 async function refresh() {
+  const asked = generation;
   let page;
   try {
     page = await api.listJobs({ limit: 50 });
+    if (asked !== generation) return;
   } catch (e) {
+    if (asked !== generation) return;
     emptyNote.textContent = `Could not load jobs: ${e.message}`;
     emptyNote.hidden = false;
     return;
@@ -148,9 +167,13 @@ function unwatch(id) {
 
 async function finish(id) {
   unwatch(id);
+  const asked = generation;
   try {
-    upsert(await api.getJob(id));
+    const job = await api.getJob(id);
+    if (asked !== generation) return;
+    upsert(job);
   } catch (e) {
+    if (asked !== generation) return;
     if (e instanceof api.ApiError && e.status === 404) {
       forgetDeleted(id);
     }
@@ -193,7 +216,10 @@ function render(job) {
   box.setAttribute("aria-label", `select ${title} for comparison`);
   if (box.disabled && selected.delete(job.id)) box.checked = false;
   li.querySelector(".meta").textContent = meta(job);
-  li.querySelector(".cancel").hidden = api.isTerminal(job.status);
+  const cancelButton = li.querySelector(".cancel");
+  cancelButton.hidden = api.isTerminal(job.status);
+  session.applyGuard(cancelButton, session.jobReason(job, "cancel"));
+  session.applyGuard(li.querySelector(".delete"), session.jobReason(job, "delete"));
   if (job.id === currentId) li.setAttribute("aria-current", "true");
   emptyNote.hidden = true;
   updateCompare();
@@ -242,8 +268,9 @@ function buildItem(job) {
       h("span", { class: "badge" }),
       h("span", { class: "meta" }),
       h("button", { type: "button", class: "small cancel", onclick: () => cancel(id) }, "Cancel"),
-      h("button", { type: "button", class: "small danger", onclick: () => remove(id), "aria-label": `Delete ${jobTitle(job)}` }, "Delete"),
+      h("button", { type: "button", class: "small danger delete", onclick: () => remove(id), "aria-label": `Delete ${jobTitle(job)}` }, "Delete"),
     ),
+    h("p", { class: "field-error job-note", role: "alert" }),
   );
 }
 
@@ -254,22 +281,32 @@ export async function run(submission) {
   routes.navigate(routes.job(job.id));
 }
 
-export async function cancel(id) {
+/** Say `text` where the action was attempted: `note` if given, else under the job in the list. */
+function tell(id, note, text) {
+  const slot = note || items.get(id)?.querySelector(".job-note");
+  if (slot) slot.textContent = text;
+  else alert(text);
+}
+
+/** Cancel a job; a refusal (e.g. a 403 naming who may) is said in `note` or in the job list. */
+export async function cancel(id, note) {
+  tell(id, note, "");
   try {
     upsert(await api.cancelJob(id));
   } catch (e) {
-    alert(`Could not cancel: ${e.message}`);
+    tell(id, note, `Could not cancel: ${e.message}`);
   }
 }
 
-export async function remove(id) {
+export async function remove(id, note) {
   const job = jobs.get(id);
   if (!confirm(`Delete ${job ? jobTitle(job) : "this job"} and its trace?`)) return;
+  tell(id, note, "");
   try {
     await api.deleteJob(id);
   } catch (e) {
     if (!(e instanceof api.ApiError && e.status === 404)) {
-      alert(`Could not delete: ${e.message}`);
+      tell(id, note, `Could not delete: ${e.message}`);
       return;
     }
   }

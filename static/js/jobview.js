@@ -10,6 +10,7 @@ import { cancel, onJobChange, remove, track } from "./jobs.js";
 import { metricRows, verdictList } from "./metrics.js";
 import { createPlot, cssVar, destroyPlots, formatNumber, registry, widthOf } from "./plots.js";
 import * as routes from "./routes.js";
+import * as session from "./session.js";
 
 /** The stacked plots of a transient job, top to bottom. */
 const PANELS = [
@@ -42,6 +43,7 @@ export const render = routedView(async (container, { id }, life) => {
   }
   track(job);
   const header = h("div", { class: "job-head card" });
+  const refused = h("span", { class: "field-error", role: "alert" });
   const body = h("div", { class: "job-body" });
   container.replaceChildren(header, body);
 
@@ -49,7 +51,7 @@ export const render = routedView(async (container, { id }, life) => {
   let shown = null;
   const show = (j) => {
     job = j;
-    renderHeader(header, job);
+    renderHeader(header, job, refused);
     const key = `${job.status}:${Boolean(job.metrics)}`;
     if (key !== shown) {
       shown = key;
@@ -74,7 +76,8 @@ export const render = routedView(async (container, { id }, life) => {
   );
 });
 
-function renderHeader(header, job) {
+/** `refused` (kept across redraws) says why the server refused a cancel or delete. */
+function renderHeader(header, job, refused) {
   const copied = h("span", { class: "hint", role: "status" });
   const flash = (text) => {
     copied.textContent = text;
@@ -89,7 +92,7 @@ function renderHeader(header, job) {
       { class: "job-title-row" },
       h("h2", {}, jobTitle(job)),
       h("span", { class: `badge status-${job.status}` }, job.status),
-      h("span", { class: "hint" }, `${job.analysis || "transient"} · created ${formatTime(job.created_at)} · ran ${formatDuration(ran)} · id `, h("code", {}, job.id)),
+      h("span", { class: "hint" }, `${job.analysis || "transient"} · created ${formatTime(job.created_at)}${job.owner ? ` by ${job.owner}` : ""} · ran ${formatDuration(ran)} · id `, h("code", {}, job.id)),
       scenarioLink(job),
     ),
     h(
@@ -100,9 +103,10 @@ function renderHeader(header, job) {
       h("button", { type: "button", onclick: async () => flash((await copyText(location.href)) ? "Link copied." : "Copy failed.") }, "Copy link"),
       h("button", { type: "button", onclick: () => editAsNew(job) }, "Edit as new run"),
       runAgainButton(job),
-      api.isTerminal(job.status) ? null : h("button", { type: "button", onclick: () => cancel(job.id) }, "Cancel"),
-      h("button", { type: "button", class: "danger", onclick: () => remove(job.id) }, "Delete"),
+      api.isTerminal(job.status) ? null : h("button", session.guard({ type: "button", onclick: () => cancel(job.id, refused) }, session.jobReason(job, "cancel")), "Cancel"),
+      h("button", session.guard({ type: "button", class: "danger", onclick: () => remove(job.id, refused) }, session.jobReason(job, "delete")), "Delete"),
       copied,
+      refused,
     ),
   );
 }

@@ -3,6 +3,9 @@
 //   #/jobs/{id}           one job (link to it by URL)
 //   #/compare/{id},{id}   several jobs overlaid
 //   #/archive[/{id}]      the scenario archive, one archived scenario
+//   #/login[?next=#/…]    the login screen; after signing in, the page goes to `next`
+//   #/tokens              the signed-in user's API tokens
+//   #/users               the user accounts (admins)
 
 const encode = encodeURIComponent;
 /** A malformed escape is left as typed: the view then says it finds no such id. */
@@ -19,8 +22,20 @@ export const job = (id) => `#/jobs/${encode(id)}`;
 export const compare = (ids) => `#/compare/${ids.map(encode).join(",")}`;
 export const archive = (id) => (id ? `#/archive/${encode(id)}` : "#/archive");
 
+export const tokens = () => "#/tokens";
+export const users = () => "#/users";
+/** The login screen, remembering `next` (a route of this page) to return to. */
+export const login = (next) => (next && next.startsWith("#/") && !next.startsWith("#/login") ? `#/login?next=${encode(next)}` : "#/login");
+/** Where the user is now, for `login(here())`. */
+export const here = () => location.hash || editor();
+
 export function navigate(href) {
   location.hash = href;
+}
+
+/** Go to `href` without leaving the current URL in the history (e.g. past the login screen). */
+export function replace(href) {
+  location.replace(href);
 }
 
 /** `fn()` after every navigation, by link, by `navigate` or by the browser's history. */
@@ -30,6 +45,9 @@ const SHAPES = [
   ["job", /^#\/jobs\/([^/?#]+)$/, (m) => ({ id: decode(m[1]) })],
   ["compare", /^#\/compare\/([^/?#]+)$/, (m) => ({ ids: m[1].split(",").map(decode).filter(Boolean) })],
   ["archive", /^#\/archive(?:\/([^/?#]+))?$/, (m) => ({ id: m[1] ? decode(m[1]) : null })],
+  ["login", /^#\/login(?:\?next=([^#]*))?$/, (m) => ({ next: m[1] ? decode(m[1]) : null })],
+  ["tokens", /^#\/tokens$/, () => ({})],
+  ["users", /^#\/users$/, () => ({})],
 ];
 
 /** The route in the address bar: `{name, params}`; anything unknown is the editor. */
