@@ -1,25 +1,166 @@
 //! The plotting page (static/) in a real headless Chromium against the real server:
 //! it loads without console errors, a preset submitted through the form runs and is
 //! plotted, a bad value shows the API's message beside its field, two runs overlay, and
-//! screenshots land in target/screenshots/ for people to look at.
+//! screenshots land in target/screenshots/ for people to look at. With accounts
+//! (ACCESS.md): the browser signs in by a one-time login link or the login screen, and a
+//! page of another origin cannot make the signed-in browser change anything (CSRF).
 //!
 //! Needs Debian's `chromium` and `chromium-driver`. Without them the tests say so and pass,
 //! except under CI (`CI=true`), where their absence is a failure.
 
 mod webdriver;
 
+use std::io::Write as _;
 use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use serde_json::{Value, json};
+use tokio::io::{AsyncReadExt as _, AsyncWriteExt as _};
 use webdriver::{ChromeDriver, LogEntry, Session};
 
-use crate::harness::TestServer;
+use crate::harness::{TestServer, csdlab, csdlab_bin};
 
 const CHROMIUM: &str = "/usr/bin/chromium";
 const CHROMEDRIVER: &str = "/usr/bin/chromedriver";
 /// Only a guard against hangs: the runs are 1 s scenarios.
 const HANG_GUARD: Duration = Duration::from_secs(180);
+
+/// `csdlab ARGS --db DB` against the test server's database; its stdout, trimmed.
+fn cli(server: &TestServer, args: &[&str]) -> String {
+    let mut argv: Vec<std::ffi::OsString> = args.iter().map(Into::into).collect();
+    argv.push("--db".into());
+    argv.push(server.db_path.clone().into());
+    let dir = server
+        .db_path
+        .parent()
+        .expect("the database has a directory");
+    let out = csdlab(&argv, dir);
+    assert!(
+        out.status.success(),
+        "csdlab {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout)
+        .expect("UTF-8 output")
+        .trim()
+        .to_string()
+}
+
+/// `csdlab users add NAME --role ROLE --password-stdin`, the password on stdin.
+fn add_user(server: &TestServer, name: &str, role: &str, password: &str) {
+    let mut child = Command::new(csdlab_bin())
+        .args([
+            "users",
+            "add",
+            name,
+            "--role",
+            role,
+            "--password-stdin",
+            "--db",
+        ])
+        .arg(&server.db_path)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("run csdlab users add");
+    child
+        .stdin
+        .take()
+        .expect("piped stdin")
+        .write_all(format!("{password}\n").as_bytes())
+        .expect("write the password");
+    let out = child.wait_with_output().expect("wait for csdlab users add");
+    assert!(
+        out.status.success(),
+        "csdlab users add {name} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+/// The API as the server's `admin`, by a bearer token from `csdlab token create`.
+struct Admin {
+    base: String,
+    token: String,
+    http: reqwest::Client,
+}
+
+impl Admin {
+    fn new(server: &TestServer) -> Admin {
+        Admin {
+            base: server.base_url().to_string(),
+            token: cli(
+                server,
+                &[
+                    "token",
+                    "create",
+                    "--user",
+                    "admin",
+                    "--name",
+                    "browser-test",
+                ],
+            ),
+            http: reqwest::Client::builder()
+                .timeout(HANG_GUARD)
+                .build()
+                .expect("an HTTP client"),
+        }
+    }
+
+    /// `METHOD path` with `body` as JSON: the status and the JSON answer (null if none).
+    async fn call(
+        &self,
+        method: reqwest::Method,
+        path: &str,
+        body: Option<&Value>,
+    ) -> (u16, Value) {
+        let mut request = self
+            .http
+            .request(method.clone(), format!("{}{path}", self.base))
+            .bearer_auth(&self.token);
+        if let Some(body) = body {
+            request = request.json(body);
+        }
+        let response = request
+            .send()
+            .await
+            .unwrap_or_else(|e| panic!("{method} {path}: {e}"));
+        let status = response.status().as_u16();
+        let text = response.text().await.expect("the answer's body");
+        (status, serde_json::from_str(&text).unwrap_or(Value::Null))
+    }
+
+    async fn get(&self, path: &str) -> Value {
+        let (status, body) = self.call(reqwest::Method::GET, path, None).await;
+        assert_eq!(status, 200, "GET {path}: {body}");
+        body
+    }
+
+    async fn post(&self, path: &str, body: &Value, expect: u16) -> Value {
+        let (status, answer) = self.call(reqwest::Method::POST, path, Some(body)).await;
+        assert_eq!(status, expect, "POST {path}: {answer}");
+        answer
+    }
+}
+
+/// Signs the browser in as `admin` with a one-time login link from `csdlab login-link`,
+/// and waits until the top bar names the user.
+async fn sign_in_by_link(session: &Session, server: &TestServer) {
+    let link = cli(server, &["login-link", "--user", "admin"]);
+    let once = link
+        .split_once("/login?")
+        .map(|(_, query)| query)
+        .unwrap_or_else(|| panic!("a login link from csdlab login-link: {link:?}"));
+    session.goto(&server.url(&format!("/login?{once}"))).await;
+    session
+        .wait_for(
+            "the top bar to name the signed-in admin",
+            HANG_GUARD,
+            "const u = document.querySelector('#who-user'); return u && u.textContent === 'admin'",
+        )
+        .await;
+}
 
 /// A browser on a fresh profile; `None` (after saying so) when Chromium is not installed.
 struct Browser {
@@ -176,17 +317,21 @@ async fn page_loads_cleanly_and_shows_the_apis_validation_message_beside_the_fie
     };
     let session = &browser.session;
     let server = TestServer::start(&[]).await;
+    let admin = Admin::new(&server);
 
+    sign_in_by_link(session, &server).await;
     open_editor(session, &server).await;
     let errors = console_errors(session.browser_log().await, &server, &[]);
     assert!(errors.is_empty(), "console errors on load: {errors:#?}");
 
     // What the API says about a negative leakage coefficient, asked directly.
-    let problem = server
-        .jobs()
-        .submit(&json!({ "scenario": { "hydraulics": { "leakage_coefficient": -1.0 } } }))
-        .await
-        .expect(422);
+    let problem = admin
+        .post(
+            "/api/v1/jobs",
+            &json!({ "scenario": { "hydraulics": { "leakage_coefficient": -1.0 } } }),
+            422,
+        )
+        .await;
     let api_message = problem["errors"]
         .as_array()
         .expect("errors")
@@ -238,8 +383,10 @@ async fn a_preset_submitted_through_the_form_is_plotted_and_two_runs_overlay() {
     };
     let session = &browser.session;
     let server = TestServer::start(&[]).await;
+    let admin = Admin::new(&server);
 
     // First run: the load-steps preset shortened to 1 s (before its first step).
+    sign_in_by_link(session, &server).await;
     open_editor(session, &server).await;
     choose_preset(session, "load-steps").await;
     set_field(session, "duration_s", "1").await;
@@ -256,7 +403,7 @@ async fn a_preset_submitted_through_the_form_is_plotted_and_two_runs_overlay() {
         (mean - 400.0).abs() < 2.0 && min > 390.0 && max < 410.0,
         "frequency near 400 Hz: mean {mean}, min {min}, max {max}"
     );
-    let job = server.jobs().get(&first).await.expect(200);
+    let job = admin.get(&format!("/api/v1/jobs/{first}")).await;
     assert_eq!(job["status"], "succeeded");
     assert_eq!(
         job["scenario"]["duration_s"], 1.0,
@@ -379,4 +526,381 @@ async fn a_preset_submitted_through_the_form_is_plotted_and_two_runs_overlay() {
     let errors = console_errors(session.browser_log().await, &server, &[]);
     assert!(errors.is_empty(), "console errors: {errors:#?}");
     browser.session.close().await;
+}
+
+#[tokio::test]
+async fn the_login_screen_refuses_a_wrong_password_signs_in_and_out_and_returns_where_the_user_was_going()
+ {
+    let Some(browser) = browser().await else {
+        return;
+    };
+    let session = &browser.session;
+    let server = TestServer::start(&[]).await;
+    add_user(&server, "bob", "editor", "correct horse battery");
+
+    // Not signed in: the archive sends the browser to the login screen, remembering it.
+    session.goto(&server.url("/#/archive")).await;
+    session
+        .wait_for(
+            "the login screen",
+            HANG_GUARD,
+            "return location.hash.startsWith('#/login') && document.querySelector('#login-user')",
+        )
+        .await;
+    assert!(
+        session
+            .execute("return document.querySelector('#who-user')", vec![])
+            .await
+            .is_null(),
+        "nobody is named in the top bar before signing in"
+    );
+
+    session
+        .type_into(&session.find("#login-user").await, "bob")
+        .await;
+    session
+        .type_into(&session.find("#login-password").await, "wrong password")
+        .await;
+    session
+        .click(&session.find(".login-form button[type=submit]").await)
+        .await;
+    let error = session
+        .wait_for(
+            "the login error beside the form",
+            HANG_GUARD,
+            "return document.querySelector('#login-error').textContent",
+        )
+        .await;
+    assert!(
+        error
+            .as_str()
+            .is_some_and(|e| e.to_lowercase().contains("wrong user name or password")),
+        "the error says the user or password is wrong: {error}"
+    );
+    assert!(
+        session
+            .execute("return location.hash", vec![])
+            .await
+            .as_str()
+            .is_some_and(|h| h.starts_with("#/login")),
+        "a wrong password stays on the login screen"
+    );
+    save_screenshot(session, "login-refused.png").await;
+
+    session
+        .type_into(
+            &session.find("#login-password").await,
+            "correct horse battery",
+        )
+        .await;
+    session
+        .click(&session.find(".login-form button[type=submit]").await)
+        .await;
+    let top = session
+        .wait_for(
+            "the top bar to name bob",
+            HANG_GUARD,
+            "const u = document.querySelector('#who-user'); \
+             return u && u.textContent === 'bob' && { role: document.querySelector('#who-role').textContent, \
+               hash: location.hash, users: document.querySelector('#nav-users').hidden }",
+        )
+        .await;
+    assert_eq!(top["role"], "editor", "the top bar shows the role: {top}");
+    assert_eq!(
+        top["hash"], "#/archive",
+        "after signing in, the page returns where the user was going"
+    );
+    assert_eq!(top["users"], true, "an editor sees no Users link");
+    session
+        .wait_for(
+            "the archive for bob",
+            HANG_GUARD,
+            "return document.querySelector('#archive-list')",
+        )
+        .await;
+
+    // An editor may submit: the editor's button is enabled.
+    open_editor(session, &server).await;
+    assert_eq!(
+        session
+            .execute(
+                "return document.querySelector('form.editor button[type=submit]').disabled",
+                vec![]
+            )
+            .await,
+        false,
+        "an editor may run a simulation"
+    );
+    // The users page says what is missing.
+    session.goto(&server.url("/#/users")).await;
+    let refusal = session
+        .wait_for(
+            "the users page to say it needs the admin role",
+            HANG_GUARD,
+            "const p = document.querySelector('#needs-admin'); return p && p.textContent",
+        )
+        .await;
+    assert!(
+        refusal.as_str().is_some_and(|r| r.contains("admin role")),
+        "{refusal}"
+    );
+    save_screenshot(session, "signed-in.png").await;
+
+    session.click(&session.find("#sign-out").await).await;
+    session
+        .wait_for(
+            "the login screen after signing out",
+            HANG_GUARD,
+            "return location.hash.startsWith('#/login') && document.querySelector('#login-user') \
+             && !document.querySelector('#who-user')",
+        )
+        .await;
+    // Signed out for real: the page reloaded still asks for a login.
+    session.goto(&server.url("/#/new")).await;
+    session
+        .wait_for(
+            "the login screen again",
+            HANG_GUARD,
+            "return location.hash.startsWith('#/login') && document.querySelector('#login-user')",
+        )
+        .await;
+
+    let errors = console_errors(
+        session.browser_log().await,
+        &server,
+        &[("/api/v1/me", 401), ("/api/v1/login", 401)],
+    );
+    assert!(errors.is_empty(), "console errors: {errors:#?}");
+    browser.session.close().await;
+}
+
+/// A page of another origin: serves `html` to every request on a free loopback port (a
+/// different origin from the test server's, the same site: the browser sends the
+/// SameSite=Strict cookie along). Returns its URL; the task ends with the test.
+async fn other_origin(html: String) -> String {
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0")
+        .await
+        .expect("bind a loopback port");
+    let url = format!("http://{}/", listener.local_addr().expect("its address"));
+    tokio::spawn(async move {
+        loop {
+            let Ok((mut stream, _)) = listener.accept().await else {
+                return;
+            };
+            let html = html.clone();
+            tokio::spawn(async move {
+                let mut buf = [0u8; 8192];
+                let mut seen = Vec::new();
+                while !seen.windows(4).any(|w| w == b"\r\n\r\n") {
+                    match stream.read(&mut buf).await {
+                        Ok(0) | Err(_) => return,
+                        Ok(n) => seen.extend_from_slice(&buf[..n]),
+                    }
+                }
+                let answer = format!(
+                    "HTTP/1.1 200 OK\r\ncontent-type: text/html; charset=utf-8\r\n\
+                     content-length: {}\r\ncache-control: no-store\r\nconnection: close\r\n\r\n{html}",
+                    html.len()
+                );
+                let _ = stream.write_all(answer.as_bytes()).await;
+                let _ = stream.shutdown().await;
+            });
+        }
+    });
+    url
+}
+
+/// The attacking page: `fetch`es with the browser's cookies (`credentials: "include"`,
+/// `text/plain` and `application/json`) and HTML forms posting `text/plain` JSON, against
+/// `target`; it records what each attempt saw in `window.results` and sets `window.done`.
+fn attacking_page(target: &str, job_id: &str, scenario_id: &str, token_id: &str) -> String {
+    // A text/plain form sends `name=value`: these make the body `{"…": …, "x": "="}`.
+    let form = |id: &str, path: &str, json_head: &str| {
+        format!(
+            "<iframe name=\"sink-{id}\"></iframe>\
+             <form id=\"{id}\" method=\"post\" enctype=\"text/plain\" action=\"{target}{path}\" target=\"sink-{id}\">\
+             <input type=\"hidden\" name='{json_head},\"x\":\"' value='\"}}'></form>"
+        )
+    };
+    let forms = [
+        form(
+            "form-job",
+            "/api/v1/jobs",
+            r#"{"scenario":{"duration_s":1},"label":"csrf form""#,
+        ),
+        form(
+            "form-scenario",
+            "/api/v1/scenarios",
+            r#"{"name":"csrf form","scenario":{}"#,
+        ),
+        form("form-token", "/api/v1/tokens", r#"{"name":"csrf form""#),
+        form(
+            "form-cancel",
+            &format!("/api/v1/jobs/{job_id}/cancel"),
+            r#"{"y":1"#,
+        ),
+        form("form-logout", "/api/v1/logout", r#"{"y":1"#),
+    ]
+    .concat();
+    format!(
+        r#"<!doctype html><html><head><meta charset="utf-8"><title>elsewhere</title></head><body>
+{forms}
+<script>
+const T = {target:?};
+window.results = {{}};
+async function attempt(name, path, init) {{
+  try {{
+    const r = await fetch(T + path, {{ credentials: "include", ...init }});
+    window.results[name] = r.type + " " + r.status;
+  }} catch (e) {{
+    window.results[name] = "refused: " + e.message;
+  }}
+}}
+(async () => {{
+  const job = JSON.stringify({{ scenario: {{ duration_s: 1 }}, label: "csrf fetch" }});
+  const scenario = JSON.stringify({{ name: "csrf fetch", scenario: {{}} }});
+  const plain = {{ "Content-Type": "text/plain" }};
+  const json = {{ "Content-Type": "application/json" }};
+  await attempt("job text/plain", "/api/v1/jobs", {{ method: "POST", mode: "no-cors", headers: plain, body: job }});
+  await attempt("job json", "/api/v1/jobs", {{ method: "POST", headers: json, body: job }});
+  await attempt("job json no-cors", "/api/v1/jobs", {{ method: "POST", mode: "no-cors", headers: json, body: job }});
+  await attempt("scenario text/plain", "/api/v1/scenarios", {{ method: "POST", mode: "no-cors", headers: plain, body: scenario }});
+  await attempt("scenario json", "/api/v1/scenarios", {{ method: "POST", headers: json, body: scenario }});
+  await attempt("scenario put text/plain", "/api/v1/scenarios/{scenario_id}", {{ method: "PUT", headers: plain, body: scenario }});
+  await attempt("delete job", "/api/v1/jobs/{job_id}", {{ method: "DELETE" }});
+  await attempt("delete scenario", "/api/v1/scenarios/{scenario_id}", {{ method: "DELETE" }});
+  await attempt("delete token", "/api/v1/tokens/{token_id}", {{ method: "DELETE" }});
+  await attempt("cancel text/plain", "/api/v1/jobs/{job_id}/cancel", {{ method: "POST", mode: "no-cors", headers: plain, body: "{{}}" }});
+  await attempt("token text/plain", "/api/v1/tokens", {{ method: "POST", mode: "no-cors", headers: plain, body: JSON.stringify({{ name: "csrf fetch" }}) }});
+  // The forms last (logout among them), each into its own frame.
+  const frames = [...document.querySelectorAll("iframe")];
+  const loaded = frames.map((f) => new Promise((resolve) => {{
+    f.addEventListener("load", () => resolve(f.name + " loaded"), {{ once: true }});
+    setTimeout(() => resolve(f.name + " no load event"), 10000);
+  }}));
+  for (const form of document.querySelectorAll("form")) form.submit();
+  window.results.forms = await Promise.all(loaded);
+  window.done = true;
+}})();
+</script></body></html>"#
+    )
+}
+
+#[tokio::test]
+async fn a_page_of_another_origin_cannot_make_the_signed_in_browser_create_change_or_delete() {
+    let Some(browser) = browser().await else {
+        return;
+    };
+    let session = &browser.session;
+    let server = TestServer::start(&[]).await;
+    let admin = Admin::new(&server);
+
+    // What there is before: one job (still running, so that a cancel would show), one
+    // scenario at version 1, the admin's token.
+    let job = admin
+        .post(
+            "/api/v1/jobs",
+            &json!({ "scenario": { "duration_s": 1000, "solver": { "output_interval_s": 0.01 } }, "label": "victim" }),
+            202,
+        )
+        .await;
+    let job_id = job["id"].as_str().expect("a job id").to_string();
+    let scenario = admin
+        .post(
+            "/api/v1/scenarios",
+            &json!({ "name": "victim", "scenario": { "duration_s": 1 } }),
+            201,
+        )
+        .await;
+    let scenario_id = scenario["id"].as_str().expect("a scenario id").to_string();
+    let tokens_before = admin.get("/api/v1/tokens").await["items"].clone();
+    let token_id = tokens_before[0]["id"]
+        .as_str()
+        .expect("the admin's token is listed")
+        .to_string();
+
+    sign_in_by_link(session, &server).await;
+
+    let elsewhere = other_origin(attacking_page(
+        server.base_url(),
+        &job_id,
+        &scenario_id,
+        &token_id,
+    ))
+    .await;
+    assert_ne!(
+        url_origin(&elsewhere),
+        url_origin(server.base_url()),
+        "the attacking page is of another origin"
+    );
+    session.goto(&elsewhere).await;
+    session
+        .wait_for(
+            "the attacking page to finish its attempts",
+            HANG_GUARD,
+            "return window.done === true",
+        )
+        .await;
+    let results = session.execute("return window.results", vec![]).await;
+    eprintln!("what the attacking page saw: {results:#}");
+
+    // Nothing was created, changed or deleted.
+    let jobs = admin.get("/api/v1/jobs?limit=100").await;
+    let job_ids: Vec<&str> = jobs["items"]
+        .as_array()
+        .expect("job items")
+        .iter()
+        .filter_map(|j| j["id"].as_str())
+        .collect();
+    assert_eq!(
+        job_ids,
+        [job_id.as_str()],
+        "no job was created or deleted: {jobs:#}"
+    );
+    let victim = admin.get(&format!("/api/v1/jobs/{job_id}")).await;
+    assert_ne!(
+        victim["status"], "cancelled",
+        "the job was not cancelled: {victim}"
+    );
+    let scenarios = admin.get("/api/v1/scenarios?limit=100").await;
+    let listed = scenarios["items"].as_array().expect("scenario items");
+    assert_eq!(
+        listed.len(),
+        1,
+        "no scenario was created or deleted: {scenarios:#}"
+    );
+    assert_eq!(listed[0]["id"], scenario_id.as_str());
+    let versions = admin
+        .get(&format!("/api/v1/scenarios/{scenario_id}/versions"))
+        .await;
+    assert_eq!(
+        versions["items"].as_array().map(Vec::len),
+        Some(1),
+        "no version was added: {versions:#}"
+    );
+    let tokens_after = admin.get("/api/v1/tokens").await["items"].clone();
+    assert_eq!(
+        tokens_after.as_array().map(Vec::len),
+        tokens_before.as_array().map(Vec::len),
+        "no token was created or revoked: {tokens_after:#}"
+    );
+
+    // And the browser is still signed in (the logout form did nothing either); the page
+    // itself, same-origin with its CSRF token, can still act.
+    session.goto(&server.url("/#/archive")).await;
+    session
+        .wait_for(
+            "the page still signed in as admin",
+            HANG_GUARD,
+            "const u = document.querySelector('#who-user'); \
+             return u && u.textContent === 'admin' && document.querySelector('#archive-list tbody tr')",
+        )
+        .await;
+    browser.session.close().await;
+}
+
+/// `http://HOST:PORT` of a URL.
+fn url_origin(url: &str) -> String {
+    let rest = url.strip_prefix("http://").expect("an http URL");
+    format!("http://{}", rest.split('/').next().unwrap_or_default())
 }
