@@ -124,7 +124,7 @@ export const render = routedView(async (container, _params, life) => {
   const ids = { name: nextId("u"), role: nextId("u"), password: nextId("u") };
   const name = h("input", { type: "text", id: ids.name, required: true, autocomplete: "off", spellcheck: "false" });
   const role = roleSelect({ id: ids.role }, "editor");
-  const password = h("input", { type: "password", id: ids.password, autocomplete: "new-password", placeholder: "none: sign in by login link" });
+  const password = h("input", { type: "password", id: ids.password, autocomplete: "new-password", placeholder: "none (login link)" });
   const add = h("button", { type: "submit", class: "primary" }, "Add user");
   const field = (key, label, control) => h("div", { class: "field", dataset: { field: key } }, h("label", { for: ids[key] }, label), control, h("p", { class: "field-error", role: "alert" }));
   const form = h("form", { class: "source-grid user-form", novalidate: true, onsubmit: submit }, field("name", "Name", name), field("role", "Role", role), field("password", "Password (optional)", password), h("div", { class: "field" }, add));
