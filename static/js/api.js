@@ -114,16 +114,18 @@ export const channels = once(() => request("GET", "/channels"));
 
 /**
  * The text limits the server enforces, as its OpenAPI document states them: characters of a
- * job's label and of an archived scenario's name and description; its number of tags.
+ * job's label and of an archived scenario's name and description; its number of tags. A limit
+ * the document does not state is undefined (and the page sets none).
  */
 export const limits = once(async () => {
   const { SubmitJob, ScenarioBody } = (await request("GET", "/openapi.json")).components.schemas;
-  const scenario = ScenarioBody.properties;
+  const job = SubmitJob?.properties ?? {};
+  const scenario = ScenarioBody?.properties ?? {};
   return {
-    labelChars: SubmitJob.properties.label.maxLength,
-    nameChars: scenario.name.maxLength,
-    descriptionChars: scenario.description.maxLength,
-    tagsCount: scenario.tags.maxItems,
+    labelChars: job.label?.maxLength,
+    nameChars: scenario.name?.maxLength,
+    descriptionChars: scenario.description?.maxLength,
+    tagsCount: scenario.tags?.maxItems,
   };
 });
 

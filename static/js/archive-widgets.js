@@ -84,7 +84,7 @@ async function openSaveDialog(current, onPick, error, limits) {
   const field = (key, label, control, hint) => h("div", { class: "field", dataset: { field: key } }, h("label", { for: ids[key] }, label), control, hint, h("p", { class: "field-error", role: "alert" }));
   const name = h("input", { type: "text", id: ids.name, maxlength: limits.nameChars, value: base?.name || "", required: true });
   const description = h("textarea", { id: ids.description, rows: "3", maxlength: limits.descriptionChars }, base?.description || "");
-  const tags = h("input", { type: "text", id: ids.tags, value: (base?.tags || []).join(", "), placeholder: `comma separated, at most ${limits.tagsCount}` });
+  const tags = h("input", { type: "text", id: ids.tags, value: (base?.tags || []).join(", "), placeholder: limits.tagsCount ? `comma separated, at most ${limits.tagsCount}` : "comma separated" });
   const nameHint = h("p", { class: "hint", id: nextId("a") });
   const asVersion = h("input", { type: "radio", name: "save-as", id: "save-as-version", checked: mayVersion, disabled: !mayVersion });
   const asNew = h("input", { type: "radio", name: "save-as", id: "save-as-new", checked: !mayVersion });
