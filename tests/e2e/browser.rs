@@ -79,18 +79,19 @@ fn add_user(server: &TestServer, name: &str, role: &str, password: &str) {
     );
 }
 
-/// The API as the server's `admin`, by a bearer token from `csdlab token create`.
-struct Admin {
+/// The API as one user, by a bearer token from `csdlab token create`.
+struct Caller {
     base: String,
     token: String,
     http: reqwest::Client,
 }
 
-impl Admin {
-    fn new(server: &TestServer) -> Admin {
-        Admin {
-            base: server.base_url().to_string(),
-            token: cli(
+impl Caller {
+    /// The server's `admin`.
+    fn admin(server: &TestServer) -> Caller {
+        Caller::with_token(
+            server,
+            cli(
                 server,
                 &[
                     "token",
@@ -101,6 +102,14 @@ impl Admin {
                     "browser-test",
                 ],
             ),
+        )
+    }
+
+    /// Whoever `token` belongs to.
+    fn with_token(server: &TestServer, token: String) -> Caller {
+        Caller {
+            base: server.base_url().to_string(),
+            token,
             http: reqwest::Client::builder()
                 .timeout(HANG_GUARD)
                 .build()
@@ -137,6 +146,13 @@ impl Admin {
         body
     }
 
+    /// `METHOD path` without a body, expecting `expect`.
+    async fn send(&self, method: reqwest::Method, path: &str, expect: u16) -> Value {
+        let (status, answer) = self.call(method.clone(), path, None).await;
+        assert_eq!(status, expect, "{method} {path}: {answer}");
+        answer
+    }
+
     async fn post(&self, path: &str, body: &Value, expect: u16) -> Value {
         let (status, answer) = self.call(reqwest::Method::POST, path, Some(body)).await;
         assert_eq!(status, expect, "POST {path}: {answer}");
@@ -147,7 +163,12 @@ impl Admin {
 /// Signs the browser in as `admin` with a one-time login link from `csdlab login-link`,
 /// and waits until the top bar names the user.
 async fn sign_in_by_link(session: &Session, server: &TestServer) {
-    let link = cli(server, &["login-link", "--user", "admin"]);
+    sign_in_as(session, server, "admin").await;
+}
+
+/// The same as `user`.
+async fn sign_in_as(session: &Session, server: &TestServer, user: &str) {
+    let link = cli(server, &["login-link", "--user", user]);
     let once = link
         .split_once("/login?")
         .map(|(_, query)| query)
@@ -155,9 +176,11 @@ async fn sign_in_by_link(session: &Session, server: &TestServer) {
     session.goto(&server.url(&format!("/login?{once}"))).await;
     session
         .wait_for(
-            "the top bar to name the signed-in admin",
+            "the top bar to name the signed-in user",
             HANG_GUARD,
-            "const u = document.querySelector('#who-user'); return u && u.textContent === 'admin'",
+            &format!(
+                "const u = document.querySelector('#who-user'); return u && u.textContent === {user:?}"
+            ),
         )
         .await;
 }
@@ -317,7 +340,7 @@ async fn page_loads_cleanly_and_shows_the_apis_validation_message_beside_the_fie
     };
     let session = &browser.session;
     let server = TestServer::start(&[]).await;
-    let admin = Admin::new(&server);
+    let admin = Caller::admin(&server);
 
     sign_in_by_link(session, &server).await;
     open_editor(session, &server).await;
@@ -383,7 +406,7 @@ async fn a_preset_submitted_through_the_form_is_plotted_and_two_runs_overlay() {
     };
     let session = &browser.session;
     let server = TestServer::start(&[]).await;
-    let admin = Admin::new(&server);
+    let admin = Caller::admin(&server);
 
     // First run: the load-steps preset shortened to 1 s (before its first step).
     sign_in_by_link(session, &server).await;
@@ -793,7 +816,7 @@ async fn a_page_of_another_origin_cannot_make_the_signed_in_browser_create_chang
     };
     let session = &browser.session;
     let server = TestServer::start(&[]).await;
-    let admin = Admin::new(&server);
+    let admin = Caller::admin(&server);
 
     // What there is before: one job (still running, so that a cancel would show), one
     // scenario at version 1, the admin's token.
@@ -903,4 +926,328 @@ async fn a_page_of_another_origin_cannot_make_the_signed_in_browser_create_chang
 fn url_origin(url: &str) -> String {
     let rest = url.strip_prefix("http://").expect("an http URL");
     format!("http://{}", rest.split('/').next().unwrap_or_default())
+}
+
+/// Clicks the first `selector` element whose text is `text` (by script: buttons have no ids).
+async fn click_text(session: &Session, selector: &str, text: &str) {
+    let clicked = session
+        .execute(
+            "const b = [...document.querySelectorAll(arguments[0])].find(e => e.textContent === arguments[1]); \
+             if (b) b.click(); return Boolean(b)",
+            vec![json!(selector), json!(text)],
+        )
+        .await;
+    assert_eq!(clicked, true, "no {selector} reading {text:?}");
+}
+
+#[tokio::test]
+async fn the_tokens_page_shows_a_new_secret_once_and_the_share_dialog_names_the_field_it_rejects() {
+    let Some(browser) = browser().await else {
+        return;
+    };
+    let session = &browser.session;
+    let server = TestServer::start(&[]).await;
+    let admin = Caller::admin(&server);
+    add_user(&server, "carol", "editor", "carol's password");
+    let scenario = admin
+        .post(
+            "/api/v1/scenarios",
+            &json!({ "name": "to share", "scenario": { "duration_s": 1 } }),
+            201,
+        )
+        .await;
+    let scenario_id = scenario["id"].as_str().expect("a scenario id").to_string();
+    sign_in_by_link(session, &server).await;
+    // Confirmations (revoke) answer yes.
+    session.execute("window.confirm = () => true", vec![]).await;
+
+    // A token made on the page works as a bearer token, and its secret is shown once.
+    session.goto(&server.url("/#/tokens")).await;
+    session
+        .wait_for(
+            "the tokens page",
+            HANG_GUARD,
+            "return document.querySelector('#token-list tbody tr')",
+        )
+        .await;
+    session
+        .type_into(&session.find("#token-name").await, "laptop")
+        .await;
+    session
+        .type_into(&session.find("#token-days").await, "7")
+        .await;
+    session
+        .click(&session.find(".token-form button[type=submit]").await)
+        .await;
+    let shown = session
+        .wait_for(
+            "the new token's secret, once",
+            HANG_GUARD,
+            "const s = document.querySelector('#token-secret'); \
+             return s && s.value && { secret: s.value, warning: document.querySelector('#new-token').textContent, \
+               listed: [...document.querySelectorAll('#token-list tbody th')].map(t => t.textContent) }",
+        )
+        .await;
+    let secret = shown["secret"].as_str().expect("the secret").to_string();
+    assert!(secret.starts_with("csdlab_"), "{shown}");
+    assert!(
+        shown["warning"]
+            .as_str()
+            .is_some_and(|w| w.contains("will not be shown again")),
+        "{shown}"
+    );
+    let laptop = Caller::with_token(&server, secret.clone());
+    assert_eq!(laptop.get("/api/v1/me").await["user"], "admin");
+    let listed = admin.get("/api/v1/tokens").await;
+    let token = listed["items"]
+        .as_array()
+        .expect("token items")
+        .iter()
+        .find(|t| t["name"] == "laptop")
+        .unwrap_or_else(|| panic!("the page's token is listed: {listed}"))
+        .clone();
+    assert!(token["expires_at"].is_string(), "it expires: {token}");
+    save_screenshot(session, "tokens.png").await;
+
+    session.goto(&server.url("/#/archive")).await;
+    session.goto(&server.url("/#/tokens")).await;
+    session
+        .wait_for(
+            "the tokens page again, without the secret",
+            HANG_GUARD,
+            "return [...document.querySelectorAll('#token-list tbody th')].some(t => t.textContent === 'laptop') \
+               && !document.querySelector('#token-secret')",
+        )
+        .await;
+    session.execute("window.confirm = () => true", vec![]).await;
+    session
+        .click(
+            &session
+                .find("#token-list button[aria-label=\"Revoke laptop\"]")
+                .await,
+        )
+        .await;
+    session
+        .wait_for(
+            "the revoked token to leave the list",
+            HANG_GUARD,
+            "return ![...document.querySelectorAll('#token-list tbody th')].some(t => t.textContent === 'laptop')",
+        )
+        .await;
+    laptop.send(reqwest::Method::GET, "/api/v1/me", 401).await;
+
+    // The share dialog: an unknown user is named beside its row; then private, carol edits.
+    session
+        .goto(&server.url(&format!("/#/archive/{scenario_id}")))
+        .await;
+    session
+        .wait_for(
+            "the scenario",
+            HANG_GUARD,
+            "return document.querySelector('#version-list')",
+        )
+        .await;
+    click_text(session, ".archive .actions button", "Share…").await;
+    session.click(&session.find("#share-add").await).await;
+    session
+        .type_into(
+            &session.find(".share-dialog .grant-user").await,
+            "nobody-here",
+        )
+        .await;
+    session
+        .click(&session.find(".share-dialog button[type=submit]").await)
+        .await;
+    let beside = session
+        .wait_for(
+            "the error beside grants[0].user",
+            HANG_GUARD,
+            "const c = document.querySelector('.share-dialog [data-field=\"grants[0].user\"] .field-error'); \
+             return c && c.textContent",
+        )
+        .await;
+    assert!(beside.as_str().is_some_and(|m| !m.is_empty()), "{beside}");
+    save_screenshot(session, "share-rejected.png").await;
+    session
+        .type_into(&session.find(".share-dialog .grant-user").await, "carol")
+        .await;
+    session
+        .execute(
+            "const s = document.querySelector('.share-dialog .grant-level'); s.value = 'edit'; \
+             document.querySelector('.share-dialog input[value=private]').click()",
+            vec![],
+        )
+        .await;
+    session
+        .click(&session.find(".share-dialog button[type=submit]").await)
+        .await;
+    session
+        .wait_for(
+            "the dialog to close and the page to say it is shared",
+            HANG_GUARD,
+            "return !document.querySelector('.share-dialog') \
+               && document.querySelector('#scenario-access').textContent.includes('carol (edit)')",
+        )
+        .await;
+    let stored = admin.get(&format!("/api/v1/scenarios/{scenario_id}")).await;
+    assert_eq!(stored["visibility"], "private", "{stored}");
+    assert_eq!(
+        stored["grants"],
+        json!([{ "user": "carol", "level": "edit" }]),
+        "{stored}"
+    );
+
+    let errors = console_errors(
+        session.browser_log().await,
+        &server,
+        &[(&format!("/api/v1/scenarios/{scenario_id}/access"), 422)],
+    );
+    assert!(errors.is_empty(), "console errors: {errors:#?}");
+    browser.session.close().await;
+}
+
+#[tokio::test]
+async fn a_viewer_finds_what_they_may_not_do_disabled_with_the_reason_and_a_forced_attempt_shows_the_servers_detail()
+ {
+    let Some(browser) = browser().await else {
+        return;
+    };
+    let session = &browser.session;
+    let server = TestServer::start(&[]).await;
+    let admin = Caller::admin(&server);
+    cli(&server, &["users", "add", "vic", "--role", "viewer"]);
+    let vic = Caller::with_token(
+        &server,
+        cli(
+            &server,
+            &["token", "create", "--user", "vic", "--name", "vic"],
+        ),
+    );
+    let job = admin
+        .post(
+            "/api/v1/jobs",
+            &json!({ "scenario": { "duration_s": 1 }, "label": "admin's run" }),
+            202,
+        )
+        .await;
+    let job_id = job["id"].as_str().expect("a job id").to_string();
+    let scenario = admin
+        .post(
+            "/api/v1/scenarios",
+            &json!({ "name": "admin's scenario", "scenario": { "duration_s": 1 } }),
+            201,
+        )
+        .await;
+    let scenario_id = scenario["id"].as_str().expect("a scenario id").to_string();
+    sign_in_as(session, &server, "vic").await;
+
+    open_editor(session, &server).await;
+    let submit = session
+        .execute(
+            "const b = document.querySelector('form.editor button[type=submit]'); return { disabled: b.disabled, title: b.title }",
+            vec![],
+        )
+        .await;
+    assert_eq!(submit["disabled"], true, "a viewer cannot submit: {submit}");
+    assert!(
+        submit["title"]
+            .as_str()
+            .is_some_and(|t| t.contains("editor role")),
+        "the reason is given: {submit}"
+    );
+    let delete = session
+        .wait_for(
+            "admin's job in the list",
+            HANG_GUARD,
+            &format!(
+                "const b = document.querySelector('.job-list li[data-id=\"{job_id}\"] button.delete'); \
+                 return b && {{ disabled: b.disabled, title: b.title }}"
+            ),
+        )
+        .await;
+    assert_eq!(delete["disabled"], true, "{delete}");
+    assert!(
+        delete["title"]
+            .as_str()
+            .is_some_and(|t| t.contains("owner (admin)")),
+        "the reason names the owner: {delete}"
+    );
+    assert_eq!(
+        session
+            .execute("return document.querySelector('#nav-users').hidden", vec![])
+            .await,
+        true,
+        "a viewer sees no Users link"
+    );
+
+    session
+        .goto(&server.url(&format!("/#/archive/{scenario_id}")))
+        .await;
+    session
+        .wait_for(
+            "the scenario",
+            HANG_GUARD,
+            "return document.querySelector('#version-list')",
+        )
+        .await;
+    let buttons = session
+        .execute(
+            "return [...document.querySelectorAll('.archive button')].map(b => ({ text: b.textContent, disabled: b.disabled, title: b.title }))",
+            vec![],
+        )
+        .await;
+    let buttons = buttons.as_array().expect("buttons");
+    assert!(
+        !buttons.iter().any(|b| b["text"] == "Share…"),
+        "no Share for read access: {buttons:?}"
+    );
+    for text in ["Delete", "Run"] {
+        let b = buttons
+            .iter()
+            .find(|b| b["text"] == text)
+            .unwrap_or_else(|| panic!("a {text} button: {buttons:?}"));
+        assert_eq!(b["disabled"], true, "{b}");
+        assert!(b["title"].as_str().is_some_and(|t| !t.is_empty()), "{b}");
+    }
+    save_screenshot(session, "viewer.png").await;
+
+    // Forced past the page: the server's 403 detail is shown where it was attempted.
+    let detail = vic
+        .send(
+            reqwest::Method::DELETE,
+            &format!("/api/v1/scenarios/{scenario_id}"),
+            403,
+        )
+        .await["detail"]
+        .as_str()
+        .expect("a 403 names what is missing")
+        .to_string();
+    session
+        .execute(
+            "window.confirm = () => true; \
+             const b = [...document.querySelectorAll('.archive .actions button')].find(b => b.textContent === 'Delete'); \
+             b.disabled = false; b.click()",
+            vec![],
+        )
+        .await;
+    let shown = session
+        .wait_for(
+            "the refusal in the problems box",
+            HANG_GUARD,
+            "const p = document.querySelector('.archive .problems'); return p && p.textContent",
+        )
+        .await;
+    assert!(
+        shown.as_str().is_some_and(|s| s.contains(&detail)),
+        "the page shows {shown}, the server said {detail:?}"
+    );
+    admin.get(&format!("/api/v1/scenarios/{scenario_id}")).await;
+
+    let errors = console_errors(
+        session.browser_log().await,
+        &server,
+        &[(&format!("/api/v1/scenarios/{scenario_id}"), 403)],
+    );
+    assert!(errors.is_empty(), "console errors: {errors:#?}");
+    browser.session.close().await;
 }
