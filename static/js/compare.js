@@ -100,7 +100,7 @@ function jobHeader(jobs) {
     "tr",
     {},
     h("th", { scope: "col" }, ""),
-    ...jobs.map((j, i) => h("th", { scope: "col" }, h("span", { class: "swatch", style: `background:${seriesColour(i)}` }), h("a", { href: routes.job(j.id) }, jobTitle(j)))),
+    ...jobs.map((j, i) => h("th", { scope: "col" }, h("span", { class: "swatch", style: { background: seriesColour(i) } }), h("a", { href: routes.job(j.id) }, jobTitle(j)))),
   );
 }
 

@@ -3,6 +3,8 @@
 /**
  * `h("button", {class: "x", onclick: f, "aria-label": "..."}, "text", child)`.
  * Attributes starting with "on" become listeners; `false`/`null` attributes are left out.
+ * `style` is an object of properties (`{background: "#123"}`), set through the CSSOM: the
+ * page's CSP (`default-src 'self'`) refuses a `style` attribute.
  */
 export function h(tag, attrs = {}, ...children) {
   const el = document.createElement(tag);
@@ -12,6 +14,8 @@ export function h(tag, attrs = {}, ...children) {
       el.addEventListener(key.slice(2), value);
     } else if (key === "class") {
       el.className = value;
+    } else if (key === "style") {
+      Object.assign(el.style, value);
     } else if (key === "dataset") {
       Object.assign(el.dataset, value);
     } else if (key in el && typeof value !== "string") {
