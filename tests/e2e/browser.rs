@@ -374,7 +374,7 @@ async fn page_loads_cleanly_and_shows_the_apis_validation_message_beside_the_fie
             HANG_GUARD,
             "const f = document.querySelector('[data-field=\"hydraulics.leakage_coefficient\"]'); \
              const m = f.querySelector('.field-error').textContent; \
-             return m && {message: m, invalid: f.querySelector('input').getAttribute('aria-invalid')}",
+             return m ? {message: m, invalid: f.querySelector('input').getAttribute('aria-invalid')} : null",
         )
         .await;
     assert!(
@@ -591,7 +591,7 @@ async fn the_login_screen_refuses_a_wrong_password_signs_in_and_out_and_returns_
         .wait_for(
             "the login error beside the form",
             HANG_GUARD,
-            "return document.querySelector('#login-error').textContent",
+            "return document.querySelector('#login-error').textContent || null",
         )
         .await;
     assert!(
@@ -660,7 +660,7 @@ async fn the_login_screen_refuses_a_wrong_password_signs_in_and_out_and_returns_
         .wait_for(
             "the users page to say it needs the admin role",
             HANG_GUARD,
-            "const p = document.querySelector('#needs-admin'); return p && p.textContent",
+            "const p = document.querySelector('#needs-admin'); return (p && p.textContent) || null",
         )
         .await;
     assert!(
@@ -1063,7 +1063,7 @@ async fn the_tokens_page_shows_a_new_secret_once_and_the_share_dialog_names_the_
             "the error beside grants[0].user",
             HANG_GUARD,
             "const c = document.querySelector('.share-dialog [data-field=\"grants[0].user\"] .field-error'); \
-             return c && c.textContent",
+             return (c && c.textContent) || null",
         )
         .await;
     assert!(beside.as_str().is_some_and(|m| !m.is_empty()), "{beside}");
@@ -1234,7 +1234,7 @@ async fn a_viewer_finds_what_they_may_not_do_disabled_with_the_reason_and_a_forc
         .wait_for(
             "the refusal in the problems box",
             HANG_GUARD,
-            "const p = document.querySelector('.archive .problems'); return p && p.textContent",
+            "const p = document.querySelector('.archive .problems'); return (p && p.textContent) || null",
         )
         .await;
     assert!(
