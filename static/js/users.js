@@ -52,7 +52,8 @@ export const render = routedView(async (container, _params, life) => {
       try {
         await f();
       } catch (e) {
-        say(`Could not ${what}: ${e.message}`, false);
+        const fields = (e.errors || []).map((x) => (x.field ? `${x.field} ${x.message}` : x.message));
+        say(`Could not ${what}: ${fields.length ? fields.join("; ") : e.message}`, false);
         return false;
       }
       return true;
