@@ -185,6 +185,35 @@ async fn sign_in_as(session: &Session, server: &TestServer, user: &str) {
         .await;
 }
 
+/// Signs in on the login screen (the page must show it) and waits for the top bar to name `user`.
+async fn sign_in_by_password(session: &Session, user: &str, password: &str) {
+    session
+        .wait_for(
+            "the login screen",
+            HANG_GUARD,
+            "return document.querySelector('#login-user')",
+        )
+        .await;
+    session
+        .type_into(&session.find("#login-user").await, user)
+        .await;
+    session
+        .type_into(&session.find("#login-password").await, password)
+        .await;
+    session
+        .click(&session.find(".login-form button[type=submit]").await)
+        .await;
+    session
+        .wait_for(
+            "the top bar to name the user",
+            HANG_GUARD,
+            &format!(
+                "const u = document.querySelector('#who-user'); return u && u.textContent === {user:?}"
+            ),
+        )
+        .await;
+}
+
 /// A browser on a fresh profile; `None` (after saying so) when Chromium is not installed.
 struct Browser {
     session: Session,
@@ -688,10 +717,39 @@ async fn the_login_screen_refuses_a_wrong_password_signs_in_and_out_and_returns_
         )
         .await;
 
+    // A session that ends while the page is open (here: the user deleted, then made again):
+    // the next API answer is a 401, the page goes to the login screen and, signed in, back.
+    sign_in_by_password(session, "bob", "correct horse battery").await;
+    let admin = Caller::admin(&server);
+    admin
+        .send(reqwest::Method::DELETE, "/api/v1/users/bob", 204)
+        .await;
+    add_user(&server, "bob", "editor", "correct horse battery");
+    session.execute("location.hash = '#/archive'", vec![]).await;
+    session
+        .wait_for(
+            "the login screen, remembering the archive",
+            HANG_GUARD,
+            "return location.hash === '#/login?next=%23%2Farchive' && document.querySelector('#login-user')",
+        )
+        .await;
+    sign_in_by_password(session, "bob", "correct horse battery").await;
+    session
+        .wait_for(
+            "the archive again",
+            HANG_GUARD,
+            "return location.hash === '#/archive' && document.querySelector('#archive-list')",
+        )
+        .await;
+
     let errors = console_errors(
         session.browser_log().await,
         &server,
-        &[("/api/v1/me", 401), ("/api/v1/login", 401)],
+        &[
+            ("/api/v1/me", 401),
+            ("/api/v1/login", 401),
+            ("/api/v1/scenarios", 401),
+        ],
     );
     assert!(errors.is_empty(), "console errors: {errors:#?}");
     browser.session.close().await;
