@@ -98,6 +98,8 @@ impl Caller {
                     "create",
                     "--user",
                     "admin",
+                    "--role",
+                    "admin",
                     "--name",
                     "browser-test",
                 ],
