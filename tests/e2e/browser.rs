@@ -10,172 +10,34 @@
 
 mod webdriver;
 
-use std::io::Write as _;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use serde_json::{Value, json};
 use tokio::io::{AsyncReadExt as _, AsyncWriteExt as _};
 use webdriver::{ChromeDriver, LogEntry, Session};
 
-use crate::harness::{TestServer, csdlab, csdlab_bin};
+use crate::harness::{ADMIN, TestServer};
 
 const CHROMIUM: &str = "/usr/bin/chromium";
 const CHROMEDRIVER: &str = "/usr/bin/chromedriver";
 /// Only a guard against hangs: the runs are 1 s scenarios.
 const HANG_GUARD: Duration = Duration::from_secs(180);
 
-/// `csdlab ARGS --db DB` against the test server's database; its stdout, trimmed.
-fn cli(server: &TestServer, args: &[&str]) -> String {
-    let mut argv: Vec<std::ffi::OsString> = args.iter().map(Into::into).collect();
-    argv.push("--db".into());
-    argv.push(server.db_path.clone().into());
-    let dir = server
-        .db_path
-        .parent()
-        .expect("the database has a directory");
-    let out = csdlab(&argv, dir);
-    assert!(
-        out.status.success(),
-        "csdlab {args:?} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8(out.stdout)
-        .expect("UTF-8 output")
-        .trim()
-        .to_string()
+/// Signs the browser in as the server's admin `tester` (whose token the server's [`Api`]
+/// carries) by a one-time login link, and waits until the top bar names the user.
+async fn sign_in_as_admin(session: &Session, server: &TestServer) {
+    sign_in_as(session, server, ADMIN).await;
 }
 
-/// `csdlab users add NAME --role ROLE --password-stdin`, the password on stdin.
-fn add_user(server: &TestServer, name: &str, role: &str, password: &str) {
-    let mut child = Command::new(csdlab_bin())
-        .args([
-            "users",
-            "add",
-            name,
-            "--role",
-            role,
-            "--password-stdin",
-            "--db",
-        ])
-        .arg(&server.db_path)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("run csdlab users add");
-    child
-        .stdin
-        .take()
-        .expect("piped stdin")
-        .write_all(format!("{password}\n").as_bytes())
-        .expect("write the password");
-    let out = child.wait_with_output().expect("wait for csdlab users add");
-    assert!(
-        out.status.success(),
-        "csdlab users add {name} failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-}
-
-/// The API as one user, by a bearer token from `csdlab token create`.
-struct Caller {
-    base: String,
-    token: String,
-    http: reqwest::Client,
-}
-
-impl Caller {
-    /// The server's `admin`.
-    fn admin(server: &TestServer) -> Caller {
-        Caller::with_token(
-            server,
-            cli(
-                server,
-                &[
-                    "token",
-                    "create",
-                    "--user",
-                    "admin",
-                    "--role",
-                    "admin",
-                    "--name",
-                    "browser-test",
-                ],
-            ),
-        )
-    }
-
-    /// Whoever `token` belongs to.
-    fn with_token(server: &TestServer, token: String) -> Caller {
-        Caller {
-            base: server.base_url().to_string(),
-            token,
-            http: reqwest::Client::builder()
-                .timeout(HANG_GUARD)
-                .build()
-                .expect("an HTTP client"),
-        }
-    }
-
-    /// `METHOD path` with `body` as JSON: the status and the JSON answer (null if none).
-    async fn call(
-        &self,
-        method: reqwest::Method,
-        path: &str,
-        body: Option<&Value>,
-    ) -> (u16, Value) {
-        let mut request = self
-            .http
-            .request(method.clone(), format!("{}{path}", self.base))
-            .bearer_auth(&self.token);
-        if let Some(body) = body {
-            request = request.json(body);
-        }
-        let response = request
-            .send()
-            .await
-            .unwrap_or_else(|e| panic!("{method} {path}: {e}"));
-        let status = response.status().as_u16();
-        let text = response.text().await.expect("the answer's body");
-        (status, serde_json::from_str(&text).unwrap_or(Value::Null))
-    }
-
-    async fn get(&self, path: &str) -> Value {
-        let (status, body) = self.call(reqwest::Method::GET, path, None).await;
-        assert_eq!(status, 200, "GET {path}: {body}");
-        body
-    }
-
-    /// `METHOD path` without a body, expecting `expect`.
-    async fn send(&self, method: reqwest::Method, path: &str, expect: u16) -> Value {
-        let (status, answer) = self.call(method.clone(), path, None).await;
-        assert_eq!(status, expect, "{method} {path}: {answer}");
-        answer
-    }
-
-    async fn post(&self, path: &str, body: &Value, expect: u16) -> Value {
-        let (status, answer) = self.call(reqwest::Method::POST, path, Some(body)).await;
-        assert_eq!(status, expect, "POST {path}: {answer}");
-        answer
-    }
-}
-
-/// Signs the browser in as `admin` with a one-time login link from `csdlab login-link`,
-/// and waits until the top bar names the user.
-async fn sign_in_by_link(session: &Session, server: &TestServer) {
-    sign_in_as(session, server, "admin").await;
-}
-
-/// The same as `user`.
+/// The same as `user`, by `csdlab login-link`.
 async fn sign_in_as(session: &Session, server: &TestServer, user: &str) {
-    let link = cli(server, &["login-link", "--user", user]);
-    let once = link
-        .split_once("/login?")
-        .map(|(_, query)| query)
-        .unwrap_or_else(|| panic!("a login link from csdlab login-link: {link:?}"));
-    session.goto(&server.url(&format!("/login?{once}"))).await;
+    let link = server.login_link(user);
+    assert!(
+        link.starts_with(&server.url("/login?")),
+        "a login link to the test server from csdlab login-link: {link:?}"
+    );
+    session.goto(&link).await;
     session
         .wait_for(
             "the top bar to name the signed-in user",
@@ -371,21 +233,18 @@ async fn page_loads_cleanly_and_shows_the_apis_validation_message_beside_the_fie
     };
     let session = &browser.session;
     let server = TestServer::start(&[]).await;
-    let admin = Caller::admin(&server);
 
-    sign_in_by_link(session, &server).await;
+    sign_in_as_admin(session, &server).await;
     open_editor(session, &server).await;
     let errors = console_errors(session.browser_log().await, &server, &[]);
     assert!(errors.is_empty(), "console errors on load: {errors:#?}");
 
     // What the API says about a negative leakage coefficient, asked directly.
-    let problem = admin
-        .post(
-            "/api/v1/jobs",
-            &json!({ "scenario": { "hydraulics": { "leakage_coefficient": -1.0 } } }),
-            422,
-        )
-        .await;
+    let problem = server
+        .jobs()
+        .submit(&json!({ "scenario": { "hydraulics": { "leakage_coefficient": -1.0 } } }))
+        .await
+        .expect_problem(422);
     let api_message = problem["errors"]
         .as_array()
         .expect("errors")
@@ -437,10 +296,9 @@ async fn a_preset_submitted_through_the_form_is_plotted_and_two_runs_overlay() {
     };
     let session = &browser.session;
     let server = TestServer::start(&[]).await;
-    let admin = Caller::admin(&server);
 
     // First run: the load-steps preset shortened to 1 s (before its first step).
-    sign_in_by_link(session, &server).await;
+    sign_in_as_admin(session, &server).await;
     open_editor(session, &server).await;
     choose_preset(session, "load-steps").await;
     set_field(session, "duration_s", "1").await;
@@ -457,7 +315,7 @@ async fn a_preset_submitted_through_the_form_is_plotted_and_two_runs_overlay() {
         (mean - 400.0).abs() < 2.0 && min > 390.0 && max < 410.0,
         "frequency near 400 Hz: mean {mean}, min {min}, max {max}"
     );
-    let job = admin.get(&format!("/api/v1/jobs/{first}")).await;
+    let job = server.jobs().get(&first).await.expect(200);
     assert_eq!(job["status"], "succeeded");
     assert_eq!(
         job["scenario"]["duration_s"], 1.0,
@@ -590,7 +448,9 @@ async fn the_login_screen_refuses_a_wrong_password_signs_in_and_out_and_returns_
     };
     let session = &browser.session;
     let server = TestServer::start(&[]).await;
-    add_user(&server, "bob", "editor", "correct horse battery");
+    server
+        .add_user("bob", "editor", Some("correct horse battery"))
+        .await;
 
     // Not signed in: the archive sends the browser to the login screen, remembering it.
     session.goto(&server.url("/#/archive")).await;
@@ -722,11 +582,11 @@ async fn the_login_screen_refuses_a_wrong_password_signs_in_and_out_and_returns_
     // A session that ends while the page is open (here: the user deleted, then made again):
     // the next API answer is a 401, the page goes to the login screen and, signed in, back.
     sign_in_by_password(session, "bob", "correct horse battery").await;
-    let admin = Caller::admin(&server);
-    admin
-        .send(reqwest::Method::DELETE, "/api/v1/users/bob", 204)
+    let deleted = server.delete("/api/v1/users/bob").await;
+    assert_eq!(deleted.status(), 204, "{}", deleted.text());
+    server
+        .add_user("bob", "editor", Some("correct horse battery"))
         .await;
-    add_user(&server, "bob", "editor", "correct horse battery");
     session.execute("location.hash = '#/archive'", vec![]).await;
     session
         .wait_for(
@@ -876,33 +736,28 @@ async fn a_page_of_another_origin_cannot_make_the_signed_in_browser_create_chang
     };
     let session = &browser.session;
     let server = TestServer::start(&[]).await;
-    let admin = Caller::admin(&server);
 
     // What there is before: one job (still running, so that a cancel would show), one
     // scenario at version 1, the admin's token.
-    let job = admin
-        .post(
-            "/api/v1/jobs",
-            &json!({ "scenario": { "duration_s": 1000, "solver": { "output_interval_s": 0.01 } }, "label": "victim" }),
-            202,
-        )
-        .await;
+    let job = server
+        .jobs()
+        .submit(&json!({ "scenario": { "duration_s": 1000, "solver": { "output_interval_s": 0.01 } }, "label": "victim" }))
+        .await
+        .expect(202);
     let job_id = job["id"].as_str().expect("a job id").to_string();
-    let scenario = admin
-        .post(
-            "/api/v1/scenarios",
-            &json!({ "name": "victim", "scenario": { "duration_s": 1 } }),
-            201,
-        )
-        .await;
+    let scenario = server
+        .archive()
+        .create(&json!({ "name": "victim", "scenario": { "duration_s": 1 } }))
+        .await
+        .expect(201);
     let scenario_id = scenario["id"].as_str().expect("a scenario id").to_string();
-    let tokens_before = admin.get("/api/v1/tokens").await["items"].clone();
+    let tokens_before = server.get("/api/v1/tokens").await.expect(200)["items"].clone();
     let token_id = tokens_before[0]["id"]
         .as_str()
         .expect("the admin's token is listed")
         .to_string();
 
-    sign_in_by_link(session, &server).await;
+    sign_in_as_admin(session, &server).await;
 
     let elsewhere = other_origin(attacking_page(
         server.base_url(),
@@ -928,7 +783,7 @@ async fn a_page_of_another_origin_cannot_make_the_signed_in_browser_create_chang
     eprintln!("what the attacking page saw: {results:#}");
 
     // Nothing was created, changed or deleted.
-    let jobs = admin.get("/api/v1/jobs?limit=100").await;
+    let jobs = server.jobs().list("limit=100").await.expect(200);
     let job_ids: Vec<&str> = jobs["items"]
         .as_array()
         .expect("job items")
@@ -940,12 +795,12 @@ async fn a_page_of_another_origin_cannot_make_the_signed_in_browser_create_chang
         [job_id.as_str()],
         "no job was created or deleted: {jobs:#}"
     );
-    let victim = admin.get(&format!("/api/v1/jobs/{job_id}")).await;
+    let victim = server.jobs().get(&job_id).await.expect(200);
     assert_ne!(
         victim["status"], "cancelled",
         "the job was not cancelled: {victim}"
     );
-    let scenarios = admin.get("/api/v1/scenarios?limit=100").await;
+    let scenarios = server.archive().list("limit=100").await.expect(200);
     let listed = scenarios["items"].as_array().expect("scenario items");
     assert_eq!(
         listed.len(),
@@ -953,15 +808,13 @@ async fn a_page_of_another_origin_cannot_make_the_signed_in_browser_create_chang
         "no scenario was created or deleted: {scenarios:#}"
     );
     assert_eq!(listed[0]["id"], scenario_id.as_str());
-    let versions = admin
-        .get(&format!("/api/v1/scenarios/{scenario_id}/versions"))
-        .await;
+    let versions = server.archive().versions(&scenario_id).await.expect(200);
     assert_eq!(
         versions["items"].as_array().map(Vec::len),
         Some(1),
         "no version was added: {versions:#}"
     );
-    let tokens_after = admin.get("/api/v1/tokens").await["items"].clone();
+    let tokens_after = server.get("/api/v1/tokens").await.expect(200)["items"].clone();
     assert_eq!(
         tokens_after.as_array().map(Vec::len),
         tokens_before.as_array().map(Vec::len),
@@ -973,10 +826,12 @@ async fn a_page_of_another_origin_cannot_make_the_signed_in_browser_create_chang
     session.goto(&server.url("/#/archive")).await;
     session
         .wait_for(
-            "the page still signed in as admin",
+            "the page still signed in as the admin",
             HANG_GUARD,
-            "const u = document.querySelector('#who-user'); \
-             return u && u.textContent === 'admin' && document.querySelector('#archive-list tbody tr')",
+            &format!(
+                "const u = document.querySelector('#who-user'); \
+                 return u && u.textContent === {ADMIN:?} && document.querySelector('#archive-list tbody tr')"
+            ),
         )
         .await;
     browser.session.close().await;
@@ -1007,17 +862,16 @@ async fn the_tokens_page_shows_a_new_secret_once_and_the_share_dialog_names_the_
     };
     let session = &browser.session;
     let server = TestServer::start(&[]).await;
-    let admin = Caller::admin(&server);
-    add_user(&server, "carol", "editor", "carol's password");
-    let scenario = admin
-        .post(
-            "/api/v1/scenarios",
-            &json!({ "name": "to share", "scenario": { "duration_s": 1 } }),
-            201,
-        )
+    server
+        .add_user("carol", "editor", Some("carol's password"))
         .await;
+    let scenario = server
+        .archive()
+        .create(&json!({ "name": "to share", "scenario": { "duration_s": 1 } }))
+        .await
+        .expect(201);
     let scenario_id = scenario["id"].as_str().expect("a scenario id").to_string();
-    sign_in_by_link(session, &server).await;
+    sign_in_as_admin(session, &server).await;
     // Confirmations (revoke) answer yes.
     session.execute("window.confirm = () => true", vec![]).await;
 
@@ -1056,9 +910,9 @@ async fn the_tokens_page_shows_a_new_secret_once_and_the_share_dialog_names_the_
             .is_some_and(|w| w.contains("will not be shown again")),
         "{shown}"
     );
-    let laptop = Caller::with_token(&server, secret.clone());
-    assert_eq!(laptop.get("/api/v1/me").await["user"], "admin");
-    let listed = admin.get("/api/v1/tokens").await;
+    let laptop = server.with_token(&secret);
+    assert_eq!(laptop.me().await["user"], ADMIN);
+    let listed = server.get("/api/v1/tokens").await.expect(200);
     let token = listed["items"]
         .as_array()
         .expect("token items")
@@ -1094,7 +948,7 @@ async fn the_tokens_page_shows_a_new_secret_once_and_the_share_dialog_names_the_
             "return ![...document.querySelectorAll('#token-list tbody th')].some(t => t.textContent === 'laptop')",
         )
         .await;
-    laptop.send(reqwest::Method::GET, "/api/v1/me", 401).await;
+    laptop.get("/api/v1/me").await.expect_problem(401);
 
     // The share dialog: an unknown user is named beside its row; then private, carol edits.
     session
@@ -1149,7 +1003,7 @@ async fn the_tokens_page_shows_a_new_secret_once_and_the_share_dialog_names_the_
                && document.querySelector('#scenario-access').textContent.includes('carol (edit)')",
         )
         .await;
-    let stored = admin.get(&format!("/api/v1/scenarios/{scenario_id}")).await;
+    let stored = server.archive().get(&scenario_id).await.expect(200);
     assert_eq!(stored["visibility"], "private", "{stored}");
     assert_eq!(
         stored["grants"],
@@ -1174,30 +1028,18 @@ async fn a_viewer_finds_what_they_may_not_do_disabled_with_the_reason_and_a_forc
     };
     let session = &browser.session;
     let server = TestServer::start(&[]).await;
-    let admin = Caller::admin(&server);
-    cli(&server, &["users", "add", "vic", "--role", "viewer"]);
-    let vic = Caller::with_token(
-        &server,
-        cli(
-            &server,
-            &["token", "create", "--user", "vic", "--name", "vic"],
-        ),
-    );
-    let job = admin
-        .post(
-            "/api/v1/jobs",
-            &json!({ "scenario": { "duration_s": 1 }, "label": "admin's run" }),
-            202,
-        )
-        .await;
+    let vic = server.user("vic", "viewer").await;
+    let job = server
+        .jobs()
+        .submit(&json!({ "scenario": { "duration_s": 1 }, "label": "admin's run" }))
+        .await
+        .expect(202);
     let job_id = job["id"].as_str().expect("a job id").to_string();
-    let scenario = admin
-        .post(
-            "/api/v1/scenarios",
-            &json!({ "name": "admin's scenario", "scenario": { "duration_s": 1 } }),
-            201,
-        )
-        .await;
+    let scenario = server
+        .archive()
+        .create(&json!({ "name": "admin's scenario", "scenario": { "duration_s": 1 } }))
+        .await
+        .expect(201);
     let scenario_id = scenario["id"].as_str().expect("a scenario id").to_string();
     sign_in_as(session, &server, "vic").await;
 
@@ -1229,7 +1071,7 @@ async fn a_viewer_finds_what_they_may_not_do_disabled_with_the_reason_and_a_forc
     assert!(
         delete["title"]
             .as_str()
-            .is_some_and(|t| t.contains("owner (admin)")),
+            .is_some_and(|t| t.contains(&format!("owner ({ADMIN})"))),
         "the reason names the owner: {delete}"
     );
     assert_eq!(
@@ -1272,13 +1114,7 @@ async fn a_viewer_finds_what_they_may_not_do_disabled_with_the_reason_and_a_forc
     save_screenshot(session, "viewer.png").await;
 
     // Forced past the page: the server's 403 detail is shown where it was attempted.
-    let detail = vic
-        .send(
-            reqwest::Method::DELETE,
-            &format!("/api/v1/scenarios/{scenario_id}"),
-            403,
-        )
-        .await["detail"]
+    let detail = vic.archive().delete(&scenario_id).await.expect_problem(403)["detail"]
         .as_str()
         .expect("a 403 names what is missing")
         .to_string();
@@ -1301,7 +1137,7 @@ async fn a_viewer_finds_what_they_may_not_do_disabled_with_the_reason_and_a_forc
         shown.as_str().is_some_and(|s| s.contains(&detail)),
         "the page shows {shown}, the server said {detail:?}"
     );
-    admin.get(&format!("/api/v1/scenarios/{scenario_id}")).await;
+    server.archive().get(&scenario_id).await.expect(200);
 
     let errors = console_errors(
         session.browser_log().await,
