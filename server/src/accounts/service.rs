@@ -50,6 +50,17 @@ pub struct AccountService {
     audit: Audit,
 }
 
+/// The Argon2id hash of a password, if one is given, computed off the async runtime.
+async fn hashed(password: Option<String>) -> Result<Option<String>, StoreError> {
+    let Some(password) = password else {
+        return Ok(None);
+    };
+    tokio::task::spawn_blocking(move || hash_password(&password))
+        .await
+        .map(Some)
+        .map_err(|e| StoreError::Corrupt(format!("hashing a password failed: {e}")))
+}
+
 fn principal(user: Credentials, authentication: Authentication, address: &str) -> Principal {
     Principal {
         user: user.name,
@@ -297,14 +308,7 @@ impl AccountService {
     ) -> Result<User, AccountError> {
         principal.require(Role::Admin, "adding users")?;
         user.check().map_err(AccountError::Invalid)?;
-        let hash = match user.password {
-            Some(password) => Some(
-                tokio::task::spawn_blocking(move || hash_password(&password))
-                    .await
-                    .map_err(|e| StoreError::Corrupt(format!("hashing a password failed: {e}")))?,
-            ),
-            None => None,
-        };
+        let hash = hashed(user.password).await?;
         if !self
             .store
             .insert_user(&user.name, user.role, hash.as_deref())
@@ -341,14 +345,7 @@ impl AccountService {
     ) -> Result<User, AccountError> {
         principal.require(Role::Admin, "changing users")?;
         change.check().map_err(AccountError::Invalid)?;
-        let hash = match change.password {
-            Some(password) => Some(
-                tokio::task::spawn_blocking(move || hash_password(&password))
-                    .await
-                    .map_err(|e| StoreError::Corrupt(format!("hashing a password failed: {e}")))?,
-            ),
-            None => None,
-        };
+        let hash = hashed(change.password).await?;
         if !self
             .store
             .update_user(name, change.role, hash.as_deref())
