@@ -50,7 +50,7 @@ pub fn characteristic(
     let d_m = plant.hydraulics.motor_displacement;
     let closed_form =
         -plant.ring_ratio.powi(2) * plant.hydraulics.leakage_coefficient / (d_m * d_m);
-    let runs = (spec.input_rpm.len() * spec.load_torque_nm.len()) as f64;
+    let runs = scenario.characteristic_runs() as f64;
     let mut done = 0.0;
 
     let mut curves = Vec::with_capacity(spec.input_rpm.len());

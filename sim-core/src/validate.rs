@@ -7,7 +7,7 @@ use serde::Serialize;
 
 use crate::drive::{Load, Plant};
 use crate::gcu::FeedforwardMap;
-use crate::scenario::{Breakpoints, Feedforward, Scenario};
+use crate::scenario::{Analysis, Breakpoints, Feedforward, Scenario};
 
 /// One problem with one field of a scenario.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
@@ -46,6 +46,40 @@ impl ValidScenario {
 
     pub fn into_scenario(self) -> Scenario {
         self.scenario
+    }
+
+    /// Integration steps `analysis` takes: what running it costs.
+    pub fn steps(&self, analysis: Analysis) -> u64 {
+        let s = &self.scenario;
+        let whole = |v: f64| {
+            whole_steps(v, s.solver.step_s).expect("validated as a whole multiple of step_s")
+        };
+        match analysis {
+            Analysis::Transient => whole(s.duration_s),
+            Analysis::Characteristic => self
+                .characteristic_runs()
+                .saturating_mul(whole(s.characteristic.run_s)),
+        }
+    }
+
+    /// Simulated seconds of the `characteristic` analysis: `run_s` at every input speed
+    /// and every load torque.
+    pub fn characteristic_s(&self) -> f64 {
+        self.characteristic_runs() as f64 * self.scenario.characteristic.run_s
+    }
+
+    /// The characteristic's runs: one per input speed and load torque.
+    pub fn characteristic_runs(&self) -> u64 {
+        let spec = &self.scenario.characteristic;
+        (spec.input_rpm.len() as u64).saturating_mul(spec.load_torque_nm.len() as u64)
+    }
+
+    /// Trace rows `analysis` emits (the characteristic emits none).
+    pub fn trace_samples(&self, analysis: Analysis) -> u64 {
+        match analysis {
+            Analysis::Transient => crate::sim::sample_count(self) as u64,
+            Analysis::Characteristic => 0,
+        }
     }
 }
 
@@ -584,6 +618,25 @@ mod tests {
                 "label",
             ]
         );
+    }
+
+    #[test]
+    fn a_run_costs_its_steps() {
+        let mut scenario = Scenario {
+            duration_s: 3600.0,
+            ..Scenario::default()
+        };
+        scenario.solver.output_interval_s = 0.01;
+        scenario.characteristic.run_s = 1.5;
+        let valid = scenario.validate().unwrap();
+        // At the default step of 10 µs one hour is 3.6e8 steps (and 360,001 samples at
+        // 10 ms); the default characteristic is 6 speeds × 9 torques × 1.5 s = 81 s, 8.1e6 steps.
+        assert_eq!(valid.steps(Analysis::Transient), 360_000_000);
+        assert_eq!(valid.trace_samples(Analysis::Transient), 360_001);
+        assert_eq!(valid.characteristic_runs(), 54);
+        assert_eq!(valid.characteristic_s(), 81.0);
+        assert_eq!(valid.steps(Analysis::Characteristic), 8_100_000);
+        assert_eq!(valid.trace_samples(Analysis::Characteristic), 0);
     }
 
     #[test]
