@@ -111,6 +111,9 @@ pub struct LoginLinkArgs {
     pub db: DbArg,
 }
 
+/// The most trace samples sim-core keeps of one run.
+const MAX_TRACE_SAMPLES: u64 = sim_core::validate::MAX_TRACE_SAMPLES as u64;
+
 /// Settings of `csdlab serve`; every flag also reads an environment variable.
 #[derive(Debug, Clone, Args)]
 pub struct ServeConfig {
@@ -129,6 +132,30 @@ pub struct ServeConfig {
     /// Queued jobs beyond which a submission is refused with 429.
     #[arg(long, env = "CSDLAB_QUEUE_CAP", default_value_t = 1000)]
     pub queue_cap: u32,
+    /// Simulation steps of queued jobs beyond which a submission is refused with 429
+    /// [default: a hundred one-hour missions at the default 10 µs step].
+    #[arg(
+        long,
+        env = "CSDLAB_MAX_QUEUED_STEPS",
+        default_value_t = 36_000_000_000
+    )]
+    pub max_queued_steps: u64,
+    /// Simulation steps one run may take (its simulated time / solver.step_s)
+    /// [default: a one-hour mission at the default 10 µs step].
+    #[arg(long, env = "CSDLAB_MAX_STEPS_PER_RUN", default_value_t = 360_000_000)]
+    pub max_steps_per_run: u64,
+    /// Trace samples one transient run may keep, 2 to sim-core's bound of 2,000,000.
+    #[arg(
+        long,
+        env = "CSDLAB_MAX_TRACE_SAMPLES",
+        default_value_t = MAX_TRACE_SAMPLES,
+        value_parser = clap::value_parser!(u64).range(2..=MAX_TRACE_SAMPLES)
+    )]
+    pub max_trace_samples: u64,
+    /// Simulated seconds of one characteristic analysis (input speeds × load torques ×
+    /// run_s) [default: as long as a one-hour mission; the preset's is 108 s].
+    #[arg(long, env = "CSDLAB_MAX_CHARACTERISTIC_S", default_value_t = 3600.0)]
+    pub max_characteristic_s: f64,
     /// Wall time one run may take before it fails, s.
     #[arg(long, env = "CSDLAB_JOB_TIME_CAP_S", default_value_t = 600.0)]
     pub job_time_cap_s: f64,

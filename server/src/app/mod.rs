@@ -19,8 +19,9 @@ use crate::config::{AuthMode, ServeConfig};
 use crate::db::{Database, OpenError, StoreError};
 use crate::gate::Gate;
 use crate::jobs::JobService;
+use crate::jobs::admission::Limits;
 use crate::jobs::events::Events;
-use crate::jobs::store::JobStore;
+use crate::jobs::store::{JobStore, QueueCaps};
 use crate::jobs::worker::{WorkerSettings, Workers};
 use crate::telemetry::Telemetry;
 use crate::traces::TraceService;
@@ -84,7 +85,15 @@ pub fn services(database: Database, config: ServeConfig) -> AppState {
         events,
         workers.clone(),
         audit.clone(),
-        config.queue_cap,
+        Limits {
+            queue: QueueCaps {
+                jobs: config.queue_cap,
+                steps: config.max_queued_steps,
+            },
+            max_steps_per_run: config.max_steps_per_run,
+            max_trace_samples: config.max_trace_samples,
+            max_characteristic_s: config.max_characteristic_s,
+        },
     );
     let gate = Gate::new(
         config.auth,

@@ -1,5 +1,6 @@
 //! Simulation jobs: the durable queue, its rules, and the workers that run it.
 
+pub mod admission;
 pub mod events;
 pub mod model;
 pub mod service;

@@ -3,6 +3,7 @@
 
 use sim_core::FieldError;
 
+use super::admission::Limits;
 use super::events::{Events, JobEvent};
 use super::model::{JobAnalysis, JobList, JobRequest, JobRow, JobSource, JobStatus};
 use super::store::{Idempotency, Insert, JobStore, NewJob};
@@ -22,8 +23,8 @@ pub enum JobError {
     NotFound(String),
     #[error("the request has invalid fields")]
     Invalid(Vec<FieldError>),
-    #[error("the job queue is full ({queued} jobs queued)")]
-    QueueFull { queued: i64 },
+    #[error("the job queue is full ({queued} jobs of {queued_steps} simulation steps queued)")]
+    QueueFull { queued: i64, queued_steps: u64 },
     #[error("job {id} has already finished ({}); it cannot be cancelled", status.as_str())]
     AlreadyFinished { id: String, status: JobStatus },
     #[error("job {id} is a {} analysis; {}", analysis.as_str(), where_results_are(id, *analysis))]
@@ -73,8 +74,8 @@ pub struct JobService {
     events: Events,
     workers: Workers,
     audit: Audit,
-    /// Queued jobs beyond which a submission is refused.
-    queue_cap: u32,
+    /// What one job may cost and the queue may hold.
+    limits: Limits,
 }
 
 /// Ok if `principal` may cancel or delete `job`: its owner, or an admin.
@@ -101,7 +102,7 @@ impl JobService {
         events: Events,
         workers: Workers,
         audit: Audit,
-        queue_cap: u32,
+        limits: Limits,
     ) -> JobService {
         JobService {
             store,
@@ -109,7 +110,7 @@ impl JobService {
             events,
             workers,
             audit,
-            queue_cap,
+            limits,
         }
     }
 
@@ -144,6 +145,10 @@ impl JobService {
                 (scenario, Some((scenario_id, version)))
             }
         };
+        let cost_steps = self
+            .limits
+            .admit(&scenario, request.analysis.into())
+            .map_err(JobError::Invalid)?;
         let document = crate::input::stored(&scenario);
         let id = uuid::Uuid::now_v7().to_string();
         let job = NewJob {
@@ -155,8 +160,9 @@ impl JobService {
             scenario_version: archived.as_ref().map(|(_, version)| *version),
             owner: &principal.user,
             idempotency,
+            cost_steps,
         };
-        match self.store.insert(job, self.queue_cap).await? {
+        match self.store.insert(job, self.limits.queue).await? {
             Insert::Created(job) => {
                 tracing::info!(job = %job.id, analysis = job.analysis.as_str(), "job queued");
                 self.workers.wake();
@@ -183,7 +189,13 @@ impl JobService {
                     created: false,
                 })
             }
-            Insert::QueueFull { queued } => Err(JobError::QueueFull { queued }),
+            Insert::QueueFull {
+                queued,
+                queued_steps,
+            } => Err(JobError::QueueFull {
+                queued,
+                queued_steps,
+            }),
         }
     }
 
@@ -320,7 +332,16 @@ mod tests {
         let accounts = AccountService::new(AccountStore::new(database.pool.clone()), audit.clone());
         let archive =
             ArchiveService::new(ArchiveStore::new(database.pool), accounts, audit.clone());
-        let jobs = JobService::new(store, archive.clone(), events, workers, audit, 10);
+        let limits = Limits {
+            queue: crate::jobs::store::QueueCaps {
+                jobs: 10,
+                steps: u64::MAX,
+            },
+            max_steps_per_run: 360_000_000,
+            max_trace_samples: 2_000_000,
+            max_characteristic_s: 3600.0,
+        };
+        let jobs = JobService::new(store, archive.clone(), events, workers, audit, limits);
         (jobs, archive)
     }
 

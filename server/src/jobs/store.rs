@@ -25,6 +25,16 @@ pub struct NewJob<'a> {
     pub owner: &'a str,
     /// The key and a hash of the body it came with.
     pub idempotency: Option<Idempotency<'a>>,
+    /// Integration steps it runs (sim-core's `ValidScenario::steps`).
+    pub cost_steps: u64,
+}
+
+/// What the queue may hold: jobs, and the steps they run. An empty queue takes any job
+/// (the per-run limits bound a single one).
+#[derive(Debug, Clone, Copy)]
+pub struct QueueCaps {
+    pub jobs: u32,
+    pub steps: u64,
 }
 
 /// An `Idempotency-Key` and what it stands for: one owner's one request body.
@@ -45,6 +55,7 @@ pub enum Insert {
     Existing(JobRow),
     QueueFull {
         queued: i64,
+        queued_steps: u64,
     },
 }
 
@@ -57,10 +68,10 @@ impl JobStore {
         JobStore { pool }
     }
 
-    /// Inserts a queued job unless the queue holds `queue_cap` jobs or the owner's
-    /// idempotency key was seen. `BEGIN IMMEDIATE` makes the cap check and the insert one
-    /// step.
-    pub async fn insert(&self, job: NewJob<'_>, queue_cap: u32) -> StoreResult<Insert> {
+    /// Inserts a queued job unless the queue is at its caps (jobs, or steps with this
+    /// job's) or the owner's idempotency key was seen. `BEGIN IMMEDIATE` makes the cap
+    /// check and the insert one step.
+    pub async fn insert(&self, job: NewJob<'_>, caps: QueueCaps) -> StoreResult<Insert> {
         let key = job.idempotency.map(|i| scoped_key(job.owner, i.key));
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
         if let Some(key) = &key {
@@ -76,16 +87,22 @@ impl JobStore {
                 return Ok(Insert::Existing(row));
             }
         }
-        let queued: i64 = sqlx::query_scalar("SELECT count(*) FROM jobs WHERE status = 'queued'")
-            .fetch_one(&mut *tx)
-            .await?;
-        if queued >= i64::from(queue_cap) {
-            return Ok(Insert::QueueFull { queued });
+        // total() is a float: a sum of huge costs cannot overflow.
+        let (queued, queued_steps): (i64, f64) =
+            sqlx::query_as("SELECT count(*), total(cost_steps) FROM jobs WHERE status = 'queued'")
+                .fetch_one(&mut *tx)
+                .await?;
+        let over_steps = queued > 0 && queued_steps + job.cost_steps as f64 > caps.steps as f64;
+        if queued >= i64::from(caps.jobs) || over_steps {
+            return Ok(Insert::QueueFull {
+                queued,
+                queued_steps: queued_steps as u64,
+            });
         }
         let row: JobRow = sqlx::query_as(concat!(
             "INSERT INTO jobs (id, status, analysis, label, scenario, scenario_id, \
-             scenario_version, owner, idempotency_key, idempotency_sha256) \
-             VALUES (?, 'queued', ?, ?, ?, ?, ?, ?, ?, ?) RETURNING ",
+             scenario_version, owner, idempotency_key, idempotency_sha256, cost_steps) \
+             VALUES (?, 'queued', ?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING ",
             job_columns!()
         ))
         .bind(job.id)
@@ -97,6 +114,7 @@ impl JobStore {
         .bind(job.owner)
         .bind(&key)
         .bind(job.idempotency.map(|i| i.body_sha256))
+        .bind(i64::try_from(job.cost_steps).unwrap_or(i64::MAX))
         .fetch_one(&mut *tx)
         .await?;
         tx.commit().await?;
@@ -309,6 +327,25 @@ mod tests {
     use crate::db::Database;
     use crate::traces::BlockWriter;
 
+    const CAPS: QueueCaps = QueueCaps {
+        jobs: 10,
+        steps: 1_000_000,
+    };
+
+    fn job(id: &str, cost_steps: u64) -> NewJob<'_> {
+        NewJob {
+            id,
+            analysis: JobAnalysis::Transient,
+            label: None,
+            scenario: "{}",
+            scenario_id: None,
+            scenario_version: None,
+            owner: "tester",
+            idempotency: None,
+            cost_steps,
+        }
+    }
+
     fn results() -> Results {
         let mut blocks = BlockWriter::default();
         for i in 0..10 {
@@ -330,18 +367,8 @@ mod tests {
     async fn an_attempt_that_lost_its_lease_writes_nothing() {
         let database = Database::in_memory().await.unwrap();
         let store = JobStore::new(database.pool.clone());
-        let job = NewJob {
-            id: "job-1",
-            analysis: JobAnalysis::Transient,
-            label: None,
-            scenario: "{}",
-            scenario_id: None,
-            scenario_version: None,
-            owner: "tester",
-            idempotency: None,
-        };
         assert!(matches!(
-            store.insert(job, 10).await.unwrap(),
+            store.insert(job("job-1", 1000), CAPS).await.unwrap(),
             Insert::Created(_)
         ));
         // The first attempt's lease has already run out when the second claims the job.
@@ -370,5 +397,35 @@ mod tests {
         let row = store.get("job-1").await.unwrap().unwrap();
         assert_eq!((row.status, row.attempts), (JobStatus::Succeeded, 2));
         assert_eq!(row.analysis, JobAnalysis::Transient);
+    }
+
+    #[tokio::test]
+    async fn the_queue_refuses_a_job_past_its_steps_but_an_empty_queue_takes_any() {
+        let database = Database::in_memory().await.unwrap();
+        let store = JobStore::new(database.pool.clone());
+        let created = |insert| matches!(insert, Insert::Created(_));
+        assert!(created(
+            store.insert(job("a", 600_000), CAPS).await.unwrap()
+        ));
+        assert!(created(
+            store.insert(job("b", 400_000), CAPS).await.unwrap()
+        ));
+        assert!(matches!(
+            store.insert(job("c", 1), CAPS).await.unwrap(),
+            Insert::QueueFull {
+                queued: 2,
+                queued_steps: 1_000_000
+            }
+        ));
+        // Running jobs are not queued: with both taken, a job above the cap gets in.
+        store.claim("worker", 60_000).await.unwrap().unwrap();
+        store.claim("worker", 60_000).await.unwrap().unwrap();
+        assert!(created(
+            store.insert(job("d", 5_000_000), CAPS).await.unwrap()
+        ));
+        assert!(matches!(
+            store.insert(job("e", 1), CAPS).await.unwrap(),
+            Insert::QueueFull { queued: 1, .. }
+        ));
     }
 }

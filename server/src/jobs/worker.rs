@@ -362,7 +362,7 @@ mod tests {
     use super::*;
     use crate::db::Database;
     use crate::jobs::model::{JobAnalysis, JobStatus};
-    use crate::jobs::store::{Insert, NewJob};
+    use crate::jobs::store::{Insert, NewJob, QueueCaps};
     use crate::traces::TraceRequest;
     use crate::traces::TraceService;
     use crate::traces::store::TraceStore;
@@ -390,9 +390,19 @@ mod tests {
             scenario_version: None,
             owner: "tester",
             idempotency: None,
+            cost_steps: 1000,
         };
         assert!(matches!(
-            store.insert(job, 10).await.unwrap(),
+            store
+                .insert(
+                    job,
+                    QueueCaps {
+                        jobs: 10,
+                        steps: u64::MAX
+                    }
+                )
+                .await
+                .unwrap(),
             Insert::Created(_)
         ));
 
