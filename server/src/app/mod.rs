@@ -16,13 +16,13 @@ use crate::archive::ArchiveService;
 use crate::archive::store::ArchiveStore;
 use crate::audit::Audit;
 use crate::config::{AuthMode, ServeConfig};
-use crate::db::{Database, OpenError, StoreError};
+use crate::db::{Database, OpenError};
 use crate::gate::Gate;
-use crate::jobs::JobService;
 use crate::jobs::admission::Limits;
 use crate::jobs::events::Events;
 use crate::jobs::store::{JobStore, QueueCaps};
 use crate::jobs::worker::{WorkerSettings, Workers};
+use crate::jobs::{JobError, JobService};
 use crate::telemetry::Telemetry;
 use crate::traces::TraceService;
 use crate::traces::store::TraceStore;
@@ -32,7 +32,7 @@ pub enum StartupError {
     #[error(transparent)]
     Database(#[from] OpenError),
     #[error("cannot return interrupted runs to the queue: {0}")]
-    Requeue(#[from] StoreError),
+    Requeue(#[from] JobError),
     #[error(
         "--auth none is for one person on one machine: it needs a loopback --listen \
          address, not {0}"
@@ -122,12 +122,6 @@ impl Application {
             return Err(StartupError::AuthNoneExposed(config.listen));
         }
         let database = Database::open(&config.db).await?;
-        let requeued = JobStore::new(database.pool.clone())
-            .requeue_all_running()
-            .await?;
-        if requeued > 0 {
-            tracing::warn!(requeued, "interrupted runs returned to the queue");
-        }
         let listener =
             TcpListener::bind(config.listen)
                 .await
@@ -136,6 +130,13 @@ impl Application {
                     source,
                 })?;
         let state = services(database, config);
+        let recovered = state.jobs.recover_interrupted().await?;
+        if recovered.requeued > 0 {
+            tracing::warn!(
+                requeued = recovered.requeued,
+                "interrupted runs returned to the queue"
+            );
+        }
         let first_login = match state.config.auth {
             AuthMode::Session => state.accounts.bootstrap().await?,
             AuthMode::None => None,

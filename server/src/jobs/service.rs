@@ -6,7 +6,7 @@ use sim_core::FieldError;
 use super::admission::Limits;
 use super::events::{Events, JobEvent};
 use super::model::{JobAnalysis, JobList, JobRequest, JobRow, JobSource, JobStatus};
-use super::store::{Idempotency, Insert, JobStore, NewJob};
+use super::store::{Idempotency, Insert, JobStore, NewJob, Recovered};
 use super::worker::{StopReason, Workers};
 use crate::accounts::model::Forbidden;
 use crate::accounts::{Principal, Role};
@@ -16,6 +16,9 @@ use crate::db::StoreError;
 
 /// Longest accepted `Idempotency-Key`, bytes.
 pub const MAX_IDEMPOTENCY_KEY_BYTES: usize = 200;
+/// Runs of one job that may take the process down before the job fails instead of
+/// running again: a poison job must not crash every start for ever.
+pub const MAX_CRASHED_RUNS: i64 = 3;
 
 #[derive(Debug, thiserror::Error)]
 pub enum JobError {
@@ -112,6 +115,20 @@ impl JobService {
             audit,
             limits,
         }
+    }
+
+    /// On start, before the workers: the runs a dead process left behind go back to the
+    /// queue, except a job whose runs took the process down [`MAX_CRASHED_RUNS`] times,
+    /// which fails.
+    pub async fn recover_interrupted(&self) -> Result<Recovered, JobError> {
+        let error = format!(
+            "the server stopped during this job's run {MAX_CRASHED_RUNS} times; it is not retried"
+        );
+        let recovered = self.store.recover_running(MAX_CRASHED_RUNS, &error).await?;
+        for id in &recovered.failed {
+            tracing::error!(job = %id, "{error}");
+        }
+        Ok(recovered)
     }
 
     /// Queues the job for `principal`, stored before this returns; an idempotency key the

@@ -59,6 +59,15 @@ pub enum Insert {
     },
 }
 
+/// What a start found of the runs a dead process left behind.
+#[derive(Debug, Default)]
+pub struct Recovered {
+    /// Back in the queue.
+    pub requeued: u64,
+    /// Failed as poison: their runs took the process down too often.
+    pub failed: Vec<String>,
+}
+
 fn to_json(value: &impl serde::Serialize) -> String {
     serde_json::to_string(value).expect("results serialise")
 }
@@ -265,16 +274,31 @@ impl JobStore {
         Ok(result.rows_affected() == 1)
     }
 
-    /// On start: runs that a killed process left behind go back to the queue. One server
-    /// owns a database file, so any `running` row at start-up belongs to a dead process.
-    pub async fn requeue_all_running(&self) -> StoreResult<u64> {
-        let result = sqlx::query(
-            "UPDATE jobs SET status = 'queued', progress = 0, started_at = NULL, \
-             lease_owner = NULL, lease_expires_ms = NULL WHERE status = 'running'",
+    /// On start: runs that a killed process left behind count a crash each; a job at
+    /// `max_crashes` fails with `error`, the others go back to the queue. One server owns
+    /// a database file, so any `running` row at start-up belongs to a dead process.
+    pub async fn recover_running(&self, max_crashes: i64, error: &str) -> StoreResult<Recovered> {
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let failed: Vec<String> = sqlx::query_scalar(
+            "UPDATE jobs SET status = 'failed', error = ?1, crashed_runs = crashed_runs + 1, \
+             finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), \
+             lease_owner = NULL, lease_expires_ms = NULL \
+             WHERE status = 'running' AND crashed_runs + 1 >= ?2 RETURNING id",
         )
-        .execute(&self.pool)
+        .bind(error)
+        .bind(max_crashes)
+        .fetch_all(&mut *tx)
         .await?;
-        Ok(result.rows_affected())
+        let requeued = sqlx::query(
+            "UPDATE jobs SET status = 'queued', progress = 0, started_at = NULL, \
+             crashed_runs = crashed_runs + 1, lease_owner = NULL, lease_expires_ms = NULL \
+             WHERE status = 'running'",
+        )
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+        tx.commit().await?;
+        Ok(Recovered { requeued, failed })
     }
 
     /// Cancels a queued or running job (a running one loses its lease, so its worker can
@@ -427,5 +451,40 @@ mod tests {
             store.insert(job("e", 1), CAPS).await.unwrap(),
             Insert::QueueFull { queued: 1, .. }
         ));
+    }
+
+    #[tokio::test]
+    async fn a_job_found_running_at_its_third_crash_fails_and_a_graceful_requeue_is_no_crash() {
+        let database = Database::in_memory().await.unwrap();
+        let store = JobStore::new(database.pool.clone());
+        store.insert(job("poison", 1000), CAPS).await.unwrap();
+        store.insert(job("other", 1000), CAPS).await.unwrap();
+        let crash = || async {
+            let running = store.claim("worker", 60_000).await.unwrap().unwrap();
+            assert_eq!(running.id, "poison");
+            store.recover_running(3, "crashed thrice").await.unwrap()
+        };
+        for _ in 0..2 {
+            let recovered = crash().await;
+            assert_eq!((recovered.requeued, recovered.failed.len()), (1, 0));
+        }
+        store.claim("worker", 60_000).await.unwrap().unwrap();
+        assert!(store.requeue("poison", "worker").await.unwrap());
+        let recovered = crash().await;
+        assert_eq!(
+            (recovered.requeued, recovered.failed),
+            (0, vec!["poison".to_string()])
+        );
+
+        let poison = store.get("poison").await.unwrap().unwrap();
+        assert_eq!((poison.status, poison.attempts), (JobStatus::Failed, 4));
+        assert_eq!(poison.error.as_deref(), Some("crashed thrice"));
+        assert!(poison.finished_at.is_some());
+        let other = store.get("other").await.unwrap().unwrap();
+        assert_eq!((other.status, other.attempts), (JobStatus::Queued, 0));
+        assert_eq!(
+            store.claim("worker", 60_000).await.unwrap().unwrap().id,
+            "other"
+        );
     }
 }
