@@ -7,6 +7,7 @@ mod fixtures;
 mod harness;
 
 mod access;
+mod admission;
 mod browser;
 mod cli;
 mod durability;
