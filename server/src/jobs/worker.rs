@@ -303,21 +303,23 @@ impl Pool {
                 Err(error) => RunFailure::Thread(error.to_string()),
             })
         });
+        // A stop request explains a run that stopped; a run that failed on its own (a
+        // panic, an unstable model) failed, whatever was asked of it meanwhile.
         let written = match (computed, control.reason()) {
             (Ok(results), _) => self.store_results(&id, owner, duration_s, &results).await,
-            (Err(_), Some(StopReason::Shutdown)) => {
+            (Err(_), Some(StopReason::Cancelled | StopReason::LeaseLost)) => Ok(false),
+            (Err(RunFailure::Stopped), Some(StopReason::Shutdown)) => {
                 tracing::info!(job = %id, "run interrupted by shutdown; back in the queue");
                 self.store.requeue(&id, owner).await
             }
-            (Err(_), Some(StopReason::Cancelled | StopReason::LeaseLost)) => Ok(false),
-            (Err(_), Some(StopReason::TimeCap)) => {
+            (Err(RunFailure::Stopped), Some(StopReason::TimeCap)) => {
                 let error = format!(
                     "the run exceeded the per-job time cap of {} s and was stopped",
                     self.settings.time_cap_s
                 );
                 self.fail(&id, owner, duration_s, &error).await
             }
-            (Err(failure), None) => {
+            (Err(failure), _) => {
                 self.fail(&id, owner, duration_s, &failure.to_string())
                     .await
             }
