@@ -227,7 +227,8 @@ function render(job) {
 
 function meta(job) {
   const parts = [];
-  const simulated = job.scenario?.duration_s;
+  // A list item carries `simulated_s`; a job fetched whole has its scenario instead.
+  const simulated = job.simulated_s ?? job.scenario?.duration_s;
   if (job.analysis === "characteristic") parts.push("characteristic");
   else if (Number.isFinite(simulated)) parts.push(`${simulated} s sim.`);
   if (job.status === "running" && Number.isFinite(job.progress)) parts.push(`${Math.round(job.progress * 100)} %`);

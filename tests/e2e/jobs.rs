@@ -320,3 +320,84 @@ async fn the_event_stream_reports_progress_and_ends_with_the_final_status() {
     assert_eq!(again.len(), 1);
     assert_eq!(again[0].1["status"], "succeeded");
 }
+
+/// A scenario whose N2 table makes its body just under the 1 MiB limit.
+fn scenario_near_the_body_limit() -> Value {
+    // `[t,11000.5]` with whole seconds: about 16 bytes a point.
+    let n2_rpm: Vec<[f64; 2]> = (0..58_000).map(|i| [f64::from(i), 11000.5]).collect();
+    let body = json!({ "scenario": { "duration_s": 0.05, "engine": { "n2_rpm": n2_rpm } } });
+    let bytes = body.to_string().len();
+    assert!(
+        (900_000..1 << 20).contains(&bytes),
+        "the body is near the 1 MiB limit: {bytes} bytes"
+    );
+    body
+}
+
+#[tokio::test]
+async fn a_list_of_jobs_is_summaries_small_whatever_the_jobs_hold() {
+    let app = TestApp::spawn(&["--workers", "1"]).await;
+    let body = scenario_near_the_body_limit();
+    let mut ids = Vec::new();
+    for _ in 0..10 {
+        ids.push(id_of(&app.jobs().submit(&body).await.expect(202)));
+    }
+    let mut whole_bytes = 0;
+    for id in &ids {
+        assert_eq!(app.jobs().wait_finished(id).await["status"], "succeeded");
+        whole_bytes += app.jobs().get(id).await.text().len();
+    }
+    let answer = app.jobs().list("limit=50").await;
+    let list_bytes = answer.text().len();
+    eprintln!("ten jobs: whole {whole_bytes} bytes, their list {list_bytes} bytes");
+    assert!(list_bytes < 100_000, "the list is {list_bytes} bytes");
+    let page = answer.expect(200);
+    let items = page["items"].as_array().unwrap();
+    assert_eq!(items.len(), 10);
+    for item in items {
+        for absent in ["scenario", "disturbances", "metrics", "verdicts"] {
+            assert!(item.get(absent).is_none(), "no {absent} in a list: {item}");
+        }
+        for present in [
+            "id",
+            "owner",
+            "status",
+            "analysis",
+            "created_at",
+            "finished_at",
+        ] {
+            assert!(!item[present].is_null(), "{present} in a list item: {item}");
+        }
+        assert_eq!(item["simulated_s"], 0.05);
+        assert_eq!(item["progress"], 1.0);
+        let metrics = &item["headline_metrics"];
+        let (min, max) = (&metrics["frequency_min_hz"], &metrics["frequency_max_hz"]);
+        assert!(min.as_f64().unwrap() <= max.as_f64().unwrap(), "{metrics}");
+        assert!(metrics["frequency_mean_hz"].is_f64() && metrics["max_deviation_pct"].is_f64());
+        let outcomes = item["verdict_outcomes"].as_array().unwrap();
+        assert!(!outcomes.is_empty());
+        for outcome in outcomes {
+            assert!(
+                outcome["name"].is_string() && outcome["passed"].is_boolean(),
+                "{outcome}"
+            );
+            assert!(outcome.get("description").is_none(), "{outcome}");
+        }
+    }
+    // The whole job is still one GET away, and its headline numbers are the list's.
+    let whole = app.jobs().get(&ids[0]).await.expect(200);
+    let n2 = whole["scenario"]["engine"]["n2_rpm"].as_array().unwrap();
+    assert_eq!(n2.len(), 58_000);
+    let listed = items
+        .iter()
+        .find(|item| item["id"] == ids[0].as_str())
+        .unwrap();
+    assert_eq!(
+        listed["headline_metrics"]["frequency_min_hz"],
+        whole["metrics"]["frequency_min_hz"]
+    );
+    assert_eq!(
+        listed["verdict_outcomes"][0]["worst_margin"],
+        whole["verdicts"][0]["worst_margin"]
+    );
+}

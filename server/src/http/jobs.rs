@@ -20,7 +20,7 @@ use crate::accounts::Principal;
 use crate::app::state::AppState;
 use crate::jobs::JobService;
 use crate::jobs::events::{EventKind, JobEvent};
-use crate::jobs::model::{JobPage, JobResource, JobRow, ListQuery, SubmitJob};
+use crate::jobs::model::{JobPage, JobResource, JobRow, JobSummary, ListQuery, SubmitJob};
 use crate::jobs::service::MAX_IDEMPOTENCY_KEY_BYTES;
 use crate::jobs::store::Idempotency;
 
@@ -100,7 +100,8 @@ async fn read(
     Ok(Json(JobResource::from(&state.jobs.get(&id).await?)))
 }
 
-/// Jobs, newest first, a page at a time.
+/// Jobs, newest first, a page at a time: their summaries (the scenario and the
+/// disturbances are in `GET /api/v1/jobs/{id}`).
 #[utoipa::path(get, path = "/api/v1/jobs", tag = "jobs", params(ListQuery),
     responses((status = 200, body = JobPage), (status = 422, body = Problem)))]
 async fn list(
@@ -109,7 +110,7 @@ async fn list(
 ) -> Result<Json<JobPage>, AppError> {
     let (rows, next_cursor) = state.jobs.list(query.parse()?).await?;
     Ok(Json(JobPage {
-        items: rows.iter().map(JobResource::from).collect(),
+        items: rows.into_iter().map(JobSummary::from).collect(),
         next_cursor,
     }))
 }

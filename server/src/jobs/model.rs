@@ -179,6 +179,119 @@ impl From<&JobRow> for JobResource {
     }
 }
 
+/// The columns a job list reads: no scenario document, no disturbance list.
+#[derive(Debug, Clone, sqlx::FromRow)]
+pub struct JobSummaryRow {
+    pub seq: i64,
+    pub id: String,
+    pub owner: Option<String>,
+    pub status: JobStatus,
+    pub progress: f64,
+    pub analysis: JobAnalysis,
+    pub label: Option<String>,
+    pub created_at: String,
+    pub started_at: Option<String>,
+    pub finished_at: Option<String>,
+    pub duration_s: Option<f64>,
+    pub attempts: i64,
+    pub error: Option<String>,
+    pub scenario_id: Option<String>,
+    pub scenario_version: Option<i64>,
+    pub simulated_s: Option<f64>,
+    pub metrics: Option<String>,
+    pub verdicts: Option<String>,
+}
+
+/// The columns of [`JobSummaryRow`], as [`job_columns`] is for [`JobRow`].
+macro_rules! job_summary_columns {
+    () => {
+        "seq, id, owner, status, progress, analysis, label, created_at, started_at, \
+         finished_at, duration_s, attempts, error, scenario_id, scenario_version, simulated_s, \
+         metrics, verdicts"
+    };
+}
+pub(crate) use job_summary_columns;
+
+/// The metrics a job list shows, out of MODEL.md §8's.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct HeadlineMetrics {
+    pub frequency_min_hz: f64,
+    pub frequency_max_hz: f64,
+    pub frequency_mean_hz: f64,
+    /// Largest |f − f_ref| as a percentage of f_ref.
+    pub max_deviation_pct: f64,
+    pub peak_pressure_mpa: f64,
+}
+
+/// A verdict as a job list shows it: whether it passed, and by how much.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct VerdictOutcome {
+    pub name: String,
+    pub passed: bool,
+    /// The smallest distance to the limit (negative: violated); null if nothing was checked.
+    pub worst_margin: Option<f64>,
+    pub margin_unit: String,
+}
+
+/// A job as a list shows it: its state, times and headline results, without the scenario
+/// document or the disturbance list (`GET /api/v1/jobs/{id}` has those), so that a page
+/// of jobs stays small whatever the jobs hold.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct JobSummary {
+    pub id: String,
+    pub owner: Option<String>,
+    pub status: JobStatus,
+    /// Fraction of the run done, in [0, 1].
+    pub progress: f64,
+    pub analysis: JobAnalysis,
+    pub label: Option<String>,
+    /// RFC 3339 UTC timestamps.
+    pub created_at: String,
+    pub started_at: Option<String>,
+    pub finished_at: Option<String>,
+    /// Wall time of the run that finished the job, s.
+    pub duration_s: Option<f64>,
+    /// Runs started, interrupted ones included.
+    pub attempts: i64,
+    pub error: Option<String>,
+    pub scenario_id: Option<String>,
+    pub scenario_version: Option<i64>,
+    /// The scenario's `duration_s`: the simulated time, s.
+    pub simulated_s: Option<f64>,
+    /// Transient jobs that succeeded.
+    pub headline_metrics: Option<HeadlineMetrics>,
+    pub verdict_outcomes: Option<Vec<VerdictOutcome>>,
+}
+
+impl From<JobSummaryRow> for JobSummary {
+    fn from(row: JobSummaryRow) -> Self {
+        // Results the server wrote read back; text that does not (a database edited by
+        // hand) is shown as no results rather than failing the whole list.
+        fn parsed<T: serde::de::DeserializeOwned>(text: Option<&str>) -> Option<T> {
+            text.and_then(|text| serde_json::from_str(text).ok())
+        }
+        JobSummary {
+            headline_metrics: parsed(row.metrics.as_deref()),
+            verdict_outcomes: parsed(row.verdicts.as_deref()),
+            id: row.id,
+            owner: row.owner,
+            status: row.status,
+            progress: row.progress,
+            analysis: row.analysis,
+            label: row.label,
+            created_at: row.created_at,
+            started_at: row.started_at,
+            finished_at: row.finished_at,
+            duration_s: row.duration_s,
+            attempts: row.attempts,
+            error: row.error,
+            scenario_id: row.scenario_id,
+            scenario_version: row.scenario_version,
+            simulated_s: row.simulated_s,
+        }
+    }
+}
+
 /// `POST /api/v1/jobs`, as sent.
 #[derive(Debug, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
@@ -308,7 +421,7 @@ impl ListQuery {
 /// A page of jobs, newest first.
 #[derive(Debug, Serialize, ToSchema)]
 pub struct JobPage {
-    pub items: Vec<JobResource>,
+    pub items: Vec<JobSummary>,
     /// Pass as `cursor` for the next page; null on the last page.
     pub next_cursor: Option<String>,
 }

@@ -4,7 +4,7 @@
 use sim_core::FieldError;
 
 use super::events::{Events, JobEvent};
-use super::model::{JobAnalysis, JobList, JobRequest, JobRow, JobSource, JobStatus};
+use super::model::{JobAnalysis, JobList, JobRequest, JobRow, JobSource, JobStatus, JobSummaryRow};
 use super::store::{Idempotency, Insert, JobStore, NewJob};
 use super::worker::{StopReason, Workers};
 use crate::accounts::model::Forbidden;
@@ -151,6 +151,7 @@ impl JobService {
             analysis: request.analysis,
             label: request.label.as_deref(),
             scenario: &document,
+            simulated_s: scenario.scenario().duration_s,
             scenario_id: archived.as_ref().map(|(id, _)| id.as_str()),
             scenario_version: archived.as_ref().map(|(_, version)| *version),
             owner: &principal.user,
@@ -195,7 +196,10 @@ impl JobService {
     }
 
     /// A page of jobs, newest first, and the cursor of the next page.
-    pub async fn list(&self, query: JobList) -> Result<(Vec<JobRow>, Option<String>), JobError> {
+    pub async fn list(
+        &self,
+        query: JobList,
+    ) -> Result<(Vec<JobSummaryRow>, Option<String>), JobError> {
         let page = query.page;
         let mut rows = self
             .store

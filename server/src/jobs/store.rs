@@ -3,7 +3,9 @@
 
 use sqlx::SqlitePool;
 
-use super::model::{JobAnalysis, JobRow, JobStatus, job_columns};
+use super::model::{
+    JobAnalysis, JobRow, JobStatus, JobSummaryRow, job_columns, job_summary_columns,
+};
 use crate::db::{StoreResult, now_ms};
 use crate::run::Results;
 use crate::traces::store::insert_blocks;
@@ -19,6 +21,8 @@ pub struct NewJob<'a> {
     pub analysis: JobAnalysis,
     pub label: Option<&'a str>,
     pub scenario: &'a str,
+    /// The scenario's `duration_s`, kept beside it for lists.
+    pub simulated_s: f64,
     /// The archived scenario and version it runs, if it came from the archive.
     pub scenario_id: Option<&'a str>,
     pub scenario_version: Option<i64>,
@@ -83,15 +87,16 @@ impl JobStore {
             return Ok(Insert::QueueFull { queued });
         }
         let row: JobRow = sqlx::query_as(concat!(
-            "INSERT INTO jobs (id, status, analysis, label, scenario, scenario_id, \
+            "INSERT INTO jobs (id, status, analysis, label, scenario, simulated_s, scenario_id, \
              scenario_version, owner, idempotency_key, idempotency_sha256) \
-             VALUES (?, 'queued', ?, ?, ?, ?, ?, ?, ?, ?) RETURNING ",
+             VALUES (?, 'queued', ?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING ",
             job_columns!()
         ))
         .bind(job.id)
         .bind(job.analysis)
         .bind(job.label)
         .bind(job.scenario)
+        .bind(job.simulated_s)
         .bind(job.scenario_id)
         .bind(job.scenario_version)
         .bind(job.owner)
@@ -114,16 +119,17 @@ impl JobStore {
         .await?)
     }
 
-    /// Newest first, strictly older than `before_seq`.
+    /// Newest first, strictly older than `before_seq`: their summaries, which read no
+    /// scenario document.
     pub async fn list(
         &self,
         status: Option<JobStatus>,
         before_seq: Option<i64>,
         limit: i64,
-    ) -> StoreResult<Vec<JobRow>> {
+    ) -> StoreResult<Vec<JobSummaryRow>> {
         Ok(sqlx::query_as(concat!(
             "SELECT ",
-            job_columns!(),
+            job_summary_columns!(),
             " FROM jobs WHERE (?1 IS NULL OR status = ?1) AND (?2 IS NULL OR seq < ?2) \
              ORDER BY seq DESC LIMIT ?3"
         ))
@@ -335,6 +341,7 @@ mod tests {
             analysis: JobAnalysis::Transient,
             label: None,
             scenario: "{}",
+            simulated_s: 0.01,
             scenario_id: None,
             scenario_version: None,
             owner: "tester",

@@ -386,6 +386,7 @@ mod tests {
             analysis: JobAnalysis::Transient,
             label: None,
             scenario: &document,
+            simulated_s: 0.2,
             scenario_id: None,
             scenario_version: None,
             owner: "tester",
