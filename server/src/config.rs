@@ -143,6 +143,10 @@ pub struct ServeConfig {
     /// Requests one principal may make per second (bursts of 4 s worth are let through).
     #[arg(long, env = "CSDLAB_RATE_LIMIT_PER_S", default_value_t = 50)]
     pub rate_limit_per_s: u32,
+    /// Largest accepted import file (`POST /api/v1/scenarios/import`), bytes [default: 256
+    /// MiB]; every other request body is limited to 1 MiB.
+    #[arg(long, env = "CSDLAB_IMPORT_LIMIT_BYTES", default_value_t = 256 << 20, hide_default_value = true)]
+    pub import_limit_bytes: usize,
     /// Test hook: a job labelled `panic` panics inside its run.
     #[arg(long, env = "CSDLAB_FAULT_INJECTION", hide = true)]
     pub fault_injection: bool,

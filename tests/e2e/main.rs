@@ -10,6 +10,7 @@ mod access;
 mod browser;
 mod cli;
 mod durability;
+mod durability_tools;
 mod errors;
 mod jobs;
 mod lifecycle;

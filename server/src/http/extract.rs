@@ -1,47 +1,86 @@
 //! Extractors whose every rejection is problem+json.
 
 use axum::extract::{FromRequest, FromRequestParts, Query, Request};
-use axum::http::StatusCode;
+use axum::http::header;
 use axum::http::request::Parts;
+use futures_util::StreamExt;
 use serde::de::DeserializeOwned;
 
 use super::BODY_LIMIT_BYTES;
 use super::error::AppError;
+use crate::app::state::AppState;
 
 /// A JSON body: another content type 415, bad syntax 400, a field serde rejects (unknown,
-/// wrong type) 422 with its path, an oversized body 413.
+/// wrong type) 422 with its path, a body over [`BODY_LIMIT_BYTES`] 413.
 pub struct ApiJson<T>(pub T);
 
 impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for ApiJson<T> {
     type Rejection = AppError;
 
-    async fn from_request(request: Request, state: &S) -> Result<Self, AppError> {
-        let json = request
-            .headers()
-            .get(axum::http::header::CONTENT_TYPE)
-            .and_then(|value| value.to_str().ok())
-            .and_then(|value| value.split(';').next())
-            .is_some_and(|mime| mime.trim().eq_ignore_ascii_case("application/json"));
-        if !json {
-            return Err(AppError::UnsupportedMediaType);
-        }
-        let bytes = axum::body::Bytes::from_request(request, state)
-            .await
-            .map_err(|rejection| {
-                if rejection.status() == StatusCode::PAYLOAD_TOO_LARGE {
-                    AppError::PayloadTooLarge {
-                        limit_bytes: BODY_LIMIT_BYTES,
-                    }
-                } else {
-                    AppError::MalformedJson(rejection.body_text())
-                }
-            })?;
-        let value: serde_json::Value = serde_json::from_slice(&bytes)
-            .map_err(|error| AppError::MalformedJson(error.to_string()))?;
-        crate::input::from_value(value)
-            .map(ApiJson)
-            .map_err(|error| AppError::Invalid(vec![error]))
+    async fn from_request(request: Request, _state: &S) -> Result<Self, AppError> {
+        json_body(request, BODY_LIMIT_BYTES).await.map(ApiJson)
     }
+}
+
+/// [`ApiJson`] with the import limit (`--import-limit-bytes`) instead: an export file
+/// holds a scenario's whole history.
+pub struct ImportJson<T>(pub T);
+
+impl<T: DeserializeOwned> FromRequest<AppState> for ImportJson<T> {
+    type Rejection = AppError;
+
+    async fn from_request(request: Request, state: &AppState) -> Result<Self, AppError> {
+        json_body(request, state.config.import_limit_bytes)
+            .await
+            .map(ImportJson)
+    }
+}
+
+/// The body as JSON of type `T`, read up to `limit_bytes` (413 beyond it).
+async fn json_body<T: DeserializeOwned>(
+    request: Request,
+    limit_bytes: usize,
+) -> Result<T, AppError> {
+    let json = request
+        .headers()
+        .get(header::CONTENT_TYPE)
+        .and_then(|value| value.to_str().ok())
+        .and_then(|value| value.split(';').next())
+        .is_some_and(|mime| mime.trim().eq_ignore_ascii_case("application/json"));
+    if !json {
+        return Err(AppError::UnsupportedMediaType);
+    }
+    let bytes = read_up_to(request, limit_bytes).await?;
+    let value: serde_json::Value = serde_json::from_slice(&bytes)
+        .map_err(|error| AppError::MalformedJson(error.to_string()))?;
+    drop(bytes);
+    crate::input::from_value(value).map_err(|error| AppError::Invalid(vec![error]))
+}
+
+/// The whole body, refused as soon as it is known to be over `limit_bytes`: by its
+/// `Content-Length` before reading, or by what has arrived.
+async fn read_up_to(request: Request, limit_bytes: usize) -> Result<Vec<u8>, AppError> {
+    let too_large = AppError::PayloadTooLarge { limit_bytes };
+    let declared = request
+        .headers()
+        .get(header::CONTENT_LENGTH)
+        .and_then(|value| value.to_str().ok()?.parse::<u64>().ok());
+    if declared.is_some_and(|length| length > limit_bytes as u64) {
+        return Err(too_large);
+    }
+    let capacity = declared.map_or(0, |length| length as usize);
+    let mut bytes = Vec::with_capacity(capacity);
+    let mut stream = request.into_body().into_data_stream();
+    while let Some(chunk) = stream.next().await {
+        let chunk = chunk.map_err(|error| {
+            AppError::MalformedJson(format!("the body could not be read: {error}"))
+        })?;
+        if bytes.len() + chunk.len() > limit_bytes {
+            return Err(too_large);
+        }
+        bytes.extend_from_slice(&chunk);
+    }
+    Ok(bytes)
 }
 
 /// Query parameters whose rejection (a repeated or malformed parameter) is a 422 problem.

@@ -8,7 +8,7 @@ use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
 use super::error::{AppError, Problem};
-use super::extract::{ApiJson, ApiQuery};
+use super::extract::{ApiJson, ApiQuery, ImportJson};
 use crate::accounts::Principal;
 use crate::app::state::AppState;
 use crate::archive::model::{
@@ -252,6 +252,8 @@ async fn export(
          headers(("Location" = String, description = "The latest version's URL"))),
         (status = 400, description = "Malformed JSON", body = Problem),
         (status = 409, description = "The name is taken: pass `rename`", body = Problem),
+        (status = 413, description = "File over the import limit (`--import-limit-bytes`, \
+         default 256 MiB)", body = Problem),
         (status = 422, description = "Invalid file: every bad field, by its path in the file",
          body = Problem),
     ))]
@@ -259,7 +261,7 @@ async fn import(
     State(state): State<AppState>,
     principal: Principal,
     ApiQuery(query): ApiQuery<ImportQuery>,
-    ApiJson(file): ApiJson<ExportFile>,
+    ImportJson(file): ImportJson<ExportFile>,
 ) -> Result<Response, AppError> {
     let versions = file.parse(query.rename, &principal.user)?;
     let (row, archived) = state.archive.import(&principal, versions).await?;
