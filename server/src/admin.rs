@@ -1,6 +1,6 @@
 //! The account commands: `csdlab users add|list`, `csdlab token create`,
-//! `csdlab login-link`. Each opens (and migrates) the database, does one thing, and says
-//! only its result on stdout.
+//! `csdlab login-link`, and `csdlab backup`. Each opens the database (the account commands
+//! migrate it), does one thing, and says only its result on stdout.
 
 use std::io::BufRead;
 use std::process::ExitCode;
@@ -9,8 +9,8 @@ use crate::accounts::model::{COMMAND_LINE, NewUser};
 use crate::accounts::store::AccountStore;
 use crate::accounts::{AccountError, AccountService, Principal, Role};
 use crate::audit::Audit;
-use crate::config::{LoginLinkArgs, TokenCommand, UsersCommand};
-use crate::db::Database;
+use crate::config::{BackupArgs, LoginLinkArgs, TokenCommand, UsersCommand};
+use crate::db::{Database, StoreError};
 
 /// Exit status for a command that could not do what it was asked.
 const EXIT_FAILED: u8 = 1;
@@ -23,6 +23,17 @@ enum CommandError {
     Account(#[from] AccountError),
     #[error("cannot read the password from standard input: {0}")]
     Stdin(std::io::Error),
+    #[error("{0} exists already; a backup writes a new file")]
+    BackupExists(String),
+    #[error("the backup path {0} is not UTF-8, which SQLite needs")]
+    BackupPath(String),
+    #[error("cannot copy the database: {0}")]
+    Backup(#[from] StoreError),
+    #[error("cannot write the backup {path}: {source}")]
+    BackupFile {
+        path: String,
+        source: std::io::Error,
+    },
 }
 
 fn describe(error: &AccountError) -> String {
@@ -41,6 +52,18 @@ fn with_accounts<F>(db: &std::path::Path, command: F) -> ExitCode
 where
     F: AsyncFnOnce(AccountService) -> Result<String, CommandError>,
 {
+    run_command(async {
+        let database = Database::open(db).await?;
+        let pool = database.pool.clone();
+        let accounts = AccountService::new(AccountStore::new(pool.clone()), Audit::new(pool));
+        let output = command(accounts).await;
+        database.close().await;
+        output
+    })
+}
+
+/// Runs `command` to its end, and prints its output on stdout or its error on stderr.
+fn run_command(command: impl Future<Output = Result<String, CommandError>>) -> ExitCode {
     let runtime = match tokio::runtime::Runtime::new() {
         Ok(runtime) => runtime,
         Err(error) => {
@@ -48,15 +71,7 @@ where
             return ExitCode::from(EXIT_FAILED);
         }
     };
-    let result = runtime.block_on(async {
-        let database = Database::open(db).await?;
-        let pool = database.pool.clone();
-        let accounts = AccountService::new(AccountStore::new(pool.clone()), Audit::new(pool));
-        let output = command(accounts).await;
-        database.close().await;
-        output
-    });
-    match result {
+    match runtime.block_on(command) {
         Ok(output) => {
             println!("{output}");
             ExitCode::SUCCESS
@@ -132,5 +147,48 @@ pub fn login_link(args: LoginLinkArgs) -> ExitCode {
         let secret = accounts.login_link(&args.user).await?;
         let base = args.public_url.trim_end_matches('/');
         Ok(format!("{base}/login?once={secret}"))
+    })
+}
+
+/// `csdlab backup --db FILE --to OUT`: a consistent copy of the database, also while a
+/// server runs on it. The copy is written beside OUT and renamed into place once it is
+/// on disk, so that OUT, if it exists, is a whole backup.
+pub fn backup(args: BackupArgs) -> ExitCode {
+    run_command(async move {
+        let shown = args.to.display().to_string();
+        if args.to.exists() {
+            return Err(CommandError::BackupExists(shown));
+        }
+        let mut partial = args.to.clone().into_os_string();
+        partial.push(".partial");
+        let partial = std::path::PathBuf::from(partial);
+        if partial.to_str().is_none() {
+            return Err(CommandError::BackupPath(shown));
+        }
+        let file_error = |source| CommandError::BackupFile {
+            path: shown.clone(),
+            source,
+        };
+        // A partial copy is what an interrupted backup left: never a backup.
+        match std::fs::remove_file(&partial) {
+            Err(error) if error.kind() != std::io::ErrorKind::NotFound => {
+                return Err(file_error(error));
+            }
+            _ => {}
+        }
+        let database = Database::open_existing(&args.db).await?;
+        let copied = database.vacuum_into(&partial).await;
+        database.close().await;
+        copied?;
+        std::fs::File::open(&partial)
+            .and_then(|file| file.sync_all())
+            .and_then(|()| std::fs::rename(&partial, &args.to))
+            .map_err(file_error)?;
+        if let Some(dir) = args.to.parent().filter(|dir| !dir.as_os_str().is_empty()) {
+            std::fs::File::open(dir)
+                .and_then(|dir| dir.sync_all())
+                .map_err(file_error)?;
+        }
+        Ok(shown)
     })
 }

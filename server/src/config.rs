@@ -1,4 +1,5 @@
-//! The command line: `csdlab serve` (the default), `csdlab run`, `csdlab presets`.
+//! The command line: `csdlab serve` (the default), `csdlab run`, `csdlab presets`, the
+//! account commands and `csdlab backup`.
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -34,6 +35,18 @@ pub enum Command {
     Token(TokenArgs),
     /// Print a one-time login URL for a user (valid 15 minutes, single use).
     LoginLink(LoginLinkArgs),
+    /// Copy the database consistently, also while a server runs on it and writes.
+    Backup(BackupArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct BackupArgs {
+    /// The SQLite database file to copy (a running server's, or a stopped one's).
+    #[arg(long, env = "CSDLAB_DB", default_value = "csdlab.db")]
+    pub db: PathBuf,
+    /// The copy to write; it must not exist. `csdlab serve --db OUT` restores it.
+    #[arg(long)]
+    pub to: PathBuf,
 }
 
 /// The database the account commands work on.

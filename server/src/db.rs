@@ -96,6 +96,34 @@ impl Database {
         Database::migrated(pool).await
     }
 
+    /// Opens an existing database file as it is: not created, not migrated (a copy is
+    /// taken of what is there).
+    pub async fn open_existing(path: &std::path::Path) -> Result<Database, OpenError> {
+        let options = SqliteConnectOptions::new()
+            .filename(path)
+            .busy_timeout(BUSY_TIMEOUT);
+        let pool = SqlitePoolOptions::new()
+            .max_connections(1)
+            .connect_with(options)
+            .await
+            .map_err(|source| OpenError::Open {
+                path: path.display().to_string(),
+                source,
+            })?;
+        Ok(Database { pool })
+    }
+
+    /// Writes a consistent copy of the whole database to the new file `path`: one read
+    /// transaction, so a server may go on writing (in WAL mode readers and the writer do
+    /// not wait for each other), and the copy is the database as of its start.
+    pub async fn vacuum_into(&self, path: &std::path::Path) -> StoreResult<()> {
+        sqlx::query("VACUUM INTO ?")
+            .bind(path.to_string_lossy())
+            .execute(&self.pool)
+            .await?;
+        Ok(())
+    }
+
     /// A private in-memory database, migrated (unit tests).
     pub async fn in_memory() -> Result<Database, OpenError> {
         let pool = SqlitePoolOptions::new()

@@ -35,6 +35,7 @@ pub fn main(cli: Cli) -> ExitCode {
         Some(Command::Users(args)) => admin::users(args.command),
         Some(Command::Token(args)) => admin::token(args.command),
         Some(Command::LoginLink(args)) => admin::login_link(args),
+        Some(Command::Backup(args)) => admin::backup(args),
         None => serve(cli.serve),
     }
 }

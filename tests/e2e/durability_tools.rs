@@ -1,12 +1,16 @@
 //! The tools that keep data: every export imports into a server with the same settings,
 //! and `csdlab backup` copies a running server's database.
 
-use std::time::Instant;
+use std::collections::HashSet;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
 
 use serde_json::{Value, json};
+use sqlx::Connection;
 
-use crate::fixtures::id_of;
-use crate::harness::TestApp;
+use crate::fixtures::{id_of, short_scenario};
+use crate::harness::{TestApp, TestServer, csdlab};
 
 /// Versions in the long history: more than any body under the 1 MiB API limit holds.
 const LONG_HISTORY: usize = 2_000;
@@ -139,4 +143,124 @@ async fn the_import_limit_is_its_own_and_every_other_body_keeps_1_mib() {
             .contains(&format!("{} bytes", 1 << 20)),
         "{problem}"
     );
+}
+
+/// The ids of the jobs that have succeeded on `server`.
+async fn succeeded(server: &TestServer) -> HashSet<String> {
+    let jobs = server.jobs().list_all("status=succeeded", 500).await;
+    jobs.iter().map(id_of).collect()
+}
+
+#[tokio::test]
+async fn a_backup_under_load_starts_a_server_with_every_job_done_before_it() {
+    let server = TestServer::start(&["--workers", "2"]).await;
+    let job = json!({ "scenario": short_scenario(2.0), "label": "before" });
+    for _ in 0..12 {
+        server.jobs().submit(&job).await.expect(202);
+    }
+    let deadline = Instant::now() + Duration::from_secs(240);
+    let mut before = succeeded(&server).await;
+    while before.len() < 6 {
+        assert!(Instant::now() < deadline, "no jobs succeeded in time");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+        before = succeeded(&server).await;
+    }
+
+    // Submissions go on, and the workers write results, while the backup runs.
+    let stop = Arc::new(AtomicBool::new(false));
+    let load = {
+        let (client, stop) = (server.at(server.base_url().to_string()), Arc::clone(&stop));
+        tokio::spawn(async move {
+            let job = json!({ "scenario": short_scenario(2.0), "label": "during" });
+            let mut submitted = 0;
+            while !stop.load(Ordering::Relaxed) {
+                client.jobs().submit(&job).await.expect(202);
+                submitted += 1;
+            }
+            submitted
+        })
+    };
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let dir = tempfile::tempdir().unwrap();
+    let copy = dir.path().join("backup.db");
+    let output = {
+        let (db, copy, dir) = (
+            server.db_path.clone(),
+            copy.clone(),
+            dir.path().to_path_buf(),
+        );
+        tokio::task::spawn_blocking(move || {
+            csdlab(
+                [
+                    "backup".as_ref(),
+                    "--db".as_ref(),
+                    db.as_os_str(),
+                    "--to".as_ref(),
+                    copy.as_os_str(),
+                ],
+                &dir,
+            )
+        })
+        .await
+        .unwrap()
+    };
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    stop.store(true, Ordering::Relaxed);
+    let submitted_during = load.await.unwrap();
+    assert!(
+        output.status.success(),
+        "csdlab backup: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert_eq!(
+        String::from_utf8_lossy(&output.stdout).trim(),
+        copy.display().to_string()
+    );
+    assert!(submitted_during > 0);
+    let again = csdlab(
+        [
+            "backup".as_ref(),
+            "--db".as_ref(),
+            server.db_path.as_os_str(),
+            "--to".as_ref(),
+            copy.as_os_str(),
+        ],
+        dir.path(),
+    );
+    assert!(!again.status.success(), "a backup never overwrites a file");
+
+    let url = format!("sqlite://{}?mode=ro", copy.display());
+    let mut db = sqlx::SqliteConnection::connect(&url).await.unwrap();
+    let integrity: String = sqlx::query_scalar("PRAGMA integrity_check")
+        .fetch_one(&mut db)
+        .await
+        .unwrap();
+    assert_eq!(integrity, "ok");
+    db.close().await.unwrap();
+
+    let restored = TestServer::start_from(&copy, &server, &["--workers", "1"]).await;
+    let restored_succeeded = succeeded(&restored).await;
+    eprintln!(
+        "{} jobs succeeded before the backup, {} in the copy; {submitted_during} submitted during it",
+        before.len(),
+        restored_succeeded.len()
+    );
+    for id in &before {
+        assert!(
+            restored_succeeded.contains(id),
+            "job {id} is in the copy, succeeded"
+        );
+        let original = server.jobs().trace_csv(id, "").await;
+        let copied = restored.jobs().trace_csv(id, "").await;
+        assert_eq!(original.status(), 200);
+        assert_eq!(
+            original.text().lines().count(),
+            1 + 2001,
+            "header and every sample"
+        );
+        assert!(
+            original.text() == copied.text(),
+            "job {id}: the copy's trace is the original's, byte for byte"
+        );
+    }
 }

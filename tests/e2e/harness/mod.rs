@@ -239,6 +239,24 @@ impl TestServer {
         TestServer::start_on(args, false).await
     }
 
+    /// A server on a copy of the database file `db` (e.g. a backup) with extra `csdlab
+    /// serve` flags; its client is `client`'s principal, whose credentials the file holds.
+    pub async fn start_from(db: &Path, client: &Api, args: &[&str]) -> TestServer {
+        let dir = tempfile::tempdir().expect("create a temp dir");
+        let db_path = dir.path().join("csdlab.db");
+        std::fs::copy(db, &db_path).expect("copy the database");
+        let mut server = TestServer {
+            api: client.at(String::new()),
+            db_path,
+            args: args.iter().map(|a| a.to_string()).collect(),
+            child: None,
+            stdout: tokio::sync::Mutex::new(tokio::sync::mpsc::unbounded_channel().1),
+            dir,
+        };
+        server.spawn().await;
+        server
+    }
+
     async fn start_on(args: &[&str], with_admin: bool) -> TestServer {
         let dir = tempfile::tempdir().expect("create a temp dir");
         let db_path = dir.path().join("csdlab.db");
