@@ -1,4 +1,5 @@
-//! The command line: `csdlab serve` (the default), `csdlab run`, `csdlab presets`.
+//! The command line: `csdlab serve` (the default), `csdlab run`, `csdlab presets`, the
+//! account commands and `csdlab backup`.
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -34,6 +35,18 @@ pub enum Command {
     Token(TokenArgs),
     /// Print a one-time login URL for a user (valid 15 minutes, single use).
     LoginLink(LoginLinkArgs),
+    /// Copy the database consistently, also while a server runs on it and writes.
+    Backup(BackupArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct BackupArgs {
+    /// The SQLite database file to copy (a running server's, or a stopped one's).
+    #[arg(long, env = "CSDLAB_DB", default_value = "csdlab.db")]
+    pub db: PathBuf,
+    /// The copy to write; it must not exist. `csdlab serve --db OUT` restores it.
+    #[arg(long)]
+    pub to: PathBuf,
 }
 
 /// The database the account commands work on.
@@ -170,6 +183,10 @@ pub struct ServeConfig {
     /// Requests one principal may make per second (bursts of 4 s worth are let through).
     #[arg(long, env = "CSDLAB_RATE_LIMIT_PER_S", default_value_t = 50)]
     pub rate_limit_per_s: u32,
+    /// Largest accepted import file (`POST /api/v1/scenarios/import`), bytes [default: 256
+    /// MiB]; every other request body is limited to 1 MiB.
+    #[arg(long, env = "CSDLAB_IMPORT_LIMIT_BYTES", default_value_t = 256 << 20, hide_default_value = true)]
+    pub import_limit_bytes: usize,
     /// Test hook: a job labelled `panic` panics inside its run.
     #[arg(long, env = "CSDLAB_FAULT_INJECTION", hide = true)]
     pub fault_injection: bool,

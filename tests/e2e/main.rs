@@ -11,6 +11,7 @@ mod admission;
 mod browser;
 mod cli;
 mod durability;
+mod durability_tools;
 mod errors;
 mod jobs;
 mod lifecycle;
