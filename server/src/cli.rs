@@ -95,9 +95,9 @@ fn resolve(args: &RunArgs) -> Result<(ValidScenario, Analysis), Vec<FieldError>>
         .as_deref()
         .expect("clap requires a scenario or --preset");
     let name = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|e| problem(&name, e.to_string()))?;
-    let value: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| problem(&name, format!("malformed JSON: {e}")))?;
+    let text = std::fs::read(path).map_err(|e| problem(&name, e.to_string()))?;
+    let value = crate::input::parse_json(&text)
+        .map_err(|e| problem(&name, format!("malformed JSON: {e}")))?;
     let analysis = args.analysis.map_or(Analysis::Transient, Analysis::from);
     Ok((crate::input::scenario(value)?, analysis))
 }

@@ -1,8 +1,109 @@
 //! Reading a scenario document: serde errors and validation errors alike become
 //! [`FieldError`]s with the dotted path of the field, relative to the scenario.
 
-use serde::de::DeserializeOwned;
+use std::collections::HashSet;
+use std::fmt;
+
+use serde::de::{self, DeserializeOwned, DeserializeSeed, MapAccess, SeqAccess, Visitor};
+use serde_json::{Map, Value};
 use sim_core::{FieldError, Scenario, ValidScenario};
+
+/// JSON text as a value, refusing a key that appears twice in one object (at any depth):
+/// `serde_json::Value` would silently keep the last, so `{"kp": 1, "kp": 9}` would mean
+/// something the author may not have seen. The error names the dotted path of the key.
+pub fn parse_json(text: &[u8]) -> Result<Value, serde_json::Error> {
+    let mut deserializer = serde_json::Deserializer::from_slice(text);
+    let value = Unique {
+        path: String::new(),
+    }
+    .deserialize(&mut deserializer)?;
+    deserializer.end()?;
+    Ok(value)
+}
+
+/// A JSON value at `path` (dotted, as [`FieldError`] names fields) whose objects have
+/// distinct keys.
+struct Unique {
+    path: String,
+}
+
+impl Unique {
+    fn child(&self, step: &str) -> Unique {
+        let path = match (self.path.is_empty(), step.starts_with('[')) {
+            (true, _) | (false, true) => format!("{}{step}", self.path),
+            (false, false) => format!("{}.{step}", self.path),
+        };
+        Unique { path }
+    }
+}
+
+impl<'de> DeserializeSeed<'de> for Unique {
+    type Value = Value;
+
+    fn deserialize<D: de::Deserializer<'de>>(self, deserializer: D) -> Result<Value, D::Error> {
+        deserializer.deserialize_any(self)
+    }
+}
+
+impl<'de> Visitor<'de> for Unique {
+    type Value = Value;
+
+    fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+        f.write_str("a JSON value")
+    }
+
+    fn visit_bool<E>(self, v: bool) -> Result<Value, E> {
+        Ok(Value::Bool(v))
+    }
+
+    fn visit_i64<E>(self, v: i64) -> Result<Value, E> {
+        Ok(Value::from(v))
+    }
+
+    fn visit_u64<E>(self, v: u64) -> Result<Value, E> {
+        Ok(Value::from(v))
+    }
+
+    fn visit_f64<E>(self, v: f64) -> Result<Value, E> {
+        Ok(Value::from(v))
+    }
+
+    fn visit_str<E>(self, v: &str) -> Result<Value, E> {
+        Ok(Value::String(v.to_owned()))
+    }
+
+    fn visit_string<E>(self, v: String) -> Result<Value, E> {
+        Ok(Value::String(v))
+    }
+
+    fn visit_unit<E>(self) -> Result<Value, E> {
+        Ok(Value::Null)
+    }
+
+    fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Value, A::Error> {
+        let mut items = Vec::new();
+        while let Some(item) = seq.next_element_seed(self.child(&format!("[{}]", items.len())))? {
+            items.push(item);
+        }
+        Ok(Value::Array(items))
+    }
+
+    fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Value, A::Error> {
+        let mut object = Map::new();
+        let mut seen = HashSet::new();
+        while let Some(key) = map.next_key::<String>()? {
+            let child = self.child(&key);
+            if !seen.insert(key.clone()) {
+                return Err(de::Error::custom(format_args!(
+                    "duplicate key {key:?} at {}",
+                    child.path
+                )));
+            }
+            object.insert(key, map.next_value_seed(child)?);
+        }
+        Ok(Value::Object(object))
+    }
+}
 
 /// Deserialises `value`, naming the path of the first field serde rejects.
 pub fn from_value<T: DeserializeOwned>(value: serde_json::Value) -> Result<T, FieldError> {
@@ -31,4 +132,36 @@ pub fn stored_json(text: &str) -> serde_json::Value {
 pub fn scenario(value: serde_json::Value) -> Result<ValidScenario, Vec<FieldError>> {
     let scenario: Scenario = from_value(value).map_err(|error| vec![error])?;
     scenario.validate()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_duplicate_key_is_refused_at_any_depth_with_its_path() {
+        let error = parse_json(br#"{"kp": 1, "kp": 2}"#).unwrap_err();
+        assert!(
+            error.to_string().starts_with(r#"duplicate key "kp" at kp"#),
+            "{error}"
+        );
+        let nested = br#"{"a": [{"b": {"c": 1}}, {"b": {"c": 1, "c": 2}}]}"#;
+        let error = parse_json(nested).unwrap_err();
+        assert!(
+            error
+                .to_string()
+                .starts_with(r#"duplicate key "c" at a[1].b.c"#),
+            "{error}"
+        );
+    }
+
+    #[test]
+    fn distinct_keys_parse_as_serde_json_parses_them() {
+        let text = br#"{"a": [1, -2, 2.5, "x", null, true], "b": {"a": {}}, "c": []}"#;
+        let expected: Value = serde_json::from_slice(text).unwrap();
+        assert_eq!(parse_json(text).unwrap(), expected);
+        // The same key in sibling objects is no duplicate.
+        assert!(parse_json(br#"[{"a": 1}, {"a": 1}]"#).is_ok());
+        assert!(parse_json(br#"{"a": 1} x"#).is_err());
+    }
 }

@@ -13,5 +13,6 @@ mod durability;
 mod errors;
 mod jobs;
 mod lifecycle;
+mod odd_input;
 mod ops;
 mod scenarios;

@@ -8,7 +8,7 @@ use serde::de::DeserializeOwned;
 use super::BODY_LIMIT_BYTES;
 use super::error::AppError;
 
-/// A JSON body: another content type 415, bad syntax 400, a field serde rejects (unknown,
+/// A JSON body: another content type 415, bad syntax or a duplicate key 400, a field serde rejects (unknown,
 /// wrong type) 422 with its path, an oversized body 413.
 pub struct ApiJson<T>(pub T);
 
@@ -36,7 +36,7 @@ impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for ApiJson<T> {
                     AppError::MalformedJson(rejection.body_text())
                 }
             })?;
-        let value: serde_json::Value = serde_json::from_slice(&bytes)
+        let value = crate::input::parse_json(&bytes)
             .map_err(|error| AppError::MalformedJson(error.to_string()))?;
         crate::input::from_value(value)
             .map(ApiJson)
