@@ -74,6 +74,34 @@ pub struct Metrics {
     pub energy: Energy,
 }
 
+impl Metrics {
+    /// Every metric with its path in the serialised metrics (`energy.input_kj`).
+    pub fn values(&self) -> [(&'static str, f64); 19] {
+        let e = &self.energy;
+        [
+            ("frequency_min_hz", self.frequency_min_hz),
+            ("frequency_max_hz", self.frequency_max_hz),
+            ("frequency_mean_hz", self.frequency_mean_hz),
+            ("frequency_rms_error_hz", self.frequency_rms_error_hz),
+            ("max_deviation_pct", self.max_deviation_pct),
+            ("peak_pressure_mpa", self.peak_pressure_mpa),
+            ("max_swashplate_deg", self.max_swashplate_deg),
+            ("actuator_at_stop_s", self.actuator_at_stop_s),
+            ("command_saturated_s", self.command_saturated_s),
+            ("energy.input_kj", e.input_kj),
+            ("energy.output_kj", e.output_kj),
+            ("energy.leakage_kj", e.leakage_kj),
+            ("energy.relief_kj", e.relief_kj),
+            ("energy.viscous_kj", e.viscous_kj),
+            ("energy.windage_kj", e.windage_kj),
+            ("energy.losses_kj", e.losses_kj),
+            ("energy.stored_change_kj", e.stored_change_kj),
+            ("energy.residual_kj", e.residual_kj),
+            ("energy.efficiency", e.efficiency),
+        ]
+    }
+}
+
 /// A pass/fail judgement against a cited limit.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Verdict {

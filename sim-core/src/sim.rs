@@ -10,7 +10,7 @@ use crate::gcu::{FeedforwardMap, Pid};
 use crate::lanes::{Fused, MulAdd, Separate};
 use crate::metrics::{Disturbance, DisturbanceKind, Metrics, Monitor, Schedule, Stats, Verdict};
 use crate::profile::{Cursor, Profile};
-use crate::trace::{TraceRow, idx};
+use crate::trace::{CHANNELS, TraceRow, idx};
 use crate::validate::{ValidScenario, whole_steps};
 use crate::{Flow, Observer};
 
@@ -338,6 +338,13 @@ fn run_with<M: MulAdd>(
                 let x_ff = feedforward.position_m(plant.input_rpm(n2));
                 let connected = !cutouts.covers(n);
                 let command = pid.tick(error, x_ff, connected);
+                if !command.is_finite() {
+                    return Err(non_finite(
+                        "the GCU command (x_ff + PID output)",
+                        command,
+                        t,
+                    ));
+                }
                 monitor.command_saturated(n, command.abs() > stroke);
                 x_cmd = command.clamp(-stroke, stroke);
             }
@@ -345,6 +352,10 @@ fn run_with<M: MulAdd>(
                 events.sample += steps.output;
                 let inputs = Inputs { x_cmd, ..inputs };
                 let row = trace_row(&plant, &y, &inputs, t, n2, power, &pid, x_cmd);
+                // Every output is finite, or the run ends: no NaN or ∞ reaches a trace.
+                if let Some(channel) = row.iter().position(|v| !v.is_finite()) {
+                    return Err(non_finite(CHANNELS[channel].name, row[channel], t));
+                }
                 observer.sample(&row);
             }
             events.update();
@@ -382,6 +393,9 @@ fn run_with<M: MulAdd>(
 
     let (metrics, disturbances, verdicts) =
         monitor.finish(&stats, plant.stored_energy(&y, start.1));
+    if let Some((name, value)) = metrics.values().into_iter().find(|(_, v)| !v.is_finite()) {
+        return Err(non_finite(&format!("the metric {name}"), value, t));
+    }
     Ok(Outcome {
         metrics,
         verdicts,
@@ -451,6 +465,20 @@ fn unstable(y: &State, t: f64) -> SimError {
             .to_owned()
     };
     SimError::Unstable { time_s: t, message }
+}
+
+/// The error for a quantity that turned non-finite at t while the state stayed finite
+/// (cold: the run ends here).
+#[cold]
+#[inline(never)]
+fn non_finite(quantity: &str, value: f64, t: f64) -> SimError {
+    SimError::Unstable {
+        time_s: t,
+        message: format!(
+            "{quantity} became {value}, not a finite number; the PID gains (controller.pid) \
+             are likely too high, or the step (solver.step_s) too large for these parameters"
+        ),
+    }
 }
 
 /// The disturbances of MODEL.md §8 and the PID cut-outs, in steps.

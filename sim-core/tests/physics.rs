@@ -334,6 +334,57 @@ fn an_unstable_run_is_an_error_naming_time_and_cause() {
 }
 
 #[test]
+fn a_run_whose_output_turns_non_finite_is_unstable_naming_the_time_and_the_quantity() {
+    // kp = 1e308 keeps the state finite (the command is clamped to the stroke) but makes
+    // the PID output, a trace channel, overflow at the first sample after the first tick.
+    let mut s = Scenario {
+        duration_s: 1.0,
+        ..Scenario::default()
+    };
+    s.controller.pid.kp = 1e308;
+    let mut rec = TraceRecorder::default();
+    let err = sim_core::run(&valid(s.clone()), &mut rec).unwrap_err();
+    let SimError::Unstable { time_s, message } = &err else {
+        panic!("expected instability, got {err:?}");
+    };
+    let first_tick = s.controller.sample_s;
+    assert!(*time_s >= first_tick && *time_s <= first_tick + s.solver.output_interval_s);
+    assert!(message.starts_with("pid_output_mm became inf"), "{message}");
+    assert!(
+        rec.rows.iter().flatten().all(|v| v.is_finite()),
+        "no non-finite value reached the observer"
+    );
+}
+
+#[test]
+fn every_metric_is_checked_for_finiteness() {
+    let o = sim_core::run(
+        &valid(Scenario {
+            duration_s: 0.1,
+            ..Scenario::default()
+        }),
+        &mut NullObserver,
+    )
+    .unwrap();
+    fn leaves(v: &serde_json::Value) -> usize {
+        match v {
+            serde_json::Value::Object(map) => map.values().map(leaves).sum(),
+            _ => 1,
+        }
+    }
+    let metrics = serde_json::to_value(&o.metrics).unwrap();
+    assert_eq!(o.metrics.values().len(), leaves(&metrics), "{metrics}");
+    for (path, value) in o.metrics.values() {
+        let pointer = format!("/{}", path.replace('.', "/"));
+        assert_eq!(
+            metrics.pointer(&pointer).and_then(|v| v.as_f64()),
+            Some(value),
+            "{path}"
+        );
+    }
+}
+
+#[test]
 fn a_limit_cycle_from_low_leakage_is_a_result_not_an_error() {
     // MODEL.md §3: very low leakage with a heavy constant-power load grows the hydraulic
     // mode into a bounded oscillation; it must be reported as a result.

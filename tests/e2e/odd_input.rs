@@ -2,6 +2,8 @@
 //! characters in text people read, names that differ only by Unicode form, case or
 //! look-alike letters, runs that turn non-finite, symlinks in the static root.
 
+use serde_json::json;
+
 use crate::harness::{TestApp, csdlab};
 
 #[tokio::test]
@@ -46,4 +48,22 @@ fn csdlab_run_refuses_a_scenario_file_with_a_duplicate_key() {
         "{stderr}"
     );
     assert!(output.stdout.is_empty());
+}
+
+#[tokio::test]
+async fn a_run_that_turns_non_finite_fails_as_unstable_naming_time_and_quantity() {
+    let app = TestApp::spawn(&[]).await;
+    let id = app
+        .jobs()
+        .submit_scenario(json!({ "duration_s": 0.5, "controller": { "pid": { "kp": 1e308 } } }))
+        .await;
+    let job = app.jobs().wait_finished(&id).await;
+    assert_eq!(job["status"], "failed", "{job}");
+    let error = job["error"].as_str().unwrap();
+    assert!(
+        error.starts_with("numerically unstable at t = 0.001000 s: pid_output_mm became inf"),
+        "{job}"
+    );
+    // Nothing of it was stored: no trace with a null or an inf in it.
+    app.jobs().trace(&id, "").await.expect_problem(409);
 }
