@@ -67,3 +67,44 @@ async fn a_run_that_turns_non_finite_fails_as_unstable_naming_time_and_quantity(
     // Nothing of it was stored: no trace with a null or an inf in it.
     app.jobs().trace(&id, "").await.expect_problem(409);
 }
+
+#[tokio::test]
+async fn a_symlink_out_of_the_static_root_is_not_served() {
+    let outside = tempfile::tempdir().unwrap();
+    std::fs::write(outside.path().join("secret.txt"), "outside the root").unwrap();
+    std::fs::create_dir(outside.path().join("dir")).unwrap();
+    std::fs::write(outside.path().join("dir/index.html"), "outside too").unwrap();
+    let root = tempfile::tempdir().unwrap();
+    std::fs::write(root.path().join("index.html"), "<p>page</p>").unwrap();
+    std::fs::write(root.path().join("inside.txt"), "inside").unwrap();
+    std::fs::create_dir(root.path().join("sub")).unwrap();
+    let link = |target: &std::path::Path, name: &str| {
+        std::os::unix::fs::symlink(target, root.path().join(name)).unwrap();
+    };
+    link(&outside.path().join("secret.txt"), "secret.txt");
+    link(&outside.path().join("dir"), "dir");
+    link(&outside.path().join("secret.txt"), "sub/index.html");
+    link(&root.path().join("inside.txt"), "alias.txt");
+    let app = TestApp::spawn(&["--static-dir", root.path().to_str().unwrap()]).await;
+
+    let page = app.get("/").await;
+    assert_eq!(
+        (page.status(), page.text()),
+        (200, "<p>page</p>".to_string())
+    );
+    // A link that stays inside the root is served.
+    let alias = app.get("/alias.txt").await;
+    assert_eq!((alias.status(), alias.text()), (200, "inside".to_string()));
+    for path in [
+        "/secret.txt",
+        "/%73ecret.txt",
+        "/dir/index.html",
+        "/dir/",
+        "/sub/",
+        "/sub/index.html",
+    ] {
+        let answer = app.get(path).await;
+        assert_eq!(answer.status(), 404, "{path}: {}", answer.text());
+        assert!(!answer.text().contains("outside"), "{path}");
+    }
+}

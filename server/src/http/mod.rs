@@ -9,6 +9,7 @@ pub mod extract;
 pub mod jobs;
 pub mod ops;
 pub mod scenarios;
+mod static_files;
 pub mod traces;
 
 use std::sync::LazyLock;
@@ -20,13 +21,13 @@ use axum::middleware::{self, Next};
 use axum::response::{IntoResponse, Response};
 use axum::routing::any;
 use tower_http::catch_panic::CatchPanicLayer;
-use tower_http::services::ServeDir;
 use tower_http::set_header::SetResponseHeaderLayer;
 use tower_http::trace::TraceLayer;
 use utoipa::OpenApi;
 use utoipa_axum::router::OpenApiRouter;
 
 use self::error::{AppError, FieldErrorBody, Problem};
+use self::static_files::StaticFiles;
 use crate::app::state::AppState;
 use crate::telemetry::panic_message;
 
@@ -100,10 +101,11 @@ pub fn openapi_json() -> &'static str {
 /// The whole service: the API, the operations endpoints, the page at `/`.
 pub fn router(state: AppState) -> Router {
     let (routes, _) = documented().split_for_parts();
+    let static_files = StaticFiles::new(&state.config.static_dir);
     routes
         .route("/api/v1", any(not_found))
         .route("/api/v1/{*rest}", any(not_found))
-        .fallback_service(ServeDir::new(&state.config.static_dir))
+        .fallback(move |request: Request| static_files.clone().serve(request))
         .method_not_allowed_fallback(method_not_allowed)
         .layer(DefaultBodyLimit::max(BODY_LIMIT_BYTES))
         .layer(CatchPanicLayer::custom(panic_response))

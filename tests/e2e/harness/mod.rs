@@ -98,14 +98,17 @@ fn admin_token(db: &Path) -> String {
     create_token(db, ADMIN, "admin", &["--name", "e2e"])
 }
 
-/// The `csdlab` flags of a test server on `db` with `extra` flags (e.g. `--workers 1`).
+/// The `csdlab` flags of a test server on `db` with `extra` flags (e.g. `--workers 1`);
+/// the workspace's `static/` unless `extra` gives a `--static-dir`.
 fn serve_args(db: &Path, extra: &[&str]) -> Vec<OsString> {
     let mut args: Vec<OsString> = ["serve", "--listen", "127.0.0.1:0", "--db"]
         .map(OsString::from)
         .into();
     args.push(db.into());
-    args.push("--static-dir".into());
-    args.push(workspace_root().join("static").into());
+    if !extra.contains(&"--static-dir") {
+        args.push("--static-dir".into());
+        args.push(workspace_root().join("static").into());
+    }
     args.extend(extra.iter().map(OsString::from));
     args
 }
