@@ -20,6 +20,7 @@ pub mod jobs;
 pub mod pagination;
 pub mod run;
 pub mod telemetry;
+pub mod text;
 pub mod traces;
 
 use std::process::ExitCode;

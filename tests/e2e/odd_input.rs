@@ -2,7 +2,7 @@
 //! characters in text people read, names that differ only by Unicode form, case or
 //! look-alike letters, runs that turn non-finite, symlinks in the static root.
 
-use serde_json::json;
+use serde_json::{Value, json};
 
 use crate::harness::{TestApp, csdlab};
 
@@ -48,6 +48,65 @@ fn csdlab_run_refuses_a_scenario_file_with_a_duplicate_key() {
         "{stderr}"
     );
     assert!(output.stdout.is_empty());
+}
+
+#[tokio::test]
+async fn invisible_and_direction_changing_characters_are_422_naming_the_field() {
+    let app = TestApp::spawn(&[]).await;
+    let scenario = json!({ "duration_s": 0.1 });
+    for (text, code) in [
+        ("run\u{7}", "U+0007"),
+        ("run\u{9B}", "U+009B"),
+        ("txt\u{202E}exe", "U+202E"),
+        ("a\u{2067}b", "U+2067"),
+        ("a\u{200F}b", "U+200F"),
+        ("a\u{200B}b", "U+200B"),
+        ("\u{FEFF}ab", "U+FEFF"),
+    ] {
+        let label = app
+            .jobs()
+            .submit(&json!({ "scenario": scenario, "label": text }))
+            .await
+            .expect_problem(422);
+        assert_field_names(&label, "label", code);
+        let archived = app
+            .archive()
+            .create(&json!({
+                "name": text,
+                "description": format!("line\n\t{text}"),
+                "tags": ["ok", text],
+                "scenario": scenario,
+            }))
+            .await
+            .expect_problem(422);
+        for field in ["name", "description", "tags[1]"] {
+            assert_field_names(&archived, field, code);
+        }
+        let token = app
+            .post_json("/api/v1/tokens", &json!({ "name": text }))
+            .await
+            .expect_problem(422);
+        assert_field_names(&token, "name", code);
+    }
+    // Line breaks and tabs are a description's own; any script is a name's.
+    app.archive()
+        .create(&json!({
+            "name": "Zürich – Κέρκυρα – 東京",
+            "description": "first\r\n\tsecond\nthird",
+            "scenario": scenario,
+        }))
+        .await
+        .expect(201);
+}
+
+/// `problem` lists `field` with a message naming the character `code`.
+fn assert_field_names(problem: &Value, field: &str, code: &str) {
+    let named = problem["errors"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|e| e["field"] == field && e["message"].as_str().unwrap().contains(code));
+    assert!(named, "{field} {code}: {problem}");
 }
 
 #[tokio::test]

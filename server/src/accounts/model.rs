@@ -220,7 +220,7 @@ impl NewToken {
         if name.is_empty() {
             c.push("name", "required: what the token is for");
         } else {
-            c.max_chars("name", name, MAX_TOKEN_NAME_CHARS);
+            crate::text::check_line(&mut c, "name", name, MAX_TOKEN_NAME_CHARS);
         }
         if self.expires_in_days.is_some_and(|days| days > 3650) {
             c.push("expires_in_days", "must be at most 3650 days");

@@ -6,6 +6,7 @@ use utoipa::{IntoParams, ToSchema};
 
 use crate::input::stored_json;
 use crate::pagination::PageRequest;
+use crate::text::{check_line, check_paragraphs};
 
 /// Longest accepted name, characters.
 pub const MAX_NAME_CHARS: usize = 200;
@@ -101,7 +102,7 @@ impl MetadataFields {
         let name = self.name.map(|n| n.trim().to_string()).unwrap_or_default();
         check_name(c, "name", &name);
         let description = self.description.unwrap_or_default();
-        c.max_chars("description", &description, MAX_DESCRIPTION_CHARS);
+        check_paragraphs(c, "description", &description, MAX_DESCRIPTION_CHARS);
         let tags: Vec<String> = self
             .tags
             .unwrap_or_default()
@@ -145,13 +146,6 @@ pub fn check_name(c: &mut Checker, field: &str, name: &str) {
         c.push(field, "required: a name for the scenario");
     } else {
         check_line(c, field, name, MAX_NAME_CHARS);
-    }
-}
-
-/// A one-line text field: not too long, no control characters.
-pub fn check_line(c: &mut Checker, field: &str, text: &str, max_chars: usize) {
-    if c.max_chars(field, text, max_chars) && text.chars().any(char::is_control) {
-        c.push(field, "must not contain control characters");
     }
 }
 

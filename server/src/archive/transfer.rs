@@ -7,8 +7,9 @@ use utoipa::{IntoParams, ToSchema};
 
 use super::model::{
     MAX_AUTHOR_CHARS, MetadataFields, NewVersion, ScenarioRow, VersionRow, check_document,
-    check_line, check_name,
+    check_name,
 };
+use crate::text::check_line;
 
 pub const EXPORT_FORMAT: &str = "csdlab-scenario-export";
 pub const EXPORT_FORMAT_VERSION: i64 = 1;
@@ -146,7 +147,9 @@ impl ExportFile {
             match &original_author {
                 None => item.push("author", "required: who wrote this version"),
                 Some(author) if author.is_empty() => item.push("author", "must not be empty"),
-                Some(author) => check_line(&mut item, "author", author, MAX_AUTHOR_CHARS),
+                Some(author) => {
+                    check_line(&mut item, "author", author, MAX_AUTHOR_CHARS);
+                }
             }
             let name = match &rename {
                 Some(rename) if index + 1 == count => Some(rename.clone()),

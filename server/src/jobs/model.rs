@@ -223,7 +223,7 @@ impl SubmitJob {
     pub fn parse(self) -> Result<JobRequest, Vec<FieldError>> {
         let mut c = Checker::new();
         if let Some(label) = &self.label {
-            c.max_chars("label", label, MAX_LABEL_CHARS);
+            crate::text::check_line(&mut c, "label", label, MAX_LABEL_CHARS);
         }
         if self.version.is_some() && self.scenario_id.is_none() {
             c.push("version", "only with scenario_id");
