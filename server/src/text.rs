@@ -1,5 +1,5 @@
 //! Text that people read: job labels, scenario names, tags and descriptions, authors,
-//! token names. One rule for all of them.
+//! token names. One rule for all of them, and the keys that make scenario names unique.
 //!
 //! A character that is invisible or turns the text around can make a name read as
 //! something it is not (a right-to-left override shows `exe.txt` for `txt.exe`), or two
@@ -7,6 +7,8 @@
 //! may hold line breaks and tabs), bidirectional controls, or zero-width characters.
 
 use sim_core::Checker;
+use unicode_normalization::UnicodeNormalization;
+use unicode_security::MixedScript;
 
 /// One line of text at `field`: at most `max_chars`, none of the refused characters.
 /// Returns whether it passed.
@@ -54,6 +56,38 @@ fn refused(ch: char) -> Option<&'static str> {
         '\u{200B}'..='\u{200D}' | '\u{2060}' | '\u{FEFF}' => Some("a zero-width character"),
         _ => None,
     }
+}
+
+/// A scenario name (trimmed, passed [`check_line`]) at `field` must not mix scripts
+/// within one word: `Lеaky` with a Cyrillic `е` reads as `Leaky` but is another name.
+/// Words of one script each (`Boeing 737 Зона`) are fine; so are Japanese's several.
+pub fn check_single_script_words(c: &mut Checker, field: &str, name: &str) {
+    let mixed = name
+        .split(|ch: char| !ch.is_alphanumeric())
+        .find(|word| !word.is_single_script());
+    if let Some(word) = mixed {
+        c.push(
+            field,
+            format!(
+                "the word {word:?} mixes letters of different scripts (e.g. Latin and \
+                 Cyrillic), which makes it look like another word"
+            ),
+        );
+    }
+}
+
+/// The key two scenario names clash on when equal: NFKC, then Unicode full case folding,
+/// then NFKC again (the usual NFKC_Casefold approximation), so that `ÄBC`, `äbc`, `ＡＢＣ`
+/// and `abc` with a combining diaeresis are one name.
+pub fn name_key(name: &str) -> String {
+    let folded = caseless::default_case_fold_str(&name.nfkc().collect::<String>());
+    folded.nfkc().collect()
+}
+
+/// The confusable skeleton (Unicode TS #39) of a name's [`name_key`]: names that look
+/// alike — Cyrillic `а` for Latin `a`, `1` for `l`, `rn` for `m` — share it.
+pub fn name_skeleton(name: &str) -> String {
+    unicode_security::skeleton(&name_key(name)).collect()
 }
 
 #[cfg(test)]
@@ -109,5 +143,28 @@ mod tests {
         assert_eq!(problems("a\rb", true).len(), 1);
         // Letters of any script, dashes and symbols are fine.
         assert!(problems("Zürich – Κέρκυρα – 東京 ✈", false).is_empty());
+    }
+
+    #[test]
+    fn names_that_differ_by_form_or_case_share_a_key() {
+        assert_eq!(name_key("ÄBC"), name_key("äbc"));
+        assert_eq!(name_key("A\u{308}bc"), name_key("äbc"));
+        assert_eq!(name_key("ＡＢＣ"), name_key("abc"));
+        assert_eq!(name_key("Straße"), name_key("STRASSE"));
+        assert_eq!(name_key("ΣΑΣ"), name_key("σας"));
+        assert_ne!(name_key("abc"), name_key("abd"));
+    }
+
+    #[test]
+    fn look_alike_names_share_a_skeleton_and_mixed_words_are_refused() {
+        // Cyrillic а and е.
+        assert_eq!(name_skeleton("L\u{435}\u{430}ky"), name_skeleton("leaky"));
+        assert_ne!(name_skeleton("leaky"), name_skeleton("leafy"));
+        let mut c = Checker::new();
+        check_single_script_words(&mut c, "name", "L\u{435}aky pump");
+        assert_eq!(c.error_count(), 1);
+        let mut c = Checker::new();
+        check_single_script_words(&mut c, "name", "Boeing 737-800 Зона Κέρκυρα 東京テスト");
+        assert!(c.is_clean());
     }
 }

@@ -4,6 +4,7 @@
 
 use serde_json::{Value, json};
 
+use crate::fixtures::{error_fields, id_of};
 use crate::harness::{TestApp, csdlab};
 
 #[tokio::test]
@@ -107,6 +108,59 @@ fn assert_field_names(problem: &Value, field: &str, code: &str) {
         .iter()
         .any(|e| e["field"] == field && e["message"].as_str().unwrap().contains(code));
     assert!(named, "{field} {code}: {problem}");
+}
+
+#[tokio::test]
+async fn names_clash_after_nfkc_and_case_folding_and_look_alikes_are_refused() {
+    let app = TestApp::spawn(&[]).await;
+    let create = |name: &str| json!({ "name": name, "scenario": { "duration_s": 0.1 } });
+    let first = app.archive().create(&create("ÄBC")).await.expect(201);
+    for clash in ["äbc", "A\u{308}BC", "Ä\u{FF22}\u{FF23}"] {
+        let problem = app
+            .archive()
+            .create(&create(clash))
+            .await
+            .expect_problem(409);
+        assert!(
+            problem["detail"].as_str().unwrap().contains(&id_of(&first)),
+            "{clash}: {problem}"
+        );
+    }
+    // A look-alike of a whole name (Cyrillic роса for Latin poca) clashes by its skeleton.
+    let leaky = app.archive().create(&create("Poca test")).await.expect(201);
+    let look_alike = app
+        .archive()
+        .create(&create("\u{440}\u{43E}\u{441}\u{430} test"))
+        .await
+        .expect_problem(409);
+    assert!(
+        look_alike["detail"]
+            .as_str()
+            .unwrap()
+            .contains(&id_of(&leaky)),
+        "{look_alike}"
+    );
+    // A word that mixes scripts is refused outright, clash or not.
+    let mixed = app
+        .archive()
+        .create(&create("Pump w\u{435}ar"))
+        .await
+        .expect_problem(422);
+    assert_eq!(error_fields(&mixed), ["name"], "{mixed}");
+    // A rename onto another's key clashes; to its own key in another case does not.
+    let other = app.archive().create(&create("Other")).await.expect(201);
+    app.archive()
+        .put(&id_of(&other), &create("Straße"))
+        .await
+        .expect(201);
+    app.archive()
+        .create(&create("STRASSE"))
+        .await
+        .expect_problem(409);
+    app.archive()
+        .put(&id_of(&first), &create("äbc"))
+        .await
+        .expect(201);
 }
 
 #[tokio::test]

@@ -32,6 +32,8 @@ pub enum StartupError {
     Database(#[from] OpenError),
     #[error("cannot return interrupted runs to the queue: {0}")]
     Requeue(#[from] StoreError),
+    #[error("cannot fill in the archive's name keys: {0}")]
+    NameKeys(#[source] StoreError),
     #[error(
         "--auth none is for one person on one machine: it needs a loopback --listen \
          address, not {0}"
@@ -118,6 +120,18 @@ impl Application {
             .await?;
         if requeued > 0 {
             tracing::warn!(requeued, "interrupted runs returned to the queue");
+        }
+        let clashes = ArchiveStore::new(database.pool.clone())
+            .fill_name_keys()
+            .await
+            .map_err(StartupError::NameKeys)?;
+        for (name, other) in clashes {
+            tracing::warn!(
+                name,
+                other,
+                "two archived names clash ignoring Unicode form, case and look-alike \
+                 letters; rename one"
+            );
         }
         let listener =
             TcpListener::bind(config.listen)

@@ -6,7 +6,7 @@ use utoipa::{IntoParams, ToSchema};
 
 use crate::input::stored_json;
 use crate::pagination::PageRequest;
-use crate::text::{check_line, check_paragraphs};
+use crate::text::{check_line, check_paragraphs, check_single_script_words};
 
 /// Longest accepted name, characters.
 pub const MAX_NAME_CHARS: usize = 200;
@@ -64,7 +64,8 @@ fn parse_tags(text: &str) -> Vec<String> {
 #[derive(Debug, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
 pub struct ScenarioBody {
-    /// 1 to 200 characters, unique in the archive ignoring case.
+    /// 1 to 200 characters, unique in the archive ignoring case, Unicode form (NFKC) and
+    /// look-alike letters; no word may mix scripts (Latin with Cyrillic, say).
     #[schema(min_length = 1, max_length = 200)]
     pub name: Option<String>,
     /// Up to 10 000 characters; default empty.
@@ -144,8 +145,8 @@ impl Metadata {
 pub fn check_name(c: &mut Checker, field: &str, name: &str) {
     if name.is_empty() {
         c.push(field, "required: a name for the scenario");
-    } else {
-        check_line(c, field, name, MAX_NAME_CHARS);
+    } else if check_line(c, field, name, MAX_NAME_CHARS) {
+        check_single_script_words(c, field, name);
     }
 }
 

@@ -26,15 +26,24 @@ pub enum ArchiveError {
         latest: i64,
     },
     #[error(
-        "the archive already has a scenario named {name:?} (id {other}); names are unique \
-         ignoring case: choose another name or update that scenario"
+        "the archive already has a scenario named {other_name:?} (id {other}), which {name:?} \
+         clashes with: names are unique ignoring case, Unicode form and look-alike letters; \
+         choose another name or update that scenario"
     )]
-    NameTaken { name: String, other: String },
+    NameTaken {
+        name: String,
+        other: String,
+        other_name: String,
+    },
     #[error(
-        "the archive already has a scenario named {name:?} (id {other}); import it under \
-         another name with ?rename=NEW%20NAME"
+        "the archive already has a scenario named {other_name:?} (id {other}), which {name:?} \
+         clashes with; import it under another name with ?rename=NEW%20NAME"
     )]
-    ImportNameTaken { name: String, other: String },
+    ImportNameTaken {
+        name: String,
+        other: String,
+        other_name: String,
+    },
     #[error("the request has invalid fields")]
     Invalid(Vec<FieldError>),
     #[error(transparent)]
@@ -156,9 +165,10 @@ impl ArchiveService {
                     .await?;
                 Ok((latest, self.find(principal, &id).await?))
             }
-            Write::NameTaken { other } => Err(ArchiveError::NameTaken {
+            Write::NameTaken { other, other_name } => Err(ArchiveError::NameTaken {
                 name: version.metadata.name,
                 other,
+                other_name,
             }),
             Write::NotFound | Write::Unchanged { .. } => {
                 Err(StoreError::Corrupt("a new scenario was not created".to_string()).into())
@@ -198,10 +208,11 @@ impl ArchiveService {
                 version: latest,
                 changed: false,
             },
-            Write::NameTaken { other } => {
+            Write::NameTaken { other, other_name } => {
                 return Err(ArchiveError::NameTaken {
                     name: draft.metadata.name,
                     other,
+                    other_name,
                 });
             }
             Write::NotFound => return Err(ArchiveError::NotFound(id.to_string())),
@@ -355,12 +366,13 @@ impl ArchiveService {
                     .await?;
                 Ok((latest, self.find(principal, &id).await?))
             }
-            Write::NameTaken { other } => Err(ArchiveError::ImportNameTaken {
+            Write::NameTaken { other, other_name } => Err(ArchiveError::ImportNameTaken {
                 name: versions
                     .last()
                     .map(|v| v.metadata.name.clone())
                     .unwrap_or_default(),
                 other,
+                other_name,
             }),
             Write::NotFound | Write::Unchanged { .. } => {
                 Err(StoreError::Corrupt("an import was not created".to_string()).into())

@@ -6,6 +6,7 @@ use sqlx::{Sqlite, SqlitePool, Transaction};
 
 use super::model::{Access, Grant, Metadata, NewVersion, ScenarioRow, VersionRow};
 use crate::db::StoreResult;
+use crate::text::{name_key, name_skeleton};
 
 #[derive(Debug, Clone)]
 pub struct ArchiveStore {
@@ -31,9 +32,10 @@ pub enum Write {
     Done {
         latest: VersionRow,
     },
-    /// Another scenario has this name already (its id).
+    /// Another scenario has this name, or one that looks like it, already.
     NameTaken {
         other: String,
+        other_name: String,
     },
     NotFound,
     /// A `PUT` that changed nothing: no new version.
@@ -115,6 +117,46 @@ impl ArchiveStore {
         .await?)
     }
 
+    /// Computes the name keys of scenarios written before they existed (migration 0006).
+    /// A name that clashes with another's keeps no keys, and is returned with the other's
+    /// (the first one filled), so that someone renames one of the two; until then the
+    /// old rule (unique ignoring ASCII case) still holds for it.
+    pub async fn fill_name_keys(&self) -> StoreResult<Vec<(String, String)>> {
+        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let unfilled: Vec<(String, String)> = sqlx::query_as(
+            "SELECT id, name FROM scenarios WHERE name_key IS NULL ORDER BY created_at, id",
+        )
+        .fetch_all(&mut *tx)
+        .await?;
+        let mut clashes = Vec::new();
+        for (id, name) in unfilled {
+            let (key, skeleton) = (name_key(&name), name_skeleton(&name));
+            let other: Option<String> = sqlx::query_scalar(
+                "SELECT name FROM scenarios WHERE (name_key = ? OR name_skeleton = ?) AND id != ?",
+            )
+            .bind(&key)
+            .bind(&skeleton)
+            .bind(&id)
+            .fetch_optional(&mut *tx)
+            .await?;
+            match other {
+                Some(other) => clashes.push((name, other)),
+                None => {
+                    sqlx::query(
+                        "UPDATE scenarios SET name_key = ?, name_skeleton = ? WHERE id = ?",
+                    )
+                    .bind(&key)
+                    .bind(&skeleton)
+                    .bind(&id)
+                    .execute(&mut *tx)
+                    .await?;
+                }
+            }
+        }
+        tx.commit().await?;
+        Ok(clashes)
+    }
+
     /// Creates scenario `id` with `versions` (oldest first; one for a new scenario, the whole
     /// history for an import). The scenario row takes its creator and creation time from the
     /// first version and everything else from the last.
@@ -128,19 +170,21 @@ impl ArchiveStore {
             return Ok(Write::NotFound);
         };
         let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
-        if let Some(other) = name_owner(&mut tx, &last.metadata.name, id).await? {
-            return Ok(Write::NameTaken { other });
+        if let Some((other, other_name)) = name_owner(&mut tx, &last.metadata.name, id).await? {
+            return Ok(Write::NameTaken { other, other_name });
         }
         let now = now(&mut tx).await?;
         sqlx::query(
             "INSERT INTO scenarios \
-             (id, name, description, tags, author, created_at, updated_at, latest_version, touched, \
-              owner) \
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, (SELECT coalesce(max(touched), 0) + 1 FROM scenarios), \
-              ?)",
+             (id, name, name_key, name_skeleton, description, tags, author, created_at, updated_at, \
+              latest_version, touched, owner) \
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, \
+              (SELECT coalesce(max(touched), 0) + 1 FROM scenarios), ?)",
         )
         .bind(id)
         .bind(&last.metadata.name)
+        .bind(name_key(&last.metadata.name))
+        .bind(name_skeleton(&last.metadata.name))
         .bind(&last.metadata.description)
         .bind(last.metadata.tags_json())
         .bind(&first.metadata.author)
@@ -187,8 +231,8 @@ impl ArchiveStore {
         {
             return Ok(Write::Unchanged { latest });
         }
-        if let Some(other) = name_owner(&mut tx, &metadata.name, id).await? {
-            return Ok(Write::NameTaken { other });
+        if let Some((other, other_name)) = name_owner(&mut tx, &metadata.name, id).await? {
+            return Ok(Write::NameTaken { other, other_name });
         }
         let now = now(&mut tx).await?;
         let version = NewVersion {
@@ -200,10 +244,13 @@ impl ArchiveStore {
         };
         let row = insert_version(&mut tx, id, &version, &now).await?;
         sqlx::query(
-            "UPDATE scenarios SET name = ?, description = ?, tags = ?, updated_at = ?, \
-             latest_version = ?, touched = (SELECT max(touched) + 1 FROM scenarios) WHERE id = ?",
+            "UPDATE scenarios SET name = ?, name_key = ?, name_skeleton = ?, description = ?, \
+             tags = ?, updated_at = ?, latest_version = ?, \
+             touched = (SELECT max(touched) + 1 FROM scenarios) WHERE id = ?",
         )
         .bind(&metadata.name)
+        .bind(name_key(&metadata.name))
+        .bind(name_skeleton(&metadata.name))
         .bind(&metadata.description)
         .bind(metadata.tags_json())
         .bind(&now)
@@ -270,17 +317,24 @@ fn escape_like(text: &str) -> String {
         .replace('_', "\\_")
 }
 
-/// The id of another scenario named `name` (ignoring case), if there is one.
+/// The id and name of another scenario whose name clashes with `name`, if there is one:
+/// the same [`name_key`] or [`name_skeleton`], or (a row whose keys are not filled in)
+/// the same name ignoring ASCII case.
 async fn name_owner(
     tx: &mut Transaction<'_, Sqlite>,
     name: &str,
     id: &str,
-) -> sqlx::Result<Option<String>> {
-    sqlx::query_scalar("SELECT id FROM scenarios WHERE name = ? AND id != ?")
-        .bind(name)
-        .bind(id)
-        .fetch_optional(&mut **tx)
-        .await
+) -> sqlx::Result<Option<(String, String)>> {
+    sqlx::query_as(
+        "SELECT id, name FROM scenarios \
+         WHERE (name_key = ? OR name_skeleton = ? OR name = ?) AND id != ? LIMIT 1",
+    )
+    .bind(name_key(name))
+    .bind(name_skeleton(name))
+    .bind(name)
+    .bind(id)
+    .fetch_optional(&mut **tx)
+    .await
 }
 
 async fn now(tx: &mut Transaction<'_, Sqlite>) -> sqlx::Result<String> {
@@ -313,4 +367,52 @@ async fn insert_version(
     .bind(&version.original_created_at)
     .fetch_one(&mut **tx)
     .await
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::db::Database;
+
+    #[tokio::test]
+    async fn names_archived_before_their_keys_get_them_unless_they_clash() {
+        let database = Database::in_memory().await.unwrap();
+        // As written before migration 0006: NOCASE (ASCII only) lets both "ÄBC"s in.
+        for (touched, (id, name)) in [("a", "ÄBC"), ("b", "äbc"), ("c", "Leaky")]
+            .into_iter()
+            .enumerate()
+        {
+            sqlx::query(
+                "INSERT INTO scenarios (id, name, description, tags, author, created_at, \
+                 updated_at, latest_version, touched) \
+                 VALUES (?, ?, '', '[]', 'x', ?, ?, 1, ?)",
+            )
+            .bind(id)
+            .bind(name)
+            .bind(format!("2025-01-0{touched}"))
+            .bind(format!("2025-01-0{touched}"))
+            .bind(touched as i64)
+            .execute(&database.pool)
+            .await
+            .unwrap();
+        }
+        let store = ArchiveStore::new(database.pool.clone());
+        let clashes = store.fill_name_keys().await.unwrap();
+        assert_eq!(clashes, [("äbc".to_string(), "ÄBC".to_string())]);
+        let keys: Vec<(String, Option<String>)> =
+            sqlx::query_as("SELECT id, name_key FROM scenarios ORDER BY id")
+                .fetch_all(&database.pool)
+                .await
+                .unwrap();
+        let keys: Vec<_> = keys
+            .iter()
+            .map(|(id, k)| (id.as_str(), k.as_deref()))
+            .collect();
+        assert_eq!(
+            keys,
+            [("a", Some("äbc")), ("b", None), ("c", Some("leaky"))]
+        );
+        // Filling again changes nothing and reports the clash again.
+        assert_eq!(store.fill_name_keys().await.unwrap().len(), 1);
+    }
 }

@@ -48,7 +48,7 @@ fn written(row: &VersionRow, archived: &Archived, status: StatusCode, changed: b
         (status = 201, description = "Stored as version 1", body = ScenarioVersion,
          headers(("Location" = String, description = "The version's URL"))),
         (status = 400, description = "Malformed JSON", body = Problem),
-        (status = 409, description = "The name is taken (ignoring case)", body = Problem),
+        (status = 409, description = "The name is taken (ignoring case, Unicode form and look-alike letters)", body = Problem),
         (status = 422, description = "Invalid fields, scenario fields by their path", body = Problem),
     ))]
 async fn create(
