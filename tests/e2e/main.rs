@@ -15,5 +15,6 @@ mod durability_tools;
 mod errors;
 mod jobs;
 mod lifecycle;
+mod odd_input;
 mod ops;
 mod scenarios;

@@ -16,7 +16,7 @@ use crate::archive::ArchiveService;
 use crate::archive::store::ArchiveStore;
 use crate::audit::Audit;
 use crate::config::{AuthMode, ServeConfig};
-use crate::db::{Database, OpenError};
+use crate::db::{Database, OpenError, StoreError};
 use crate::gate::Gate;
 use crate::jobs::admission::Limits;
 use crate::jobs::events::Events;
@@ -33,6 +33,8 @@ pub enum StartupError {
     Database(#[from] OpenError),
     #[error("cannot return interrupted runs to the queue: {0}")]
     Requeue(#[from] JobError),
+    #[error("cannot fill in the archive's name keys: {0}")]
+    NameKeys(#[source] StoreError),
     #[error(
         "--auth none is for one person on one machine: it needs a loopback --listen \
          address, not {0}"
@@ -122,6 +124,18 @@ impl Application {
             return Err(StartupError::AuthNoneExposed(config.listen));
         }
         let database = Database::open(&config.db).await?;
+        let clashes = ArchiveStore::new(database.pool.clone())
+            .fill_name_keys()
+            .await
+            .map_err(StartupError::NameKeys)?;
+        for (name, other) in clashes {
+            tracing::warn!(
+                name,
+                other,
+                "two archived names clash ignoring Unicode form, case and look-alike \
+                 letters; rename one"
+            );
+        }
         let listener =
             TcpListener::bind(config.listen)
                 .await

@@ -10,8 +10,8 @@ use super::BODY_LIMIT_BYTES;
 use super::error::AppError;
 use crate::app::state::AppState;
 
-/// A JSON body: another content type 415, bad syntax 400, a field serde rejects (unknown,
-/// wrong type) 422 with its path, a body over [`BODY_LIMIT_BYTES`] 413.
+/// A JSON body: another content type 415, bad syntax or a duplicate key 400, a field serde
+/// rejects (unknown, wrong type) 422 with its path, a body over [`BODY_LIMIT_BYTES`] 413.
 pub struct ApiJson<T>(pub T);
 
 impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for ApiJson<T> {
@@ -51,7 +51,7 @@ async fn json_body<T: DeserializeOwned>(
         return Err(AppError::UnsupportedMediaType);
     }
     let bytes = read_up_to(request, limit_bytes).await?;
-    let value: serde_json::Value = serde_json::from_slice(&bytes)
+    let value = crate::input::parse_json(&bytes)
         .map_err(|error| AppError::MalformedJson(error.to_string()))?;
     drop(bytes);
     crate::input::from_value(value).map_err(|error| AppError::Invalid(vec![error]))
