@@ -18,3 +18,4 @@ mod lifecycle;
 mod odd_input;
 mod ops;
 mod scenarios;
+mod streaming;

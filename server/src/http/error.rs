@@ -175,6 +175,7 @@ impl From<TraceError> for AppError {
     fn from(error: TraceError) -> Self {
         match error {
             TraceError::Gone(_) => AppError::NotFound(error.to_string()),
+            TraceError::SlowReader(_) => AppError::internal(error),
             TraceError::Store(error) => error.into(),
         }
     }

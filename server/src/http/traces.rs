@@ -18,6 +18,7 @@ use crate::app::state::AppState;
 use crate::jobs::model::JobAnalysis;
 use crate::traces::TraceQuery;
 use crate::traces::json::TraceBody;
+use crate::traces::service::Pieces;
 
 pub fn router() -> OpenApiRouter<AppState> {
     OpenApiRouter::new()
@@ -27,7 +28,7 @@ pub fn router() -> OpenApiRouter<AppState> {
         .routes(routes!(channels))
 }
 
-/// A succeeded transient job's trace as columnar JSON.
+/// A succeeded transient job's trace as columnar JSON, streamed (unless reduced).
 #[utoipa::path(get, path = "/api/v1/jobs/{id}/trace", tag = "traces",
     params(("id" = String, Path, description = "Job id"), TraceQuery),
     responses((status = 200, body = TraceBody),
@@ -41,10 +42,8 @@ async fn trace_json(
 ) -> Result<Response, AppError> {
     let request = query.parse()?;
     state.jobs.succeeded(&id, JobAnalysis::Transient).await?;
-    let columns = state.traces.columns(&id, &request).await?;
-    let body = TraceBody::new(&request.selection, columns);
-    let json = serde_json::to_vec(&body).map_err(AppError::internal)?;
-    Ok(([(header::CONTENT_TYPE, "application/json")], json).into_response())
+    let pieces = state.traces.json(&id, &request).await?;
+    Ok(streamed(pieces, "application/json"))
 }
 
 /// A succeeded transient job's trace as CSV, streamed one stored block at a time.
@@ -63,17 +62,22 @@ async fn trace_csv(
     let request = query.parse()?;
     state.jobs.succeeded(&id, JobAnalysis::Transient).await?;
     let pieces = state.traces.csv(&id, &request).await?;
+    Ok(streamed(pieces, "text/csv; charset=utf-8"))
+}
+
+/// A body of `content_type` that goes out piece by piece as the client takes it.
+fn streamed(pieces: Pieces, content_type: &'static str) -> Response {
     // A failure mid-stream can only cut the body short: the status line has gone out.
     let body = ReceiverStream::new(pieces).map(|piece| {
         piece
             .map(Bytes::from)
             .map_err(|_| std::io::Error::other("trace unavailable"))
     });
-    Ok((
-        [(header::CONTENT_TYPE, "text/csv; charset=utf-8")],
+    (
+        [(header::CONTENT_TYPE, content_type)],
         Body::from_stream(body),
     )
-        .into_response())
+        .into_response()
 }
 
 /// A succeeded characteristic job's curves (MODEL.md §9).

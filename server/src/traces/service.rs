@@ -1,4 +1,7 @@
-//! Reading a stored trace: whole columns (reduced or not) or CSV text a piece at a time.
+//! Reading a stored trace: whole columns (reduced or not), or CSV or JSON text a piece at
+//! a time.
+
+use std::time::Duration;
 
 use tokio::sync::mpsc;
 
@@ -8,23 +11,35 @@ use super::selection::{Selection, TraceRequest};
 use super::store::TraceStore;
 use crate::db::StoreError;
 
-/// CSV text goes out in pieces of about this many bytes, formatted this many samples at a
-/// time (about 60 kB with every channel).
-const CSV_PIECE_BYTES: usize = 64 * 1024;
+/// Text goes out in pieces of about this many bytes; CSV is formatted this many samples
+/// at a time (about 60 kB with every channel).
+const PIECE_BYTES: usize = 64 * 1024;
 const CSV_PIECE_SAMPLES: usize = 256;
-/// CSV pieces formatted ahead of a slow reader.
-const CSV_PIECES_AHEAD: usize = 4;
+/// Pieces formatted ahead of a slow reader (one slot is kept for the stream's end).
+const PIECES_AHEAD: usize = 4;
+/// How long a reader may take nothing before its trace is abandoned and its body ends
+/// in an error: a reader that stops reading holds no more than the pieces ahead.
+pub const WRITE_TIMEOUT: Duration = Duration::from_secs(30);
 
 #[derive(Debug, thiserror::Error)]
 pub enum TraceError {
     #[error("the trace of job {0} is gone")]
     Gone(String),
+    #[error("the reader took nothing for {0:?}")]
+    SlowReader(Duration),
     #[error(transparent)]
     Store(#[from] StoreError),
 }
 
-/// CSV text of a trace, piece by piece, as a reader takes it.
-pub type CsvPieces = mpsc::Receiver<Result<String, TraceError>>;
+/// The text of a trace, piece by piece, as a reader takes it; an error ends it early.
+pub type Pieces = mpsc::Receiver<Result<String, TraceError>>;
+
+/// The format a trace is streamed in.
+#[derive(Debug, Clone, Copy)]
+enum Format {
+    Csv,
+    Json,
+}
 
 #[derive(Debug, Clone)]
 pub struct TraceService {
@@ -62,69 +77,172 @@ impl TraceService {
         })
     }
 
-    /// The trace as CSV: the header, then the rows. A reduced trace is small and is
-    /// formatted whole; a full one is read and formatted one block at a time while the
-    /// reader keeps up, and no further once the reader is gone.
-    pub async fn csv(&self, job_id: &str, request: &TraceRequest) -> Result<CsvPieces, TraceError> {
-        let (sender, receiver) = mpsc::channel(CSV_PIECES_AHEAD);
-        let mut text = String::with_capacity(CSV_PIECE_BYTES * 2);
-        super::csv::header(&request.selection, &mut text);
+    /// The trace as CSV: the header, then the rows.
+    pub async fn csv(&self, job_id: &str, request: &TraceRequest) -> Result<Pieces, TraceError> {
+        self.pieces(job_id, request, Format::Csv).await
+    }
+
+    /// The trace as the columnar JSON of [`super::json::TraceBody`], byte for byte.
+    pub async fn json(&self, job_id: &str, request: &TraceRequest) -> Result<Pieces, TraceError> {
+        self.pieces(job_id, request, Format::Json).await
+    }
+
+    /// A reduced trace is small and is formatted whole; a full one is read and formatted
+    /// one block at a time while the reader keeps up, and no further once the reader is
+    /// gone or has taken nothing for [`WRITE_TIMEOUT`].
+    async fn pieces(
+        &self,
+        job_id: &str,
+        request: &TraceRequest,
+        format: Format,
+    ) -> Result<Pieces, TraceError> {
+        let (sender, receiver) = mpsc::channel(PIECES_AHEAD);
         if request.max_points.is_some() {
             let columns = self.columns(job_id, request).await?;
-            for sample in 0..columns.first().map_or(0, Vec::len) {
-                super::csv::row(columns.iter().map(|c| c[sample]), &mut text);
-            }
+            let text = match format {
+                Format::Csv => whole_csv(&request.selection, &columns),
+                Format::Json => whole_json(&request.selection, columns),
+            };
             let _ = sender.send(Ok(text)).await;
-        } else {
-            let selection = request.selection.clone();
-            let indices = self
-                .store
-                .block_indices(job_id, selection.from_s, selection.to_s)
-                .await?;
-            let store = self.store.clone();
-            let job_id = job_id.to_string();
-            tokio::spawn(async move {
-                if let Err(error) =
-                    stream_csv(&store, &job_id, &indices, &selection, text, &sender).await
-                {
-                    tracing::error!(job = %job_id, %error, "streaming a trace failed");
-                    let _ = sender.send(Err(error)).await;
-                }
-            });
+            return Ok(receiver);
         }
+        let selection = request.selection.clone();
+        let indices = self
+            .store
+            .block_indices(job_id, selection.from_s, selection.to_s)
+            .await?;
+        let store = self.store.clone();
+        let job_id = job_id.to_string();
+        let Ok(end) = sender.clone().reserve_owned().await else {
+            return Ok(receiver);
+        };
+        tokio::spawn(async move {
+            let mut out = Output::new(sender);
+            let streamed = match format {
+                Format::Csv => stream_csv(&store, &job_id, &indices, &selection, &mut out).await,
+                Format::Json => stream_json(&store, &job_id, &indices, &selection, &mut out).await,
+            };
+            match streamed {
+                Ok(()) => drop(end),
+                Err(TraceError::SlowReader(_)) if out.sender.is_closed() => drop(end),
+                Err(error) => {
+                    tracing::warn!(job = %job_id, %error, "streaming a trace stopped");
+                    end.send(Err(error));
+                }
+            }
+        });
         Ok(receiver)
     }
 }
 
-/// Sends the CSV rows block by block; returns early when the reader goes away.
+/// The CSV text of whole columns.
+fn whole_csv(selection: &Selection, columns: &[Vec<f64>]) -> String {
+    let mut text = String::new();
+    super::csv::header(selection, &mut text);
+    for sample in 0..columns.first().map_or(0, Vec::len) {
+        super::csv::row(columns.iter().map(|c| c[sample]), &mut text);
+    }
+    text
+}
+
+/// The JSON text of whole columns.
+fn whole_json(selection: &Selection, columns: Vec<Vec<f64>>) -> String {
+    serde_json::to_string(&super::json::TraceBody::new(selection, columns))
+        .expect("a trace body serialises")
+}
+
+/// The text being formatted and where its pieces go.
+struct Output {
+    text: String,
+    sender: mpsc::Sender<Result<String, TraceError>>,
+}
+
+impl Output {
+    fn new(sender: mpsc::Sender<Result<String, TraceError>>) -> Output {
+        Output {
+            text: String::with_capacity(PIECE_BYTES * 2),
+            sender,
+        }
+    }
+
+    /// Sends the text so far once it makes a piece.
+    async fn send_full(&mut self) -> Result<(), TraceError> {
+        if self.text.len() >= PIECE_BYTES {
+            self.send().await?;
+        }
+        Ok(())
+    }
+
+    /// Sends what text is left.
+    async fn send_rest(&mut self) -> Result<(), TraceError> {
+        if !self.text.is_empty() {
+            self.send().await?;
+        }
+        Ok(())
+    }
+
+    /// Sends the text so far, waiting at most [`WRITE_TIMEOUT`] for room; a reader that
+    /// is gone is told apart from a slow one by the closed channel.
+    async fn send(&mut self) -> Result<(), TraceError> {
+        let piece = std::mem::replace(&mut self.text, String::with_capacity(PIECE_BYTES * 2));
+        self.sender
+            .send_timeout(Ok(piece), WRITE_TIMEOUT)
+            .await
+            .map_err(|_| TraceError::SlowReader(WRITE_TIMEOUT))
+    }
+}
+
+/// Block `index` of job `job_id`'s trace, which must still be there.
+async fn block(store: &TraceStore, job_id: &str, index: i64) -> Result<Block, TraceError> {
+    store
+        .block(job_id, index)
+        .await?
+        .ok_or_else(|| TraceError::Gone(job_id.to_string()))
+}
+
+/// Sends the CSV header and rows block by block.
 async fn stream_csv(
     store: &TraceStore,
     job_id: &str,
     indices: &[i64],
     selection: &Selection,
-    mut text: String,
-    sender: &mpsc::Sender<Result<String, TraceError>>,
+    out: &mut Output,
 ) -> Result<(), TraceError> {
+    super::csv::header(selection, &mut out.text);
     for &index in indices {
-        let block = store
-            .block(job_id, index)
-            .await?
-            .ok_or_else(|| TraceError::Gone(job_id.to_string()))?;
+        let block = block(store, job_id, index).await?;
         let samples = block.samples_within(selection);
         for start in samples.clone().step_by(CSV_PIECE_SAMPLES) {
             let end = (start + CSV_PIECE_SAMPLES).min(samples.end);
-            block.csv_rows(selection, start..end, &mut text);
-            if text.len() >= CSV_PIECE_BYTES {
-                let piece =
-                    std::mem::replace(&mut text, String::with_capacity(CSV_PIECE_BYTES * 2));
-                if sender.send(Ok(piece)).await.is_err() {
-                    return Ok(());
-                }
-            }
+            block.csv_rows(selection, start..end, &mut out.text);
+            out.send_full().await?;
         }
     }
-    if !text.is_empty() {
-        let _ = sender.send(Ok(text)).await;
+    out.send_rest().await
+}
+
+/// Sends the columnar JSON: the columns are channel-major, so the blocks are read once per
+/// channel, one at a time; `points`, last in the body, is counted on the way.
+async fn stream_json(
+    store: &TraceStore,
+    job_id: &str,
+    indices: &[i64],
+    selection: &Selection,
+    out: &mut Output,
+) -> Result<(), TraceError> {
+    super::json::head(selection, &mut out.text);
+    let mut points = 0;
+    for (column, (&channel, name)) in selection.channels.iter().zip(selection.names()).enumerate() {
+        super::json::column_start(column, name, &mut out.text);
+        let mut written = 0;
+        for &index in indices {
+            let block = block(store, job_id, index).await?;
+            let samples = block.samples_within(selection);
+            super::json::values(block.column(channel, samples), &mut written, &mut out.text);
+            out.send_full().await?;
+        }
+        points = written;
     }
-    Ok(())
+    super::json::tail(selection.channels.len(), points, &mut out.text);
+    out.send_rest().await
 }
