@@ -5,7 +5,10 @@
 //! cargo run --release -p server --example loadgen -- --url http://127.0.0.1:8080 post --rate 200 --seconds 10
 //! cargo run --release -p server --example loadgen -- --url http://127.0.0.1:8080 throughput --jobs 200
 //! cargo run --release -p server --example loadgen -- --url http://127.0.0.1:8080 trace --repeat 50
+//! cargo run --release -p server --example loadgen -- --url http://127.0.0.1:8080 stalled --pid PID
 //! ```
+//!
+//! It sends no credentials: run the server with `--auth none`.
 
 use std::time::{Duration, Instant};
 
@@ -43,6 +46,39 @@ enum Bench {
         #[arg(long, default_value_t = 30)]
         repeat: usize,
     },
+    /// Runs one long job, then opens `clients` connections that each ask for its whole
+    /// trace as JSON and never read; reports the server's resident memory (VmRSS of
+    /// `--pid`) idle and at its highest while they hang.
+    Stalled {
+        /// The server's process id, to read /proc/PID/status.
+        #[arg(long)]
+        pid: u32,
+        #[arg(long, default_value_t = 20)]
+        clients: usize,
+        /// Trace samples of the job, one every 1e-3 simulated s.
+        #[arg(long, default_value_t = 2_000_000)]
+        samples: u64,
+        /// How long the clients hang, s.
+        #[arg(long, default_value_t = 20.0)]
+        hold_s: f64,
+    },
+}
+
+/// The resident memory of process `pid`, kB.
+fn resident_kb(pid: u32) -> u64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
+    let line = status.lines().find(|l| l.starts_with("VmRSS:")).unwrap();
+    line.split_whitespace().nth(1).unwrap().parse().unwrap()
+}
+
+/// Opens a connection, sends `GET path` and never reads the answer.
+async fn stalled_request(url: &str, path: &str) -> tokio::net::TcpStream {
+    use tokio::io::AsyncWriteExt;
+    let host = url.trim_start_matches("http://");
+    let mut stream = tokio::net::TcpStream::connect(host).await.unwrap();
+    let request = format!("GET {path} HTTP/1.1\r\nHost: {host}\r\n\r\n");
+    stream.write_all(request.as_bytes()).await.unwrap();
+    stream
 }
 
 fn percentile(sorted: &[Duration], p: f64) -> Duration {
@@ -224,6 +260,44 @@ async fn main() {
                 println!("{name}: {bytes} bytes");
                 report(name, times);
             }
+        }
+        Bench::Stalled {
+            pid,
+            clients,
+            samples,
+            hold_s,
+        } => {
+            // A coarser step than the default keeps the run short; the trace is the same size.
+            let scenario = json!({
+                "duration_s": (samples - 1) as f64 * 1e-3,
+                "solver": { "step_s": 1e-4, "output_interval_s": 1e-3 },
+            });
+            let job = submit(&client, &url, &json!({ "scenario": scenario })).await;
+            let id = job["id"].as_str().unwrap();
+            let job = wait_finished(&client, &url, id).await;
+            assert_eq!(job["status"], "succeeded", "{job}");
+            tokio::time::sleep(Duration::from_secs(1)).await;
+            let idle = resident_kb(pid);
+            let path = format!("/api/v1/jobs/{id}/trace");
+            let mut connections = Vec::with_capacity(clients);
+            for _ in 0..clients {
+                connections.push(stalled_request(&url, &path).await);
+            }
+            let start = Instant::now();
+            let mut peak = idle;
+            while start.elapsed().as_secs_f64() < hold_s {
+                peak = peak.max(resident_kb(pid));
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+            drop(connections);
+            println!(
+                "{clients} stalled clients of a {}-sample trace: VmRSS idle {:.1} MB, \
+                 highest {:.1} MB over {hold_s} s, growth {:.1} MB",
+                samples,
+                idle as f64 / 1024.0,
+                peak as f64 / 1024.0,
+                (peak - idle) as f64 / 1024.0
+            );
         }
     }
 }
