@@ -124,9 +124,14 @@ impl TraceService {
             };
             match streamed {
                 Ok(()) => drop(end),
+                // The reader has gone: there is no one to tell.
                 Err(TraceError::SlowReader(_)) if out.sender.is_closed() => drop(end),
+                Err(error @ TraceError::SlowReader(_)) => {
+                    tracing::warn!(job = %job_id, %error, "abandoned a trace's slow reader");
+                    end.send(Err(error));
+                }
                 Err(error) => {
-                    tracing::warn!(job = %job_id, %error, "streaming a trace stopped");
+                    tracing::error!(job = %job_id, %error, "streaming a trace failed");
                     end.send(Err(error));
                 }
             }
@@ -181,8 +186,9 @@ impl Output {
         Ok(())
     }
 
-    /// Sends the text so far, waiting at most [`WRITE_TIMEOUT`] for room; a reader that
-    /// is gone is told apart from a slow one by the closed channel.
+    /// Sends the text so far, waiting at most [`WRITE_TIMEOUT`] for room. A reader that
+    /// has gone fails it as `SlowReader` too, told apart by the closed channel: either way
+    /// the stream stops.
     async fn send(&mut self) -> Result<(), TraceError> {
         let piece = std::mem::replace(&mut self.text, String::with_capacity(PIECE_BYTES * 2));
         self.sender
