@@ -187,6 +187,20 @@ pub struct ServeConfig {
     /// MiB]; every other request body is limited to 1 MiB.
     #[arg(long, env = "CSDLAB_IMPORT_LIMIT_BYTES", default_value_t = 256 << 20, hide_default_value = true)]
     pub import_limit_bytes: usize,
+    /// Seconds a client has to send a whole request head, from when the server starts
+    /// waiting for it (a new connection's first request, or a head once begun).
+    #[arg(long, env = "CSDLAB_HEADER_TIMEOUT_S", default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..))]
+    pub header_timeout_s: u64,
+    /// Seconds a keep-alive connection may wait between a response and the next request.
+    #[arg(long, env = "CSDLAB_IDLE_TIMEOUT_S", default_value_t = 60, value_parser = clap::value_parser!(u64).range(1..))]
+    pub idle_timeout_s: u64,
+    /// Seconds a request body may go without sending anything before it is answered 408.
+    #[arg(long, env = "CSDLAB_BODY_TIMEOUT_S", default_value_t = 30, value_parser = clap::value_parser!(u64).range(1..))]
+    pub body_timeout_s: u64,
+    /// Connections open at once; further ones wait in the listen queue [default: the
+    /// open-file limit (raised to its hard limit at start) less 256, at most 65,536].
+    #[arg(long, env = "CSDLAB_MAX_CONNECTIONS", value_parser = clap::value_parser!(u64).range(1..))]
+    pub max_connections: Option<u64>,
     /// Test hook: a job labelled `panic` panics inside its run.
     #[arg(long, env = "CSDLAB_FAULT_INJECTION", hide = true)]
     pub fault_injection: bool,

@@ -1,6 +1,7 @@
 //! Wiring: the database, the stores, the services and the workers, the HTTP router over
 //! them, and running until stopped. Only this module and `main` see every layer.
 
+mod serve;
 pub mod state;
 
 use std::sync::Arc;
@@ -8,6 +9,7 @@ use std::sync::Arc;
 use tokio::net::TcpListener;
 use tokio_util::sync::CancellationToken;
 
+use self::serve::ConnectionLimits;
 use self::state::AppState;
 use crate::accounts::AccountError;
 use crate::accounts::AccountService;
@@ -52,6 +54,7 @@ pub enum StartupError {
 pub struct Application {
     listener: TcpListener,
     state: AppState,
+    connection_limits: ConnectionLimits,
     /// On a database that had no user: the one-time sign-in link of the `admin` made.
     first_login: Option<String>,
 }
@@ -123,6 +126,8 @@ impl Application {
         if config.auth == AuthMode::None && !config.listen.ip().is_loopback() {
             return Err(StartupError::AuthNoneExposed(config.listen));
         }
+        let open_files = serve::raise_open_file_limit();
+        let connection_limits = ConnectionLimits::new(&config, open_files);
         let database = Database::open(&config.db).await?;
         let clashes = ArchiveStore::new(database.pool.clone())
             .fill_name_keys()
@@ -158,6 +163,7 @@ impl Application {
         Ok(Application {
             listener,
             state,
+            connection_limits,
             first_login,
         })
     }
@@ -196,24 +202,24 @@ impl Application {
     /// on the way out.
     pub async fn run_until_stopped(self) -> std::io::Result<()> {
         let Application {
-            listener, state, ..
+            listener,
+            state,
+            connection_limits,
+            ..
         } = self;
         tracing::info!(
             workers = state.config.worker_count(),
             db = %state.config.db.display(),
+            max_connections = connection_limits.max_connections,
             "starting"
         );
         let workers = state.workers.start();
-        let shutdown = state.shutdown.clone();
-        let routes = crate::http::router(state.clone())
-            .into_make_service_with_connect_info::<std::net::SocketAddr>();
-        let served = axum::serve(listener, routes)
-            .with_graceful_shutdown(async move { shutdown.cancelled().await })
-            .await;
+        let router = crate::http::router(state.clone());
+        serve::serve(listener, router, connection_limits, state.shutdown.clone()).await;
         workers.stopped().await;
         state.database.close().await;
         tracing::info!("stopped");
-        served
+        Ok(())
     }
 }
 
