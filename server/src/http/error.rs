@@ -23,6 +23,8 @@ pub enum AppError {
     Invalid(Vec<FieldError>),
     #[error("the request body is larger than {limit_bytes} bytes")]
     PayloadTooLarge { limit_bytes: usize },
+    #[error("the request body stopped arriving; see --body-timeout-s")]
+    BodyTimeout,
     #[error("{0}")]
     Unauthenticated(&'static str),
     #[error("{0}")]
@@ -68,6 +70,7 @@ impl AppError {
             AppError::MalformedJson(_) => StatusCode::BAD_REQUEST,
             AppError::Invalid(_) => StatusCode::UNPROCESSABLE_ENTITY,
             AppError::PayloadTooLarge { .. } => StatusCode::PAYLOAD_TOO_LARGE,
+            AppError::BodyTimeout => StatusCode::REQUEST_TIMEOUT,
             AppError::Unauthenticated(_) => StatusCode::UNAUTHORIZED,
             AppError::Forbidden(_) => StatusCode::FORBIDDEN,
             AppError::UnsupportedMediaType => StatusCode::UNSUPPORTED_MEDIA_TYPE,
@@ -87,6 +90,7 @@ impl AppError {
             AppError::MalformedJson(_) => "malformed-json",
             AppError::Invalid(_) => "validation-error",
             AppError::PayloadTooLarge { .. } => "payload-too-large",
+            AppError::BodyTimeout => "body-timeout",
             AppError::Unauthenticated(_) => "unauthenticated",
             AppError::Forbidden(_) => "forbidden",
             AppError::UnsupportedMediaType => "unsupported-media-type",

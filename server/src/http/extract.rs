@@ -57,26 +57,43 @@ async fn json_body<T: DeserializeOwned>(
     crate::input::from_value(value).map_err(|error| AppError::Invalid(vec![error]))
 }
 
-/// The whole body, refused as soon as more than `limit_bytes` of it have arrived (not
-/// by its `Content-Length` before reading any: a client still sending all of it when the
-/// answer comes sees the connection reset, not the 413). The rest is left unread.
+/// The whole body, refused at once when its `Content-Length` is over `limit_bytes` (the
+/// connection then closes with the rest unread), else as soon as more than `limit_bytes`
+/// of it have arrived; 408 when it stops arriving for `--body-timeout-s`.
 async fn read_up_to(request: Request, limit_bytes: usize) -> Result<Vec<u8>, AppError> {
+    let too_large = AppError::PayloadTooLarge { limit_bytes };
     let declared = request
         .headers()
         .get(header::CONTENT_LENGTH)
-        .and_then(|value| value.to_str().ok()?.parse::<usize>().ok());
-    let mut bytes = Vec::with_capacity(declared.unwrap_or(0).min(limit_bytes));
+        .and_then(|value| value.to_str().ok()?.parse::<u64>().ok());
+    if declared.is_some_and(|length| length > limit_bytes as u64) {
+        return Err(too_large);
+    }
+    let capacity = declared.map_or(0, |length| length as usize);
+    let mut bytes = Vec::with_capacity(capacity);
     let mut stream = request.into_body().into_data_stream();
     while let Some(chunk) = stream.next().await {
-        let chunk = chunk.map_err(|error| {
-            AppError::MalformedJson(format!("the body could not be read: {error}"))
-        })?;
+        let chunk = chunk.map_err(unreadable)?;
         if bytes.len() + chunk.len() > limit_bytes {
-            return Err(AppError::PayloadTooLarge { limit_bytes });
+            return Err(too_large);
         }
         bytes.extend_from_slice(&chunk);
     }
     Ok(bytes)
+}
+
+/// A body that failed to arrive: timed out by the server's body timeout, or cut off.
+fn unreadable(error: axum::Error) -> AppError {
+    let timed_out = std::iter::successors(
+        Some(&error as &(dyn std::error::Error + 'static)),
+        |error| error.source(),
+    )
+    .any(|error| error.is::<tower_http::timeout::TimeoutError>());
+    if timed_out {
+        AppError::BodyTimeout
+    } else {
+        AppError::MalformedJson(format!("the body could not be read: {error}"))
+    }
 }
 
 /// Query parameters whose rejection (a repeated or malformed parameter) is a 422 problem.
