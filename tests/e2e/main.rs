@@ -10,6 +10,7 @@ mod access;
 mod admission;
 mod browser;
 mod cli;
+mod connections;
 mod durability;
 mod durability_tools;
 mod errors;
