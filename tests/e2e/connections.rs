@@ -9,6 +9,7 @@ use std::time::{Duration, Instant};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpStream;
 
+use crate::fixtures::long_scenario;
 use crate::harness::{Api, TestApp, TestServer};
 
 /// Hang guard of every wait for the server to answer or close.
@@ -112,6 +113,36 @@ async fn a_declared_content_length_over_the_limit_is_refused_at_once() {
     // Within the hang guard, well before the body timeout: nothing of the body is awaited.
     let answer = read_to_close(&mut stream).await;
     assert!(answer.starts_with("HTTP/1.1 413"), "{answer}");
+}
+
+#[tokio::test]
+async fn an_open_event_stream_outlives_the_idle_and_body_timeouts() {
+    let app = TestApp::spawn(&[
+        "--idle-timeout-s",
+        "1",
+        "--body-timeout-s",
+        "1",
+        "--workers",
+        "1",
+    ])
+    .await;
+    let id = app.jobs().submit_scenario(long_scenario()).await;
+    let mut stream = app.jobs().events(&id).await;
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    // The cancel's status is sent after both timeouts have passed: the stream still
+    // carries it.
+    app.jobs().cancel(&id).await.expect(200);
+    let cancelled = tokio::time::timeout(GUARD, async {
+        while let Some((kind, data)) = stream.next().await {
+            if kind == "status" && data["status"] == "cancelled" {
+                return true;
+            }
+        }
+        false
+    })
+    .await
+    .expect("the stream ends within the hang guard");
+    assert!(cancelled, "the stream carried the cancel");
 }
 
 #[tokio::test]
