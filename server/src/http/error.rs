@@ -241,6 +241,11 @@ impl IntoResponse for AppError {
             _ => None,
         };
         let unauthenticated = matches!(self, AppError::Unauthenticated(_));
+        // The rest of the body is left unread: the connection cannot carry another request.
+        let body_unread = matches!(
+            self,
+            AppError::PayloadTooLarge { .. } | AppError::BodyTimeout
+        );
         let problem = Problem {
             kind: format!("/problems/{}", self.kind()),
             title: status.canonical_reason().unwrap_or("Error").to_string(),
@@ -259,6 +264,9 @@ impl IntoResponse for AppError {
         );
         if let Some(seconds) = retry_after_s.and_then(|s| HeaderValue::from_str(&s).ok()) {
             headers.insert(header::RETRY_AFTER, seconds);
+        }
+        if body_unread {
+            headers.insert(header::CONNECTION, HeaderValue::from_static("close"));
         }
         if unauthenticated {
             headers.insert(header::WWW_AUTHENTICATE, HeaderValue::from_static("Bearer"));
