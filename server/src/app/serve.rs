@@ -199,7 +199,8 @@ async fn serve_connection(
                 }
                 break;
             }
-            () = overdue(watched.clone(), limits), if !stopping => {
+            // Also while stopping: a half-sent head must not hold the shutdown up.
+            () = overdue(watched.clone(), limits) => {
                 tracing::debug!(%peer, "connection closed: no request in time");
                 return;
             }
