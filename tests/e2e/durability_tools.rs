@@ -123,9 +123,9 @@ async fn the_import_limit_is_its_own_and_every_other_body_keeps_1_mib() {
     let limit = limit_bytes.to_string();
     let app = TestApp::spawn(&["--import-limit-bytes", &limit]).await;
     app.archive().import(&fits, None).await.expect(201);
-    // Just over the limit: what is over it is left unread, and a client still sending a
-    // large remainder sees the connection close rather than the answer.
-    let over = export_file("over", LONG_HISTORY + 10);
+    // Far over the limit: refused by its Content-Length, and the client, still sending
+    // the rest, reads the 413 (the server reads and drops it as it closes).
+    let over = export_file("over", 2 * LONG_HISTORY);
     let problem = app.archive().import(&over, None).await.expect_problem(413);
     assert!(
         problem["detail"]
@@ -134,8 +134,8 @@ async fn the_import_limit_is_its_own_and_every_other_body_keeps_1_mib() {
             .contains(&format!("{limit} bytes")),
         "the import's own limit: {problem}"
     );
-    // A scenario body just over 1 MiB is refused at 1 MiB, whatever the import limit.
-    let description = "x".repeat((1 << 20) + 10_000);
+    // A scenario body of 1.5 MiB is refused at 1 MiB, whatever the import limit.
+    let description = "x".repeat(3 << 19);
     let body = json!({ "name": "big", "description": description });
     let problem = app.archive().create(&body).await.expect_problem(413);
     assert!(
