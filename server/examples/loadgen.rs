@@ -5,7 +5,10 @@
 //! cargo run --release -p server --example loadgen -- --url http://127.0.0.1:8080 post --rate 200 --seconds 10
 //! cargo run --release -p server --example loadgen -- --url http://127.0.0.1:8080 throughput --jobs 200
 //! cargo run --release -p server --example loadgen -- --url http://127.0.0.1:8080 trace --repeat 50
+//! cargo run --release -p server --example loadgen -- --url http://127.0.0.1:8080 readers --clients 4
 //! ```
+//!
+//! A server that requires sign-in takes an API token: `--token` or `CSDLAB_TOKEN`.
 
 use std::time::{Duration, Instant};
 
@@ -17,6 +20,9 @@ struct Args {
     /// The server, on loopback.
     #[arg(long, default_value = "http://127.0.0.1:8080")]
     url: String,
+    /// An API token (`csdlab token create --user bench --role editor`), sent as a bearer.
+    #[arg(long, env = "CSDLAB_TOKEN")]
+    token: Option<String>,
     #[command(subcommand)]
     bench: Bench,
 }
@@ -42,6 +48,22 @@ enum Bench {
     Trace {
         #[arg(long, default_value_t = 30)]
         repeat: usize,
+    },
+    /// Runs a job with `samples` trace samples, then has `clients` clients pull its
+    /// full-resolution trace (`trace` JSON or `trace.csv`) in a loop while it times
+    /// `GET /readyz` and POST.
+    Readers {
+        #[arg(long, default_value = "trace.csv")]
+        trace: String,
+        #[arg(long, default_value_t = 4)]
+        clients: usize,
+        #[arg(long, default_value_t = 2_000_000)]
+        samples: usize,
+        #[arg(long, default_value_t = 20.0)]
+        seconds: f64,
+        /// Probes of each kind per second.
+        #[arg(long, default_value_t = 10.0)]
+        rate: f64,
     },
 }
 
@@ -114,7 +136,17 @@ fn seconds_of_day(timestamp: &Value) -> f64 {
 #[tokio::main]
 async fn main() {
     let args = Args::parse();
-    let client = reqwest::Client::new();
+    let mut headers = reqwest::header::HeaderMap::new();
+    if let Some(token) = &args.token {
+        headers.insert(
+            reqwest::header::AUTHORIZATION,
+            format!("Bearer {token}").parse().unwrap(),
+        );
+    }
+    let client = reqwest::Client::builder()
+        .default_headers(headers)
+        .build()
+        .unwrap();
     let url = args.url.trim_end_matches('/').to_string();
     match args.bench {
         Bench::Post { rate, seconds } => {
@@ -223,6 +255,80 @@ async fn main() {
                 }
                 println!("{name}: {bytes} bytes");
                 report(name, times);
+            }
+        }
+        Bench::Readers {
+            trace,
+            clients,
+            samples,
+            seconds,
+            rate,
+        } => {
+            // 1e-4 s between samples at the default 1e-5 s step, the first at 0.
+            let duration_s = (samples - 1) as f64 * 1e-4;
+            let scenario = json!({
+                "duration_s": duration_s,
+                "solver": { "output_interval_s": 1e-4 },
+            });
+            let job = submit(&client, &url, &json!({ "scenario": scenario })).await;
+            let id = job["id"].as_str().unwrap().to_string();
+            let job = wait_finished(&client, &url, &id).await;
+            assert_eq!(job["status"], "succeeded", "{job}");
+            let stop = Instant::now() + Duration::from_secs_f64(seconds);
+            let pullers: Vec<_> = (0..clients)
+                .map(|_| {
+                    let (client, trace) =
+                        (client.clone(), format!("{url}/api/v1/jobs/{id}/{trace}"));
+                    tokio::spawn(async move {
+                        let (mut pulls, mut bytes) = (0, 0);
+                        while Instant::now() < stop {
+                            let response = client.get(&trace).send().await.unwrap();
+                            assert_eq!(response.status(), 200);
+                            bytes = response.bytes().await.unwrap().len();
+                            pulls += 1;
+                        }
+                        (pulls, bytes)
+                    })
+                })
+                .collect();
+            let probe = |path: &'static str, post: bool| {
+                let (client, url) = (client.clone(), url.clone());
+                tokio::spawn(async move {
+                    let body = json!({ "scenario": { "duration_s": 0.01 } });
+                    let period = Duration::from_secs_f64(1.0 / rate);
+                    let (mut latencies, mut failed) = (Vec::new(), 0);
+                    let mut next = Instant::now();
+                    while next < stop {
+                        tokio::time::sleep_until(next.into()).await;
+                        let request = if post {
+                            client.post(format!("{url}{path}")).json(&body)
+                        } else {
+                            client.get(format!("{url}{path}"))
+                        };
+                        let sent = Instant::now();
+                        let status = request.send().await.map_or(0, |r| r.status().as_u16());
+                        latencies.push(sent.elapsed());
+                        failed += usize::from(!(200..300).contains(&status));
+                        next += period;
+                    }
+                    (latencies, failed)
+                })
+            };
+            let readyz = probe("/readyz", false);
+            let post = probe("/api/v1/jobs", true);
+            let mut pulls = 0;
+            let mut bytes = 0;
+            for puller in pullers {
+                let (n, size) = puller.await.unwrap();
+                pulls += n;
+                bytes = size;
+            }
+            println!("{trace}: {bytes} bytes");
+            println!("{clients} clients, {pulls} full {trace} of {samples} samples in {seconds} s");
+            for (name, task) in [("GET /readyz", readyz), ("POST /api/v1/jobs", post)] {
+                let (latencies, failed) = task.await.unwrap();
+                println!("{name}: {failed} not 2xx");
+                report(name, latencies);
             }
         }
     }
