@@ -53,9 +53,8 @@ where
     F: AsyncFnOnce(AccountService) -> Result<String, CommandError>,
 {
     run_command(async {
-        let database = Database::open(db).await?;
-        let pool = database.pool.clone();
-        let accounts = AccountService::new(AccountStore::new(pool.clone()), Audit::new(pool));
+        let database = Database::open(db, 1).await?;
+        let accounts = AccountService::new(AccountStore::new(&database), Audit::new(&database));
         let output = command(accounts).await;
         database.close().await;
         output

@@ -136,6 +136,10 @@ pub struct ServeConfig {
     /// SQLite database file, created and migrated on start.
     #[arg(long, env = "CSDLAB_DB", default_value = "csdlab.db")]
     pub db: PathBuf,
+    /// Read-only connections to the database beside its one writer, so that reads never
+    /// wait for a write.
+    #[arg(long, env = "CSDLAB_READ_CONNECTIONS", default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..))]
+    pub read_connections: u32,
     /// Simulations that run at the same time [default: the CPU count].
     #[arg(long, env = "CSDLAB_WORKERS")]
     pub workers: Option<usize>,

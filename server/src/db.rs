@@ -1,4 +1,4 @@
-//! What every store shares: the database pool, and how its failures are told apart.
+//! What every store shares: the database (one writer, a pool of readers), and how its failures are told apart.
 
 use std::time::Duration;
 
@@ -55,10 +55,15 @@ pub fn now_ms() -> i64 {
         .map_or(0, |d| d.as_millis() as i64)
 }
 
-/// The database every store works in.
+/// The database every store works in: one writer, and beside it a pool of read-only
+/// connections to the same WAL file, which see every committed write and never wait for
+/// the writer (nor it for them).
 #[derive(Debug, Clone)]
 pub struct Database {
-    pub pool: SqlitePool,
+    /// Every write, and every read inside a write transaction.
+    pub writer: SqlitePool,
+    /// Plain reads.
+    pub reader: SqlitePool,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -72,12 +77,15 @@ pub enum OpenError {
 impl Database {
     /// Opens (creating it if needed) and migrates the database file: WAL, a busy timeout,
     /// and a full sync at commit so that an accepted job survives a crash, even of the
-    /// machine.
+    /// machine; then `read_connections` read-only connections to it.
     ///
-    /// One connection: SQLite has one writer anyway, and waiting in the pool's fair async
-    /// queue beats SQLite's busy handler, whose sleeps gave POST a 1 s tail under load.
-    /// Nothing may hold a transaction while it queries the pool.
-    pub async fn open(path: &std::path::Path) -> Result<Database, OpenError> {
+    /// One writing connection: SQLite has one writer anyway, and waiting in the pool's fair
+    /// async queue beats SQLite's busy handler, whose sleeps gave POST a 1 s tail under
+    /// load. Nothing may hold a write transaction while it queries the writer pool.
+    pub async fn open(
+        path: &std::path::Path,
+        read_connections: u32,
+    ) -> Result<Database, OpenError> {
         let options = SqliteConnectOptions::new()
             .filename(path)
             .create_if_missing(true)
@@ -85,32 +93,28 @@ impl Database {
             .synchronous(SqliteSynchronous::Full)
             .busy_timeout(BUSY_TIMEOUT)
             .foreign_keys(true);
-        let pool = SqlitePoolOptions::new()
-            .max_connections(1)
-            .connect_with(options)
-            .await
-            .map_err(|source| OpenError::Open {
-                path: path.display().to_string(),
-                source,
-            })?;
-        Database::migrated(pool).await
+        let writer = connect(path, options, 1).await?;
+        sqlx::migrate!("../migrations").run(&writer).await?;
+        // Opened after the writer made the file and put it in WAL mode.
+        let options = SqliteConnectOptions::new()
+            .filename(path)
+            .read_only(true)
+            .busy_timeout(BUSY_TIMEOUT);
+        let reader = connect(path, options, read_connections.max(1)).await?;
+        Ok(Database { writer, reader })
     }
 
     /// Opens an existing database file as it is: not created, not migrated (a copy is
-    /// taken of what is there).
+    /// taken of what is there), one connection for reads and writes.
     pub async fn open_existing(path: &std::path::Path) -> Result<Database, OpenError> {
         let options = SqliteConnectOptions::new()
             .filename(path)
             .busy_timeout(BUSY_TIMEOUT);
-        let pool = SqlitePoolOptions::new()
-            .max_connections(1)
-            .connect_with(options)
-            .await
-            .map_err(|source| OpenError::Open {
-                path: path.display().to_string(),
-                source,
-            })?;
-        Ok(Database { pool })
+        let pool = connect(path, options, 1).await?;
+        Ok(Database {
+            writer: pool.clone(),
+            reader: pool,
+        })
     }
 
     /// Writes a consistent copy of the whole database to the new file `path`: one read
@@ -119,12 +123,13 @@ impl Database {
     pub async fn vacuum_into(&self, path: &std::path::Path) -> StoreResult<()> {
         sqlx::query("VACUUM INTO ?")
             .bind(path.to_string_lossy())
-            .execute(&self.pool)
+            .execute(&self.reader)
             .await?;
         Ok(())
     }
 
-    /// A private in-memory database, migrated (unit tests).
+    /// A private in-memory database, migrated (unit tests). Its one connection serves
+    /// reads and writes: a memory database is private to its connection.
     pub async fn in_memory() -> Result<Database, OpenError> {
         let pool = SqlitePoolOptions::new()
             .max_connections(1)
@@ -134,23 +139,38 @@ impl Database {
                 path: ":memory:".to_string(),
                 source,
             })?;
-        Database::migrated(pool).await
-    }
-
-    async fn migrated(pool: SqlitePool) -> Result<Database, OpenError> {
         sqlx::migrate!("../migrations").run(&pool).await?;
-        Ok(Database { pool })
+        Ok(Database {
+            writer: pool.clone(),
+            reader: pool,
+        })
     }
 
-    /// The database answers a query.
+    /// The database answers a query (a reader: a busy writer is no reason to say no).
     pub async fn ping(&self) -> StoreResult<()> {
-        sqlx::query("SELECT 1").execute(&self.pool).await?;
+        sqlx::query("SELECT 1").execute(&self.reader).await?;
         Ok(())
     }
 
     pub async fn close(&self) {
-        self.pool.close().await;
+        self.reader.close().await;
+        self.writer.close().await;
     }
+}
+
+async fn connect(
+    path: &std::path::Path,
+    options: SqliteConnectOptions,
+    connections: u32,
+) -> Result<SqlitePool, OpenError> {
+    SqlitePoolOptions::new()
+        .max_connections(connections)
+        .connect_with(options)
+        .await
+        .map_err(|source| OpenError::Open {
+            path: path.display().to_string(),
+            source,
+        })
 }
 
 #[cfg(test)]
@@ -163,8 +183,8 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("busy.db");
         let _ = std::fs::remove_file(&path);
-        let holder = Database::open(&path).await.unwrap();
-        let mut tx = holder.pool.begin_with("BEGIN IMMEDIATE").await.unwrap();
+        let holder = Database::open(&path, 1).await.unwrap();
+        let mut tx = holder.writer.begin_with("BEGIN IMMEDIATE").await.unwrap();
         sqlx::query("SELECT 1").execute(&mut *tx).await.unwrap();
         let options = SqliteConnectOptions::new()
             .filename(&path)

@@ -4,11 +4,14 @@
 use sqlx::SqlitePool;
 
 use super::model::{Role, Token, User};
-use crate::db::{StoreResult, now_ms};
+use crate::db::{Database, StoreResult, now_ms};
 
 #[derive(Debug, Clone)]
 pub struct AccountStore {
-    pool: SqlitePool,
+    /// Writes, and reads inside a write transaction.
+    writer: SqlitePool,
+    /// Plain reads.
+    reader: SqlitePool,
 }
 
 /// A user with what authenticates them.
@@ -44,13 +47,16 @@ macro_rules! token_columns {
 }
 
 impl AccountStore {
-    pub fn new(pool: SqlitePool) -> AccountStore {
-        AccountStore { pool }
+    pub fn new(database: &Database) -> AccountStore {
+        AccountStore {
+            writer: database.writer.clone(),
+            reader: database.reader.clone(),
+        }
     }
 
     pub async fn count_users(&self) -> StoreResult<i64> {
         Ok(sqlx::query_scalar("SELECT count(*) FROM users")
-            .fetch_one(&self.pool)
+            .fetch_one(&self.reader)
             .await?)
     }
 
@@ -61,7 +67,7 @@ impl AccountStore {
             " FROM users WHERE name = ?"
         ))
         .bind(name)
-        .fetch_optional(&self.pool)
+        .fetch_optional(&self.reader)
         .await?)
     }
 
@@ -71,7 +77,7 @@ impl AccountStore {
             user_columns!(),
             " FROM users ORDER BY name"
         ))
-        .fetch_all(&self.pool)
+        .fetch_all(&self.reader)
         .await?)
     }
 
@@ -79,7 +85,7 @@ impl AccountStore {
         Ok(
             sqlx::query_as("SELECT name, role, password_hash FROM users WHERE name = ?")
                 .bind(name)
-                .fetch_optional(&self.pool)
+                .fetch_optional(&self.reader)
                 .await?,
         )
     }
@@ -98,7 +104,7 @@ impl AccountStore {
         .bind(name)
         .bind(role)
         .bind(password_hash)
-        .execute(&self.pool)
+        .execute(&self.writer)
         .await?;
         Ok(result.rows_affected() == 1)
     }
@@ -111,7 +117,7 @@ impl AccountStore {
         role: Option<Role>,
         password_hash: Option<&str>,
     ) -> StoreResult<bool> {
-        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let mut tx = self.writer.begin_with("BEGIN IMMEDIATE").await?;
         let result = sqlx::query(
             "UPDATE users SET role = coalesce(?, role), \
              password_hash = coalesce(?, password_hash) WHERE name = ?",
@@ -135,7 +141,7 @@ impl AccountStore {
     pub async fn delete_user(&self, name: &str) -> StoreResult<bool> {
         let result = sqlx::query("DELETE FROM users WHERE name = ?")
             .bind(name)
-            .execute(&self.pool)
+            .execute(&self.writer)
             .await?;
         Ok(result.rows_affected() == 1)
     }
@@ -155,7 +161,7 @@ impl AccountStore {
         .bind(user)
         .bind(csrf_token)
         .bind(now_ms() + lifetime_ms)
-        .execute(&self.pool)
+        .execute(&self.writer)
         .await?;
         Ok(())
     }
@@ -168,7 +174,7 @@ impl AccountStore {
         )
         .bind(secret_sha256)
         .bind(now_ms())
-        .fetch_optional(&self.pool)
+        .fetch_optional(&self.reader)
         .await?)
     }
 
@@ -176,7 +182,7 @@ impl AccountStore {
         sqlx::query("DELETE FROM sessions WHERE secret_sha256 = ? OR expires_ms <= ?")
             .bind(secret_sha256)
             .bind(now_ms())
-            .execute(&self.pool)
+            .execute(&self.writer)
             .await?;
         Ok(())
     }
@@ -198,7 +204,7 @@ impl AccountStore {
         .bind(name)
         .bind(secret_sha256)
         .bind(expires_ms)
-        .execute(&self.pool)
+        .execute(&self.writer)
         .await?;
         Ok(self.token(id).await?.expect("the token just inserted"))
     }
@@ -210,7 +216,7 @@ impl AccountStore {
             " FROM tokens WHERE id = ?"
         ))
         .bind(id)
-        .fetch_optional(&self.pool)
+        .fetch_optional(&self.reader)
         .await?)
     }
 
@@ -223,7 +229,7 @@ impl AccountStore {
         )
         .bind(secret_sha256)
         .bind(now_ms())
-        .fetch_optional(&self.pool)
+        .fetch_optional(&self.writer)
         .await?;
         match user {
             Some(user) => self.credentials(&user).await,
@@ -238,14 +244,14 @@ impl AccountStore {
             " FROM tokens WHERE user_name = ? ORDER BY created_at, id"
         ))
         .bind(user)
-        .fetch_all(&self.pool)
+        .fetch_all(&self.reader)
         .await?)
     }
 
     pub async fn delete_token(&self, id: &str) -> StoreResult<bool> {
         let result = sqlx::query("DELETE FROM tokens WHERE id = ?")
             .bind(id)
-            .execute(&self.pool)
+            .execute(&self.writer)
             .await?;
         Ok(result.rows_affected() == 1)
     }
@@ -262,7 +268,7 @@ impl AccountStore {
         .bind(secret_sha256)
         .bind(user)
         .bind(now_ms() + lifetime_ms)
-        .execute(&self.pool)
+        .execute(&self.writer)
         .await?;
         Ok(())
     }
@@ -273,7 +279,7 @@ impl AccountStore {
             "DELETE FROM login_links WHERE secret_sha256 = ? RETURNING user_name, expires_ms",
         )
         .bind(secret_sha256)
-        .fetch_optional(&self.pool)
+        .fetch_optional(&self.writer)
         .await?;
         match user {
             Some((user, expires_ms)) if expires_ms > now_ms() => self.credentials(&user).await,

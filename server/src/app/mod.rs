@@ -58,13 +58,12 @@ pub struct Application {
 
 /// The services over one database, and the worker pool that runs its jobs.
 pub fn services(database: Database, config: ServeConfig) -> AppState {
-    let pool = database.pool.clone();
     let shutdown = CancellationToken::new();
     let telemetry = Arc::new(Telemetry::default());
     let events = Events::default();
-    let audit = Audit::new(pool.clone());
-    let accounts = AccountService::new(AccountStore::new(pool.clone()), audit.clone());
-    let job_store = JobStore::new(pool.clone());
+    let audit = Audit::new(&database);
+    let accounts = AccountService::new(AccountStore::new(&database), audit.clone());
+    let job_store = JobStore::new(&database);
     let workers = Workers::new(
         job_store.clone(),
         events.clone(),
@@ -77,7 +76,7 @@ pub fn services(database: Database, config: ServeConfig) -> AppState {
         shutdown.clone(),
     );
     let archive = ArchiveService::new(
-        ArchiveStore::new(pool.clone()),
+        ArchiveStore::new(&database),
         accounts.clone(),
         audit.clone(),
     );
@@ -107,7 +106,7 @@ pub fn services(database: Database, config: ServeConfig) -> AppState {
         audit,
         jobs,
         archive,
-        traces: TraceService::new(TraceStore::new(pool)),
+        traces: TraceService::new(TraceStore::new(&database)),
         workers,
         database,
         config: Arc::new(config),
@@ -123,8 +122,8 @@ impl Application {
         if config.auth == AuthMode::None && !config.listen.ip().is_loopback() {
             return Err(StartupError::AuthNoneExposed(config.listen));
         }
-        let database = Database::open(&config.db).await?;
-        let clashes = ArchiveStore::new(database.pool.clone())
+        let database = Database::open(&config.db, config.read_connections).await?;
+        let clashes = ArchiveStore::new(&database)
             .fill_name_keys()
             .await
             .map_err(StartupError::NameKeys)?;

@@ -5,12 +5,15 @@
 use sqlx::{Sqlite, SqlitePool, Transaction};
 
 use super::model::{Access, Grant, Metadata, NewVersion, ScenarioRow, VersionRow};
-use crate::db::StoreResult;
+use crate::db::{Database, StoreResult};
 use crate::text::{name_key, name_skeleton};
 
 #[derive(Debug, Clone)]
 pub struct ArchiveStore {
-    pool: SqlitePool,
+    /// Writes, and reads inside a write transaction.
+    writer: SqlitePool,
+    /// Plain reads.
+    reader: SqlitePool,
 }
 
 /// The columns of [`ScenarioRow`] and [`VersionRow`] (macros so that `concat!` can build
@@ -45,8 +48,11 @@ pub enum Write {
 }
 
 impl ArchiveStore {
-    pub fn new(pool: SqlitePool) -> ArchiveStore {
-        ArchiveStore { pool }
+    pub fn new(database: &Database) -> ArchiveStore {
+        ArchiveStore {
+            writer: database.writer.clone(),
+            reader: database.reader.clone(),
+        }
     }
 
     pub async fn get(&self, id: &str) -> StoreResult<Option<ScenarioRow>> {
@@ -56,7 +62,7 @@ impl ArchiveStore {
             " FROM scenarios WHERE id = ?"
         ))
         .bind(id)
-        .fetch_optional(&self.pool)
+        .fetch_optional(&self.reader)
         .await?)
     }
 
@@ -68,7 +74,7 @@ impl ArchiveStore {
         ))
         .bind(id)
         .bind(version)
-        .fetch_optional(&self.pool)
+        .fetch_optional(&self.reader)
         .await?)
     }
 
@@ -80,7 +86,7 @@ impl ArchiveStore {
             " FROM scenario_versions WHERE scenario_id = ? ORDER BY version DESC"
         ))
         .bind(id)
-        .fetch_all(&self.pool)
+        .fetch_all(&self.reader)
         .await?)
     }
 
@@ -113,7 +119,7 @@ impl ArchiveStore {
         .bind(before_touched)
         .bind(limit)
         .bind(reader)
-        .fetch_all(&self.pool)
+        .fetch_all(&self.reader)
         .await?)
     }
 
@@ -122,7 +128,7 @@ impl ArchiveStore {
     /// (the first one filled), so that someone renames one of the two; until then the
     /// old rule (unique ignoring ASCII case) still holds for it.
     pub async fn fill_name_keys(&self) -> StoreResult<Vec<(String, String)>> {
-        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let mut tx = self.writer.begin_with("BEGIN IMMEDIATE").await?;
         let unfilled: Vec<(String, String)> = sqlx::query_as(
             "SELECT id, name FROM scenarios WHERE name_key IS NULL ORDER BY created_at, id",
         )
@@ -169,7 +175,7 @@ impl ArchiveStore {
         let (Some(first), Some(last)) = (versions.first(), versions.last()) else {
             return Ok(Write::NotFound);
         };
-        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let mut tx = self.writer.begin_with("BEGIN IMMEDIATE").await?;
         if let Some((other, other_name)) = name_owner(&mut tx, &last.metadata.name, id).await? {
             return Ok(Write::NameTaken { other, other_name });
         }
@@ -211,7 +217,7 @@ impl ArchiveStore {
         metadata: &Metadata,
         scenario: &str,
     ) -> StoreResult<Write> {
-        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let mut tx = self.writer.begin_with("BEGIN IMMEDIATE").await?;
         let latest: Option<VersionRow> = sqlx::query_as(concat!(
             "SELECT ",
             version_columns!(),
@@ -269,13 +275,13 @@ impl ArchiveStore {
              ORDER BY user_name",
         )
         .bind(id)
-        .fetch_all(&self.pool)
+        .fetch_all(&self.reader)
         .await?)
     }
 
     /// Replaces scenario `id`'s visibility and grants in one transaction.
     pub async fn set_access(&self, id: &str, access: &Access) -> StoreResult<()> {
-        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let mut tx = self.writer.begin_with("BEGIN IMMEDIATE").await?;
         sqlx::query("UPDATE scenarios SET visibility = ? WHERE id = ?")
             .bind(access.visibility)
             .bind(id)
@@ -304,7 +310,7 @@ impl ArchiveStore {
     pub async fn delete(&self, id: &str) -> StoreResult<bool> {
         let result = sqlx::query("DELETE FROM scenarios WHERE id = ?")
             .bind(id)
-            .execute(&self.pool)
+            .execute(&self.writer)
             .await?;
         Ok(result.rows_affected() == 1)
     }
@@ -392,16 +398,16 @@ mod tests {
             .bind(format!("2025-01-0{touched}"))
             .bind(format!("2025-01-0{touched}"))
             .bind(touched as i64)
-            .execute(&database.pool)
+            .execute(&database.writer)
             .await
             .unwrap();
         }
-        let store = ArchiveStore::new(database.pool.clone());
+        let store = ArchiveStore::new(&database);
         let clashes = store.fill_name_keys().await.unwrap();
         assert_eq!(clashes, [("äbc".to_string(), "ÄBC".to_string())]);
         let keys: Vec<(String, Option<String>)> =
             sqlx::query_as("SELECT id, name_key FROM scenarios ORDER BY id")
-                .fetch_all(&database.pool)
+                .fetch_all(&database.writer)
                 .await
                 .unwrap();
         let keys: Vec<_> = keys

@@ -7,7 +7,7 @@ use sqlx::SqlitePool;
 use utoipa::{IntoParams, ToSchema};
 
 use crate::accounts::Principal;
-use crate::db::StoreResult;
+use crate::db::{Database, StoreResult};
 use crate::pagination::PageRequest;
 
 const DEFAULT_PAGE: i64 = 50;
@@ -63,12 +63,18 @@ impl AuditQuery {
 
 #[derive(Debug, Clone)]
 pub struct Audit {
-    pool: SqlitePool,
+    /// Writes, and reads inside a write transaction.
+    writer: SqlitePool,
+    /// Plain reads.
+    reader: SqlitePool,
 }
 
 impl Audit {
-    pub fn new(pool: SqlitePool) -> Audit {
-        Audit { pool }
+    pub fn new(database: &Database) -> Audit {
+        Audit {
+            writer: database.writer.clone(),
+            reader: database.reader.clone(),
+        }
     }
 
     /// Appends what `actor` did to `object`.
@@ -100,7 +106,7 @@ impl Audit {
         .bind(object)
         .bind(address)
         .bind(detail)
-        .execute(&self.pool)
+        .execute(&self.writer)
         .await?;
         tracing::info!(actor, action, object, "audit");
         Ok(())
@@ -114,7 +120,7 @@ impl Audit {
         )
         .bind(page.cursor)
         .bind(page.fetch())
-        .fetch_all(&self.pool)
+        .fetch_all(&self.reader)
         .await?;
         let next_cursor = page.next_cursor(&mut rows, |row| row.seq);
         Ok((rows, next_cursor))

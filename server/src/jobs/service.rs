@@ -335,7 +335,7 @@ mod tests {
     /// A job service over a fresh in-memory database, its pool not started.
     async fn service() -> (JobService, ArchiveService) {
         let database = Database::in_memory().await.unwrap();
-        let store = JobStore::new(database.pool.clone());
+        let store = JobStore::new(&database);
         let events = Events::default();
         let settings = WorkerSettings {
             count: 1,
@@ -349,10 +349,9 @@ mod tests {
             Arc::new(Telemetry::default()),
             CancellationToken::new(),
         );
-        let audit = Audit::new(database.pool.clone());
-        let accounts = AccountService::new(AccountStore::new(database.pool.clone()), audit.clone());
-        let archive =
-            ArchiveService::new(ArchiveStore::new(database.pool), accounts, audit.clone());
+        let audit = Audit::new(&database);
+        let accounts = AccountService::new(AccountStore::new(&database), audit.clone());
+        let archive = ArchiveService::new(ArchiveStore::new(&database), accounts, audit.clone());
         let limits = Limits {
             queue: crate::jobs::store::QueueCaps {
                 jobs: 10,

@@ -6,13 +6,16 @@ use sqlx::SqlitePool;
 use super::model::{
     JobAnalysis, JobRow, JobStatus, JobSummaryRow, job_columns, job_summary_columns,
 };
-use crate::db::{StoreResult, now_ms};
+use crate::db::{Database, StoreResult, now_ms};
 use crate::run::Results;
 use crate::traces::store::insert_blocks;
 
 #[derive(Debug, Clone)]
 pub struct JobStore {
-    pool: SqlitePool,
+    /// Writes, and reads inside a write transaction.
+    writer: SqlitePool,
+    /// Plain reads.
+    reader: SqlitePool,
 }
 
 /// A job to insert.
@@ -77,8 +80,11 @@ fn to_json(value: &impl serde::Serialize) -> String {
 }
 
 impl JobStore {
-    pub fn new(pool: SqlitePool) -> JobStore {
-        JobStore { pool }
+    pub fn new(database: &Database) -> JobStore {
+        JobStore {
+            writer: database.writer.clone(),
+            reader: database.reader.clone(),
+        }
     }
 
     /// Inserts a queued job unless the queue is at its caps (jobs, or steps with this
@@ -86,7 +92,7 @@ impl JobStore {
     /// check and the insert one step.
     pub async fn insert(&self, job: NewJob<'_>, caps: QueueCaps) -> StoreResult<Insert> {
         let key = job.idempotency.map(|i| scoped_key(job.owner, i.key));
-        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let mut tx = self.writer.begin_with("BEGIN IMMEDIATE").await?;
         if let Some(key) = &key {
             let existing: Option<JobRow> = sqlx::query_as(concat!(
                 "SELECT ",
@@ -142,7 +148,7 @@ impl JobStore {
             " FROM jobs WHERE id = ?"
         ))
         .bind(id)
-        .fetch_optional(&self.pool)
+        .fetch_optional(&self.reader)
         .await?)
     }
 
@@ -163,7 +169,7 @@ impl JobStore {
         .bind(status)
         .bind(before_seq)
         .bind(limit)
-        .fetch_all(&self.pool)
+        .fetch_all(&self.reader)
         .await?)
     }
 
@@ -182,7 +188,7 @@ impl JobStore {
         .bind(owner)
         .bind(now + lease_ms)
         .bind(now)
-        .fetch_optional(&self.pool)
+        .fetch_optional(&self.writer)
         .await?)
     }
 
@@ -202,7 +208,7 @@ impl JobStore {
         .bind(now_ms() + lease_ms)
         .bind(id)
         .bind(owner)
-        .execute(&self.pool)
+        .execute(&self.writer)
         .await?;
         Ok(result.rows_affected() == 1)
     }
@@ -236,7 +242,7 @@ impl JobStore {
             ),
             Err(error) => (JobStatus::Failed, None, None, None, None, Some(error)),
         };
-        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let mut tx = self.writer.begin_with("BEGIN IMMEDIATE").await?;
         let updated = sqlx::query(
             "UPDATE jobs SET status = ?1, metrics = ?2, verdicts = ?3, disturbances = ?4, \
              characteristic = ?5, error = ?6, duration_s = ?7, \
@@ -275,7 +281,7 @@ impl JobStore {
         )
         .bind(id)
         .bind(owner)
-        .execute(&self.pool)
+        .execute(&self.writer)
         .await?;
         Ok(result.rows_affected() == 1)
     }
@@ -284,7 +290,7 @@ impl JobStore {
     /// `max_crashes` fails with `error`, the others go back to the queue. One server owns
     /// a database file, so any `running` row at start-up belongs to a dead process.
     pub async fn recover_running(&self, max_crashes: i64, error: &str) -> StoreResult<Recovered> {
-        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let mut tx = self.writer.begin_with("BEGIN IMMEDIATE").await?;
         let failed: Vec<String> = sqlx::query_scalar(
             "UPDATE jobs SET status = 'failed', error = ?1, crashed_runs = crashed_runs + 1, \
              finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), \
@@ -316,7 +322,7 @@ impl JobStore {
              WHERE id = ? AND status IN ('queued', 'running')",
         )
         .bind(id)
-        .execute(&self.pool)
+        .execute(&self.writer)
         .await?;
         self.get(id).await
     }
@@ -325,7 +331,7 @@ impl JobStore {
     pub async fn delete(&self, id: &str) -> StoreResult<bool> {
         let result = sqlx::query("DELETE FROM jobs WHERE id = ?")
             .bind(id)
-            .execute(&self.pool)
+            .execute(&self.writer)
             .await?;
         Ok(result.rows_affected() == 1)
     }
@@ -334,7 +340,7 @@ impl JobStore {
     pub async fn count_by_status(&self) -> StoreResult<Vec<(JobStatus, i64)>> {
         Ok(
             sqlx::query_as("SELECT status, count(*) FROM jobs GROUP BY status")
-                .fetch_all(&self.pool)
+                .fetch_all(&self.reader)
                 .await?,
         )
     }
@@ -344,7 +350,7 @@ impl JobStore {
         Ok(
             sqlx::query_scalar("SELECT characteristic FROM jobs WHERE id = ?")
                 .bind(id)
-                .fetch_optional(&self.pool)
+                .fetch_optional(&self.reader)
                 .await?
                 .flatten(),
         )
@@ -397,7 +403,7 @@ mod tests {
     #[tokio::test]
     async fn an_attempt_that_lost_its_lease_writes_nothing() {
         let database = Database::in_memory().await.unwrap();
-        let store = JobStore::new(database.pool.clone());
+        let store = JobStore::new(&database);
         assert!(matches!(
             store.insert(job("job-1", 1000), CAPS).await.unwrap(),
             Insert::Created(_)
@@ -421,7 +427,7 @@ mod tests {
         assert!(finish("live").await.unwrap());
         assert!(!finish("live").await.unwrap(), "a job has one result");
         let blocks: i64 = sqlx::query_scalar("SELECT count(*) FROM trace_blocks")
-            .fetch_one(&database.pool)
+            .fetch_one(&database.writer)
             .await
             .unwrap();
         assert_eq!(blocks, 1);
@@ -433,7 +439,7 @@ mod tests {
     #[tokio::test]
     async fn the_queue_refuses_a_job_past_its_steps_but_an_empty_queue_takes_any() {
         let database = Database::in_memory().await.unwrap();
-        let store = JobStore::new(database.pool.clone());
+        let store = JobStore::new(&database);
         let created = |insert| matches!(insert, Insert::Created(_));
         assert!(created(
             store.insert(job("a", 600_000), CAPS).await.unwrap()
@@ -463,7 +469,7 @@ mod tests {
     #[tokio::test]
     async fn a_job_found_running_at_its_third_crash_fails_and_a_graceful_requeue_is_no_crash() {
         let database = Database::in_memory().await.unwrap();
-        let store = JobStore::new(database.pool.clone());
+        let store = JobStore::new(&database);
         store.insert(job("poison", 1000), CAPS).await.unwrap();
         store.insert(job("other", 1000), CAPS).await.unwrap();
         let crash = || async {

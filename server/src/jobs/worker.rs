@@ -375,7 +375,7 @@ mod tests {
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn a_worker_runs_a_queued_job_to_its_results() {
         let database = Database::in_memory().await.unwrap();
-        let store = JobStore::new(database.pool.clone());
+        let store = JobStore::new(&database);
         let scenario = sim_core::Scenario {
             duration_s: 0.2,
             ..sim_core::Scenario::default()
@@ -450,7 +450,7 @@ mod tests {
             serde_json::from_str(row.metrics.as_deref().unwrap()).unwrap();
         assert!((metrics["frequency_mean_hz"].as_f64().unwrap() - 400.0).abs() < 0.5);
         // The whole trace is stored: 0.2 s at the default 1 ms interval is 201 samples.
-        let traces = TraceService::new(TraceStore::new(database.pool.clone()));
+        let traces = TraceService::new(TraceStore::new(&database));
         let request = TraceRequest {
             selection: crate::traces::Selection::everything(),
             max_points: None,

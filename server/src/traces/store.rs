@@ -4,11 +4,12 @@
 use sqlx::{SqliteConnection, SqlitePool};
 
 use super::codec::{Block, TraceBlock};
-use crate::db::{StoreError, StoreResult};
+use crate::db::{Database, StoreError, StoreResult};
 
 #[derive(Debug, Clone)]
 pub struct TraceStore {
-    pool: SqlitePool,
+    /// Only reads: the blocks are written in the job store's transaction.
+    reader: SqlitePool,
 }
 
 /// One stored block as read.
@@ -51,8 +52,10 @@ pub async fn insert_blocks(
 }
 
 impl TraceStore {
-    pub fn new(pool: SqlitePool) -> TraceStore {
-        TraceStore { pool }
+    pub fn new(database: &Database) -> TraceStore {
+        TraceStore {
+            reader: database.reader.clone(),
+        }
     }
 
     /// The indices of job `job_id`'s blocks that overlap `[from_s, to_s]`, in order.
@@ -69,7 +72,7 @@ impl TraceStore {
         .bind(job_id)
         .bind(from_s)
         .bind(to_s)
-        .fetch_all(&self.pool)
+        .fetch_all(&self.reader)
         .await?)
     }
 
@@ -87,7 +90,7 @@ impl TraceStore {
         .bind(job_id)
         .bind(from_s)
         .bind(to_s)
-        .fetch_all(&self.pool)
+        .fetch_all(&self.reader)
         .await?;
         rows.into_iter().map(|row| row.decode(job_id)).collect()
     }
@@ -99,7 +102,7 @@ impl TraceStore {
         )
         .bind(job_id)
         .bind(index)
-        .fetch_optional(&self.pool)
+        .fetch_optional(&self.reader)
         .await?;
         row.map(|row| row.decode(job_id)).transpose()
     }
