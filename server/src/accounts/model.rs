@@ -198,6 +198,8 @@ pub struct Token {
     pub created_at: String,
     /// RFC 3339 UTC; null: it does not expire.
     pub expires_at: Option<String>,
+    /// RFC 3339 UTC, to the minute: a use within a minute of the last one recorded is not
+    /// recorded again.
     pub last_used_at: Option<String>,
 }
 

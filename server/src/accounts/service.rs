@@ -108,10 +108,19 @@ impl AccountService {
                 "the bearer token is not a csdlab token",
             ));
         }
-        let user = self.store.use_token(&sha256_hex(token)).await?.ok_or(
+        let user = self.store.token_user(&sha256_hex(token)).await?.ok_or(
             AccountError::Unauthenticated("the bearer token is unknown, revoked or expired"),
         )?;
-        Ok(principal(user, Authentication::Token, address))
+        if user.use_stale {
+            // Off the request: its answer does not wait for the writer.
+            let (store, id) = (self.store.clone(), user.token_id);
+            tokio::spawn(async move {
+                if let Err(error) = store.record_token_use(&id).await {
+                    tracing::warn!(token = id, %error, "cannot record a token's use");
+                }
+            });
+        }
+        Ok(principal(user.credentials, Authentication::Token, address))
     }
 
     /// The principal of a session cookie's secret.

@@ -22,6 +22,19 @@ pub struct Credentials {
     pub password_hash: Option<String>,
 }
 
+/// How finely a token's last use is recorded, s: a token in steady use is written once
+/// in this time, not with every request.
+pub const TOKEN_USE_RESOLUTION_S: u32 = 60;
+
+/// A token's user, and whether its last use is worth recording.
+#[derive(Debug, Clone, sqlx::FromRow)]
+pub struct TokenUser {
+    pub token_id: String,
+    #[sqlx(flatten)]
+    pub credentials: Credentials,
+    pub use_stale: bool,
+}
+
 /// A session's user and the CSRF token its state changes must carry.
 #[derive(Debug, Clone, sqlx::FromRow)]
 pub struct SessionRow {
@@ -220,21 +233,34 @@ impl AccountStore {
         .await?)
     }
 
-    /// The user of an unexpired token, its use recorded.
-    pub async fn use_token(&self, secret_sha256: &str) -> StoreResult<Option<Credentials>> {
-        let user: Option<String> = sqlx::query_scalar(
-            "UPDATE tokens SET last_used_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') \
-             WHERE secret_sha256 = ? AND (expires_ms IS NULL OR expires_ms > ?) \
-             RETURNING user_name",
+    /// The user of an unexpired token, and whether its last use was recorded more than
+    /// [`TOKEN_USE_RESOLUTION_S`] ago (or never). A read: a request with a token does not
+    /// wait for the writer.
+    pub async fn token_user(&self, secret_sha256: &str) -> StoreResult<Option<TokenUser>> {
+        Ok(sqlx::query_as(
+            "SELECT tokens.id AS token_id, users.name, users.role, users.password_hash, \
+             (tokens.last_used_at IS NULL OR tokens.last_used_at < \
+              strftime('%Y-%m-%dT%H:%M:%fZ', 'now', ?2)) AS use_stale \
+             FROM tokens JOIN users ON users.name = tokens.user_name \
+             WHERE tokens.secret_sha256 = ?1 \
+             AND (tokens.expires_ms IS NULL OR tokens.expires_ms > ?3)",
         )
         .bind(secret_sha256)
+        .bind(format!("-{TOKEN_USE_RESOLUTION_S} seconds"))
         .bind(now_ms())
-        .fetch_optional(&self.writer)
+        .fetch_optional(&self.reader)
+        .await?)
+    }
+
+    /// Records that token `id` was used now.
+    pub async fn record_token_use(&self, id: &str) -> StoreResult<()> {
+        sqlx::query(
+            "UPDATE tokens SET last_used_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') WHERE id = ?",
+        )
+        .bind(id)
+        .execute(&self.writer)
         .await?;
-        match user {
-            Some(user) => self.credentials(&user).await,
-            None => Ok(None),
-        }
+        Ok(())
     }
 
     pub async fn tokens_of(&self, user: &str) -> StoreResult<Vec<Token>> {
