@@ -87,3 +87,50 @@ async fn the_channel_list_names_the_trace_columns_in_order_with_their_units() {
         assert!(unit.is_some_and(|u| !u.is_empty()), "{channel}");
     }
 }
+
+/// Reads go to read-only connections: with another connection holding SQLite's write lock
+/// (so that every write waits for it), readiness, a job list and a job still answer, and
+/// the writer takes the next POST once the lock is let go.
+#[tokio::test]
+async fn reads_answer_while_the_write_lock_is_held() {
+    use sqlx::Connection;
+
+    let app = TestApp::spawn(&["--workers", "1"]).await;
+    let id = app
+        .jobs()
+        .submit_scenario(serde_json::json!({ "duration_s": 0.01 }))
+        .await;
+    app.jobs().wait_finished(&id).await;
+
+    let url = format!("sqlite://{}?mode=rw", app.db_path.display());
+    let mut holder = sqlx::SqliteConnection::connect(&url).await.unwrap();
+    sqlx::query("BEGIN IMMEDIATE")
+        .execute(&mut holder)
+        .await
+        .unwrap();
+    // A write that waits for the lock: the server's one writer is stuck in it.
+    let submitter = crate::harness::Api::clone(&app);
+    let post = tokio::spawn(async move {
+        submitter
+            .jobs()
+            .submit(&serde_json::json!({ "scenario": { "duration_s": 0.01 } }))
+            .await
+            .status()
+    });
+
+    assert_eq!(app.get("/readyz").await.status(), 200);
+    let list = app.get("/api/v1/jobs").await.expect(200);
+    assert!(!list["items"].as_array().unwrap().is_empty(), "{list}");
+    assert_eq!(app.jobs().get(&id).await.expect(200)["status"], "succeeded");
+    assert!(
+        !post.is_finished(),
+        "the reads answered while the POST still waited for the writer"
+    );
+
+    sqlx::query("ROLLBACK").execute(&mut holder).await.unwrap();
+    assert_eq!(
+        post.await.unwrap(),
+        202,
+        "the writer goes on once the lock is free"
+    );
+}
