@@ -4,11 +4,14 @@
 use sqlx::SqlitePool;
 
 use super::model::{Role, Token, User};
-use crate::db::{StoreResult, now_ms};
+use crate::db::{Database, StoreResult, now_ms};
 
 #[derive(Debug, Clone)]
 pub struct AccountStore {
-    pool: SqlitePool,
+    /// Writes, and reads inside a write transaction.
+    writer: SqlitePool,
+    /// Plain reads.
+    reader: SqlitePool,
 }
 
 /// A user with what authenticates them.
@@ -17,6 +20,19 @@ pub struct Credentials {
     pub name: String,
     pub role: Role,
     pub password_hash: Option<String>,
+}
+
+/// How finely a token's last use is recorded, s: a token in steady use is written once
+/// in this time, not with every request.
+pub const TOKEN_USE_RESOLUTION_S: u32 = 60;
+
+/// A token's user, and whether its last use is worth recording.
+#[derive(Debug, Clone, sqlx::FromRow)]
+pub struct TokenUser {
+    pub token_id: String,
+    #[sqlx(flatten)]
+    pub credentials: Credentials,
+    pub use_stale: bool,
 }
 
 /// A session's user and the CSRF token its state changes must carry.
@@ -44,13 +60,16 @@ macro_rules! token_columns {
 }
 
 impl AccountStore {
-    pub fn new(pool: SqlitePool) -> AccountStore {
-        AccountStore { pool }
+    pub fn new(database: &Database) -> AccountStore {
+        AccountStore {
+            writer: database.writer.clone(),
+            reader: database.reader.clone(),
+        }
     }
 
     pub async fn count_users(&self) -> StoreResult<i64> {
         Ok(sqlx::query_scalar("SELECT count(*) FROM users")
-            .fetch_one(&self.pool)
+            .fetch_one(&self.reader)
             .await?)
     }
 
@@ -61,7 +80,7 @@ impl AccountStore {
             " FROM users WHERE name = ?"
         ))
         .bind(name)
-        .fetch_optional(&self.pool)
+        .fetch_optional(&self.reader)
         .await?)
     }
 
@@ -71,7 +90,7 @@ impl AccountStore {
             user_columns!(),
             " FROM users ORDER BY name"
         ))
-        .fetch_all(&self.pool)
+        .fetch_all(&self.reader)
         .await?)
     }
 
@@ -79,7 +98,7 @@ impl AccountStore {
         Ok(
             sqlx::query_as("SELECT name, role, password_hash FROM users WHERE name = ?")
                 .bind(name)
-                .fetch_optional(&self.pool)
+                .fetch_optional(&self.reader)
                 .await?,
         )
     }
@@ -98,7 +117,7 @@ impl AccountStore {
         .bind(name)
         .bind(role)
         .bind(password_hash)
-        .execute(&self.pool)
+        .execute(&self.writer)
         .await?;
         Ok(result.rows_affected() == 1)
     }
@@ -111,7 +130,7 @@ impl AccountStore {
         role: Option<Role>,
         password_hash: Option<&str>,
     ) -> StoreResult<bool> {
-        let mut tx = self.pool.begin_with("BEGIN IMMEDIATE").await?;
+        let mut tx = self.writer.begin_with("BEGIN IMMEDIATE").await?;
         let result = sqlx::query(
             "UPDATE users SET role = coalesce(?, role), \
              password_hash = coalesce(?, password_hash) WHERE name = ?",
@@ -135,7 +154,7 @@ impl AccountStore {
     pub async fn delete_user(&self, name: &str) -> StoreResult<bool> {
         let result = sqlx::query("DELETE FROM users WHERE name = ?")
             .bind(name)
-            .execute(&self.pool)
+            .execute(&self.writer)
             .await?;
         Ok(result.rows_affected() == 1)
     }
@@ -155,7 +174,7 @@ impl AccountStore {
         .bind(user)
         .bind(csrf_token)
         .bind(now_ms() + lifetime_ms)
-        .execute(&self.pool)
+        .execute(&self.writer)
         .await?;
         Ok(())
     }
@@ -168,7 +187,7 @@ impl AccountStore {
         )
         .bind(secret_sha256)
         .bind(now_ms())
-        .fetch_optional(&self.pool)
+        .fetch_optional(&self.reader)
         .await?)
     }
 
@@ -176,7 +195,7 @@ impl AccountStore {
         sqlx::query("DELETE FROM sessions WHERE secret_sha256 = ? OR expires_ms <= ?")
             .bind(secret_sha256)
             .bind(now_ms())
-            .execute(&self.pool)
+            .execute(&self.writer)
             .await?;
         Ok(())
     }
@@ -198,7 +217,7 @@ impl AccountStore {
         .bind(name)
         .bind(secret_sha256)
         .bind(expires_ms)
-        .execute(&self.pool)
+        .execute(&self.writer)
         .await?;
         Ok(self.token(id).await?.expect("the token just inserted"))
     }
@@ -210,25 +229,38 @@ impl AccountStore {
             " FROM tokens WHERE id = ?"
         ))
         .bind(id)
-        .fetch_optional(&self.pool)
+        .fetch_optional(&self.reader)
         .await?)
     }
 
-    /// The user of an unexpired token, its use recorded.
-    pub async fn use_token(&self, secret_sha256: &str) -> StoreResult<Option<Credentials>> {
-        let user: Option<String> = sqlx::query_scalar(
-            "UPDATE tokens SET last_used_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') \
-             WHERE secret_sha256 = ? AND (expires_ms IS NULL OR expires_ms > ?) \
-             RETURNING user_name",
+    /// The user of an unexpired token, and whether its last use was recorded more than
+    /// [`TOKEN_USE_RESOLUTION_S`] ago (or never). A read: a request with a token does not
+    /// wait for the writer.
+    pub async fn token_user(&self, secret_sha256: &str) -> StoreResult<Option<TokenUser>> {
+        Ok(sqlx::query_as(
+            "SELECT tokens.id AS token_id, users.name, users.role, users.password_hash, \
+             (tokens.last_used_at IS NULL OR tokens.last_used_at < \
+              strftime('%Y-%m-%dT%H:%M:%fZ', 'now', ?2)) AS use_stale \
+             FROM tokens JOIN users ON users.name = tokens.user_name \
+             WHERE tokens.secret_sha256 = ?1 \
+             AND (tokens.expires_ms IS NULL OR tokens.expires_ms > ?3)",
         )
         .bind(secret_sha256)
+        .bind(format!("-{TOKEN_USE_RESOLUTION_S} seconds"))
         .bind(now_ms())
-        .fetch_optional(&self.pool)
+        .fetch_optional(&self.reader)
+        .await?)
+    }
+
+    /// Records that token `id` was used now.
+    pub async fn record_token_use(&self, id: &str) -> StoreResult<()> {
+        sqlx::query(
+            "UPDATE tokens SET last_used_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') WHERE id = ?",
+        )
+        .bind(id)
+        .execute(&self.writer)
         .await?;
-        match user {
-            Some(user) => self.credentials(&user).await,
-            None => Ok(None),
-        }
+        Ok(())
     }
 
     pub async fn tokens_of(&self, user: &str) -> StoreResult<Vec<Token>> {
@@ -238,14 +270,14 @@ impl AccountStore {
             " FROM tokens WHERE user_name = ? ORDER BY created_at, id"
         ))
         .bind(user)
-        .fetch_all(&self.pool)
+        .fetch_all(&self.reader)
         .await?)
     }
 
     pub async fn delete_token(&self, id: &str) -> StoreResult<bool> {
         let result = sqlx::query("DELETE FROM tokens WHERE id = ?")
             .bind(id)
-            .execute(&self.pool)
+            .execute(&self.writer)
             .await?;
         Ok(result.rows_affected() == 1)
     }
@@ -262,7 +294,7 @@ impl AccountStore {
         .bind(secret_sha256)
         .bind(user)
         .bind(now_ms() + lifetime_ms)
-        .execute(&self.pool)
+        .execute(&self.writer)
         .await?;
         Ok(())
     }
@@ -273,7 +305,7 @@ impl AccountStore {
             "DELETE FROM login_links WHERE secret_sha256 = ? RETURNING user_name, expires_ms",
         )
         .bind(secret_sha256)
-        .fetch_optional(&self.pool)
+        .fetch_optional(&self.writer)
         .await?;
         match user {
             Some((user, expires_ms)) if expires_ms > now_ms() => self.credentials(&user).await,

@@ -61,13 +61,12 @@ pub struct Application {
 
 /// The services over one database, and the worker pool that runs its jobs.
 pub fn services(database: Database, config: ServeConfig) -> AppState {
-    let pool = database.pool.clone();
     let shutdown = CancellationToken::new();
     let telemetry = Arc::new(Telemetry::default());
     let events = Events::default();
-    let audit = Audit::new(pool.clone());
-    let accounts = AccountService::new(AccountStore::new(pool.clone()), audit.clone());
-    let job_store = JobStore::new(pool.clone());
+    let audit = Audit::new(&database);
+    let accounts = AccountService::new(AccountStore::new(&database), audit.clone());
+    let job_store = JobStore::new(&database);
     let workers = Workers::new(
         job_store.clone(),
         events.clone(),
@@ -80,7 +79,7 @@ pub fn services(database: Database, config: ServeConfig) -> AppState {
         shutdown.clone(),
     );
     let archive = ArchiveService::new(
-        ArchiveStore::new(pool.clone()),
+        ArchiveStore::new(&database),
         accounts.clone(),
         audit.clone(),
     );
@@ -110,7 +109,7 @@ pub fn services(database: Database, config: ServeConfig) -> AppState {
         audit,
         jobs,
         archive,
-        traces: TraceService::new(TraceStore::new(pool)),
+        traces: TraceService::new(TraceStore::new(&database)),
         workers,
         database,
         config: Arc::new(config),
@@ -128,8 +127,8 @@ impl Application {
         }
         let open_files = serve::raise_open_file_limit();
         let connection_limits = ConnectionLimits::new(&config, open_files);
-        let database = Database::open(&config.db).await?;
-        let clashes = ArchiveStore::new(database.pool.clone())
+        let database = Database::open(&config.db, config.read_connections).await?;
+        let clashes = ArchiveStore::new(&database)
             .fill_name_keys()
             .await
             .map_err(StartupError::NameKeys)?;
