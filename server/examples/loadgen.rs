@@ -91,12 +91,14 @@ fn resident_kb(pid: u32) -> u64 {
     line.split_whitespace().nth(1).unwrap().parse().unwrap()
 }
 
-/// Opens a connection, sends `GET path` and never reads the answer.
-async fn stalled_request(url: &str, path: &str) -> tokio::net::TcpStream {
+/// Opens a connection, sends `GET path` (with the bearer `token`, if any) and never reads
+/// the answer.
+async fn stalled_request(url: &str, path: &str, token: Option<&str>) -> tokio::net::TcpStream {
     use tokio::io::AsyncWriteExt;
     let host = url.trim_start_matches("http://");
     let mut stream = tokio::net::TcpStream::connect(host).await.unwrap();
-    let request = format!("GET {path} HTTP/1.1\r\nHost: {host}\r\n\r\n");
+    let authorization = token.map_or(String::new(), |t| format!("Authorization: Bearer {t}\r\n"));
+    let request = format!("GET {path} HTTP/1.1\r\nHost: {host}\r\n{authorization}\r\n");
     stream.write_all(request.as_bytes()).await.unwrap();
     stream
 }
@@ -311,7 +313,7 @@ async fn main() {
             let path = format!("/api/v1/jobs/{id}/trace");
             let mut connections = Vec::with_capacity(clients);
             for _ in 0..clients {
-                connections.push(stalled_request(&url, &path).await);
+                connections.push(stalled_request(&url, &path, args.token.as_deref()).await);
             }
             let start = Instant::now();
             let mut peak = idle;
