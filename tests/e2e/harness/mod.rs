@@ -93,6 +93,15 @@ async fn principal(api: &Api, db: &Path, user: &str, role: &str) -> Api {
     api.with_token(&token)
 }
 
+/// [`add_user`] on a blocking thread, so that an in-process app keeps serving meanwhile.
+async fn add_user_off_runtime(db: &Path, name: &str, role: &str, password: Option<&str>) {
+    let (db, name, role) = (db.to_path_buf(), name.to_string(), role.to_string());
+    let password = password.map(str::to_string);
+    tokio::task::spawn_blocking(move || add_user(&db, &name, &role, password.as_deref()))
+        .await
+        .expect("the users add task");
+}
+
 /// The admin `tester`'s token on the database `db` (made before the app starts).
 fn admin_token(db: &Path) -> String {
     create_token(db, ADMIN, "admin", &["--name", "e2e"])
@@ -186,11 +195,7 @@ impl TestApp {
 
     /// `csdlab users add` on this app's database.
     pub async fn add_user(&self, name: &str, role: &str, password: Option<&str>) {
-        let (db, name, role) = (self.db_path.clone(), name.to_string(), role.to_string());
-        let password = password.map(str::to_string);
-        tokio::task::spawn_blocking(move || add_user(&db, &name, &role, password.as_deref()))
-            .await
-            .expect("the users add task");
+        add_user_off_runtime(&self.db_path, name, role, password).await;
     }
 }
 
@@ -300,11 +305,7 @@ impl TestServer {
 
     /// `csdlab users add` on this server's database.
     pub async fn add_user(&self, name: &str, role: &str, password: Option<&str>) {
-        let (db, name, role) = (self.db_path.clone(), name.to_string(), role.to_string());
-        let password = password.map(str::to_string);
-        tokio::task::spawn_blocking(move || add_user(&db, &name, &role, password.as_deref()))
-            .await
-            .expect("the users add task");
+        add_user_off_runtime(&self.db_path, name, role, password).await;
     }
 
     /// `csdlab login-link --db DB --user {user} --public-url {base_url}`: a one-time
