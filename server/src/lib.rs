@@ -19,6 +19,7 @@ pub mod input;
 pub mod jobs;
 pub mod pagination;
 pub mod run;
+pub mod studies;
 pub mod telemetry;
 pub mod text;
 pub mod traces;

@@ -28,10 +28,12 @@ pub mod trace;
 pub mod validate;
 
 pub use characteristic::{Characteristic, Curve, characteristic};
-pub use metrics::{Disturbance, DisturbanceKind, Energy, Metrics, Verdict};
+pub use metrics::{
+    Disturbance, DisturbanceKind, Energy, METRIC_NAMES, Metrics, VERDICT_NAMES, Verdict,
+};
 pub use presets::{Preset, preset, presets};
 pub use scenario::{Analysis, Feedforward, FeedforwardTable, Scenario};
-pub use sim::{Outcome, SimError, run};
+pub use sim::{Outcome, SimError, run, run_many};
 pub use trace::{CHANNEL_COUNT, CHANNELS, Channel, TraceRow};
 pub use validate::{Checker, FieldError, Scope, ValidScenario};
 

@@ -57,6 +57,29 @@ pub struct Energy {
     pub efficiency: f64,
 }
 
+/// Every metric's path in the serialised metrics, in the order [`Metrics::values`] gives.
+pub const METRIC_NAMES: [&str; 19] = [
+    "frequency_min_hz",
+    "frequency_max_hz",
+    "frequency_mean_hz",
+    "frequency_rms_error_hz",
+    "max_deviation_pct",
+    "peak_pressure_mpa",
+    "max_swashplate_deg",
+    "actuator_at_stop_s",
+    "command_saturated_s",
+    "energy.input_kj",
+    "energy.output_kj",
+    "energy.leakage_kj",
+    "energy.relief_kj",
+    "energy.viscous_kj",
+    "energy.windage_kj",
+    "energy.losses_kj",
+    "energy.stored_change_kj",
+    "energy.residual_kj",
+    "energy.efficiency",
+];
+
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Metrics {
     pub frequency_min_hz: f64,
@@ -75,32 +98,41 @@ pub struct Metrics {
 }
 
 impl Metrics {
-    /// Every metric with its path in the serialised metrics (`energy.input_kj`).
+    /// Every metric with its path in the serialised metrics (`energy.input_kj`), in
+    /// [`METRIC_NAMES`] order.
     pub fn values(&self) -> [(&'static str, f64); 19] {
         let e = &self.energy;
-        [
-            ("frequency_min_hz", self.frequency_min_hz),
-            ("frequency_max_hz", self.frequency_max_hz),
-            ("frequency_mean_hz", self.frequency_mean_hz),
-            ("frequency_rms_error_hz", self.frequency_rms_error_hz),
-            ("max_deviation_pct", self.max_deviation_pct),
-            ("peak_pressure_mpa", self.peak_pressure_mpa),
-            ("max_swashplate_deg", self.max_swashplate_deg),
-            ("actuator_at_stop_s", self.actuator_at_stop_s),
-            ("command_saturated_s", self.command_saturated_s),
-            ("energy.input_kj", e.input_kj),
-            ("energy.output_kj", e.output_kj),
-            ("energy.leakage_kj", e.leakage_kj),
-            ("energy.relief_kj", e.relief_kj),
-            ("energy.viscous_kj", e.viscous_kj),
-            ("energy.windage_kj", e.windage_kj),
-            ("energy.losses_kj", e.losses_kj),
-            ("energy.stored_change_kj", e.stored_change_kj),
-            ("energy.residual_kj", e.residual_kj),
-            ("energy.efficiency", e.efficiency),
-        ]
+        let values = [
+            self.frequency_min_hz,
+            self.frequency_max_hz,
+            self.frequency_mean_hz,
+            self.frequency_rms_error_hz,
+            self.max_deviation_pct,
+            self.peak_pressure_mpa,
+            self.max_swashplate_deg,
+            self.actuator_at_stop_s,
+            self.command_saturated_s,
+            e.input_kj,
+            e.output_kj,
+            e.leakage_kj,
+            e.relief_kj,
+            e.viscous_kj,
+            e.windage_kj,
+            e.losses_kj,
+            e.stored_change_kj,
+            e.residual_kj,
+            e.efficiency,
+        ];
+        std::array::from_fn(|i| (METRIC_NAMES[i], values[i]))
     }
 }
+
+/// The verdicts every transient run gives, in the order it gives them.
+pub const VERDICT_NAMES: [&str; 3] = [
+    "csd_acceptance",
+    "mil_std_704f_steady_state",
+    "mil_std_704_transient",
+];
 
 /// A pass/fail judgement against a cited limit.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -657,21 +689,21 @@ impl Monitor {
         let verdicts = vec![
             self.acceptance.verdict(
                 h,
-                "csd_acceptance",
+                VERDICT_NAMES[0],
                 "% of reference speed",
                 self.acceptance.checked_steps as f64 * h,
                 &l.csd_acceptance.description,
             ),
             self.steady.verdict(
                 h,
-                "mil_std_704f_steady_state",
+                VERDICT_NAMES[1],
                 "Hz",
                 self.steady_checked_windows as f64 * window_s,
                 &l.mil_std_704f_steady_state.description,
             ),
             self.transient.verdict(
                 h,
-                "mil_std_704_transient",
+                VERDICT_NAMES[2],
                 "Hz",
                 self.transient.checked_steps as f64 * h,
                 &l.mil_std_704_transient.description,

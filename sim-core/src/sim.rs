@@ -190,6 +190,30 @@ pub fn run(scenario: &ValidScenario, observer: &mut impl Observer) -> Result<Out
     run_on(Kernel::detect(), scenario, observer)
 }
 
+/// Runs a batch of scenarios, each with its own observer, and gives each one's outcome in
+/// the same order. Today they run one after another on [`run`]'s kernel; an ensemble
+/// kernel that steps several members at once in vector lanes plugs in here, so callers
+/// hand over batches already.
+///
+/// # Panics
+/// If `scenarios` and `observers` differ in length.
+pub fn run_many<O: Observer>(
+    scenarios: &[&ValidScenario],
+    observers: &mut [O],
+) -> Vec<Result<Outcome, SimError>> {
+    assert_eq!(
+        scenarios.len(),
+        observers.len(),
+        "one observer per scenario"
+    );
+    let kernel = Kernel::detect();
+    scenarios
+        .iter()
+        .zip(observers.iter_mut())
+        .map(|(scenario, observer)| run_on(kernel, scenario, observer))
+        .collect()
+}
+
 /// [`run`] on the given kernel.
 pub fn run_on(
     kernel: Kernel,

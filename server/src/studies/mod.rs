@@ -1,0 +1,9 @@
+//! Studies: families of scenarios, defined by a base, the parameters that vary and a
+//! design, judged member by member.
+
+pub mod boundary;
+pub mod definition;
+pub mod design;
+pub mod members;
+pub mod path;
+pub mod results;
