@@ -1,4 +1,4 @@
-//! `csdlab run` and `csdlab presets`.
+//! `csdlab run`, `csdlab presets` and `csdlab study`.
 
 use std::io::{IsTerminal, Write};
 use std::path::Path;
@@ -8,8 +8,11 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 use sim_core::{Analysis, FieldError, Flow, ValidScenario};
 
-use crate::config::RunArgs;
+use crate::config::{RunArgs, StudyArgs};
 use crate::run::{self, Results};
+use crate::studies::definition::StudyDefinition;
+use crate::studies::local::{self, LocalStudy};
+use crate::studies::results;
 use crate::traces::{self, Block, Selection, TraceBlock};
 
 /// Exit status for input the run cannot accept.
@@ -100,6 +103,84 @@ fn resolve(args: &RunArgs) -> Result<(ValidScenario, Analysis), Vec<FieldError>>
         .map_err(|e| problem(&name, format!("malformed JSON: {e}")))?;
     let analysis = args.analysis.map_or(Analysis::Transient, Analysis::from);
     Ok((crate::input::scenario(value)?, analysis))
+}
+
+pub fn study(args: StudyArgs) -> ExitCode {
+    let name = args.study.display().to_string();
+    let plan = std::fs::read(&args.study)
+        .map_err(|e| vec![FieldError::new(&name, e.to_string())])
+        .and_then(|text| {
+            crate::input::parse_json(&text)
+                .map_err(|e| vec![FieldError::new(&name, format!("malformed JSON: {e}"))])
+        })
+        .and_then(|value| {
+            crate::input::from_value::<StudyDefinition>(value).map_err(|error| vec![error])
+        })
+        .and_then(StudyDefinition::check);
+    let plan = match plan {
+        Ok(plan) => plan,
+        Err(errors) => {
+            errors.iter().for_each(|error| eprintln!("{error}"));
+            return ExitCode::from(EXIT_INVALID_INPUT);
+        }
+    };
+    let workers = args
+        .workers
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let bar = std::io::stderr().is_terminal().then(|| {
+        let bar = ProgressBar::new(0);
+        bar.set_style(
+            ProgressStyle::with_template(
+                "{bar:40} {pos}/{len} members {elapsed_precise} eta {eta}",
+            )
+            .expect("a valid template"),
+        );
+        bar
+    });
+    let progress = |done: usize, total: usize| {
+        if let Some(bar) = &bar {
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+        }
+    };
+    let study = match local::run_study(&plan, workers, args.max_study_members, &progress) {
+        Ok(study) => study,
+        Err(errors) => {
+            errors.iter().for_each(|error| eprintln!("{error}"));
+            return ExitCode::from(EXIT_INVALID_INPUT);
+        }
+    };
+    if let Some(bar) = &bar {
+        bar.finish_and_clear();
+    }
+    if let Some(path) = &args.table
+        && let Err(error) = write_table(path, &study)
+    {
+        eprintln!("{}: {error}", path.display());
+        return ExitCode::from(EXIT_RUN_FAILED);
+    }
+    print_json(&serde_json::to_value(&study.summary).expect("a summary serialises"));
+    ExitCode::SUCCESS
+}
+
+/// The members table, as `GET /api/v1/studies/{id}/members.csv` serves it.
+fn write_table(path: &Path, study: &LocalStudy) -> Result<(), csv::Error> {
+    let mut table = csv::Writer::from_path(path)?;
+    table.write_record(results::table_header(&study.columns))?;
+    for f in &study.members {
+        let status = match f.result {
+            results::MemberResult::Succeeded { .. } => "succeeded",
+            results::MemberResult::Failed { .. } => "failed",
+        };
+        table.write_record(results::table_row(
+            f.member.index,
+            &f.member.values,
+            status,
+            Some(&f.result),
+        ))?;
+    }
+    table.flush()?;
+    Ok(())
 }
 
 fn progress_bar() -> ProgressBar {

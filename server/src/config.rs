@@ -37,6 +37,24 @@ pub enum Command {
     LoginLink(LoginLinkArgs),
     /// Copy the database consistently, also while a server runs on it and writes.
     Backup(BackupArgs),
+    /// Run a study (a family of scenarios) on all cores, without a server, and print its
+    /// summary as JSON.
+    Study(StudyArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct StudyArgs {
+    /// The study definition, JSON (as `POST /api/v1/studies` takes it).
+    pub study: PathBuf,
+    /// Also write the members table (one row per member) as CSV to this file.
+    #[arg(long)]
+    pub table: Option<PathBuf>,
+    /// Threads that run members [default: one per CPU].
+    #[arg(long)]
+    pub workers: Option<usize>,
+    /// Most members the study may have.
+    #[arg(long, default_value_t = 10_000)]
+    pub max_study_members: u32,
 }
 
 #[derive(Debug, Args)]

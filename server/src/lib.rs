@@ -33,6 +33,7 @@ pub fn main(cli: Cli) -> ExitCode {
     match cli.command {
         Some(Command::Run(args)) => cli::run(args),
         Some(Command::Presets) => cli::presets(),
+        Some(Command::Study(args)) => cli::study(args),
         Some(Command::Serve(config)) => serve(config),
         Some(Command::Users(args)) => admin::users(args.command),
         Some(Command::Token(args)) => admin::token(args.command),

@@ -87,7 +87,7 @@ impl Search {
                 monotone: true,
                 converged: true,
                 summary: format!(
-                    "no crossing: the verdict {} at every probe from {} to {}",
+                    "no crossing: the verdict {} at every probe from {:e} to {:e}",
                     if passed { "passed" } else { "failed" },
                     self.low,
                     self.high
@@ -116,7 +116,7 @@ impl Search {
         }
         let converged = narrow || inside.is_empty();
         let mut summary = format!(
-            "the verdict passes at {pass} and fails at {fail} ({} wide) after {runs} runs",
+            "the verdict passes at {pass:e} and fails at {fail:e} ({:e} wide) after {runs} runs",
             (b.value - a.value)
         );
         if !converged {
