@@ -8,3 +8,4 @@ pub mod local;
 pub mod members;
 pub mod path;
 pub mod results;
+pub mod store;
