@@ -65,3 +65,8 @@ CREATE TABLE study_member_values (
 ) WITHOUT ROWID;
 
 CREATE INDEX study_member_values_by_value ON study_member_values (study_id, name, value);
+
+-- A job that holds a study member's kept trace (or a re-run of it): hidden from the job
+-- list, deleted with its study.
+ALTER TABLE jobs ADD COLUMN study_id TEXT REFERENCES studies (id) ON DELETE CASCADE;
+ALTER TABLE jobs ADD COLUMN study_member INTEGER;

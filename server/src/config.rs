@@ -167,6 +167,9 @@ pub struct ServeConfig {
     /// Queued jobs beyond which a submission is refused with 429.
     #[arg(long, env = "CSDLAB_QUEUE_CAP", default_value_t = 1000)]
     pub queue_cap: u32,
+    /// Members one study may have (a boundary search: probes in all).
+    #[arg(long, env = "CSDLAB_MAX_STUDY_MEMBERS", default_value_t = 10_000)]
+    pub max_study_members: u32,
     /// Simulation steps of queued jobs beyond which a submission is refused with 429
     /// [default: a hundred one-hour missions at the default 10 µs step].
     #[arg(

@@ -23,6 +23,7 @@ pub mod studies;
 pub mod telemetry;
 pub mod text;
 pub mod traces;
+pub mod work;
 
 use std::process::ExitCode;
 

@@ -25,6 +25,9 @@ use crate::jobs::events::Events;
 use crate::jobs::store::{JobStore, QueueCaps};
 use crate::jobs::worker::{WorkerSettings, Workers};
 use crate::jobs::{JobError, JobService};
+use crate::studies::runner::StudyRunner;
+use crate::studies::service::{StudyError, StudyLimits, StudyService};
+use crate::studies::store::StudyStore;
 use crate::telemetry::Telemetry;
 use crate::traces::TraceService;
 use crate::traces::store::TraceStore;
@@ -35,6 +38,8 @@ pub enum StartupError {
     Database(#[from] OpenError),
     #[error("cannot return interrupted runs to the queue: {0}")]
     Requeue(#[from] JobError),
+    #[error("cannot return interrupted study members to the queue: {0}")]
+    RequeueMembers(#[from] StudyError),
     #[error("cannot fill in the archive's name keys: {0}")]
     NameKeys(#[source] StoreError),
     #[error(
@@ -83,21 +88,41 @@ pub fn services(database: Database, config: ServeConfig) -> AppState {
         accounts.clone(),
         audit.clone(),
     );
+    let limits = Limits {
+        queue: QueueCaps {
+            jobs: config.queue_cap,
+            steps: config.max_queued_steps,
+        },
+        max_steps_per_run: config.max_steps_per_run,
+        max_trace_samples: config.max_trace_samples,
+        max_characteristic_s: config.max_characteristic_s,
+    };
     let jobs = JobService::new(
         job_store,
         archive.clone(),
         events,
         workers.clone(),
         audit.clone(),
-        Limits {
-            queue: QueueCaps {
-                jobs: config.queue_cap,
-                steps: config.max_queued_steps,
-            },
-            max_steps_per_run: config.max_steps_per_run,
-            max_trace_samples: config.max_trace_samples,
-            max_characteristic_s: config.max_characteristic_s,
+        limits,
+    );
+    let study_runner = StudyRunner::new(
+        StudyStore::new(&database),
+        workers.wake_handle(),
+        shutdown.clone(),
+        config.max_study_members,
+    );
+    workers.run_also(Arc::new(study_runner.clone()));
+    let studies = StudyService::new(
+        StudyStore::new(&database),
+        study_runner,
+        archive.clone(),
+        audit.clone(),
+        limits,
+        StudyLimits {
+            max_members: config.max_study_members,
+            default_probes: config.worker_count() as u32,
         },
+        workers.wake_handle(),
     );
     let gate = Gate::new(
         config.auth,
@@ -108,6 +133,7 @@ pub fn services(database: Database, config: ServeConfig) -> AppState {
         accounts,
         audit,
         jobs,
+        studies,
         archive,
         traces: TraceService::new(TraceStore::new(&database)),
         workers,
@@ -149,6 +175,7 @@ impl Application {
                 })?;
         let state = services(database, config);
         let recovered = state.jobs.recover_interrupted().await?;
+        state.studies.recover_interrupted().await?;
         if recovered.requeued > 0 {
             tracing::warn!(
                 requeued = recovered.requeued,

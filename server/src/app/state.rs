@@ -12,6 +12,7 @@ use crate::db::Database;
 use crate::gate::Gate;
 use crate::jobs::JobService;
 use crate::jobs::worker::Workers;
+use crate::studies::service::StudyService;
 use crate::telemetry::Telemetry;
 use crate::traces::TraceService;
 
@@ -20,6 +21,7 @@ pub struct AppState {
     pub accounts: AccountService,
     pub audit: Audit,
     pub jobs: JobService,
+    pub studies: StudyService,
     pub archive: ArchiveService,
     pub traces: TraceService,
     pub workers: Workers,

@@ -11,6 +11,7 @@ use crate::accounts::AccountError;
 use crate::archive::ArchiveError;
 use crate::db::StoreError;
 use crate::jobs::JobError;
+use crate::studies::service::StudyError;
 use crate::traces::TraceError;
 
 type Source = Box<dyn std::error::Error + Send + Sync>;
@@ -155,6 +156,19 @@ impl From<JobError> for AppError {
             JobError::Forbidden(error) => error.into(),
             JobError::Archive(error) => error.into(),
             JobError::Store(error) => error.into(),
+        }
+    }
+}
+
+impl From<StudyError> for AppError {
+    fn from(error: StudyError) -> Self {
+        match error {
+            StudyError::NotFound(_) => AppError::NotFound(error.to_string()),
+            StudyError::Invalid(errors) => AppError::Invalid(errors),
+            StudyError::AlreadyFinished(_) => AppError::Conflict(error.to_string()),
+            StudyError::Forbidden(error) => error.into(),
+            StudyError::Archive(error) => error.into(),
+            StudyError::Store(error) => error.into(),
         }
     }
 }

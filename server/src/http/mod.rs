@@ -10,6 +10,7 @@ pub mod jobs;
 pub mod ops;
 pub mod scenarios;
 mod static_files;
+pub mod studies;
 pub mod traces;
 
 use std::sync::LazyLock;
@@ -84,6 +85,7 @@ fn documented() -> OpenApiRouter<AppState> {
         .merge(jobs::router())
         .merge(traces::router())
         .merge(scenarios::router())
+        .merge(studies::router())
         .merge(ops::router())
 }
 

@@ -79,6 +79,50 @@ fn to_json(value: &impl serde::Serialize) -> String {
     serde_json::to_string(value).expect("results serialise")
 }
 
+/// A study member's run kept as a job: finished, with its results and trace.
+pub struct MemberJob<'a> {
+    pub id: &'a str,
+    pub study_id: &'a str,
+    pub member: i64,
+    pub label: &'a str,
+    pub scenario: &'a str,
+    pub simulated_s: f64,
+    pub owner: &'a str,
+    pub duration_s: f64,
+    pub outcome: &'a sim_core::Outcome,
+    pub trace: &'a [crate::traces::TraceBlock],
+}
+
+/// Writes a study member's kept run as a succeeded job, in the caller's transaction (the
+/// study store's, which records the member's result in the same one).
+pub async fn insert_member_job(
+    connection: &mut sqlx::SqliteConnection,
+    job: MemberJob<'_>,
+) -> sqlx::Result<()> {
+    sqlx::query(
+        "INSERT INTO jobs (id, status, analysis, label, scenario, simulated_s, owner, progress, \
+         attempts, started_at, finished_at, duration_s, metrics, verdicts, disturbances, \
+         study_id, study_member) \
+         VALUES (?, 'succeeded', 'transient', ?, ?, ?, ?, 1, 1, \
+         strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), \
+         ?, ?, ?, ?, ?, ?)",
+    )
+    .bind(job.id)
+    .bind(job.label)
+    .bind(job.scenario)
+    .bind(job.simulated_s)
+    .bind(job.owner)
+    .bind(job.duration_s)
+    .bind(to_json(&job.outcome.metrics))
+    .bind(to_json(&job.outcome.verdicts))
+    .bind(to_json(&job.outcome.disturbances))
+    .bind(job.study_id)
+    .bind(job.member)
+    .execute(&mut *connection)
+    .await?;
+    insert_blocks(connection, job.id, job.trace).await
+}
+
 impl JobStore {
     pub fn new(database: &Database) -> JobStore {
         JobStore {
@@ -164,7 +208,7 @@ impl JobStore {
             "SELECT ",
             job_summary_columns!(),
             " FROM jobs WHERE (?1 IS NULL OR status = ?1) AND (?2 IS NULL OR seq < ?2) \
-             ORDER BY seq DESC LIMIT ?3"
+             AND study_id IS NULL ORDER BY seq DESC LIMIT ?3"
         ))
         .bind(status)
         .bind(before_seq)

@@ -7,7 +7,6 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use sim_core::{Flow, Scenario, SimError};
-use tokio::sync::Notify;
 use tokio::task::JoinHandle;
 use tokio_util::sync::CancellationToken;
 
@@ -17,6 +16,7 @@ use super::store::JobStore;
 use crate::db::StoreResult;
 use crate::run::{self, Results};
 use crate::telemetry::{Telemetry, panic_message};
+use crate::work::{MoreWork, Wake};
 
 /// How long a claimed job stays ours without a heartbeat.
 const LEASE_MS: i64 = 10_000;
@@ -120,9 +120,11 @@ struct Pool {
     /// Names this process's workers in the lease column.
     instance_id: String,
     /// Wakes an idle worker when a job is queued.
-    queue: Notify,
+    queue: Wake,
     /// The runs in this process, by job id.
     runs: Mutex<HashMap<String, Arc<RunControl>>>,
+    /// What a worker runs when no job is queued (study members).
+    more: std::sync::OnceLock<Arc<dyn MoreWork>>,
     running: AtomicUsize,
 }
 
@@ -157,8 +159,9 @@ impl Workers {
                 telemetry,
                 shutdown,
                 instance_id: uuid::Uuid::now_v7().to_string(),
-                queue: Notify::new(),
+                queue: Wake::default(),
                 runs: Mutex::default(),
+                more: std::sync::OnceLock::new(),
                 running: AtomicUsize::new(0),
             }),
         }
@@ -183,7 +186,19 @@ impl Workers {
 
     /// A job was queued: an idle worker takes it now rather than at its next poll.
     pub fn wake(&self) {
-        self.inner.queue.notify_one();
+        self.inner.queue.wake();
+    }
+
+    /// Work the workers run when no job is queued; set once, before [`Workers::start`].
+    pub fn run_also(&self, more: Arc<dyn MoreWork>) {
+        if self.inner.more.set(more).is_err() {
+            tracing::warn!("the pool's other work was set twice; the first stays");
+        }
+    }
+
+    /// What services hold to wake an idle worker.
+    pub fn wake_handle(&self) -> Wake {
+        self.inner.queue.clone()
     }
 
     /// Asks the run of job `id`, if one is in this process, to stop.
@@ -237,9 +252,11 @@ impl Pool {
         while !self.shutdown.is_cancelled() {
             match self.store.claim(&owner, LEASE_MS).await {
                 Ok(Some(job)) => self.run(&owner, job).await,
+                // Single jobs first: a job queued during a study waits one batch at most.
+                Ok(None) if self.run_more(&owner).await => {}
                 Ok(None) => {
                     tokio::select! {
-                        _ = self.queue.notified() => {}
+                        _ = self.queue.woken() => {}
                         _ = tokio::time::sleep(IDLE_POLL) => {}
                         _ = self.shutdown.cancelled() => {}
                     }
@@ -251,6 +268,13 @@ impl Pool {
             }
         }
         tracing::info!(%owner, "worker stopped");
+    }
+
+    async fn run_more(&self, owner: &str) -> bool {
+        match self.more.get() {
+            Some(more) => more.run_one(owner).await,
+            None => false,
+        }
     }
 
     async fn run(&self, owner: &str, job: JobRow) {

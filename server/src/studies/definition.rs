@@ -431,7 +431,7 @@ fn check_distribution(s: &mut Checker, distribution: Distribution) -> Option<()>
     };
     let low_at = low.unwrap_or(f64::MIN);
     let high_at = high.unwrap_or(f64::MAX);
-    if !(low_at < high_at)
+    if low_at >= high_at
         || low.is_some_and(|l| !l.is_finite())
         || high.is_some_and(|h| !h.is_finite())
     {

@@ -8,6 +8,7 @@ use sqlx::{QueryBuilder, Sqlite, SqlitePool};
 
 use super::results::{At, Counts, Extreme, MemberResult, PassFail};
 use crate::db::{Database, StoreResult, now_ms};
+use crate::jobs::store::{MemberJob, insert_member_job};
 
 #[derive(Debug, Clone)]
 pub struct StudyStore {
@@ -155,26 +156,36 @@ impl StudyStore {
         .execute(&mut *tx)
         .await?;
         insert_members(&mut tx, study.id, 0, 0, members).await?;
-        let row = sqlx::query_as(concat!("SELECT ", study_columns!(), " FROM studies WHERE id = ?"))
-            .bind(study.id)
-            .fetch_one(&mut *tx)
-            .await?;
+        let row = sqlx::query_as(concat!(
+            "SELECT ",
+            study_columns!(),
+            " FROM studies WHERE id = ?"
+        ))
+        .bind(study.id)
+        .fetch_one(&mut *tx)
+        .await?;
         tx.commit().await?;
         Ok(row)
     }
 
     pub async fn get(&self, id: &str) -> StoreResult<Option<StudyRow>> {
-        Ok(
-            sqlx::query_as(concat!("SELECT ", study_columns!(), " FROM studies WHERE id = ?"))
-                .bind(id)
-                .fetch_optional(&self.reader)
-                .await?,
-        )
+        Ok(sqlx::query_as(concat!(
+            "SELECT ",
+            study_columns!(),
+            " FROM studies WHERE id = ?"
+        ))
+        .bind(id)
+        .fetch_optional(&self.reader)
+        .await?)
     }
 
     /// Studies newest first, after the cursor's `seq`.
     pub async fn list(&self, before_seq: Option<i64>, fetch: i64) -> StoreResult<Vec<StudyRow>> {
-        Ok(sqlx::query_as(concat!("SELECT ", study_columns!(), " FROM studies WHERE seq < ? ORDER BY seq DESC LIMIT ?"))
+        Ok(sqlx::query_as(concat!(
+            "SELECT ",
+            study_columns!(),
+            " FROM studies WHERE seq < ? ORDER BY seq DESC LIMIT ?"
+        ))
         .bind(before_seq.unwrap_or(i64::MAX))
         .bind(fetch)
         .fetch_all(&self.reader)
@@ -271,7 +282,8 @@ impl StudyStore {
             .map(|c| format!("m.{c}"))
             .collect::<Vec<_>>()
             .join(", ");
-        let mut sql: QueryBuilder<Sqlite> = QueryBuilder::new(format!("SELECT {columns} FROM study_members m "));
+        let mut sql: QueryBuilder<Sqlite> =
+            QueryBuilder::new(format!("SELECT {columns} FROM study_members m "));
         if let Some((name, _)) = &query.sort {
             sql.push("LEFT JOIN study_member_values v ON v.study_id = m.study_id AND v.idx = m.idx AND v.name = ")
                 .push_bind(name.clone());
@@ -294,14 +306,26 @@ impl StudyStore {
             }),
             None => sql.push(" ORDER BY m.idx"),
         };
-        sql.push(" LIMIT ").push_bind(query.limit).push(" OFFSET ").push_bind(query.offset);
+        sql.push(" LIMIT ")
+            .push_bind(query.limit)
+            .push(" OFFSET ")
+            .push_bind(query.offset);
         Ok(sql.build_query_as().fetch_all(&self.reader).await?)
     }
 
     /// Members in index order from `from_idx`, `limit` of them (the CSV streams these).
-    pub async fn members_from(&self, id: &str, from_idx: i64, limit: i64) -> StoreResult<Vec<MemberRow>> {
-        Ok(sqlx::query_as(concat!("SELECT ", member_columns!(), " FROM study_members WHERE study_id = ? AND idx >= ? \
-             ORDER BY idx LIMIT ?"))
+    pub async fn members_from(
+        &self,
+        id: &str,
+        from_idx: i64,
+        limit: i64,
+    ) -> StoreResult<Vec<MemberRow>> {
+        Ok(sqlx::query_as(concat!(
+            "SELECT ",
+            member_columns!(),
+            " FROM study_members WHERE study_id = ? AND idx >= ? \
+             ORDER BY idx LIMIT ?"
+        ))
         .bind(id)
         .bind(from_idx)
         .bind(limit)
@@ -312,8 +336,12 @@ impl StudyStore {
     /// Every finished member's values and result (a boundary search's next round follows
     /// from them).
     pub async fn finished(&self, id: &str) -> StoreResult<Vec<MemberRow>> {
-        Ok(sqlx::query_as(concat!("SELECT ", member_columns!(), " FROM study_members WHERE study_id = ? \
-             AND status IN ('succeeded', 'failed') ORDER BY idx"))
+        Ok(sqlx::query_as(concat!(
+            "SELECT ",
+            member_columns!(),
+            " FROM study_members WHERE study_id = ? \
+             AND status IN ('succeeded', 'failed') ORDER BY idx"
+        ))
         .bind(id)
         .fetch_all(&self.writer)
         .await?)
@@ -321,16 +349,24 @@ impl StudyStore {
 
     /// Claims up to `limit` queued members (or members whose lease ran out) of the oldest
     /// running study that has any, for `owner`.
-    pub async fn claim(&self, owner: &str, lease_ms: i64, limit: i64) -> StoreResult<Vec<MemberRow>> {
+    pub async fn claim(
+        &self,
+        owner: &str,
+        lease_ms: i64,
+        limit: i64,
+    ) -> StoreResult<Vec<MemberRow>> {
         let now = now_ms();
-        Ok(sqlx::query_as(concat!("UPDATE study_members SET status = 'running', lease_owner = ?1, \
+        Ok(sqlx::query_as(concat!(
+            "UPDATE study_members SET status = 'running', lease_owner = ?1, \
              lease_expires_ms = ?2, attempts = attempts + 1 \
              WHERE (study_id, idx) IN ( \
                SELECT m.study_id, m.idx FROM study_members m JOIN studies s ON s.id = m.study_id \
                WHERE s.status = 'running' AND (m.status = 'queued' \
                      OR (m.status = 'running' AND m.lease_expires_ms < ?3)) \
                ORDER BY s.seq, m.idx LIMIT ?4) \
-             RETURNING ", member_columns!()))
+             RETURNING ",
+            member_columns!()
+        ))
         .bind(owner)
         .bind(now + lease_ms)
         .bind(now)
@@ -340,8 +376,15 @@ impl StudyStore {
     }
 
     /// Extends the lease of members `owner` runs; false if it lost any of them.
-    pub async fn heartbeat(&self, study_id: &str, idx: &[i64], owner: &str, lease_ms: i64) -> StoreResult<bool> {
-        let mut sql: QueryBuilder<Sqlite> = QueryBuilder::new("UPDATE study_members SET lease_expires_ms = ");
+    pub async fn heartbeat(
+        &self,
+        study_id: &str,
+        idx: &[i64],
+        owner: &str,
+        lease_ms: i64,
+    ) -> StoreResult<bool> {
+        let mut sql: QueryBuilder<Sqlite> =
+            QueryBuilder::new("UPDATE study_members SET lease_expires_ms = ");
         sql.push_bind(now_ms() + lease_ms)
             .push(" WHERE study_id = ")
             .push_bind(study_id.to_string())
@@ -357,9 +400,9 @@ impl StudyStore {
         Ok(updated == idx.len() as u64)
     }
 
-    /// Records a member's result if `owner` still holds it; false if it does not (the
-    /// study was cancelled, or the lease passed to another worker). `job_id` is the job that
-    /// holds its kept trace, inserted in the same transaction by the caller's `keep`.
+    /// Records a member's result if `owner` still holds it, and its kept run as a job in
+    /// the same transaction; false if it does not hold it (the study was cancelled, or the
+    /// lease passed to another worker).
     pub async fn finish_member(
         &self,
         study_id: &str,
@@ -368,6 +411,11 @@ impl StudyStore {
         finished: FinishedMember<'_>,
     ) -> StoreResult<bool> {
         let mut tx = self.writer.begin_with("BEGIN IMMEDIATE").await?;
+        let job_id = finished.kept.as_ref().map(|job| job.id);
+        // The job first (the member refers to it); a member no longer ours rolls it back.
+        if let Some(job) = finished.kept {
+            insert_member_job(&mut tx, job).await?;
+        }
         let status = match finished.result {
             MemberResult::Succeeded { .. } => "succeeded",
             MemberResult::Failed { .. } => "failed",
@@ -382,7 +430,7 @@ impl StudyStore {
         .bind(passed_mask(finished.result))
         .bind(finished.receipt)
         .bind(finished.duration_s)
-        .bind(finished.job_id)
+        .bind(job_id)
         .bind(study_id)
         .bind(idx)
         .bind(owner)
@@ -393,13 +441,15 @@ impl StudyStore {
             return Ok(false);
         }
         for (name, value) in sortable_values(finished.result) {
-            sqlx::query("INSERT INTO study_member_values (study_id, idx, name, value) VALUES (?, ?, ?, ?)")
-                .bind(study_id)
-                .bind(idx)
-                .bind(name)
-                .bind(value)
-                .execute(&mut *tx)
-                .await?;
+            sqlx::query(
+                "INSERT INTO study_member_values (study_id, idx, name, value) VALUES (?, ?, ?, ?)",
+            )
+            .bind(study_id)
+            .bind(idx)
+            .bind(name)
+            .bind(value)
+            .execute(&mut *tx)
+            .await?;
         }
         tx.commit().await?;
         Ok(true)
@@ -409,6 +459,16 @@ impl StudyStore {
     pub async fn unfinished(&self, id: &str) -> StoreResult<i64> {
         Ok(sqlx::query_scalar(
             "SELECT count(*) FROM study_members WHERE study_id = ? AND status IN ('queued', 'running')",
+        )
+        .bind(id)
+        .fetch_one(&self.writer)
+        .await?)
+    }
+
+    /// The highest round the study has.
+    pub async fn last_round(&self, id: &str) -> StoreResult<i64> {
+        Ok(sqlx::query_scalar(
+            "SELECT coalesce(max(round), 0) FROM study_members WHERE study_id = ?",
         )
         .bind(id)
         .fetch_one(&self.writer)
@@ -486,15 +546,50 @@ impl StudyStore {
             > 0)
     }
 
-    /// After a crash: members that were running go back to the queue.
-    pub async fn requeue_running(&self) -> StoreResult<u64> {
-        Ok(sqlx::query(
+    /// At start: members a dead process was running go back to the queue, but those whose
+    /// runs took the process down `max_crashes` times fail with `error`. (requeued, failed)
+    pub async fn recover_running(&self, max_crashes: i64, error: &str) -> StoreResult<(u64, u64)> {
+        let mut tx = self.writer.begin_with("BEGIN IMMEDIATE").await?;
+        let failed = sqlx::query(
+            "UPDATE study_members SET status = 'failed', result = ?1, \
+             crashed_runs = crashed_runs + 1, lease_owner = NULL, lease_expires_ms = NULL \
+             WHERE status = 'running' AND crashed_runs + 1 >= ?2",
+        )
+        .bind(
+            serde_json::to_string(&MemberResult::Failed {
+                error: error.to_string(),
+            })
+            .expect("serialises"),
+        )
+        .bind(max_crashes)
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+        let requeued = sqlx::query(
             "UPDATE study_members SET status = 'queued', crashed_runs = crashed_runs + 1, \
              lease_owner = NULL, lease_expires_ms = NULL WHERE status = 'running'",
         )
+        .execute(&mut *tx)
+        .await?
+        .rows_affected();
+        tx.commit().await?;
+        Ok((requeued, failed))
+    }
+
+    /// A shutdown interrupted the member's run: back in the queue, not counted a crash.
+    pub async fn requeue(&self, study_id: &str, idx: i64, owner: &str) -> StoreResult<bool> {
+        Ok(sqlx::query(
+            "UPDATE study_members SET status = 'queued', \
+             lease_owner = NULL, lease_expires_ms = NULL \
+             WHERE study_id = ? AND idx = ? AND status = 'running' AND lease_owner = ?",
+        )
+        .bind(study_id)
+        .bind(idx)
+        .bind(owner)
         .execute(&self.writer)
         .await?
-        .rows_affected())
+        .rows_affected()
+            > 0)
     }
 
     /// Running studies with nothing queued or running: a crash came between a round's last
@@ -515,7 +610,8 @@ pub struct FinishedMember<'a> {
     pub result: &'a MemberResult,
     pub receipt: Option<&'a str>,
     pub duration_s: f64,
-    pub job_id: Option<&'a str>,
+    /// The member's run kept as a job, with its trace (`keep_traces`).
+    pub kept: Option<MemberJob<'a>>,
 }
 
 async fn insert_members(
@@ -527,8 +623,9 @@ async fn insert_members(
 ) -> sqlx::Result<()> {
     // Batched: one statement inserts up to 500 members (SQLite binds at most 32,766).
     for (chunk_no, chunk) in members.chunks(500).enumerate() {
-        let mut sql: QueryBuilder<Sqlite> =
-            QueryBuilder::new("INSERT INTO study_members (study_id, idx, round, parameters, status) ");
+        let mut sql: QueryBuilder<Sqlite> = QueryBuilder::new(
+            "INSERT INTO study_members (study_id, idx, round, parameters, status) ",
+        );
         sql.push_values(chunk.iter().enumerate(), |mut row, (k, parameters)| {
             row.push_bind(id.to_string())
                 .push_bind(first_idx + (chunk_no * 500 + k) as i64)

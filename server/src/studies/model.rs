@@ -1,0 +1,247 @@
+//! A study and its members as served, and the member listing as asked for.
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+use serde_json::{Map, Value};
+use sim_core::{Checker, FieldError, METRIC_NAMES, VERDICT_NAMES};
+use utoipa::{IntoParams, ToSchema};
+
+use super::boundary::CurvePoint;
+use super::results::{Counts, Extreme, MemberResult, PassFail};
+use super::store::{MemberQuery, MemberRow, StudyRow};
+use crate::input::stored_json;
+
+const DEFAULT_PAGE: i64 = 100;
+const MAX_PAGE: i64 = 1000;
+
+/// A study: what it is, how far it has come and what its members add up to.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct StudyResource {
+    pub id: String,
+    pub name: String,
+    pub owner: String,
+    /// `running` (members queued or running), `succeeded` (every member finished, whatever
+    /// its verdicts) or `cancelled`.
+    pub status: String,
+    /// Members finished over members so far (a boundary search adds rounds as it goes).
+    pub progress: f64,
+    pub members_total: u64,
+    pub counts: Counts,
+    /// Passed and failed per verdict, over the members that ran.
+    pub verdicts: BTreeMap<String, PassFail>,
+    /// Each metric's (and verdict margin's) smallest and largest, and the member there.
+    pub extremes: BTreeMap<String, Extreme>,
+    /// A boundary search's findings, one per `across` value, once it is done.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub boundary: Option<Vec<CurvePoint>>,
+    /// The parameter paths: the members table's columns.
+    pub columns: Vec<String>,
+    pub keep_traces: String,
+    /// The archived scenario and version of the base, if it came from the archive.
+    pub scenario_id: Option<String>,
+    pub scenario_version: Option<i64>,
+    /// The definition as sent.
+    #[schema(value_type = Object)]
+    pub definition: Value,
+    pub created_at: String,
+    pub finished_at: Option<String>,
+}
+
+/// A study in a list.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct StudySummary {
+    pub id: String,
+    pub name: String,
+    pub owner: String,
+    pub status: String,
+    pub members_total: u64,
+    pub created_at: String,
+    pub finished_at: Option<String>,
+}
+
+impl From<&StudyRow> for StudySummary {
+    fn from(row: &StudyRow) -> Self {
+        StudySummary {
+            id: row.id.clone(),
+            name: row.name.clone(),
+            owner: row.owner.clone(),
+            status: row.status.clone(),
+            members_total: row.members_total as u64,
+            created_at: row.created_at.clone(),
+            finished_at: row.finished_at.clone(),
+        }
+    }
+}
+
+#[derive(Debug, Serialize, ToSchema)]
+pub struct StudyPage {
+    pub items: Vec<StudySummary>,
+    pub next_cursor: Option<String>,
+}
+
+/// One member of a study.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct MemberItem {
+    pub index: u32,
+    /// The values it sets, by path.
+    #[schema(value_type = Object)]
+    pub parameters: Map<String, Value>,
+    pub status: String,
+    pub attempts: i64,
+    /// The job that holds its trace, when it was kept or re-run.
+    pub job_id: Option<String>,
+    #[schema(value_type = Option<Object>)]
+    pub metrics: Option<BTreeMap<String, f64>>,
+    pub verdicts: Option<Vec<super::results::MemberVerdict>>,
+    /// Why its run failed.
+    pub error: Option<String>,
+    #[schema(value_type = Option<Object>)]
+    pub receipt: Option<Value>,
+    pub duration_s: Option<f64>,
+}
+
+impl MemberItem {
+    pub fn new(columns: &[String], row: &MemberRow) -> MemberItem {
+        let values: Vec<Value> = serde_json::from_str(&row.parameters).unwrap_or_default();
+        let parameters = columns
+            .iter()
+            .zip(values)
+            .filter(|(_, v)| !v.is_null())
+            .map(|(c, v)| (c.clone(), v))
+            .collect();
+        let result: Option<MemberResult> = row
+            .result
+            .as_deref()
+            .and_then(|r| serde_json::from_str(r).ok());
+        let (metrics, verdicts, error) = match result {
+            Some(MemberResult::Succeeded { metrics, verdicts }) => {
+                (Some(metrics), Some(verdicts), None)
+            }
+            Some(MemberResult::Failed { error }) => (None, None, Some(error)),
+            None => (None, None, None),
+        };
+        MemberItem {
+            index: row.idx as u32,
+            parameters,
+            status: row.status.clone(),
+            attempts: row.attempts,
+            job_id: row.job_id.clone(),
+            metrics,
+            verdicts,
+            error,
+            receipt: row.receipt.as_deref().map(stored_json),
+            duration_s: row.duration_s,
+        }
+    }
+}
+
+#[derive(Debug, Serialize, ToSchema)]
+pub struct MemberPage {
+    pub items: Vec<MemberItem>,
+    pub next_cursor: Option<String>,
+}
+
+/// `GET /api/v1/studies/{id}/members`, as sent.
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct MembersQuery {
+    /// A metric (`peak_pressure_mpa`, `energy.input_kj`) or `<verdict>_margin`; prefix `-`
+    /// for descending. By index if absent.
+    sort: Option<String>,
+    /// Only members in this status.
+    status: Option<String>,
+    /// `<verdict>` (passed) or `!<verdict>` (failed): only members that ran and so judged.
+    verdict: Option<String>,
+    /// Page size, 1 to 1000 (default 100).
+    limit: Option<String>,
+    cursor: Option<String>,
+}
+
+impl MembersQuery {
+    pub fn parse(&self) -> Result<MemberQuery, Vec<FieldError>> {
+        let mut c = Checker::new();
+        let page = crate::pagination::PageRequest::parse(
+            self.limit.as_deref(),
+            self.cursor.as_deref(),
+            DEFAULT_PAGE,
+            MAX_PAGE,
+            &mut c,
+        );
+        let sort = self.sort.as_deref().and_then(|sort| {
+            let (descending, name) = match sort.strip_prefix('-') {
+                Some(name) => (true, name),
+                None => (false, sort),
+            };
+            let known = METRIC_NAMES.contains(&name)
+                || VERDICT_NAMES
+                    .iter()
+                    .any(|v| name.strip_suffix("_margin") == Some(v));
+            if !known && name != "index" {
+                c.push(
+                    "sort",
+                    format!(
+                        "unknown {name:?}: sort by index, a metric ({}) or <verdict>_margin",
+                        METRIC_NAMES.join(", ")
+                    ),
+                );
+            }
+            (known && name != "index").then(|| (name.to_string(), descending))
+        });
+        let statuses = ["queued", "running", "succeeded", "failed", "cancelled"];
+        if let Some(status) = &self.status
+            && !statuses.contains(&status.as_str())
+        {
+            c.push("status", format!("one of {}", statuses.join(", ")));
+        }
+        let verdict = self.verdict.as_deref().and_then(|v| {
+            let (passed, name) = match v.strip_prefix('!') {
+                Some(name) => (false, name),
+                None => (true, v),
+            };
+            let bit = VERDICT_NAMES.iter().position(|n| *n == name);
+            if bit.is_none() {
+                c.push(
+                    "verdict",
+                    format!(
+                        "a verdict ({}), ! before it for failed",
+                        VERDICT_NAMES.join(", ")
+                    ),
+                );
+            }
+            bit.map(|bit| (bit as u32, passed))
+        });
+        c.into_result(MemberQuery {
+            status: self.status.clone(),
+            verdict,
+            sort,
+            // The cursor is the offset of the next page: sorted pages have no row key.
+            offset: page.cursor.unwrap_or(0).max(0),
+            limit: page.fetch(),
+        })
+    }
+}
+
+/// `GET /api/v1/studies`, as sent.
+#[derive(Debug, Deserialize, IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct StudyListQuery {
+    /// Page size, 1 to 500 (default 50).
+    limit: Option<String>,
+    /// The `next_cursor` of the previous page.
+    cursor: Option<String>,
+}
+
+impl StudyListQuery {
+    pub fn parse(&self) -> Result<crate::pagination::PageRequest, Vec<FieldError>> {
+        let mut c = Checker::new();
+        let page = crate::pagination::PageRequest::parse(
+            self.limit.as_deref(),
+            self.cursor.as_deref(),
+            50,
+            500,
+            &mut c,
+        );
+        c.into_result(page)
+    }
+}

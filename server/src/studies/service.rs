@@ -1,0 +1,344 @@
+//! Studies as the API and the workers see them: created whole or not at all, read with
+//! their counts and extremes, listed, cancelled, deleted; their members paged and tabled.
+
+use serde_json::Value;
+use sim_core::FieldError;
+
+use super::boundary;
+use super::definition::{Base, Design, StudyDefinition, StudyPlan};
+use super::design::{Expansion, Member, expand};
+use super::local::probe_scenarios;
+use super::members::{base_document, check_members, check_paths, resolved};
+use super::model::{MemberItem, MemberPage, StudyPage, StudyResource, StudySummary};
+use super::runner::StudyRunner;
+use super::store::{MemberQuery, MemberRow, NewStudy, StudyRow, StudyStore};
+use crate::accounts::model::Forbidden;
+use crate::accounts::{Principal, Role};
+use crate::archive::{ArchiveError, ArchiveService};
+use crate::audit::Audit;
+use crate::db::StoreError;
+use crate::input::stored_json;
+use crate::jobs::admission::Limits;
+use crate::pagination::PageRequest;
+use crate::work::Wake;
+
+#[derive(Debug, thiserror::Error)]
+pub enum StudyError {
+    #[error("there is no study {0}")]
+    NotFound(String),
+    #[error("the study definition has invalid fields")]
+    Invalid(Vec<FieldError>),
+    #[error("study {0} has already finished; it cannot be cancelled")]
+    AlreadyFinished(String),
+    #[error(transparent)]
+    Forbidden(#[from] Forbidden),
+    #[error(transparent)]
+    Archive(#[from] ArchiveError),
+    #[error(transparent)]
+    Store(#[from] StoreError),
+}
+
+impl From<Vec<FieldError>> for StudyError {
+    fn from(errors: Vec<FieldError>) -> Self {
+        StudyError::Invalid(errors)
+    }
+}
+
+/// What bounds a study, besides the per-run limits every member passes.
+#[derive(Debug, Clone, Copy)]
+pub struct StudyLimits {
+    pub max_members: u32,
+    /// A boundary search's probes per round when the definition gives none: the workers.
+    pub default_probes: u32,
+}
+
+#[derive(Clone)]
+pub struct StudyService {
+    store: StudyStore,
+    runner: StudyRunner,
+    archive: ArchiveService,
+    audit: Audit,
+    limits: Limits,
+    study_limits: StudyLimits,
+    wake: Wake,
+}
+
+/// A study's columns, its first members, and a boundary search's probes per round.
+type FirstMembers = (Vec<String>, Vec<Member>, Option<u32>);
+
+/// A study's first members as stored: JSON lists of values in column order.
+fn stored_members(members: &[Member]) -> Vec<String> {
+    members
+        .iter()
+        .map(|m| {
+            let values: Vec<&Value> = m
+                .values
+                .iter()
+                .map(|v| v.as_ref().unwrap_or(&Value::Null))
+                .collect();
+            serde_json::to_string(&values).expect("values serialise")
+        })
+        .collect()
+}
+
+impl StudyService {
+    pub fn new(
+        store: StudyStore,
+        runner: StudyRunner,
+        archive: ArchiveService,
+        audit: Audit,
+        limits: Limits,
+        study_limits: StudyLimits,
+        wake: Wake,
+    ) -> StudyService {
+        StudyService {
+            store,
+            runner,
+            archive,
+            audit,
+            limits,
+            study_limits,
+            wake,
+        }
+    }
+
+    /// Checks the definition, expands and validates every member, and stores the study
+    /// and its members in one transaction; nothing is stored if anything fails.
+    pub async fn create(
+        &self,
+        principal: &Principal,
+        definition: Value,
+    ) -> Result<StudyRow, StudyError> {
+        principal.require(Role::Editor, "creating a study")?;
+        let text = definition.to_string();
+        let definition: StudyDefinition =
+            crate::input::from_value(definition).map_err(|error| vec![error])?;
+        let plan = definition.check()?;
+        let (base, archived) = self.base(principal, &plan).await?;
+        check_paths(&plan, &base)?;
+        let (columns, members, probes) = self.first_members(&plan, &base)?;
+        let id = uuid::Uuid::now_v7().to_string();
+        let base_text = base.to_string();
+        let columns_text = serde_json::to_string(&columns).expect("paths serialise");
+        let keep = match plan.keep_traces {
+            super::definition::KeepTraces::None => "none",
+            super::definition::KeepTraces::Failed => "failed",
+            super::definition::KeepTraces::All => "all",
+        };
+        let row = self
+            .store
+            .insert(
+                NewStudy {
+                    id: &id,
+                    name: &plan.name,
+                    owner: &principal.user,
+                    definition: &text,
+                    base: &base_text,
+                    columns: &columns_text,
+                    scenario_id: archived.as_ref().map(|(id, _)| id.as_str()),
+                    scenario_version: archived.as_ref().map(|(_, v)| *v),
+                    keep_traces: keep,
+                    probes,
+                },
+                &stored_members(&members),
+            )
+            .await?;
+        tracing::info!(study = %id, members = members.len(), "study created");
+        self.wake.wake();
+        self.audit
+            .record(principal, "study.create", Some(&id), Some(&plan.name))
+            .await?;
+        Ok(row)
+    }
+
+    /// The resolved base, and the archived scenario and version it came from.
+    async fn base(
+        &self,
+        principal: &Principal,
+        plan: &StudyPlan,
+    ) -> Result<(Value, Option<(String, i64)>), StudyError> {
+        match &plan.base {
+            Base::Archived {
+                scenario_id,
+                version,
+            } => {
+                let (valid, version) = self
+                    .archive
+                    .resolve_for_job(principal, scenario_id, *version)
+                    .await
+                    .map_err(|error| match error {
+                        ArchiveError::Invalid(errors) => {
+                            let mut c = sim_core::Checker::new();
+                            c.at("base").extend(errors);
+                            StudyError::Invalid(c.into_result(()).unwrap_err())
+                        }
+                        error => error.into(),
+                    })?;
+                Ok((resolved(&valid), Some((scenario_id.clone(), version))))
+            }
+            base => Ok((base_document(base)?, None)),
+        }
+    }
+
+    /// The study's columns, its first members (all of them but for a boundary search,
+    /// whose later rounds follow from the first), and a boundary's probes per round.
+    fn first_members(
+        &self,
+        plan: &StudyPlan,
+        base: &Value,
+    ) -> Result<(Vec<String>, Vec<Member>, Option<u32>), StudyError> {
+        let max = self.study_limits.max_members;
+        if let Design::Boundary(spec) = &plan.design {
+            let probes = spec
+                .probes
+                .unwrap_or(self.study_limits.default_probes)
+                .max(1);
+            let columns = boundary::columns(spec);
+            let round = boundary::next_round(spec, probes, max, &[]);
+            let expansion = Expansion {
+                members: round
+                    .members
+                    .into_iter()
+                    .enumerate()
+                    .map(|(index, values)| Member {
+                        index: index as u32,
+                        values,
+                    })
+                    .collect(),
+                columns,
+            };
+            // As `csdlab study`: probes that do not validate fail the verdict when they
+            // run; a first round of which none validates is refused.
+            if probe_scenarios(base, &expansion).iter().all(Result::is_err) {
+                check_members(base, &expansion, Some(&self.limits))?;
+            }
+            return Ok((expansion.columns, expansion.members, Some(probes)));
+        }
+        let expansion = expand(plan, max)?;
+        check_members(base, &expansion, Some(&self.limits))?;
+        Ok((expansion.columns, expansion.members, None))
+    }
+
+    /// On start, before the workers: interrupted members back in the queue, stalled
+    /// boundary searches moved on.
+    pub async fn recover_interrupted(&self) -> Result<(), StudyError> {
+        Ok(self.runner.recover().await?)
+    }
+
+    pub async fn row(&self, id: &str) -> Result<StudyRow, StudyError> {
+        self.store
+            .get(id)
+            .await?
+            .ok_or_else(|| StudyError::NotFound(id.to_string()))
+    }
+
+    /// The study with its counts, verdict tallies, extremes and boundary.
+    pub async fn get(&self, id: &str) -> Result<StudyResource, StudyError> {
+        let row = self.row(id).await?;
+        let counts = self.store.counts(id).await?;
+        let finished = counts.succeeded + counts.failed + counts.cancelled;
+        let total = row.members_total as u64;
+        Ok(StudyResource {
+            progress: if total == 0 {
+                0.0
+            } else {
+                finished as f64 / total as f64
+            },
+            members_total: total,
+            counts,
+            verdicts: self.store.verdict_tally(id).await?,
+            extremes: self.store.extremes(id).await?,
+            boundary: row
+                .boundary
+                .as_deref()
+                .and_then(|b| serde_json::from_str(b).ok()),
+            columns: columns_of(&row),
+            keep_traces: row.keep_traces,
+            scenario_id: row.scenario_id,
+            scenario_version: row.scenario_version,
+            definition: stored_json(&row.definition),
+            created_at: row.created_at,
+            finished_at: row.finished_at,
+            id: row.id,
+            name: row.name,
+            owner: row.owner,
+            status: row.status,
+        })
+    }
+
+    pub async fn list(&self, page: PageRequest) -> Result<StudyPage, StudyError> {
+        let mut rows = self.store.list(page.cursor, page.fetch()).await?;
+        let next_cursor = page.next_cursor(&mut rows, |row| row.seq);
+        Ok(StudyPage {
+            items: rows.iter().map(StudySummary::from).collect(),
+            next_cursor,
+        })
+    }
+
+    pub async fn members(&self, id: &str, query: MemberQuery) -> Result<MemberPage, StudyError> {
+        let row = self.row(id).await?;
+        let columns = columns_of(&row);
+        let mut rows = self.store.members(id, &query).await?;
+        let limit = (query.limit - 1) as usize;
+        let next_cursor = (rows.len() > limit).then(|| {
+            rows.truncate(limit);
+            (query.offset + limit as i64).to_string()
+        });
+        Ok(MemberPage {
+            items: rows.iter().map(|r| MemberItem::new(&columns, r)).collect(),
+            next_cursor,
+        })
+    }
+
+    /// Members in index order from `from_idx`, for the CSV table.
+    pub async fn members_from(
+        &self,
+        id: &str,
+        from_idx: i64,
+        limit: i64,
+    ) -> Result<Vec<MemberRow>, StudyError> {
+        Ok(self.store.members_from(id, from_idx, limit).await?)
+    }
+
+    /// Cancels the study: its unfinished members will not run (running ones are stopped
+    /// by their workers, whose lease it takes).
+    pub async fn cancel(&self, principal: &Principal, id: &str) -> Result<StudyRow, StudyError> {
+        let row = self.row(id).await?;
+        require_owner(principal, &row, "cancelling")?;
+        if !self.store.cancel(id).await? {
+            return Err(StudyError::AlreadyFinished(id.to_string()));
+        }
+        self.audit
+            .record(principal, "study.cancel", Some(id), None)
+            .await?;
+        self.row(id).await
+    }
+
+    pub async fn delete(&self, principal: &Principal, id: &str) -> Result<(), StudyError> {
+        let row = self.row(id).await?;
+        require_owner(principal, &row, "deleting")?;
+        if !self.store.delete(id).await? {
+            return Err(StudyError::NotFound(id.to_string()));
+        }
+        self.audit
+            .record(principal, "study.delete", Some(id), None)
+            .await?;
+        Ok(())
+    }
+}
+
+/// A study's parameter columns as stored.
+pub fn columns_of(row: &StudyRow) -> Vec<String> {
+    serde_json::from_str(&row.columns).unwrap_or_default()
+}
+
+fn require_owner(principal: &Principal, study: &StudyRow, to: &str) -> Result<(), Forbidden> {
+    if study.owner.eq_ignore_ascii_case(&principal.user) || principal.is_admin() {
+        Ok(())
+    } else {
+        Err(Forbidden(format!(
+            "{to} study {} is for its owner ({}) or an admin",
+            study.id, study.owner
+        )))
+    }
+}
