@@ -20,3 +20,4 @@ mod odd_input;
 mod ops;
 mod scenarios;
 mod streaming;
+mod studies;

@@ -182,11 +182,7 @@ impl StudyService {
 
     /// The study's columns, its first members (all of them but for a boundary search,
     /// whose later rounds follow from the first), and a boundary's probes per round.
-    fn first_members(
-        &self,
-        plan: &StudyPlan,
-        base: &Value,
-    ) -> Result<(Vec<String>, Vec<Member>, Option<u32>), StudyError> {
+    fn first_members(&self, plan: &StudyPlan, base: &Value) -> Result<FirstMembers, StudyError> {
         let max = self.study_limits.max_members;
         if let Design::Boundary(spec) = &plan.design {
             let probes = spec
