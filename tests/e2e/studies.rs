@@ -383,3 +383,162 @@ async fn a_cancelled_study_runs_no_more_members() {
     let job = app.jobs().submit_scenario(json!({"duration_s": 0.2})).await;
     assert_eq!(app.jobs().wait_finished(&job).await["status"], "succeeded");
 }
+
+/// kill -9 mid-study, restart: every member finishes exactly once, and members that had
+/// finished before the kill did not run again (their attempts stay 1).
+#[tokio::test]
+async fn a_study_killed_mid_run_finishes_every_member_exactly_once() {
+    let mut server = crate::harness::TestServer::start(&["--workers", "2"]).await;
+    let definition = json!({
+        "name": "interrupted",
+        "base": {"scenario": {"duration_s": 1.0}},
+        "parameters": [{"path": "controller.pid.kp", "range": [1e-6, 4e-6], "steps": 24}],
+        "design": {"kind": "grid"},
+        "keep_traces": "all",
+    });
+    let id = create(&server, &definition).await;
+    let deadline = Instant::now() + STUDY_TIMEOUT;
+    loop {
+        let study = server
+            .get(&format!("/api/v1/studies/{id}"))
+            .await
+            .expect(200);
+        let done = study["counts"]["succeeded"].as_u64().unwrap();
+        if done >= 4 {
+            assert!(done < 24, "the kill comes mid-study: {study}");
+            break;
+        }
+        assert!(Instant::now() < deadline);
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    server.kill();
+    // What had finished is read from the file while no server runs.
+    server.restart().await;
+    let before: Vec<Value> = all_members(&server, &id, "status=succeeded").await;
+    let study = wait_finished(&server, &id).await;
+    assert_eq!(study["counts"]["succeeded"], 24, "{study}");
+    let members = all_members(&server, &id, "").await;
+    for member in &before {
+        let now = &members[member["index"].as_u64().unwrap() as usize];
+        assert_eq!(
+            now["attempts"], 1,
+            "finished before the kill, never run again: {now}"
+        );
+        assert_eq!(now["metrics"], member["metrics"]);
+        assert_eq!(now["job_id"], member["job_id"]);
+    }
+    // Exactly one result each: one kept job per member, and no other.
+    let jobs: std::collections::HashSet<&str> = members
+        .iter()
+        .map(|m| m["job_id"].as_str().expect("kept"))
+        .collect();
+    assert_eq!(jobs.len(), 24);
+    let conn = rusqlite_free_count(&server.db_path, &id).await;
+    assert_eq!(conn, 24, "one member job each in the database");
+}
+
+/// Jobs rows of a study, counted in the database file itself.
+async fn rusqlite_free_count(db: &std::path::Path, study: &str) -> i64 {
+    let options = sqlx::sqlite::SqliteConnectOptions::new()
+        .filename(db)
+        .read_only(true);
+    let pool = sqlx::SqlitePool::connect_with(options).await.unwrap();
+    let count: i64 = sqlx::query_scalar("SELECT count(*) FROM jobs WHERE study_id = ?")
+        .bind(study)
+        .fetch_one(&pool)
+        .await
+        .unwrap();
+    pool.close().await;
+    count
+}
+
+/// A single job submitted while a long study runs starts within about one member's run
+/// time: the workers take queued jobs before members.
+#[tokio::test]
+async fn a_job_submitted_during_a_study_starts_after_at_most_one_member() {
+    let app = TestApp::spawn(&["--workers", "1"]).await;
+    let definition = json!({
+        "name": "long",
+        "base": {"scenario": {"duration_s": 2.0}},
+        "parameters": [{"path": "controller.pid.kp", "range": [1e-6, 4e-6], "steps": 200}],
+        "design": {"kind": "grid"},
+        "keep_traces": "none",
+    });
+    let id = create(&app, &definition).await;
+    let deadline = Instant::now() + STUDY_TIMEOUT;
+    while app.get(&format!("/api/v1/studies/{id}")).await.expect(200)["counts"]["succeeded"] == 0 {
+        assert!(Instant::now() < deadline);
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let job = app.jobs().submit_scenario(json!({"duration_s": 0.2})).await;
+    let job = app.jobs().wait_finished(&job).await;
+    let study = app.get(&format!("/api/v1/studies/{id}")).await.expect(200);
+    let finished = study["counts"]["succeeded"].as_u64().unwrap();
+    assert!(
+        finished < 200,
+        "the job did not wait for the study: {study}"
+    );
+    // The job waited for the member running when it came, and no other: between its
+    // submission and its start at most two members finished (the one running, and one
+    // that may have been claimed in the instant before the job was queued).
+    let members = all_members(&app, &id, "status=succeeded").await;
+    let longest = members
+        .iter()
+        .map(|m| m["duration_s"].as_f64().unwrap())
+        .fold(0.0, f64::max);
+    let waited = seconds_between(&job["created_at"], &job["started_at"]);
+    assert!(
+        waited <= 2.0 * longest + 0.5,
+        "waited {waited} s; a member takes {longest} s"
+    );
+    app.post_json(&format!("/api/v1/studies/{id}/cancel"), &json!({}))
+        .await
+        .expect(200);
+}
+
+fn seconds_between(from: &Value, to: &Value) -> f64 {
+    let seconds = |t: &Value| {
+        // RFC 3339 with milliseconds, UTC: HH:MM:SS.mmm of the same day is enough here.
+        let t = t.as_str().unwrap();
+        let time = &t[11..t.len() - 1];
+        let parts: Vec<f64> = time.split(':').map(|p| p.parse().unwrap()).collect();
+        parts[0] * 3600.0 + parts[1] * 60.0 + parts[2]
+    };
+    seconds(to) - seconds(from)
+}
+
+/// `csdlab study` and the server give identical members and results for one definition.
+#[tokio::test]
+async fn the_command_line_and_the_server_give_the_same_members_and_results() {
+    let app = TestApp::spawn(&["--workers", "2"]).await;
+    let definition = json!({
+        "name": "lhs",
+        "base": {"scenario": {"duration_s": 1.0}},
+        "parameters": [
+            {"path": "hydraulics.leakage_coefficient",
+             "distribution": {"kind": "lognormal", "median": 4e-12, "sigma": 0.3}},
+            {"path": "controller.pid.kp", "range": [1e-6, 4e-6]},
+        ],
+        "design": {"kind": "lhs", "samples": 8, "seed": 42},
+        "keep_traces": "none",
+    });
+    let id = create(&app, &definition).await;
+    wait_finished(&app, &id).await;
+    let served = app
+        .get(&format!("/api/v1/studies/{id}/members.csv"))
+        .await
+        .text();
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("study.json"), definition.to_string()).unwrap();
+    let output = crate::harness::csdlab(
+        ["study", "study.json", "--table", "members.csv"],
+        dir.path(),
+    );
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let local = std::fs::read_to_string(dir.path().join("members.csv")).unwrap();
+    assert_eq!(served, local);
+}
