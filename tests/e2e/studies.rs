@@ -542,3 +542,41 @@ async fn the_command_line_and_the_server_give_the_same_members_and_results() {
     let local = std::fs::read_to_string(dir.path().join("members.csv")).unwrap();
     assert_eq!(served, local);
 }
+
+/// The study's SSE stream: its state now, a `progress` event as members finish, and a
+/// final `status` event, after which the stream ends.
+#[tokio::test]
+async fn a_study_streams_its_progress_and_ends_with_its_status() {
+    let app = TestApp::spawn(&["--workers", "2"]).await;
+    let mut definition = grid();
+    definition["keep_traces"] = "none".into();
+    let id = create(&app, &definition).await;
+    let mut events = app
+        .event_stream(&format!("/api/v1/studies/{id}/events"))
+        .await;
+    let mut seen = Vec::new();
+    while let Some((name, data)) = events.next().await {
+        seen.push((name, data));
+    }
+    let (last_name, last) = seen.last().expect("events");
+    assert_eq!(last_name, "status");
+    assert_eq!(last["status"], "succeeded");
+    assert_eq!(last["counts"]["succeeded"], 12);
+    let done: Vec<u64> = seen
+        .iter()
+        .map(|(_, e)| e["counts"]["succeeded"].as_u64().unwrap())
+        .collect();
+    assert!(
+        done.windows(2).all(|w| w[0] <= w[1]),
+        "counts only grow: {done:?}"
+    );
+    assert!(seen.len() >= 3, "progress on the way: {seen:?}");
+    assert!(
+        seen[..seen.len() - 1]
+            .iter()
+            .all(|(name, _)| name == "progress")
+    );
+    app.get("/api/v1/studies/nope/events")
+        .await
+        .expect_problem(404);
+}

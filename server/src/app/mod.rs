@@ -25,6 +25,7 @@ use crate::jobs::events::Events;
 use crate::jobs::store::{JobStore, QueueCaps};
 use crate::jobs::worker::{WorkerSettings, Workers};
 use crate::jobs::{JobError, JobService};
+use crate::studies::events::StudyEvents;
 use crate::studies::runner::StudyRunner;
 use crate::studies::service::{StudyError, StudyLimits, StudyService};
 use crate::studies::store::StudyStore;
@@ -105,8 +106,10 @@ pub fn services(database: Database, config: ServeConfig) -> AppState {
         audit.clone(),
         limits,
     );
+    let study_events = StudyEvents::default();
     let study_runner = StudyRunner::new(
         StudyStore::new(&database),
+        study_events.clone(),
         workers.wake_handle(),
         shutdown.clone(),
         config.max_study_members,
@@ -115,6 +118,7 @@ pub fn services(database: Database, config: ServeConfig) -> AppState {
     let studies = StudyService::new(
         StudyStore::new(&database),
         study_runner,
+        study_events,
         archive.clone(),
         audit.clone(),
         limits,

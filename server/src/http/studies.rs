@@ -5,7 +5,13 @@ use axum::body::{Body, Bytes};
 use axum::extract::{Path, State};
 use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
-use futures_util::stream;
+use std::convert::Infallible;
+use std::time::Duration;
+
+use axum::response::sse::{Event, KeepAlive, Sse};
+use futures_util::Stream;
+use futures_util::stream::{self, StreamExt};
+use tokio::sync::broadcast::error::RecvError;
 use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
@@ -14,6 +20,7 @@ use super::extract::{ApiJson, ApiQuery};
 use crate::accounts::Principal;
 use crate::app::state::AppState;
 use crate::studies::definition::StudyDefinition;
+use crate::studies::events::StudyEvent;
 use crate::studies::model::{
     MemberPage, MembersQuery, StudyListQuery, StudyPage, StudyResource, StudySummary,
 };
@@ -30,6 +37,7 @@ pub fn router() -> OpenApiRouter<AppState> {
         .routes(routes!(cancel))
         .routes(routes!(members))
         .routes(routes!(members_csv))
+        .routes(routes!(events))
 }
 
 /// Create a study: its members are expanded and validated now, stored with it, and run
@@ -197,4 +205,71 @@ fn csv_bytes(records: impl IntoIterator<Item = Vec<String>>) -> Bytes {
         writer.write_record(&record).expect("writing to memory");
     }
     Bytes::from(writer.into_inner().expect("writing to memory"))
+}
+
+/// Server-Sent Events: a `progress` event (counts by status) whenever a member finishes,
+/// then one `status` event when the study ends; the stream ends after it.
+#[utoipa::path(get, path = "/api/v1/studies/{id}/events", tag = "studies",
+    params(("id" = String, Path, description = "Study id")),
+    responses((status = 200, description = "text/event-stream of `progress` and `status` \
+        events, each with a JSON StudyEvent", body = StudyEvent, content_type = "text/event-stream"),
+        (status = 404, body = Problem)))]
+async fn events(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> Result<Sse<impl Stream<Item = Result<Event, Infallible>>>, AppError> {
+    // Subscribe before reading the study so that no change falls between the two.
+    let receiver = state.studies.subscribe();
+    let first = state
+        .studies
+        .event(&id)
+        .await?
+        .ok_or_else(|| AppError::NotFound(format!("there is no study {id}")))?;
+    struct Watch {
+        receiver: tokio::sync::broadcast::Receiver<String>,
+        studies: StudyService,
+        shutdown: tokio_util::sync::CancellationToken,
+        last: Option<StudyEvent>,
+    }
+    let watch = Watch {
+        receiver,
+        studies: state.studies.clone(),
+        shutdown: state.shutdown.clone(),
+        last: Some(first.clone()),
+    };
+    let live = stream::unfold(watch, |mut watch| async move {
+        let last = watch.last.take()?;
+        if last.status != "running" {
+            return None;
+        }
+        loop {
+            let received = tokio::select! {
+                _ = watch.shutdown.cancelled() => return None,
+                received = watch.receiver.recv() => received,
+            };
+            match received {
+                Ok(changed) if changed != last.id => continue,
+                Err(RecvError::Closed) => return None,
+                // A change of this study, or changes missed: read it again.
+                Ok(_) | Err(RecvError::Lagged(_)) => {}
+            }
+            let now = watch.studies.event(&last.id).await.ok().flatten()?;
+            if now == last {
+                continue;
+            }
+            watch.last = Some(now.clone());
+            return Some((now, watch));
+        }
+    });
+    let stream = stream::once(async move { first }).chain(live).map(|event| {
+        let name = if event.status == "running" {
+            "progress"
+        } else {
+            "status"
+        };
+        Ok(Event::default()
+            .event(name)
+            .data(serde_json::to_string(&event).expect("an event serialises")))
+    });
+    Ok(Sse::new(stream).keep_alive(KeepAlive::new().interval(Duration::from_secs(15))))
 }

@@ -4,6 +4,7 @@
 pub mod boundary;
 pub mod definition;
 pub mod design;
+pub mod events;
 pub mod local;
 pub mod members;
 pub mod model;

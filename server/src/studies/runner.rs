@@ -15,6 +15,7 @@ use tokio_util::sync::CancellationToken;
 
 use super::boundary;
 use super::definition::{Design, KeepTraces, StudyDefinition};
+use super::events::StudyEvents;
 use super::local::BATCH_MEMBERS;
 use super::members::scenario;
 use super::results::MemberResult;
@@ -35,6 +36,7 @@ pub const MAX_CRASHED_RUNS: i64 = 3;
 #[derive(Clone)]
 pub struct StudyRunner {
     store: StudyStore,
+    events: StudyEvents,
     wake: Wake,
     shutdown: CancellationToken,
     /// Most members a study may have: a boundary search stops there.
@@ -79,12 +81,14 @@ struct Ran {
 impl StudyRunner {
     pub fn new(
         store: StudyStore,
+        events: StudyEvents,
         wake: Wake,
         shutdown: CancellationToken,
         max_members: u32,
     ) -> StudyRunner {
         StudyRunner {
             store,
+            events,
             wake,
             shutdown,
             max_members,
@@ -220,6 +224,7 @@ impl StudyRunner {
         if self.store.unfinished(&study.id).await? == 0 {
             self.advance(&study.id).await?;
         }
+        self.events.changed(&study.id);
         Ok(true)
     }
 

@@ -7,6 +7,7 @@ use sim_core::FieldError;
 use super::boundary;
 use super::definition::{Base, Design, StudyDefinition, StudyPlan};
 use super::design::{Expansion, Member, expand};
+use super::events::{StudyEvent, StudyEvents};
 use super::local::probe_scenarios;
 use super::members::{base_document, check_members, check_paths, resolved};
 use super::model::{MemberItem, MemberPage, StudyPage, StudyResource, StudySummary};
@@ -56,6 +57,7 @@ pub struct StudyLimits {
 pub struct StudyService {
     store: StudyStore,
     runner: StudyRunner,
+    events: StudyEvents,
     archive: ArchiveService,
     audit: Audit,
     limits: Limits,
@@ -85,6 +87,7 @@ impl StudyService {
     pub fn new(
         store: StudyStore,
         runner: StudyRunner,
+        events: StudyEvents,
         archive: ArchiveService,
         audit: Audit,
         limits: Limits,
@@ -94,6 +97,7 @@ impl StudyService {
         StudyService {
             store,
             runner,
+            events,
             archive,
             audit,
             limits,
@@ -262,6 +266,31 @@ impl StudyService {
         })
     }
 
+    pub fn subscribe(&self) -> tokio::sync::broadcast::Receiver<String> {
+        self.events.subscribe()
+    }
+
+    /// What a study's SSE event says of it now; `None` once it is deleted.
+    pub async fn event(&self, id: &str) -> Result<Option<StudyEvent>, StudyError> {
+        let Some(row) = self.store.get(id).await? else {
+            return Ok(None);
+        };
+        let counts = self.store.counts(id).await?;
+        let finished = counts.succeeded + counts.failed + counts.cancelled;
+        let total = row.members_total as u64;
+        Ok(Some(StudyEvent {
+            id: row.id,
+            status: row.status,
+            progress: if total == 0 {
+                0.0
+            } else {
+                finished as f64 / total as f64
+            },
+            members_total: total,
+            counts,
+        }))
+    }
+
     pub async fn list(&self, page: PageRequest) -> Result<StudyPage, StudyError> {
         let mut rows = self.store.list(page.cursor, page.fetch()).await?;
         let next_cursor = page.next_cursor(&mut rows, |row| row.seq);
@@ -304,6 +333,7 @@ impl StudyService {
         if !self.store.cancel(id).await? {
             return Err(StudyError::AlreadyFinished(id.to_string()));
         }
+        self.events.changed(id);
         self.audit
             .record(principal, "study.cancel", Some(id), None)
             .await?;
@@ -316,6 +346,7 @@ impl StudyService {
         if !self.store.delete(id).await? {
             return Err(StudyError::NotFound(id.to_string()));
         }
+        self.events.changed(id);
         self.audit
             .record(principal, "study.delete", Some(id), None)
             .await?;

@@ -157,6 +157,29 @@ impl Api {
         }
     }
 
+    /// Opens GET `path`, which must answer 200 with an event stream.
+    pub async fn event_stream(&self, path: &str) -> EventStream {
+        let response = self
+            .request(reqwest::Method::GET, path)
+            .send()
+            .await
+            .unwrap_or_else(|error| panic!("GET {path}: {error}"));
+        assert_eq!(response.status(), 200, "GET {path}");
+        let content_type = response.headers()["content-type"].to_str().unwrap();
+        assert!(
+            content_type.starts_with("text/event-stream"),
+            "GET {path}: {content_type}"
+        );
+        EventStream {
+            body: Box::pin(
+                response
+                    .bytes_stream()
+                    .map(|piece| piece.map(|b| b.to_vec())),
+            ),
+            text: String::new(),
+        }
+    }
+
     pub fn jobs(&self) -> Jobs<'_> {
         Jobs { api: self }
     }
@@ -496,27 +519,9 @@ impl Jobs<'_> {
 
     /// Opens GET /api/v1/jobs/{id}/events, which must answer 200 with an event stream.
     pub async fn events(&self, id: &str) -> EventStream {
-        let path = format!("/api/v1/jobs/{id}/events");
-        let response = self
-            .api
-            .request(reqwest::Method::GET, &path)
-            .send()
+        self.api
+            .event_stream(&format!("/api/v1/jobs/{id}/events"))
             .await
-            .unwrap_or_else(|error| panic!("GET {path}: {error}"));
-        assert_eq!(response.status(), 200, "GET {path}");
-        let content_type = response.headers()["content-type"].to_str().unwrap();
-        assert!(
-            content_type.starts_with("text/event-stream"),
-            "GET {path}: {content_type}"
-        );
-        EventStream {
-            body: Box::pin(
-                response
-                    .bytes_stream()
-                    .map(|piece| piece.map(|b| b.to_vec())),
-            ),
-            text: String::new(),
-        }
     }
 
     /// Polls job `id` until `done` holds for it; panics after a generous hang guard.
