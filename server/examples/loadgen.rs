@@ -7,6 +7,7 @@
 //! cargo run --release -p server --example loadgen -- --url http://127.0.0.1:8080 trace --repeat 50
 //! cargo run --release -p server --example loadgen -- --url http://127.0.0.1:8080 stalled --pid PID
 //! cargo run --release -p server --example loadgen -- --url http://127.0.0.1:8080 readers --clients 4
+//! cargo run --release -p server --example loadgen -- --url http://127.0.0.1:8080 busy --jobs 2
 //! ```
 //!
 //! A server that requires sign-in takes an API token: `--token` or `CSDLAB_TOKEN`.
@@ -65,6 +66,19 @@ enum Bench {
         /// How long the clients hang, s.
         #[arg(long, default_value_t = 20.0)]
         hold_s: f64,
+    },
+    /// Submits `jobs` long jobs, then times `GET /readyz` and POST while they run.
+    Busy {
+        #[arg(long, default_value_t = 2)]
+        jobs: usize,
+        /// Simulated seconds per job (3600 at the default step: about 20 s of computing).
+        #[arg(long, default_value_t = 3600.0)]
+        duration_s: f64,
+        #[arg(long, default_value_t = 20.0)]
+        seconds: f64,
+        /// Probes of each kind per second.
+        #[arg(long, default_value_t = 10.0)]
+        rate: f64,
     },
     /// Runs a job with `samples` trace samples, then has `clients` clients pull its
     /// full-resolution trace (`trace` JSON or `trace.csv`) in a loop while it times
@@ -169,20 +183,99 @@ fn seconds_of_day(timestamp: &Value) -> f64 {
     parts[0] * 3600.0 + parts[1] * 60.0 + parts[2]
 }
 
-#[tokio::main]
-async fn main() {
-    let args = Args::parse();
+/// `GET /readyz` and `POST /api/v1/jobs` (a job of 0.01 simulated s), each `rate` times a
+/// second until `stop`, one after another on its own thread, runtime and connections, so
+/// that the probes are not queued behind this process's other clients.
+struct Probes {
+    readyz: std::thread::JoinHandle<Timings>,
+    post: std::thread::JoinHandle<Timings>,
+}
+
+/// Each probe's latency and when it was sent (since the start); how many were not 2xx.
+type Timings = (Vec<(Duration, Duration)>, usize);
+
+impl Probes {
+    fn start(url: &str, token: Option<&str>, rate: f64, begun: Instant, stop: Instant) -> Probes {
+        let probe = |path: &'static str, post: bool| {
+            let (token, url) = (token.map(str::to_string), url.to_string());
+            let probing = async move {
+                let client = new_client(token.as_deref());
+                let body = json!({ "scenario": { "duration_s": 0.01 } });
+                let period = Duration::from_secs_f64(1.0 / rate);
+                let (mut latencies, mut failed) = (Vec::new(), 0);
+                let mut next = Instant::now();
+                while next < stop {
+                    tokio::time::sleep_until(next.into()).await;
+                    let request = if post {
+                        client.post(format!("{url}{path}")).json(&body)
+                    } else {
+                        client.get(format!("{url}{path}"))
+                    };
+                    let sent = Instant::now();
+                    let status = request.send().await.map_or(0, |r| r.status().as_u16());
+                    latencies.push((sent.elapsed(), sent - begun));
+                    failed += usize::from(!(200..300).contains(&status));
+                    next += period;
+                }
+                (latencies, failed)
+            };
+            std::thread::spawn(move || {
+                tokio::runtime::Builder::new_current_thread()
+                    .enable_all()
+                    .build()
+                    .unwrap()
+                    .block_on(probing)
+            })
+        };
+        Probes {
+            readyz: probe("/readyz", false),
+            post: probe("/api/v1/jobs", true),
+        }
+    }
+
+    /// Waits for the probes; prints each kind's distribution and its five slowest.
+    fn report(self) {
+        for (name, thread) in [
+            ("GET /readyz", self.readyz),
+            ("POST /api/v1/jobs", self.post),
+        ] {
+            let (mut latencies, failed) = thread.join().unwrap();
+            println!("{name}: {failed} not 2xx");
+            latencies.sort();
+            let slowest: Vec<String> = latencies
+                .iter()
+                .rev()
+                .take(5)
+                .map(|(latency, at)| format!("{latency:.2?} at {:.1} s", at.as_secs_f64()))
+                .collect();
+            println!("{name}: slowest {}", slowest.join(", "));
+            report(
+                name,
+                latencies.into_iter().map(|(latency, _)| latency).collect(),
+            );
+        }
+    }
+}
+
+/// A client that sends the bearer `token`, if any, with every request.
+fn new_client(token: Option<&str>) -> reqwest::Client {
     let mut headers = reqwest::header::HeaderMap::new();
-    if let Some(token) = &args.token {
+    if let Some(token) = token {
         headers.insert(
             reqwest::header::AUTHORIZATION,
             format!("Bearer {token}").parse().unwrap(),
         );
     }
-    let client = reqwest::Client::builder()
+    reqwest::Client::builder()
         .default_headers(headers)
         .build()
-        .unwrap();
+        .unwrap()
+}
+
+#[tokio::main]
+async fn main() {
+    let args = Args::parse();
+    let client = new_client(args.token.as_deref());
     let url = args.url.trim_end_matches('/').to_string();
     match args.bench {
         Bench::Post { rate, seconds } => {
@@ -331,6 +424,34 @@ async fn main() {
                 (peak - idle) as f64 / 1024.0
             );
         }
+        Bench::Busy {
+            jobs,
+            duration_s,
+            seconds,
+            rate,
+        } => {
+            let body = json!({ "scenario": { "duration_s": duration_s } });
+            for _ in 0..jobs {
+                submit(&client, &url, &body).await;
+            }
+            while !any_with_status(&client, &url, "running").await {
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+            let begun = Instant::now();
+            let stop = begun + Duration::from_secs_f64(seconds);
+            let probes = Probes::start(&url, args.token.as_deref(), rate, begun, stop);
+            tokio::time::sleep_until(stop.into()).await;
+            let running = get_json(
+                &client,
+                &format!("{url}/api/v1/jobs?status=running&limit=100"),
+            )
+            .await;
+            println!(
+                "{jobs} jobs of {duration_s} simulated s submitted; {} running at the end",
+                running["items"].as_array().unwrap().len()
+            );
+            probes.report();
+        }
         Bench::Readers {
             trace,
             clients,
@@ -348,7 +469,8 @@ async fn main() {
             let id = job["id"].as_str().unwrap().to_string();
             let job = wait_finished(&client, &url, &id).await;
             assert_eq!(job["status"], "succeeded", "{job}");
-            let stop = Instant::now() + Duration::from_secs_f64(seconds);
+            let begun = Instant::now();
+            let stop = begun + Duration::from_secs_f64(seconds);
             let pullers: Vec<_> = (0..clients)
                 .map(|_| {
                     let (client, trace) =
@@ -356,40 +478,21 @@ async fn main() {
                     tokio::spawn(async move {
                         let (mut pulls, mut bytes) = (0, 0);
                         while Instant::now() < stop {
-                            let response = client.get(&trace).send().await.unwrap();
+                            let mut response = client.get(&trace).send().await.unwrap();
                             assert_eq!(response.status(), 200);
-                            bytes = response.bytes().await.unwrap().len();
+                            // Counted, not kept: a body of 600 MB held and copied as it
+                            // grows took CPU from the server it measures.
+                            bytes = 0;
+                            while let Some(chunk) = response.chunk().await.unwrap() {
+                                bytes += chunk.len();
+                            }
                             pulls += 1;
                         }
                         (pulls, bytes)
                     })
                 })
                 .collect();
-            let probe = |path: &'static str, post: bool| {
-                let (client, url) = (client.clone(), url.clone());
-                tokio::spawn(async move {
-                    let body = json!({ "scenario": { "duration_s": 0.01 } });
-                    let period = Duration::from_secs_f64(1.0 / rate);
-                    let (mut latencies, mut failed) = (Vec::new(), 0);
-                    let mut next = Instant::now();
-                    while next < stop {
-                        tokio::time::sleep_until(next.into()).await;
-                        let request = if post {
-                            client.post(format!("{url}{path}")).json(&body)
-                        } else {
-                            client.get(format!("{url}{path}"))
-                        };
-                        let sent = Instant::now();
-                        let status = request.send().await.map_or(0, |r| r.status().as_u16());
-                        latencies.push(sent.elapsed());
-                        failed += usize::from(!(200..300).contains(&status));
-                        next += period;
-                    }
-                    (latencies, failed)
-                })
-            };
-            let readyz = probe("/readyz", false);
-            let post = probe("/api/v1/jobs", true);
+            let probes = Probes::start(&url, args.token.as_deref(), rate, begun, stop);
             let mut pulls = 0;
             let mut bytes = 0;
             for puller in pullers {
@@ -399,11 +502,7 @@ async fn main() {
             }
             println!("{trace}: {bytes} bytes");
             println!("{clients} clients, {pulls} full {trace} of {samples} samples in {seconds} s");
-            for (name, task) in [("GET /readyz", readyz), ("POST /api/v1/jobs", post)] {
-                let (latencies, failed) = task.await.unwrap();
-                println!("{name}: {failed} not 2xx");
-                report(name, latencies);
-            }
+            probes.report();
         }
     }
 }
