@@ -71,8 +71,9 @@ enum Bench {
     Busy {
         #[arg(long, default_value_t = 2)]
         jobs: usize,
-        /// Simulated seconds per job (3600 at the default step: about 20 s of computing).
-        #[arg(long, default_value_t = 3600.0)]
+        /// Simulated seconds per job (1999 at the default step and interval: 2,000,000 trace
+        /// samples and about 10 s of computing).
+        #[arg(long, default_value_t = 1999.0)]
         duration_s: f64,
         #[arg(long, default_value_t = 20.0)]
         seconds: f64,

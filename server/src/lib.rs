@@ -18,6 +18,7 @@ pub mod http;
 pub mod input;
 pub mod jobs;
 pub mod pagination;
+pub mod priority;
 pub mod run;
 pub mod telemetry;
 pub mod text;

@@ -2,6 +2,7 @@
 
 pub mod codec;
 pub mod csv;
+pub mod formatters;
 pub mod json;
 pub mod reduce;
 pub mod selection;
