@@ -165,3 +165,8 @@ mod tests {
         assert!(parse_json(br#"{"a": 1} x"#).is_err());
     }
 }
+
+#[cfg(test)]
+pub(crate) mod mutations;
+#[cfg(test)]
+mod proptests;

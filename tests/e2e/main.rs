@@ -18,5 +18,6 @@ mod jobs;
 mod lifecycle;
 mod odd_input;
 mod ops;
+mod reliability;
 mod scenarios;
 mod streaming;

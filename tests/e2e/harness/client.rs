@@ -218,6 +218,28 @@ impl Api {
         Answer::read(request, response).await
     }
 
+    /// [`Api::send`] that hands back a failed exchange (a refused connection, a server
+    /// killed mid-request) instead of panicking: for tests that kill the server or
+    /// count what a flood gets.
+    pub async fn try_send(
+        &self,
+        method: reqwest::Method,
+        path: &str,
+        build: impl FnOnce(reqwest::RequestBuilder) -> reqwest::RequestBuilder,
+    ) -> Result<Answer, reqwest::Error> {
+        let request = format!("{method} {path}");
+        let response = build(self.request(method, path)).send().await?;
+        let status = response.status().as_u16();
+        let headers = response.headers().clone();
+        let body = response.bytes().await?.to_vec();
+        Ok(Answer {
+            request,
+            status,
+            headers,
+            body,
+        })
+    }
+
     /// A request with this client's credentials, not yet sent.
     fn request(&self, method: reqwest::Method, path: &str) -> reqwest::RequestBuilder {
         let unsafe_method = !matches!(
