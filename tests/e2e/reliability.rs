@@ -562,3 +562,279 @@ async fn kill_9_at_random_moments_loses_nothing_and_halves_nothing() {
 async fn kill_9_soak_100_cycles() {
     kill_cycles("kill -9 soak", 100).await;
 }
+
+/// What a flood of submissions got back.
+#[derive(Default, Debug)]
+struct Flood {
+    accepted: Vec<String>,
+    /// 429s by problem type (`/problems/queue-full`, `/problems/too-many-requests`).
+    refused: BTreeMap<String, u64>,
+    /// Any other status, with a body.
+    other: BTreeMap<u16, (u64, String)>,
+    /// 429s without `Retry-After` (whole seconds) or not problem+json.
+    bad_refusals: Vec<String>,
+    connection_errors: Vec<String>,
+}
+
+/// `submissions` submissions, 64 at a time, each on a pooled connection; a queue cap of
+/// 50 and a rate limit of 100 a second (bursts of 400) so that both 202 and both kinds
+/// of 429 happen.
+async fn flood(test: &str, submissions: usize) {
+    use futures_util::StreamExt;
+    let server = TestServer::start(&[
+        "--workers",
+        "1",
+        "--queue-cap",
+        "50",
+        "--rate-limit-per-s",
+        "100",
+    ])
+    .await;
+    let api: Api = (*server).clone();
+    let started = Instant::now();
+    let answers: Vec<_> = futures_util::stream::iter(0..submissions)
+        .map(|n| {
+            let api = api.clone();
+            async move {
+                let body = json!({
+                    "scenario": { "duration_s": 0.5, "solver": { "output_interval_s": 0.01 } },
+                    "label": format!("flood {n}"),
+                });
+                api.try_send(reqwest::Method::POST, "/api/v1/jobs", |r| r.json(&body))
+                    .await
+            }
+        })
+        .buffer_unordered(64)
+        .collect()
+        .await;
+    let elapsed = started.elapsed().as_secs_f64();
+    let mut flood = Flood::default();
+    for answer in answers {
+        let answer = match answer {
+            Ok(answer) => answer,
+            Err(error) => {
+                flood.connection_errors.push(error.to_string());
+                continue;
+            }
+        };
+        match answer.status() {
+            202 => flood.accepted.push(id_of(&answer.expect(202))),
+            429 => {
+                let retry_after = answer.header_opt("retry-after").map(str::to_string);
+                let content_type = answer.header_opt("content-type").map(str::to_string);
+                let problem = answer.expect(429);
+                let kind = problem["type"].as_str().unwrap_or("?").to_string();
+                if content_type.as_deref() != Some("application/problem+json")
+                    || !retry_after
+                        .as_deref()
+                        .and_then(|s| s.parse::<u64>().ok())
+                        .is_some_and(|s| s >= 1)
+                {
+                    flood.bad_refusals.push(format!(
+                        "{kind}: {content_type:?}, Retry-After {retry_after:?}"
+                    ));
+                }
+                *flood.refused.entry(kind).or_insert(0) += 1;
+            }
+            status => {
+                let entry = flood.other.entry(status).or_insert((0, answer.text()));
+                entry.0 += 1;
+            }
+        }
+    }
+    let refused: u64 = flood.refused.values().sum();
+    eprintln!(
+        "{test}: {submissions} submissions, 64 at a time, in {elapsed:.2} s ({:.0} a second): \
+         {} 202, {refused} 429 {:?}, other {:?}, {} connection errors; load {}",
+        submissions as f64 / elapsed,
+        flood.accepted.len(),
+        flood.refused,
+        flood.other,
+        flood.connection_errors.len(),
+        std::fs::read_to_string("/proc/loadavg")
+            .unwrap_or_default()
+            .trim(),
+    );
+    assert!(
+        flood.other.is_empty(),
+        "only 202 and 429: {:?}",
+        flood.other
+    );
+    assert!(
+        flood.connection_errors.is_empty(),
+        "{} connection errors, the first: {:?}",
+        flood.connection_errors.len(),
+        flood.connection_errors.first()
+    );
+    assert!(flood.bad_refusals.is_empty(), "{:?}", flood.bad_refusals);
+    // The configuration makes both answers happen, and both reasons for a 429.
+    assert!(!flood.accepted.is_empty(), "{flood:?}");
+    assert!(
+        flood.refused.contains_key("/problems/queue-full")
+            && flood.refused.contains_key("/problems/too-many-requests"),
+        "{:?}",
+        flood.refused
+    );
+    assert_eq!(
+        flood.accepted.len() + refused as usize,
+        submissions,
+        "every submission answered once"
+    );
+
+    // The server still answers, and every 202'd job is there (once the rate limit lets
+    // the admin list them).
+    tokio::time::sleep(Duration::from_secs(5)).await;
+    let health = server.get("/healthz").await;
+    assert_eq!(health.status(), 200, "/healthz: {}", health.text());
+    let listed: BTreeSet<String> = server
+        .jobs()
+        .list_all("", 500)
+        .await
+        .iter()
+        .map(id_of)
+        .collect();
+    let missing: Vec<&String> = flood
+        .accepted
+        .iter()
+        .filter(|id| !listed.contains(*id))
+        .collect();
+    assert!(missing.is_empty(), "202'd jobs not listed: {missing:?}");
+    assert_eq!(
+        listed.len(),
+        flood.accepted.len(),
+        "no job that was refused"
+    );
+}
+
+#[tokio::test]
+async fn a_flood_of_submissions_gets_only_202_and_429() {
+    flood("flood, CI", 1_000).await;
+}
+
+#[tokio::test]
+#[ignore = "the long flood: 10,000 submissions; figures in RELIABILITY.md"]
+async fn a_flood_of_10_000_submissions_gets_only_202_and_429() {
+    flood("flood", 10_000).await;
+}
+
+/// Generated bodies (mutated scenario documents, and now and then the JSON text cut
+/// short or the body around the scenario mangled) POSTed as jobs and PUT as archive
+/// versions: never a 5xx, every 4xx problem+json, the server up at the end.
+async fn fuzz_bodies(test: &str, cases: usize) {
+    use proptest::strategy::{Strategy, ValueTree};
+    use proptest::test_runner::{Config, TestRng, TestRunner};
+    let seed = seed(test);
+    let mut rng = StdRng::seed_from_u64(seed);
+    let mut seed_bytes = [0u8; 32];
+    rng.fill(&mut seed_bytes);
+    let mut runner = TestRunner::new_with_rng(
+        Config::default(),
+        TestRng::from_seed(proptest::test_runner::RngAlgorithm::ChaCha, &seed_bytes),
+    );
+    // Accepted jobs queue up (one worker, a queue cap of 20) and then get 429.
+    let server = TestServer::start(&[
+        "--workers",
+        "1",
+        "--queue-cap",
+        "20",
+        "--rate-limit-per-s",
+        "100000",
+    ])
+    .await;
+    let target = id_of(
+        &server
+            .archive()
+            .create(&json!({ "name": "fuzz target", "scenario": {} }))
+            .await
+            .expect(201),
+    );
+    let strategy = mutations::document();
+    let started = Instant::now();
+    let mut statuses: BTreeMap<(&str, u16), u64> = BTreeMap::new();
+    let mut violations = Vec::new();
+    for case in 0..cases {
+        let document = strategy
+            .new_tree(&mut runner)
+            .expect("a generated document")
+            .current();
+        let (job, version) = match rng.random_range(0..10) {
+            // The body around the scenario, mangled.
+            0 => (
+                json!({ "scenario": document, "analysis": document, "label": document }),
+                json!({ "name": document, "tags": document, "scenario": document }),
+            ),
+            _ => (
+                json!({ "scenario": document, "label": format!("fuzz {case}") }),
+                json!({ "name": "fuzz target", "scenario": document }),
+            ),
+        };
+        for (what, method, path, body) in [
+            (
+                "POST job",
+                reqwest::Method::POST,
+                "/api/v1/jobs".to_string(),
+                job,
+            ),
+            (
+                "PUT version",
+                reqwest::Method::PUT,
+                format!("/api/v1/scenarios/{target}"),
+                version,
+            ),
+        ] {
+            let mut text = body.to_string();
+            if rng.random_range(0..10) == 0 {
+                text.truncate(rng.random_range(0..text.len()));
+            }
+            let answer = server
+                .try_send(method, &path, |r| {
+                    r.header("content-type", "application/json")
+                        .body(text.clone())
+                })
+                .await;
+            let answer = match answer {
+                Ok(answer) => answer,
+                Err(error) => {
+                    violations.push(format!("case {case}: {what}: {error}"));
+                    continue;
+                }
+            };
+            let status = answer.status();
+            *statuses.entry((what, status)).or_insert(0) += 1;
+            let problem_json =
+                answer.header_opt("content-type") == Some("application/problem+json");
+            if status >= 500 || (status >= 400 && !problem_json) {
+                violations.push(format!(
+                    "case {case}: {what} answered {status}: {} to {}",
+                    answer.text(),
+                    &text[..text.len().min(2000)]
+                ));
+            }
+        }
+    }
+    eprintln!(
+        "{test}: {cases} generated cases (twice: a job, a version) in {:.1} s: {statuses:?}; \
+         {} violations",
+        started.elapsed().as_secs_f64(),
+        violations.len()
+    );
+    assert!(violations.is_empty(), "seed {seed}: {violations:#?}");
+    let health = server.get("/healthz").await;
+    assert_eq!(health.status(), 200, "/healthz: {}", health.text());
+    // Both ends are reached: bodies accepted and bodies refused.
+    let accepted = statuses.get(&("PUT version", 201)).copied().unwrap_or(0)
+        + statuses.get(&("POST job", 202)).copied().unwrap_or(0);
+    assert!(accepted > 0, "{statuses:?}");
+    assert!(statuses.get(&("POST job", 422)).is_some(), "{statuses:?}");
+}
+
+#[tokio::test]
+async fn generated_bodies_never_get_a_5xx() {
+    fuzz_bodies("fuzz, CI", 600).await;
+}
+
+#[tokio::test]
+#[ignore = "the long run: 20,000 generated bodies; figures in RELIABILITY.md"]
+async fn generated_bodies_soak() {
+    fuzz_bodies("fuzz soak", 20_000).await;
+}
