@@ -625,10 +625,10 @@ async fn flood(test: &str, submissions: usize) {
                 let problem = answer.expect(429);
                 let kind = problem["type"].as_str().unwrap_or("?").to_string();
                 if content_type.as_deref() != Some("application/problem+json")
-                    || !retry_after
+                    || retry_after
                         .as_deref()
                         .and_then(|s| s.parse::<u64>().ok())
-                        .is_some_and(|s| s >= 1)
+                        .is_none_or(|s| s < 1)
                 {
                     flood.bad_refusals.push(format!(
                         "{kind}: {content_type:?}, Retry-After {retry_after:?}"
@@ -825,7 +825,7 @@ async fn fuzz_bodies(test: &str, cases: usize) {
     let accepted = statuses.get(&("PUT version", 201)).copied().unwrap_or(0)
         + statuses.get(&("POST job", 202)).copied().unwrap_or(0);
     assert!(accepted > 0, "{statuses:?}");
-    assert!(statuses.get(&("POST job", 422)).is_some(), "{statuses:?}");
+    assert!(statuses.contains_key(&("POST job", 422)), "{statuses:?}");
 }
 
 #[tokio::test]
