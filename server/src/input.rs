@@ -130,8 +130,44 @@ pub fn stored_json(text: &str) -> serde_json::Value {
 
 /// A partial scenario document, defaults filled in and validated.
 pub fn scenario(value: serde_json::Value) -> Result<ValidScenario, Vec<FieldError>> {
+    let mut positional = Vec::new();
+    arrays_for_objects(&value, &default_shape(), "", &mut positional);
+    if !positional.is_empty() {
+        return Err(positional);
+    }
     let scenario: Scenario = from_value(value).map_err(|error| vec![error])?;
     scenario.validate()
+}
+
+/// The default scenario as JSON: where it has an object, a document must too.
+fn default_shape() -> &'static Value {
+    static SHAPE: std::sync::OnceLock<Value> = std::sync::OnceLock::new();
+    SHAPE.get_or_init(|| serde_json::to_value(Scenario::default()).expect("a scenario serialises"))
+}
+
+/// Every place where `document` has an array and `shape` an object. serde reads an array
+/// as the struct's fields in order (`[10]` as `{"duration_s": 10}`), a meaning no author
+/// of a JSON document means, so it is refused, as a duplicate key is.
+fn arrays_for_objects(document: &Value, shape: &Value, path: &str, errors: &mut Vec<FieldError>) {
+    match (document, shape) {
+        (Value::Array(_), Value::Object(_)) => errors.push(FieldError::new(
+            path,
+            "must be an object of named fields, not an array",
+        )),
+        (Value::Object(fields), Value::Object(shape)) => {
+            for (key, value) in fields {
+                if let Some(shape) = shape.get(key) {
+                    let path = if path.is_empty() {
+                        key.clone()
+                    } else {
+                        format!("{path}.{key}")
+                    };
+                    arrays_for_objects(value, shape, &path, errors);
+                }
+            }
+        }
+        _ => {}
+    }
 }
 
 #[cfg(test)]
@@ -153,6 +189,31 @@ mod tests {
                 .starts_with(r#"duplicate key "c" at a[1].b.c"#),
             "{error}"
         );
+    }
+
+    #[test]
+    fn an_array_where_the_scenario_has_an_object_is_refused_with_its_path() {
+        // serde alone reads these positionally: `[10]` as a 10 s run.
+        let positional = |document: Value| -> Vec<String> {
+            scenario(document)
+                .unwrap_err()
+                .into_iter()
+                .map(|e| e.field)
+                .collect()
+        };
+        assert_eq!(positional(serde_json::json!([10])), [""]);
+        assert_eq!(
+            positional(serde_json::json!({ "duration_s": 1, "solver": [1e-5, 1e-3] })),
+            ["solver"]
+        );
+        assert_eq!(
+            positional(serde_json::json!({ "controller": { "pid": [1, 2, 3] } })),
+            ["controller.pid"]
+        );
+        // Arrays where arrays belong, and objects, still read.
+        let fine = serde_json::json!({ "duration_s": 1, "solver": { "step_s": 1e-5 },
+            "engine": { "n2_rpm": [[0, 11000], [1, 11500]] } });
+        assert!(scenario(fine).is_ok());
     }
 
     #[test]
