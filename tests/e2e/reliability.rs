@@ -576,18 +576,19 @@ struct Flood {
     connection_errors: Vec<String>,
 }
 
-/// `submissions` submissions, 64 at a time, each on a pooled connection; a queue cap of
-/// 50 and a rate limit of 100 a second (bursts of 400) so that both 202 and both kinds
-/// of 429 happen.
-async fn flood(test: &str, submissions: usize) {
+/// `submissions` submissions, 64 at a time, each on a pooled connection, against a
+/// `queue_cap` and a rate limit of `rate` a second (bursts of 4 s worth) that make both
+/// 202 and both kinds of 429 happen.
+async fn flood(test: &str, submissions: usize, queue_cap: u32, rate: u32) {
     use futures_util::StreamExt;
+    let (queue_cap, rate) = (queue_cap.to_string(), rate.to_string());
     let server = TestServer::start(&[
         "--workers",
         "1",
         "--queue-cap",
-        "50",
+        &queue_cap,
         "--rate-limit-per-s",
-        "100",
+        &rate,
     ])
     .await;
     let api: Api = (*server).clone();
@@ -644,7 +645,8 @@ async fn flood(test: &str, submissions: usize) {
     }
     let refused: u64 = flood.refused.values().sum();
     eprintln!(
-        "{test}: {submissions} submissions, 64 at a time, in {elapsed:.2} s ({:.0} a second): \
+        "{test}: {submissions} submissions, 64 at a time, queue cap {queue_cap}, {rate} requests \
+         a second: {elapsed:.2} s ({:.0} a second): \
          {} 202, {refused} 429 {:?}, other {:?}, {} connection errors; load {}",
         submissions as f64 / elapsed,
         flood.accepted.len(),
@@ -708,13 +710,13 @@ async fn flood(test: &str, submissions: usize) {
 
 #[tokio::test]
 async fn a_flood_of_submissions_gets_only_202_and_429() {
-    flood("flood, CI", 1_000).await;
+    flood("flood, CI", 1_000, 50, 100).await;
 }
 
 #[tokio::test]
 #[ignore = "the long flood: 10,000 submissions; figures in RELIABILITY.md"]
 async fn a_flood_of_10_000_submissions_gets_only_202_and_429() {
-    flood("flood", 10_000).await;
+    flood("flood", 10_000, 2_000, 1_000).await;
 }
 
 /// Generated bodies (mutated scenario documents, and now and then the JSON text cut
