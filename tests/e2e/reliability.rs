@@ -716,7 +716,7 @@ async fn a_flood_of_submissions_gets_only_202_and_429() {
 #[tokio::test]
 #[ignore = "the long flood: 10,000 submissions; figures in RELIABILITY.md"]
 async fn a_flood_of_10_000_submissions_gets_only_202_and_429() {
-    flood("flood", 10_000, 2_000, 1_000).await;
+    flood("flood", 10_000, 2_000, 200).await;
 }
 
 /// Generated bodies (mutated scenario documents, and now and then the JSON text cut
@@ -784,7 +784,8 @@ async fn fuzz_bodies(test: &str, cases: usize) {
                 version,
             ),
         ] {
-            let mut text = body.to_string();
+            // Cut short at any byte, inside a character too.
+            let mut text = body.to_string().into_bytes();
             if rng.random_range(0..10) == 0 {
                 text.truncate(rng.random_range(0..text.len()));
             }
@@ -809,7 +810,7 @@ async fn fuzz_bodies(test: &str, cases: usize) {
                 violations.push(format!(
                     "case {case}: {what} answered {status}: {} to {}",
                     answer.text(),
-                    &text[..text.len().min(2000)]
+                    String::from_utf8_lossy(&text[..text.len().min(2000)])
                 ));
             }
         }
@@ -836,7 +837,7 @@ async fn generated_bodies_never_get_a_5xx() {
 }
 
 #[tokio::test]
-#[ignore = "the long run: 20,000 generated bodies; figures in RELIABILITY.md"]
+#[ignore = "the long run: 100,000 generated bodies; figures in RELIABILITY.md"]
 async fn generated_bodies_soak() {
-    fuzz_bodies("fuzz soak", 20_000).await;
+    fuzz_bodies("fuzz soak", 100_000).await;
 }
