@@ -131,7 +131,7 @@ pub fn stored_json(text: &str) -> serde_json::Value {
 /// A partial scenario document, defaults filled in and validated.
 pub fn scenario(value: serde_json::Value) -> Result<ValidScenario, Vec<FieldError>> {
     let mut positional = Vec::new();
-    arrays_for_objects(&value, &default_shape(), "", &mut positional);
+    arrays_for_objects(&value, default_shape(), "", &mut positional);
     if !positional.is_empty() {
         return Err(positional);
     }
