@@ -39,7 +39,7 @@ pub fn execute(
     on_progress: impl FnMut(f64) -> Flow,
 ) -> Result<Results, SimError> {
     let mut recorder = Recorder {
-        trace: BlockWriter::default(),
+        trace: BlockWriter::with_step(scenario.scenario().solver.step_s),
         on_progress,
     };
     match analysis {
