@@ -205,6 +205,15 @@ pub struct ServeConfig {
     /// open-file limit (raised to its hard limit at start) less 256, at most 65,536].
     #[arg(long, env = "CSDLAB_MAX_CONNECTIONS", value_parser = clap::value_parser!(u64).range(1..))]
     pub max_connections: Option<u64>,
+    /// Bytes the database may hold (its pages in use plus its WAL) [default: unlimited];
+    /// over it submissions and archive writes get 507 and a run's results are not
+    /// stored (the job fails "storage full") until jobs are deleted.
+    #[arg(long, env = "CSDLAB_MAX_DB_BYTES", value_parser = clap::value_parser!(u64).range(1..))]
+    pub max_db_bytes: Option<u64>,
+    /// Days after which a finished job's trace is dropped (its metrics and verdicts
+    /// stay) unless the job is pinned [default: kept for ever].
+    #[arg(long, env = "CSDLAB_TRACE_RETENTION_DAYS", value_parser = clap::value_parser!(u32).range(1..))]
+    pub trace_retention_days: Option<u32>,
     /// Test hook: a job labelled `panic` panics inside its run.
     #[arg(long, env = "CSDLAB_FAULT_INJECTION", hide = true)]
     pub fault_injection: bool,

@@ -127,7 +127,9 @@ impl Application {
         }
         let open_files = serve::raise_open_file_limit();
         let connection_limits = ConnectionLimits::new(&config, open_files);
-        let database = Database::open(&config.db, config.read_connections).await?;
+        let database = Database::open(&config.db, config.read_connections)
+            .await?
+            .with_max_bytes(config.max_db_bytes);
         let clashes = ArchiveStore::new(&database)
             .fill_name_keys()
             .await

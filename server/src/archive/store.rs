@@ -5,7 +5,7 @@
 use sqlx::{Sqlite, SqlitePool, Transaction};
 
 use super::model::{Access, Grant, Metadata, NewVersion, ScenarioRow, VersionRow};
-use crate::db::{Database, StoreResult};
+use crate::db::{Database, Room, StoreResult};
 use crate::text::{name_key, name_skeleton};
 
 #[derive(Debug, Clone)]
@@ -14,6 +14,8 @@ pub struct ArchiveStore {
     writer: SqlitePool,
     /// Plain reads.
     reader: SqlitePool,
+    /// The quota creates and updates are held to (`--max-db-bytes`).
+    room: Room,
 }
 
 /// The columns of [`ScenarioRow`] and [`VersionRow`] (macros so that `concat!` can build
@@ -52,6 +54,7 @@ impl ArchiveStore {
         ArchiveStore {
             writer: database.writer.clone(),
             reader: database.reader.clone(),
+            room: database.room.clone(),
         }
     }
 
@@ -175,6 +178,7 @@ impl ArchiveStore {
         let (Some(first), Some(last)) = (versions.first(), versions.last()) else {
             return Ok(Write::NotFound);
         };
+        self.room.require(0).await?;
         let mut tx = self.writer.begin_with("BEGIN IMMEDIATE").await?;
         if let Some((other, other_name)) = name_owner(&mut tx, &last.metadata.name, id).await? {
             return Ok(Write::NameTaken { other, other_name });
@@ -217,6 +221,7 @@ impl ArchiveStore {
         metadata: &Metadata,
         scenario: &str,
     ) -> StoreResult<Write> {
+        self.room.require(0).await?;
         let mut tx = self.writer.begin_with("BEGIN IMMEDIATE").await?;
         let latest: Option<VersionRow> = sqlx::query_as(concat!(
             "SELECT ",

@@ -48,6 +48,13 @@ pub enum AppError {
     QueueFull(String),
     #[error("the database is busy")]
     Busy(#[source] Source),
+    /// Over `--max-db-bytes`, or the disk is full: nothing more is stored until space is
+    /// freed (deleting jobs frees it).
+    #[error("{0}")]
+    StorageFull(String),
+    /// The resource was there and was removed on purpose (a trace dropped by retention).
+    #[error("{0}")]
+    Gone(String),
     #[error("the service is not ready: {0}")]
     NotReady(&'static str),
     /// Logged with its source; the client sees only that it happened.
@@ -81,6 +88,8 @@ impl AppError {
             AppError::MethodNotAllowed => StatusCode::METHOD_NOT_ALLOWED,
             AppError::QueueFull(_) => StatusCode::TOO_MANY_REQUESTS,
             AppError::Busy(_) | AppError::NotReady(_) => StatusCode::SERVICE_UNAVAILABLE,
+            AppError::StorageFull(_) => StatusCode::INSUFFICIENT_STORAGE,
+            AppError::Gone(_) => StatusCode::GONE,
             AppError::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
     }
@@ -101,6 +110,8 @@ impl AppError {
             AppError::MethodNotAllowed => "method-not-allowed",
             AppError::QueueFull(_) => "queue-full",
             AppError::Busy(_) | AppError::NotReady(_) => "busy",
+            AppError::StorageFull(_) => "storage-full",
+            AppError::Gone(_) => "gone",
             AppError::Internal(_) => "internal-error",
         }
     }
@@ -119,6 +130,7 @@ impl From<StoreError> for AppError {
     fn from(error: StoreError) -> Self {
         match error {
             StoreError::Busy(_) => AppError::Busy(error.into()),
+            StoreError::Full(_) => AppError::StorageFull(error.to_string()),
             error => AppError::internal(error),
         }
     }

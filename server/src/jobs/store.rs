@@ -6,7 +6,7 @@ use sqlx::SqlitePool;
 use super::model::{
     JobAnalysis, JobRow, JobStatus, JobSummaryRow, job_columns, job_summary_columns,
 };
-use crate::db::{Database, StoreResult, now_ms};
+use crate::db::{Database, Room, StoreResult, checkpoint, now_ms, reclaim_free_pages};
 use crate::run::Results;
 use crate::traces::store::insert_blocks;
 
@@ -16,7 +16,13 @@ pub struct JobStore {
     writer: SqlitePool,
     /// Plain reads.
     reader: SqlitePool,
+    /// The quota new jobs and results are held to.
+    room: Room,
 }
+
+/// A write of results this large is followed by a WAL checkpoint, so that the WAL file
+/// goes back to nothing rather than staying as large as the largest trace.
+const CHECKPOINT_AFTER_BYTES: u64 = 4 << 20;
 
 /// A job to insert.
 pub struct NewJob<'a> {
@@ -84,6 +90,7 @@ impl JobStore {
         JobStore {
             writer: database.writer.clone(),
             reader: database.reader.clone(),
+            room: database.room.clone(),
         }
     }
 
@@ -91,6 +98,7 @@ impl JobStore {
     /// job's) or the owner's idempotency key was seen. `BEGIN IMMEDIATE` makes the cap
     /// check and the insert one step.
     pub async fn insert(&self, job: NewJob<'_>, caps: QueueCaps) -> StoreResult<Insert> {
+        self.room.require(0).await?;
         let key = job.idempotency.map(|i| scoped_key(job.owner, i.key));
         let mut tx = self.writer.begin_with("BEGIN IMMEDIATE").await?;
         if let Some(key) = &key {
@@ -215,7 +223,9 @@ impl JobStore {
 
     /// Writes how a run ended — its results (trace blocks included) or its error — in one
     /// transaction, only if `owner` still holds the lease: a zombie attempt writes
-    /// nothing. False if the lease was lost.
+    /// nothing. False if the lease was lost. Results that would take the database over
+    /// its quota, or that SQLite finds no room for, are `StoreError::Full` and write
+    /// nothing.
     pub async fn finish(
         &self,
         id: &str,
@@ -242,6 +252,15 @@ impl JobStore {
             ),
             Err(error) => (JobStatus::Failed, None, None, None, None, Some(error)),
         };
+        let trace_bytes: u64 = match ended {
+            Ok(Results::Transient { trace, .. }) => {
+                trace.iter().map(|block| block.data.len() as u64).sum()
+            }
+            _ => 0,
+        };
+        if ended.is_ok() {
+            self.room.require(trace_bytes).await?;
+        }
         let mut tx = self.writer.begin_with("BEGIN IMMEDIATE").await?;
         let updated = sqlx::query(
             "UPDATE jobs SET status = ?1, metrics = ?2, verdicts = ?3, disturbances = ?4, \
@@ -269,6 +288,11 @@ impl JobStore {
             insert_blocks(&mut tx, id, trace).await?;
         }
         tx.commit().await?;
+        if trace_bytes >= CHECKPOINT_AFTER_BYTES
+            && let Err(error) = checkpoint(&self.writer).await
+        {
+            tracing::warn!(job = %id, %error, "a checkpoint after storing a trace failed");
+        }
         Ok(true)
     }
 
@@ -327,13 +351,18 @@ impl JobStore {
         self.get(id).await
     }
 
-    /// Deletes a job and (by cascade) its trace; false if there was none.
+    /// Deletes a job and (by cascade) its trace, then gives the freed pages back to the
+    /// file system; false if there was none.
     pub async fn delete(&self, id: &str) -> StoreResult<bool> {
         let result = sqlx::query("DELETE FROM jobs WHERE id = ?")
             .bind(id)
             .execute(&self.writer)
             .await?;
-        Ok(result.rows_affected() == 1)
+        let deleted = result.rows_affected() == 1;
+        if deleted && let Err(error) = reclaim_free_pages(&self.writer).await {
+            tracing::warn!(job = %id, %error, "reclaiming the deleted job's pages failed");
+        }
+        Ok(deleted)
     }
 
     /// Jobs per status, for `/metrics`.
@@ -398,6 +427,201 @@ mod tests {
             outcome: sim_core::run(&scenario, &mut sim_core::NullObserver).unwrap(),
             trace: blocks.finish(),
         }
+    }
+
+    /// Results with a trace of `samples` samples of noise (incompressible, so that its
+    /// size is known: about 8 bytes a value).
+    fn noisy_results(samples: usize) -> Results {
+        let mut blocks = BlockWriter::with_step(1e-3);
+        let mut x = 0x9E37_79B9_7F4A_7C15u64;
+        for k in 0..samples {
+            let row = std::array::from_fn(|c| {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                if c == 0 {
+                    k as f64 * 1e-3
+                } else {
+                    (x >> 11) as f64 / (1u64 << 53) as f64
+                }
+            });
+            blocks.push(&row);
+        }
+        let Results::Transient { outcome, .. } = results() else {
+            unreachable!()
+        };
+        Results::Transient {
+            outcome,
+            trace: blocks.finish(),
+        }
+    }
+
+    async fn file_database(dir: &tempfile::TempDir, max_bytes: Option<u64>) -> Database {
+        Database::open(&dir.path().join("jobs.db"), 1)
+            .await
+            .unwrap()
+            .with_max_bytes(max_bytes)
+    }
+
+    /// Inserts, claims and finishes job `id` with `results`.
+    async fn run_job(store: &JobStore, id: &str, results: &Results) -> StoreResult<bool> {
+        let caps = QueueCaps {
+            jobs: 100,
+            steps: u64::MAX,
+        };
+        assert!(matches!(
+            store.insert(job(id, 1), caps).await?,
+            Insert::Created(_)
+        ));
+        let claimed = store.claim("w", 60_000).await?.unwrap();
+        assert_eq!(claimed.id, id);
+        store.finish(id, "w", 1.0, Ok(results)).await
+    }
+
+    fn file_len(path: &std::path::Path) -> u64 {
+        std::fs::metadata(path).map_or(0, |m| m.len())
+    }
+
+    #[tokio::test]
+    async fn deleting_jobs_shrinks_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let database = file_database(&dir, None).await;
+        let store = JobStore::new(&database);
+        let results = noisy_results(40_000);
+        for id in ["a", "b", "c"] {
+            assert!(run_job(&store, id, &results).await.unwrap());
+        }
+        let mode: i64 = sqlx::query_scalar("PRAGMA auto_vacuum")
+            .fetch_one(&database.writer)
+            .await
+            .unwrap();
+        assert_eq!(mode, 2, "a new database is INCREMENTAL");
+        let db = dir.path().join("jobs.db");
+        crate::db::checkpoint(&database.writer).await.unwrap();
+        let full = file_len(&db);
+        assert!(full > 12_000_000, "three traces of ~4.9 MB: {full}");
+        for id in ["a", "b"] {
+            assert!(store.delete(id).await.unwrap());
+        }
+        let after = file_len(&db);
+        assert!(
+            after < full / 2,
+            "the file shrinks after deletes: {full} -> {after} bytes"
+        );
+        let free: i64 = sqlx::query_scalar("PRAGMA freelist_count")
+            .fetch_one(&database.writer)
+            .await
+            .unwrap();
+        assert_eq!(free, 0);
+    }
+
+    #[tokio::test]
+    async fn the_wal_goes_back_to_nothing_after_a_large_trace() {
+        let dir = tempfile::tempdir().unwrap();
+        let database = file_database(&dir, None).await;
+        let store = JobStore::new(&database);
+        let wal = dir.path().join("jobs.db-wal");
+        let results = noisy_results(40_000);
+        for id in ["a", "b", "c", "d"] {
+            assert!(run_job(&store, id, &results).await.unwrap());
+            // Each trace is ~4.9 MB; the WAL holds at most what came after it.
+            assert!(
+                file_len(&wal) < 1 << 20,
+                "the WAL after job {id}: {} bytes",
+                file_len(&wal)
+            );
+        }
+    }
+
+    #[tokio::test]
+    async fn over_the_quota_a_job_is_refused_and_results_are_not_stored_until_space_is_freed() {
+        let dir = tempfile::tempdir().unwrap();
+        let database = file_database(&dir, Some(12_000_000)).await;
+        let store = JobStore::new(&database);
+        let results = noisy_results(40_000);
+        assert!(run_job(&store, "a", &results).await.unwrap());
+        assert!(run_job(&store, "b", &results).await.unwrap());
+        // 2 × 4.9 MB stored: a third trace would take the database over 12 MB.
+        let caps = QueueCaps {
+            jobs: 100,
+            steps: u64::MAX,
+        };
+        assert!(matches!(
+            store.insert(job("c", 1), caps).await.unwrap(),
+            Insert::Created(_)
+        ));
+        store.claim("w", 60_000).await.unwrap().unwrap();
+        let full = store.finish("c", "w", 1.0, Ok(&results)).await.unwrap_err();
+        assert!(matches!(full, crate::db::StoreError::Full(_)), "{full}");
+        let blocks: i64 =
+            sqlx::query_scalar("SELECT count(*) FROM trace_blocks WHERE job_id = 'c'")
+                .fetch_one(&database.reader)
+                .await
+                .unwrap();
+        assert_eq!(blocks, 0, "nothing of c's trace is stored");
+        // Its failure is small and is stored.
+        assert!(
+            store
+                .finish("c", "w", 1.0, Err("storage full"))
+                .await
+                .unwrap()
+        );
+        // With a quota below what it holds (a restart with a smaller --max-db-bytes), a
+        // submission is refused.
+        let store = JobStore::new(&database.clone().with_max_bytes(Some(6_000_000)));
+        assert!(matches!(
+            store.insert(job("e", 1), caps).await,
+            Err(crate::db::StoreError::Full(_))
+        ));
+        // Space freed, it all works again.
+        assert!(store.delete("a").await.unwrap());
+        assert!(store.delete("b").await.unwrap());
+        assert!(run_job(&store, "e", &results).await.unwrap());
+    }
+
+    #[tokio::test]
+    async fn sqlite_full_is_storage_full_and_a_smaller_write_still_goes_in() {
+        let dir = tempfile::tempdir().unwrap();
+        let database = file_database(&dir, None).await;
+        let store = JobStore::new(&database);
+        let results = noisy_results(40_000);
+        assert!(run_job(&store, "a", &results).await.unwrap());
+        let pages: i64 = sqlx::query_scalar("PRAGMA page_count")
+            .fetch_one(&database.writer)
+            .await
+            .unwrap();
+        // A real full disk: SQLite may not grow the file by the next trace.
+        sqlx::query(sqlx::AssertSqlSafe(format!(
+            "PRAGMA max_page_count = {}",
+            pages + 100
+        )))
+        .execute(&database.writer)
+        .await
+        .unwrap();
+        let caps = QueueCaps {
+            jobs: 100,
+            steps: u64::MAX,
+        };
+        assert!(matches!(
+            store.insert(job("b", 1), caps).await.unwrap(),
+            Insert::Created(_)
+        ));
+        store.claim("w", 60_000).await.unwrap().unwrap();
+        let full = store.finish("b", "w", 1.0, Ok(&results)).await.unwrap_err();
+        assert!(
+            matches!(&full, crate::db::StoreError::Full(m) if m.contains("full")),
+            "{full}"
+        );
+        assert!(
+            store
+                .finish("b", "w", 1.0, Err("storage full"))
+                .await
+                .unwrap()
+        );
+        let row = store.get("b").await.unwrap().unwrap();
+        assert_eq!(row.status, JobStatus::Failed);
+        assert!(store.delete("a").await.unwrap());
+        assert!(run_job(&store, "c", &results).await.unwrap());
     }
 
     #[tokio::test]

@@ -14,7 +14,7 @@ use tokio_util::sync::CancellationToken;
 use super::events::{Events, JobEvent};
 use super::model::JobRow;
 use super::store::JobStore;
-use crate::db::StoreResult;
+use crate::db::{StoreError, StoreResult};
 use crate::run::{self, Results};
 use crate::telemetry::{Telemetry, panic_message};
 
@@ -351,7 +351,13 @@ impl Pool {
         results: &Results,
     ) -> StoreResult<bool> {
         let storing = Instant::now();
-        let written = self.store.finish(id, owner, duration_s, Ok(results)).await;
+        let written = match self.store.finish(id, owner, duration_s, Ok(results)).await {
+            // No room for the results: the job fails and says why; the rest goes on.
+            Err(full @ StoreError::Full(_)) => {
+                self.fail(id, owner, duration_s, &full.to_string()).await
+            }
+            written => written,
+        };
         let store_s = storing.elapsed().as_secs_f64();
         self.telemetry.observe_store(store_s);
         tracing::info!(job = %id, compute_s = duration_s, store_s, "results stored");
