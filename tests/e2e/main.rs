@@ -19,4 +19,5 @@ mod lifecycle;
 mod odd_input;
 mod ops;
 mod scenarios;
+mod storage;
 mod streaming;

@@ -1,0 +1,113 @@
+//! Storage (issue 12, item 4): the `--max-db-bytes` quota and a full disk answer 507 and
+//! fail a run "storage full" without breaking anything else, and it all works again once
+//! jobs are deleted.
+
+use std::path::Path;
+
+use serde_json::json;
+
+use crate::fixtures::{id_of, short_scenario};
+use crate::harness::TestServer;
+
+/// 20,001 samples: about 1.45 MB stored.
+fn twenty_seconds() -> serde_json::Value {
+    json!({ "duration_s": 20 })
+}
+
+fn file_bytes(path: &Path) -> u64 {
+    std::fs::metadata(path).map(|m| m.len()).unwrap_or(0)
+}
+
+#[tokio::test]
+async fn over_the_quota_a_submission_gets_507_a_run_fails_storage_full_and_deletes_bring_it_back() {
+    // A database holding one succeeded job of 20,001 samples.
+    let mut first = TestServer::start(&["--workers", "1"]).await;
+    let kept = first.jobs().submit_scenario(twenty_seconds()).await;
+    assert_eq!(
+        first.jobs().wait_finished(&kept).await["status"],
+        "succeeded"
+    );
+    let kept_csv = first.jobs().trace_csv(&kept, "").await;
+    assert_eq!(kept_csv.status(), 200);
+    let kept_csv = kept_csv.text();
+    first.terminate().await;
+    let holding = file_bytes(&first.db_path);
+    assert!(holding > 1_000_000, "one trace: {holding} bytes");
+
+    // Room for a submission but not for its results: the run fails, and says why.
+    let quota = (holding + 400_000).to_string();
+    let mut second = TestServer::start_from(
+        &first.db_path,
+        &first,
+        &["--workers", "1", "--max-db-bytes", &quota],
+    )
+    .await;
+    let starved = second.jobs().submit_scenario(twenty_seconds()).await;
+    let failed = second.jobs().wait_finished(&starved).await;
+    assert_eq!(failed["status"], "failed", "{failed}");
+    let error = failed["error"].as_str().unwrap();
+    assert!(error.starts_with("storage full"), "{error}");
+    assert!(error.contains("--max-db-bytes"), "{error}");
+    second.jobs().trace(&starved, "").await.expect_problem(409);
+    second.terminate().await;
+
+    // Over the quota: submissions and archive writes are refused; reads, health and
+    // deletes go on.
+    let mut third = TestServer::start_from(
+        &second.db_path,
+        &first,
+        &["--workers", "1", "--max-db-bytes", "300000"],
+    )
+    .await;
+    let problem = third
+        .jobs()
+        .submit(&json!({ "scenario": short_scenario(0.1) }))
+        .await
+        .expect_problem(507);
+    assert_eq!(problem["type"], "/problems/storage-full", "{problem}");
+    assert_eq!(problem["title"], "Insufficient Storage");
+    let detail = problem["detail"].as_str().unwrap();
+    assert!(
+        detail.contains("quota (--max-db-bytes) is 300000"),
+        "{detail}"
+    );
+    assert!(detail.contains("delete jobs"), "{detail}");
+    let archived = third
+        .archive()
+        .create(&json!({ "name": "Refused", "scenario": short_scenario(0.1) }))
+        .await
+        .expect_problem(507);
+    assert_eq!(archived["type"], "/problems/storage-full");
+    assert_eq!(third.get("/healthz").await.status(), 200);
+    assert_eq!(third.get("/readyz").await.status(), 200);
+    let read = third.jobs().trace_csv(&kept, "").await;
+    assert_eq!(read.status(), 200);
+    assert_eq!(read.text(), kept_csv);
+    assert_eq!(third.jobs().get(&starved).await.status(), 200);
+
+    // Space freed: deleting the jobs shrinks the file, and submissions are taken again.
+    let before = file_bytes(&third.db_path);
+    assert_eq!(third.jobs().delete(&kept).await.status(), 204);
+    assert_eq!(third.jobs().delete(&starved).await.status(), 204);
+    let after = file_bytes(&third.db_path);
+    assert!(
+        after < before / 2,
+        "deletes shrink the file: {before} -> {after} bytes"
+    );
+    let again = third
+        .jobs()
+        .submit(&json!({ "scenario": short_scenario(0.1) }))
+        .await
+        .expect(202);
+    let again = id_of(&again);
+    assert_eq!(
+        third.jobs().wait_finished(&again).await["status"],
+        "succeeded"
+    );
+    let created = third
+        .archive()
+        .create(&json!({ "name": "Taken", "scenario": short_scenario(0.1) }))
+        .await;
+    assert_eq!(created.status(), 201, "{}", created.text());
+    third.terminate().await;
+}
