@@ -111,3 +111,110 @@ async fn over_the_quota_a_submission_gets_507_a_run_fails_storage_full_and_delet
     assert_eq!(created.status(), 201, "{}", created.text());
     third.terminate().await;
 }
+
+/// Sets every job's `finished_at` to a date long past, in the stopped server's file: the
+/// retention's cutoff is computed from it, so no clock has to move.
+async fn finished_long_ago(db: &Path) {
+    let options = sqlx::sqlite::SqliteConnectOptions::new().filename(db);
+    let pool = sqlx::SqlitePool::connect_with(options).await.unwrap();
+    sqlx::query("UPDATE jobs SET finished_at = '2000-01-01T00:00:00.000Z'")
+        .execute(&pool)
+        .await
+        .unwrap();
+    pool.close().await;
+}
+
+#[tokio::test]
+async fn retention_drops_old_unpinned_traces_keeps_their_metrics_and_answers_410() {
+    let mut server = TestServer::start(&["--workers", "1"]).await;
+    let dropped = server.jobs().submit_scenario(short_scenario(0.5)).await;
+    let pinned = server.jobs().submit_scenario(short_scenario(0.5)).await;
+    for id in [&dropped, &pinned] {
+        assert_eq!(server.jobs().wait_finished(id).await["status"], "succeeded");
+    }
+    // Pinning follows the rule of deleting: the owner or an admin, not another editor.
+    let other = server.user("other-editor", "editor").await;
+    other
+        .send(
+            reqwest::Method::PUT,
+            &format!("/api/v1/jobs/{pinned}/pin"),
+            |r| r,
+        )
+        .await
+        .expect_problem(403);
+    let job = server
+        .send(
+            reqwest::Method::PUT,
+            &format!("/api/v1/jobs/{pinned}/pin"),
+            |r| r,
+        )
+        .await
+        .expect(200);
+    assert_eq!(
+        (job["pinned"].clone(), job["trace_dropped"].clone()),
+        (json!(true), json!(false))
+    );
+    // Unpin and pin again: DELETE takes it off.
+    let job = server
+        .send(
+            reqwest::Method::DELETE,
+            &format!("/api/v1/jobs/{dropped}/pin"),
+            |r| r,
+        )
+        .await
+        .expect(200);
+    assert_eq!(job["pinned"], false);
+    server
+        .send(reqwest::Method::PUT, "/api/v1/jobs/no-such-job/pin", |r| r)
+        .await
+        .expect_problem(404);
+    let metrics = server.jobs().get(&dropped).await.expect(200)["metrics"].clone();
+    server.terminate().await;
+    finished_long_ago(&server.db_path).await;
+
+    // Without retention nothing is dropped, however old.
+    server.restart().await;
+    server.jobs().trace(&dropped, "").await.expect(200);
+    server.terminate().await;
+
+    let mut kept = TestServer::start_from(
+        &server.db_path,
+        &server,
+        &["--workers", "1", "--trace-retention-days", "30"],
+    )
+    .await;
+    // The retention's first pass runs at start; wait for it (a hang guard, not a speed
+    // requirement).
+    let guard = std::time::Instant::now();
+    let gone = loop {
+        let answer = kept.jobs().trace(&dropped, "").await;
+        if answer.status() != 200 || guard.elapsed() > std::time::Duration::from_secs(30) {
+            break answer;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+    };
+    let problem = gone.expect_problem(410);
+    assert_eq!(problem["type"], "/problems/gone");
+    let detail = problem["detail"].as_str().unwrap();
+    assert!(
+        detail.contains("dropped by the trace retention"),
+        "{detail}"
+    );
+    kept.jobs()
+        .trace_csv(&dropped, "")
+        .await
+        .expect_problem(410);
+    let job = kept.jobs().get(&dropped).await.expect(200);
+    assert_eq!(job["trace_dropped"], true);
+    assert_eq!(job["status"], "succeeded");
+    assert_eq!(job["metrics"], metrics, "the metrics stay");
+    assert!(job["verdicts"].is_array());
+    // The pinned job keeps its trace.
+    let job = kept.jobs().get(&pinned).await.expect(200);
+    assert_eq!(
+        (job["pinned"].clone(), job["trace_dropped"].clone()),
+        (json!(true), json!(false))
+    );
+    kept.jobs().trace(&pinned, "").await.expect(200);
+    kept.terminate().await;
+}

@@ -215,12 +215,35 @@ impl Application {
             "starting"
         );
         let workers = state.workers.start();
+        if let Some(days) = state.config.trace_retention_days {
+            tokio::spawn(drop_expired_traces(state.clone(), days));
+        }
         let router = crate::http::router(state.clone());
         serve::serve(listener, router, connection_limits, state.shutdown.clone()).await;
         workers.stopped().await;
         state.database.close().await;
         tracing::info!("stopped");
         Ok(())
+    }
+}
+
+/// How often the trace retention looks for expired traces (and once at start).
+const RETENTION_PERIOD: std::time::Duration = std::time::Duration::from_secs(3600);
+
+/// `--trace-retention-days`: drops the traces of unpinned jobs finished more than
+/// `days` days ago, at start and then every [`RETENTION_PERIOD`], until shutdown.
+async fn drop_expired_traces(state: AppState, days: u32) {
+    let mut tick = tokio::time::interval(RETENTION_PERIOD);
+    loop {
+        tokio::select! {
+            _ = tick.tick() => {}
+            _ = state.shutdown.cancelled() => return,
+        }
+        match state.jobs.drop_expired_traces(days).await {
+            Ok(0) => {}
+            Ok(dropped) => tracing::info!(dropped, days, "trace retention dropped traces"),
+            Err(error) => tracing::warn!(%error, "trace retention failed; retrying later"),
+        }
     }
 }
 

@@ -164,6 +164,7 @@ impl From<JobError> for AppError {
             JobError::AlreadyFinished { .. }
             | JobError::OtherAnalysis { .. }
             | JobError::NotSucceeded { .. } => AppError::Conflict(error.to_string()),
+            JobError::TraceDropped { .. } => AppError::Gone(error.to_string()),
             JobError::Forbidden(error) => error.into(),
             JobError::Archive(error) => error.into(),
             JobError::Store(error) => error.into(),

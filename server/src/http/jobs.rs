@@ -29,6 +29,7 @@ pub fn router() -> OpenApiRouter<AppState> {
         .routes(routes!(submit, list))
         .routes(routes!(read, delete))
         .routes(routes!(cancel))
+        .routes(routes!(pin, unpin))
         .routes(routes!(events))
 }
 
@@ -142,6 +143,35 @@ async fn delete(
 ) -> Result<StatusCode, AppError> {
     state.jobs.delete(&principal, &id).await?;
     Ok(StatusCode::NO_CONTENT)
+}
+
+/// Pin a job: trace retention (`--trace-retention-days`) keeps its trace. Its owner or
+/// an admin, as for deleting it.
+#[utoipa::path(put, path = "/api/v1/jobs/{id}/pin", tag = "jobs",
+    params(("id" = String, Path, description = "Job id")),
+    responses((status = 200, description = "The job, pinned", body = JobResource),
+        (status = 403, body = Problem), (status = 404, body = Problem)))]
+async fn pin(
+    State(state): State<AppState>,
+    principal: Principal,
+    Path(id): Path<String>,
+) -> Result<Json<JobResource>, AppError> {
+    let row = state.jobs.set_pinned(&principal, &id, true).await?;
+    Ok(Json(JobResource::from(&row)))
+}
+
+/// Unpin a job: trace retention may drop its trace once it is old enough.
+#[utoipa::path(delete, path = "/api/v1/jobs/{id}/pin", tag = "jobs",
+    params(("id" = String, Path, description = "Job id")),
+    responses((status = 200, description = "The job, not pinned", body = JobResource),
+        (status = 403, body = Problem), (status = 404, body = Problem)))]
+async fn unpin(
+    State(state): State<AppState>,
+    principal: Principal,
+    Path(id): Path<String>,
+) -> Result<Json<JobResource>, AppError> {
+    let row = state.jobs.set_pinned(&principal, &id, false).await?;
+    Ok(Json(JobResource::from(&row)))
 }
 
 /// Server-Sent Events: `progress` and `status` events until the job ends.

@@ -110,6 +110,10 @@ pub struct JobRow {
     /// The submitter; `None` for a job from before accounts (admins manage it).
     pub owner: Option<String>,
     pub idempotency_sha256: Option<String>,
+    /// Kept whatever the trace retention.
+    pub pinned: bool,
+    /// When retention dropped the trace (RFC 3339 UTC); its metrics and verdicts stay.
+    pub trace_dropped_at: Option<String>,
 }
 
 /// The columns of [`JobRow`], for `SELECT` and `RETURNING` lists (a macro so that
@@ -118,7 +122,7 @@ macro_rules! job_columns {
     () => {
         "seq, id, status, analysis, label, scenario, scenario_id, scenario_version, progress, \
          attempts, created_at, started_at, finished_at, duration_s, error, metrics, verdicts, \
-         disturbances, owner, idempotency_sha256"
+         disturbances, owner, idempotency_sha256, pinned, trace_dropped_at"
     };
 }
 pub(crate) use job_columns;
@@ -152,6 +156,11 @@ pub struct JobResource {
     pub metrics: Option<serde_json::Value>,
     pub verdicts: Option<serde_json::Value>,
     pub disturbances: Option<serde_json::Value>,
+    /// A pinned job keeps its trace whatever `--trace-retention-days` says.
+    pub pinned: bool,
+    /// True once retention dropped the trace: its metrics and verdicts are still here,
+    /// and reading the trace answers 410 Gone.
+    pub trace_dropped: bool,
 }
 
 impl From<&JobRow> for JobResource {
@@ -175,6 +184,8 @@ impl From<&JobRow> for JobResource {
             metrics: row.metrics.as_deref().map(stored_json),
             verdicts: row.verdicts.as_deref().map(stored_json),
             disturbances: row.disturbances.as_deref().map(stored_json),
+            pinned: row.pinned,
+            trace_dropped: row.trace_dropped_at.is_some(),
         }
     }
 }

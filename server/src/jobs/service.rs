@@ -39,6 +39,11 @@ pub enum JobError {
         status: JobStatus,
         wanted: JobAnalysis,
     },
+    #[error(
+        "the trace of job {id} was dropped by the trace retention (--trace-retention-days) \
+             on {dropped_at}; its metrics and verdicts are kept"
+    )]
+    TraceDropped { id: String, dropped_at: String },
     #[error(transparent)]
     Forbidden(#[from] Forbidden),
     #[error(transparent)]
@@ -278,6 +283,35 @@ impl JobService {
         Ok(())
     }
 
+    /// Pins or unpins a job, so that retention keeps or may drop its trace: the same
+    /// rule as deleting it (its owner or an admin).
+    pub async fn set_pinned(
+        &self,
+        principal: &Principal,
+        id: &str,
+        pinned: bool,
+    ) -> Result<JobRow, JobError> {
+        require_owner(principal, &self.get(id).await?, "pinning")?;
+        let row = self
+            .store
+            .set_pinned(id, pinned)
+            .await?
+            .ok_or_else(|| JobError::NotFound(id.to_string()))?;
+        let action = if pinned { "job.pin" } else { "job.unpin" };
+        self.audit.record(principal, action, Some(id), None).await?;
+        Ok(row)
+    }
+
+    /// Drops the traces of unpinned jobs finished more than `days` days ago (the
+    /// retention task); how many went.
+    pub async fn drop_expired_traces(&self, days: u32) -> Result<usize, JobError> {
+        let dropped = self.store.drop_traces_older_than(days).await?;
+        for id in &dropped {
+            tracing::info!(job = %id, days, "trace dropped by retention");
+        }
+        Ok(dropped.len())
+    }
+
     /// The job, if it ran `analysis` and has succeeded: only then are its results there.
     pub async fn succeeded(&self, id: &str, analysis: JobAnalysis) -> Result<JobRow, JobError> {
         let row = self.get(id).await?;
@@ -292,6 +326,12 @@ impl JobService {
                 id: id.to_string(),
                 status: row.status,
                 wanted: analysis,
+            });
+        }
+        if let Some(dropped_at) = &row.trace_dropped_at {
+            return Err(JobError::TraceDropped {
+                id: id.to_string(),
+                dropped_at: dropped_at.clone(),
             });
         }
         Ok(row)

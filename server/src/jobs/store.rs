@@ -365,6 +365,48 @@ impl JobStore {
         Ok(deleted)
     }
 
+    /// Pins or unpins job `id`; the row as it is afterwards, `None` if there is none.
+    pub async fn set_pinned(&self, id: &str, pinned: bool) -> StoreResult<Option<JobRow>> {
+        Ok(sqlx::query_as(concat!(
+            "UPDATE jobs SET pinned = ? WHERE id = ? RETURNING ",
+            job_columns!()
+        ))
+        .bind(pinned)
+        .bind(id)
+        .fetch_optional(&self.writer)
+        .await?)
+    }
+
+    /// Drops the traces (only: the job row, its metrics and verdicts stay) of the jobs
+    /// that finished more than `days` days ago and are not pinned, in one transaction,
+    /// then gives the pages back; the ids of the jobs whose traces went.
+    pub async fn drop_traces_older_than(&self, days: u32) -> StoreResult<Vec<String>> {
+        let mut tx = self.writer.begin_with("BEGIN IMMEDIATE").await?;
+        let dropped: Vec<String> = sqlx::query_scalar(
+            "UPDATE jobs SET trace_dropped_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now') \
+             WHERE analysis = 'transient' AND status = 'succeeded' AND NOT pinned \
+             AND trace_dropped_at IS NULL AND finished_at IS NOT NULL \
+             AND finished_at < strftime('%Y-%m-%dT%H:%M:%fZ', 'now', '-' || ? || ' days') \
+             RETURNING id",
+        )
+        .bind(i64::from(days))
+        .fetch_all(&mut *tx)
+        .await?;
+        sqlx::query(
+            "DELETE FROM trace_blocks WHERE job_id IN \
+             (SELECT id FROM jobs WHERE trace_dropped_at IS NOT NULL)",
+        )
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        if !dropped.is_empty()
+            && let Err(error) = reclaim_free_pages(&self.writer).await
+        {
+            tracing::warn!(%error, "reclaiming dropped traces' pages failed");
+        }
+        Ok(dropped)
+    }
+
     /// Jobs per status, for `/metrics`.
     pub async fn count_by_status(&self) -> StoreResult<Vec<(JobStatus, i64)>> {
         Ok(
