@@ -186,14 +186,16 @@ async fn retention_drops_old_unpinned_traces_keeps_their_metrics_and_answers_410
     // The retention's first pass runs at start; wait for it (a hang guard, not a speed
     // requirement).
     let guard = std::time::Instant::now();
-    let gone = loop {
-        let answer = kept.jobs().trace(&dropped, "").await;
-        if answer.status() != 200 || guard.elapsed() > std::time::Duration::from_secs(30) {
-            break answer;
-        }
+    // The job resource, not the trace, is polled: a trace read while its blocks are
+    // dropped ends early, as one read while its job is deleted does.
+    while kept.jobs().get(&dropped).await.expect(200)["trace_dropped"] != true {
+        assert!(
+            guard.elapsed() < std::time::Duration::from_secs(30),
+            "retention ran"
+        );
         tokio::time::sleep(std::time::Duration::from_millis(100)).await;
-    };
-    let problem = gone.expect_problem(410);
+    }
+    let problem = kept.jobs().trace(&dropped, "").await.expect_problem(410);
     assert_eq!(problem["type"], "/problems/gone");
     let detail = problem["detail"].as_str().unwrap();
     assert!(
