@@ -20,4 +20,5 @@ mod odd_input;
 mod ops;
 mod reliability;
 mod scenarios;
+mod storage;
 mod streaming;
