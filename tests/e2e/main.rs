@@ -18,6 +18,8 @@ mod jobs;
 mod lifecycle;
 mod odd_input;
 mod ops;
+mod reliability;
 mod scenarios;
+mod storage;
 mod streaming;
 mod studies;
