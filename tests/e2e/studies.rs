@@ -67,13 +67,13 @@ fn grid() -> Value {
 #[tokio::test]
 async fn a_grid_study_gives_each_member_the_results_of_its_single_job() {
     let app = TestApp::spawn(&["--workers", "2"]).await;
-    let id = create(&*app, &grid()).await;
-    let study = wait_finished(&*app, &id).await;
+    let id = create(&app, &grid()).await;
+    let study = wait_finished(&app, &id).await;
     assert_eq!(study["status"], "succeeded");
     assert_eq!(study["members_total"], 12);
     assert_eq!(study["counts"]["succeeded"], 12);
     assert_eq!(study["progress"], 1.0);
-    let members = all_members(&*app, &id, "").await;
+    let members = all_members(&app, &id, "").await;
     assert_eq!(members.len(), 12);
     // The study's extremes are the members': the largest peak pressure is a member's own.
     let peak = &study["extremes"]["peak_pressure_mpa"]["max"];
@@ -229,9 +229,9 @@ async fn members_sort_by_any_metric_and_filter_by_status_and_verdict() {
     let app = TestApp::spawn(&["--workers", "2"]).await;
     let mut definition = grid();
     definition["keep_traces"] = "none".into();
-    let id = create(&*app, &definition).await;
-    wait_finished(&*app, &id).await;
-    let by_index = all_members(&*app, &id, "").await;
+    let id = create(&app, &definition).await;
+    wait_finished(&app, &id).await;
+    let by_index = all_members(&app, &id, "").await;
     assert!(
         by_index.iter().all(|m| m["job_id"].is_null()),
         "keep_traces none"
@@ -241,7 +241,7 @@ async fn members_sort_by_any_metric_and_filter_by_status_and_verdict() {
         ("sort=-energy.leakage_kj", "energy.leakage_kj", true),
         ("sort=csd_acceptance_margin", "csd_acceptance_margin", false),
     ] {
-        let sorted = all_members(&*app, &id, query).await;
+        let sorted = all_members(&app, &id, query).await;
         assert_eq!(sorted.len(), 12);
         let values: Vec<f64> = sorted
             .iter()
@@ -267,12 +267,10 @@ async fn members_sort_by_any_metric_and_filter_by_status_and_verdict() {
         });
         assert_eq!(values, expected, "{query}");
     }
-    assert_eq!(all_members(&*app, &id, "status=succeeded").await.len(), 12);
-    assert_eq!(all_members(&*app, &id, "status=queued").await.len(), 0);
-    let passed = all_members(&*app, &id, "verdict=csd_acceptance")
-        .await
-        .len();
-    let failed = all_members(&*app, &id, "verdict=!csd_acceptance")
+    assert_eq!(all_members(&app, &id, "status=succeeded").await.len(), 12);
+    assert_eq!(all_members(&app, &id, "status=queued").await.len(), 0);
+    let passed = all_members(&app, &id, "verdict=csd_acceptance").await.len();
+    let failed = all_members(&app, &id, "verdict=!csd_acceptance")
         .await
         .len();
     assert_eq!(passed + failed, 12);
@@ -298,8 +296,8 @@ async fn a_boundary_search_brackets_the_crossing_to_its_tolerance() {
                    "tolerance": {"relative": 0.02}, "probes": 2},
         "keep_traces": "none",
     });
-    let id = create(&*app, &definition).await;
-    let study = wait_finished(&*app, &id).await;
+    let id = create(&app, &definition).await;
+    let study = wait_finished(&app, &id).await;
     let point = &study["boundary"][0];
     assert_eq!(point["crossing"], true, "{study}");
     assert_eq!(point["monotone"], true);
@@ -330,8 +328,8 @@ async fn a_boundary_search_brackets_the_crossing_to_its_tolerance() {
     // A range without a crossing says so.
     let mut none = definition.clone();
     none["design"]["range"] = json!([2e-12, 1e-11]);
-    let id = create(&*app, &none).await;
-    let study = wait_finished(&*app, &id).await;
+    let id = create(&app, &none).await;
+    let study = wait_finished(&app, &id).await;
     assert_eq!(study["boundary"][0]["crossing"], false, "{study}");
     assert!(
         study["boundary"][0]["summary"]
@@ -356,7 +354,7 @@ async fn a_cancelled_study_runs_no_more_members() {
         "design": {"kind": "grid"},
         "keep_traces": "none",
     });
-    let id = create(&*app, &definition).await;
+    let id = create(&app, &definition).await;
     let deadline = Instant::now() + STUDY_TIMEOUT;
     while app.get(&format!("/api/v1/studies/{id}")).await.expect(200)["counts"]["succeeded"] == 0 {
         assert!(Instant::now() < deadline);

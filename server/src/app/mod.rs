@@ -116,9 +116,7 @@ pub fn services(database: Database, config: ServeConfig) -> AppState {
     );
     workers.run_also(Arc::new(study_runner.clone()));
     let studies = StudyService::new(
-        StudyStore::new(&database),
         study_runner,
-        study_events,
         archive.clone(),
         audit.clone(),
         limits,
@@ -126,7 +124,6 @@ pub fn services(database: Database, config: ServeConfig) -> AppState {
             max_members: config.max_study_members,
             default_probes: config.worker_count() as u32,
         },
-        workers.wake_handle(),
     );
     let gate = Gate::new(
         config.auth,

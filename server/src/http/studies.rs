@@ -25,7 +25,7 @@ use crate::studies::model::{
     MemberPage, MembersQuery, StudyListQuery, StudyPage, StudyResource, StudySummary,
 };
 use crate::studies::results::{self, MemberResult};
-use crate::studies::service::{StudyService, columns_of};
+use crate::studies::service::StudyService;
 
 /// Members read from the store for one piece of the CSV table.
 const CSV_PAGE: i64 = 500;
@@ -141,7 +141,7 @@ async fn members_csv(
     Path(id): Path<String>,
 ) -> Result<Response, AppError> {
     let study = state.studies.row(&id).await?;
-    let columns = columns_of(&study);
+    let columns = study.columns();
     let header = csv_bytes([results::table_header(&columns)]);
     struct Cursor {
         studies: StudyService,

@@ -19,7 +19,6 @@ use super::events::StudyEvents;
 use super::local::BATCH_MEMBERS;
 use super::members::scenario;
 use super::results::MemberResult;
-use super::service::columns_of;
 use super::store::{FinishedMember, MemberRow, StudyRow, StudyStore};
 use crate::db::StoreResult;
 use crate::jobs::store::MemberJob;
@@ -95,6 +94,18 @@ impl StudyRunner {
         }
     }
 
+    pub fn store(&self) -> &StudyStore {
+        &self.store
+    }
+
+    pub fn events(&self) -> &StudyEvents {
+        &self.events
+    }
+
+    pub fn wake(&self) -> &Wake {
+        &self.wake
+    }
+
     /// At start, before the workers: members a dead process was running go back to the
     /// queue (or fail, after [`MAX_CRASHED_RUNS`]); studies a crash left between a round's
     /// last member and the next round move on.
@@ -125,7 +136,7 @@ impl StudyRunner {
             return Ok(true);
         };
         let base: Value = serde_json::from_str(&study.base).unwrap_or(Value::Null);
-        let columns = columns_of(&study);
+        let columns = study.columns();
         let claimed: Vec<Claimed> = rows
             .into_iter()
             .map(|row| {

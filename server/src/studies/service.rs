@@ -84,25 +84,23 @@ fn stored_members(members: &[Member]) -> Vec<String> {
 }
 
 impl StudyService {
+    /// The service over the runner's store, events and wake handle.
     pub fn new(
-        store: StudyStore,
         runner: StudyRunner,
-        events: StudyEvents,
         archive: ArchiveService,
         audit: Audit,
         limits: Limits,
         study_limits: StudyLimits,
-        wake: Wake,
     ) -> StudyService {
         StudyService {
-            store,
+            store: runner.store().clone(),
+            events: runner.events().clone(),
+            wake: runner.wake().clone(),
             runner,
-            events,
             archive,
             audit,
             limits,
             study_limits,
-            wake,
         }
     }
 
@@ -252,7 +250,7 @@ impl StudyService {
                 .boundary
                 .as_deref()
                 .and_then(|b| serde_json::from_str(b).ok()),
-            columns: columns_of(&row),
+            columns: row.columns(),
             keep_traces: row.keep_traces,
             scenario_id: row.scenario_id,
             scenario_version: row.scenario_version,
@@ -302,7 +300,7 @@ impl StudyService {
 
     pub async fn members(&self, id: &str, query: MemberQuery) -> Result<MemberPage, StudyError> {
         let row = self.row(id).await?;
-        let columns = columns_of(&row);
+        let columns = row.columns();
         let mut rows = self.store.members(id, &query).await?;
         let limit = (query.limit - 1) as usize;
         let next_cursor = (rows.len() > limit).then(|| {
@@ -352,11 +350,6 @@ impl StudyService {
             .await?;
         Ok(())
     }
-}
-
-/// A study's parameter columns as stored.
-pub fn columns_of(row: &StudyRow) -> Vec<String> {
-    serde_json::from_str(&row.columns).unwrap_or_default()
 }
 
 fn require_owner(principal: &Principal, study: &StudyRow, to: &str) -> Result<(), Forbidden> {

@@ -51,6 +51,13 @@ pub struct StudyRow {
     pub members_total: i64,
 }
 
+impl StudyRow {
+    /// The parameter paths, as stored: the members table's columns.
+    pub fn columns(&self) -> Vec<String> {
+        serde_json::from_str(&self.columns).unwrap_or_default()
+    }
+}
+
 /// The columns of [`StudyRow`] (a macro, so that queries are `concat!`ed literals).
 macro_rules! study_columns {
     () => {
