@@ -84,6 +84,20 @@ enum Bench {
     /// Runs a job with `samples` trace samples, then has `clients` clients pull its
     /// full-resolution trace (`trace` JSON or `trace.csv`) in a loop while it times
     /// `GET /readyz` and POST.
+    /// Issue 13's study figures: a `members`-member study of `duration_s` test-stand runs
+    /// (wall time against the members' compute time over the workers), then a
+    /// `grid`-member grid study's creation, its members table as CSV and one sorted page.
+    Study {
+        #[arg(long, default_value_t = 1000)]
+        members: u32,
+        #[arg(long, default_value_t = 2.0)]
+        duration_s: f64,
+        /// The server's `--workers`.
+        #[arg(long, default_value_t = 2)]
+        workers: u32,
+        #[arg(long, default_value_t = 10_000)]
+        grid: u32,
+    },
     Readers {
         #[arg(long, default_value = "trace.csv")]
         trace: String,
@@ -453,6 +467,12 @@ async fn main() {
             );
             probes.report();
         }
+        Bench::Study {
+            members,
+            duration_s,
+            workers,
+            grid,
+        } => study(&client, &url, members, duration_s, workers, grid).await,
         Bench::Readers {
             trace,
             clients,
@@ -506,4 +526,121 @@ async fn main() {
             probes.report();
         }
     }
+}
+
+/// POSTs a study; (its id, seconds the POST took).
+async fn create_study(client: &reqwest::Client, url: &str, definition: &Value) -> (String, f64) {
+    let sent = Instant::now();
+    let response = client
+        .post(format!("{url}/api/v1/studies"))
+        .json(definition)
+        .send()
+        .await
+        .unwrap();
+    let took = sent.elapsed().as_secs_f64();
+    assert_eq!(response.status(), 202, "{}", response.text().await.unwrap());
+    let study: Value = response.json().await.unwrap();
+    (study["id"].as_str().unwrap().to_string(), took)
+}
+
+/// Seconds between two of the server's RFC 3339 UTC times of one day.
+fn seconds_between(from: &str, to: &str) -> f64 {
+    let seconds = |t: &str| {
+        let parts: Vec<f64> = t[11..t.len() - 1]
+            .split(':')
+            .map(|p| p.parse().unwrap())
+            .collect();
+        parts[0] * 3600.0 + parts[1] * 60.0 + parts[2]
+    };
+    seconds(to) - seconds(from)
+}
+
+async fn study(
+    client: &reqwest::Client,
+    url: &str,
+    members: u32,
+    duration_s: f64,
+    workers: u32,
+    grid: u32,
+) {
+    let definition = |steps: u32, keep: &str| {
+        json!({
+            "name": "loadgen",
+            "base": {"preset": "test-stand"},
+            "parameters": [{"path": "controller.pid.kp", "range": [1e-6, 4e-6], "steps": steps}],
+            "design": {"kind": "grid"},
+            "keep_traces": keep,
+        })
+    };
+    // The members: the test-stand preset with its duration set.
+    let mut stand = serde_json::to_value(sim_core::preset("test-stand").unwrap().scenario).unwrap();
+    stand["duration_s"] = duration_s.into();
+    let mut run = definition(members, "none");
+    run["base"] = json!({ "scenario": stand });
+    let (id, _) = create_study(client, url, &run).await;
+    let study = loop {
+        let study = get_json(client, &format!("{url}/api/v1/studies/{id}")).await;
+        if study["status"] != "running" {
+            break study;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    let wall_s = seconds_between(
+        study["created_at"].as_str().unwrap(),
+        study["finished_at"].as_str().unwrap(),
+    );
+    let mut compute_s = 0.0;
+    let mut cursor: Option<String> = None;
+    loop {
+        let mut page_url = format!("{url}/api/v1/studies/{id}/members?limit=1000");
+        if let Some(c) = &cursor {
+            page_url.push_str(&format!("&cursor={c}"));
+        }
+        let page = get_json(client, &page_url).await;
+        for m in page["items"].as_array().unwrap() {
+            compute_s += m["duration_s"].as_f64().unwrap_or(0.0);
+        }
+        match page["next_cursor"].as_str() {
+            Some(c) => cursor = Some(c.to_string()),
+            None => break,
+        }
+    }
+    let ideal = compute_s / workers as f64;
+    println!(
+        "{members} members of {duration_s} s: wall {wall_s:.2} s, member compute {compute_s:.2} s, \
+         / {workers} workers = {ideal:.2} s, ratio {:.3}",
+        wall_s / ideal
+    );
+    // A large grid of short runs: its creation, then, once it has run, its CSV table and
+    // one sorted page.
+    let mut short = definition(grid, "none");
+    short["base"] = json!({"scenario": {"duration_s": 0.05}});
+    let (big, create_s) = create_study(client, url, &short).await;
+    while get_json(client, &format!("{url}/api/v1/studies/{big}")).await["status"] == "running" {
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    let timed = |path: String| async move {
+        let sent = Instant::now();
+        let body = client
+            .get(format!("{url}{path}"))
+            .send()
+            .await
+            .unwrap()
+            .bytes()
+            .await
+            .unwrap();
+        (sent.elapsed().as_secs_f64(), body.len())
+    };
+    let (csv_s, csv_bytes) = timed(format!("/api/v1/studies/{big}/members.csv")).await;
+    let (page_s, page_bytes) = timed(format!(
+        "/api/v1/studies/{big}/members?sort=-peak_pressure_mpa&limit=100"
+    ))
+    .await;
+    println!(
+        "{grid}-member grid: created in {:.1} ms; members.csv {:.1} ms ({csv_bytes} bytes); \
+         a page of 100 members sorted by peak pressure {:.1} ms ({page_bytes} bytes)",
+        create_s * 1e3,
+        csv_s * 1e3,
+        page_s * 1e3
+    );
 }
