@@ -35,6 +35,9 @@ pub const MAX_CRASHED_RUNS: i64 = 3;
 #[derive(Clone)]
 pub struct StudyRunner {
     store: StudyStore,
+    /// The study whose members ran last, with its base parsed: a worker runs a study's
+    /// members one batch after another, and what it reads of the study never changes.
+    last: Arc<std::sync::Mutex<Option<Arc<(StudyRow, Value)>>>>,
     events: StudyEvents,
     wake: Wake,
     shutdown: CancellationToken,
@@ -87,6 +90,7 @@ impl StudyRunner {
     ) -> StudyRunner {
         StudyRunner {
             store,
+            last: Arc::default(),
             events,
             wake,
             shutdown,
@@ -123,6 +127,21 @@ impl StudyRunner {
         Ok(())
     }
 
+    /// The study `id` and its parsed base, from the one-study cache or the store.
+    async fn study(&self, id: &str) -> StoreResult<Option<Arc<(StudyRow, Value)>>> {
+        let cached = self.last.lock().unwrap_or_else(|p| p.into_inner()).clone();
+        if let Some(cached) = cached.filter(|c| c.0.id == id) {
+            return Ok(Some(cached));
+        }
+        let Some(row) = self.store.get(id).await? else {
+            return Ok(None);
+        };
+        let base = serde_json::from_str(&row.base).unwrap_or(Value::Null);
+        let fresh = Arc::new((row, base));
+        *self.last.lock().unwrap_or_else(|p| p.into_inner()) = Some(Arc::clone(&fresh));
+        Ok(Some(fresh))
+    }
+
     /// Claims and runs one batch for `owner`; false if no member was queued.
     async fn run_batch(&self, owner: &str) -> StoreResult<bool> {
         let rows = self
@@ -132,10 +151,10 @@ impl StudyRunner {
         let Some(first) = rows.first() else {
             return Ok(false);
         };
-        let Some(study) = self.store.get(&first.study_id).await? else {
+        let Some(cached) = self.study(&first.study_id).await? else {
             return Ok(true);
         };
-        let base: Value = serde_json::from_str(&study.base).unwrap_or(Value::Null);
+        let (study, base) = (&cached.0, &cached.1);
         let columns = study.columns();
         let claimed: Vec<Claimed> = rows
             .into_iter()
@@ -146,7 +165,7 @@ impl StudyRunner {
                         .into_iter()
                         .map(|v| (!v.is_null()).then_some(v))
                         .collect();
-                let scenario = scenario(&base, &columns, &values).map_err(|errors| {
+                let scenario = scenario(base, &columns, &values).map_err(|errors| {
                     let problems: Vec<String> = errors.iter().map(ToString::to_string).collect();
                     format!("invalid scenario: {}", problems.join("; "))
                 });
@@ -232,7 +251,7 @@ impl StudyRunner {
             };
             self.record(&study, c, owner, duration_s, keep, ran).await?;
         }
-        if self.store.unfinished(&study.id).await? == 0 {
+        if !self.store.unfinished(&study.id).await? {
             self.advance(&study.id).await?;
         }
         self.events.changed(&study.id);
@@ -368,8 +387,8 @@ fn run(
     let runnable: Vec<&ValidScenario> = scenarios.iter().flatten().collect();
     let mut observers: Vec<MemberObserver> = runnable
         .iter()
-        .map(|_| MemberObserver {
-            trace: keep.then(BlockWriter::default),
+        .map(|scenario| MemberObserver {
+            trace: keep.then(|| BlockWriter::with_step(scenario.scenario().solver.step_s)),
             stop: Arc::clone(stop),
         })
         .collect();

@@ -363,23 +363,38 @@ impl StudyStore {
         limit: i64,
     ) -> StoreResult<Vec<MemberRow>> {
         let now = now_ms();
-        Ok(sqlx::query_as(concat!(
+        let mut tx = self.writer.begin_with("BEGIN IMMEDIATE").await?;
+        // Members whose worker stopped renewing their lease are queued again first (few:
+        // the index on status finds the running ones).
+        sqlx::query(
+            "UPDATE study_members SET status = 'queued', lease_owner = NULL, \
+             lease_expires_ms = NULL WHERE status = 'running' AND lease_expires_ms < ?",
+        )
+        .bind(now)
+        .execute(&mut *tx)
+        .await?;
+        // Studies in creation order, each one's queued members by index: CROSS JOIN keeps
+        // the studies the outer loop (SQLite does not reorder it), so the planner walks them
+        // by seq and, per study, the (status, study_id, idx) index, and stops at the limit:
+        // a claim reads a few rows whatever the queue holds (4 µs against 1.25 ms for a plain
+        // JOIN, which sorted every queued member, on a 10,000-member queue).
+        let claimed = sqlx::query_as(concat!(
             "UPDATE study_members SET status = 'running', lease_owner = ?1, \
              lease_expires_ms = ?2, attempts = attempts + 1 \
              WHERE (study_id, idx) IN ( \
-               SELECT m.study_id, m.idx FROM study_members m JOIN studies s ON s.id = m.study_id \
-               WHERE s.status = 'running' AND (m.status = 'queued' \
-                     OR (m.status = 'running' AND m.lease_expires_ms < ?3)) \
-               ORDER BY s.seq, m.idx LIMIT ?4) \
+               SELECT m.study_id, m.idx FROM studies s \
+               CROSS JOIN study_members m ON m.study_id = s.id AND m.status = 'queued' \
+               WHERE s.status = 'running' ORDER BY s.seq, m.idx LIMIT ?3) \
              RETURNING ",
             member_columns!()
         ))
         .bind(owner)
         .bind(now + lease_ms)
-        .bind(now)
         .bind(limit)
-        .fetch_all(&self.writer)
-        .await?)
+        .fetch_all(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(claimed)
     }
 
     /// Extends the lease of members `owner` runs; false if it lost any of them.
@@ -462,10 +477,11 @@ impl StudyStore {
         Ok(true)
     }
 
-    /// Members of the study still queued or running.
-    pub async fn unfinished(&self, id: &str) -> StoreResult<i64> {
+    /// Whether any member of the study is still queued or running.
+    pub async fn unfinished(&self, id: &str) -> StoreResult<bool> {
         Ok(sqlx::query_scalar(
-            "SELECT count(*) FROM study_members WHERE study_id = ? AND status IN ('queued', 'running')",
+            "SELECT EXISTS (SELECT 1 FROM study_members WHERE study_id = ? \
+             AND status IN ('queued', 'running'))",
         )
         .bind(id)
         .fetch_one(&self.writer)
