@@ -220,6 +220,17 @@ async fn an_invalid_definition_is_refused_whole_with_member_level_paths() {
         .await
         .expect_problem(422);
     assert!(too_many.to_string().contains("24 members"), "{too_many}");
+    // The study's whole cost is bounded: 12 members of 1 s at 1e-5 s are 1.2e6 steps.
+    let costly = TestApp::spawn(&["--max-queued-steps", "1000000"]).await;
+    let problem = costly
+        .post_json("/api/v1/studies", &grid())
+        .await
+        .expect_problem(422);
+    assert_eq!(error_fields(&problem), ["design"], "{problem}");
+    assert!(
+        problem.to_string().contains("1.200e6 simulation steps"),
+        "{problem}"
+    );
     let listed = app.get("/api/v1/studies").await.expect(200);
     assert_eq!(listed["items"], json!([]), "nothing stored");
 }

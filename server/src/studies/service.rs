@@ -213,7 +213,24 @@ impl StudyService {
             return Ok((expansion.columns, expansion.members, Some(probes)));
         }
         let expansion = expand(plan, max)?;
-        check_members(base, &expansion, Some(&self.limits))?;
+        let scenarios = check_members(base, &expansion, Some(&self.limits))?;
+        // A study may cost what the whole job queue may hold, and no more.
+        let steps: f64 = scenarios
+            .iter()
+            .map(|s| s.steps(sim_core::Analysis::Transient) as f64)
+            .sum();
+        let cap = self.limits.queue.steps;
+        if steps > cap as f64 {
+            return Err(StudyError::Invalid(vec![FieldError::new(
+                "design",
+                format!(
+                    "its {} members run {steps:.3e} simulation steps in all; this server runs \
+                     at most {cap:.3e} in one study (--max-queued-steps): fewer members, \
+                     shorter runs or a larger step",
+                    scenarios.len()
+                ),
+            )]));
+        }
         Ok((expansion.columns, expansion.members, None))
     }
 
