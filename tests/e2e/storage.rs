@@ -218,5 +218,13 @@ async fn retention_drops_old_unpinned_traces_keeps_their_metrics_and_answers_410
         (json!(true), json!(false))
     );
     kept.jobs().trace(&pinned, "").await.expect(200);
+    // The job list says the same of both.
+    let listed = kept.jobs().list_all("", 100).await;
+    let flags = |id: &str| {
+        let item = listed.iter().find(|j| j["id"] == id).expect("listed");
+        (item["pinned"].clone(), item["trace_dropped"].clone())
+    };
+    assert_eq!(flags(&dropped), (json!(false), json!(true)));
+    assert_eq!(flags(&pinned), (json!(true), json!(false)));
     kept.terminate().await;
 }

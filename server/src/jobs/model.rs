@@ -211,6 +211,8 @@ pub struct JobSummaryRow {
     pub simulated_s: Option<f64>,
     pub metrics: Option<String>,
     pub verdicts: Option<String>,
+    pub pinned: bool,
+    pub trace_dropped_at: Option<String>,
 }
 
 /// The columns of [`JobSummaryRow`], as [`job_columns`] is for [`JobRow`].
@@ -218,7 +220,7 @@ macro_rules! job_summary_columns {
     () => {
         "seq, id, owner, status, progress, analysis, label, created_at, started_at, \
          finished_at, duration_s, attempts, error, scenario_id, scenario_version, simulated_s, \
-         metrics, verdicts"
+         metrics, verdicts, pinned, trace_dropped_at"
     };
 }
 pub(crate) use job_summary_columns;
@@ -272,6 +274,10 @@ pub struct JobSummary {
     /// Transient jobs that succeeded.
     pub headline_metrics: Option<HeadlineMetrics>,
     pub verdict_outcomes: Option<Vec<VerdictOutcome>>,
+    /// A pinned job keeps its trace whatever `--trace-retention-days` says.
+    pub pinned: bool,
+    /// The trace retention dropped this job's trace (its metrics stay).
+    pub trace_dropped: bool,
 }
 
 impl From<JobSummaryRow> for JobSummary {
@@ -299,6 +305,8 @@ impl From<JobSummaryRow> for JobSummary {
             scenario_id: row.scenario_id,
             scenario_version: row.scenario_version,
             simulated_s: row.simulated_s,
+            pinned: row.pinned,
+            trace_dropped: row.trace_dropped_at.is_some(),
         }
     }
 }
