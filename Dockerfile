@@ -8,6 +8,9 @@ COPY sim-core sim-core
 COPY server server
 COPY tests tests
 COPY migrations migrations
+# The build has no .git: `docker build --build-arg CSDLAB_COMMIT=$(git rev-parse HEAD) .`
+# puts the commit in the receipts ("unknown" without it).
+ARG CSDLAB_COMMIT=unknown
 RUN cargo build --release --locked -p server --bin csdlab
 
 FROM debian:bookworm-slim

@@ -54,7 +54,7 @@ pub fn run(args: RunArgs) -> ExitCode {
     };
     let scenario = serde_json::to_value(scenario.scenario()).expect("a scenario serialises");
     let output = match report {
-        Results::Transient { outcome, trace } => {
+        Results::Transient { outcome, trace, .. } => {
             if let Some(path) = &args.csv
                 && let Err(error) = write_csv(path, trace)
             {

@@ -19,6 +19,7 @@ pub mod input;
 pub mod jobs;
 pub mod pagination;
 pub mod priority;
+pub mod receipt;
 pub mod run;
 pub mod studies;
 pub mod telemetry;

@@ -33,7 +33,11 @@ pub use metrics::{
 };
 pub use presets::{Preset, preset, presets};
 pub use scenario::{Analysis, Feedforward, FeedforwardTable, Scenario};
-pub use sim::{Outcome, SimError, run, run_many};
+pub use sim::{Outcome, SimError, kernel_name, run, run_many};
+
+/// The version of the specification this crate implements: `shared/model/MODEL.md` is
+/// "sim-core specification, version 1". Raise it with the model; receipts carry it.
+pub const MODEL_VERSION: u32 = 1;
 pub use trace::{CHANNEL_COUNT, CHANNELS, Channel, TraceRow};
 pub use validate::{Checker, FieldError, Scope, ValidScenario};
 

@@ -247,6 +247,20 @@ impl Kernel {
     pub fn detect() -> Kernel {
         Fused::detect().map_or(Kernel::Separate, Kernel::Fused)
     }
+
+    /// The kernel's name in a reproducibility receipt: `"fused"` or `"portable"` (the
+    /// separate multiplies and adds every x86-64 has).
+    pub fn name(self) -> &'static str {
+        match self {
+            Kernel::Separate => "portable",
+            Kernel::Fused(_) => "fused",
+        }
+    }
+}
+
+/// The name of the kernel [`run`] and [`run_many`] take on this CPU (see [`Kernel::name`]).
+pub fn kernel_name() -> &'static str {
+    Kernel::detect().name()
 }
 
 /// [`run`] compiled for FMA (which implies AVX).

@@ -166,6 +166,7 @@ impl From<JobError> for AppError {
             | JobError::OtherAnalysis { .. }
             | JobError::NotSucceeded { .. } => AppError::Conflict(error.to_string()),
             JobError::TraceDropped { .. } => AppError::Gone(error.to_string()),
+            JobError::Unverifiable { .. } => AppError::Conflict(error.to_string()),
             JobError::Forbidden(error) => error.into(),
             JobError::Archive(error) => error.into(),
             JobError::Store(error) => error.into(),
@@ -178,7 +179,11 @@ impl From<StudyError> for AppError {
         match error {
             StudyError::NotFound(_) => AppError::NotFound(error.to_string()),
             StudyError::Invalid(errors) => AppError::Invalid(errors),
-            StudyError::AlreadyFinished(_) => AppError::Conflict(error.to_string()),
+            StudyError::AlreadyFinished(_)
+            | StudyError::MemberNotFinished { .. }
+            | StudyError::MemberNotRunnable { .. } => AppError::Conflict(error.to_string()),
+            StudyError::MemberNotFound { .. } => AppError::NotFound(error.to_string()),
+            StudyError::Job(error) => error.into(),
             StudyError::Forbidden(error) => error.into(),
             StudyError::Archive(error) => error.into(),
             StudyError::Store(error) => error.into(),

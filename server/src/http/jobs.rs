@@ -23,6 +23,7 @@ use crate::jobs::events::{EventKind, JobEvent};
 use crate::jobs::model::{JobPage, JobResource, JobRow, JobSummary, ListQuery, SubmitJob};
 use crate::jobs::service::MAX_IDEMPOTENCY_KEY_BYTES;
 use crate::jobs::store::Idempotency;
+use crate::jobs::verify::Verification;
 
 pub fn router() -> OpenApiRouter<AppState> {
     OpenApiRouter::new()
@@ -30,6 +31,7 @@ pub fn router() -> OpenApiRouter<AppState> {
         .routes(routes!(read, delete))
         .routes(routes!(cancel))
         .routes(routes!(pin, unpin))
+        .routes(routes!(verify))
         .routes(routes!(events))
 }
 
@@ -172,6 +174,26 @@ async fn unpin(
 ) -> Result<Json<JobResource>, AppError> {
     let row = state.jobs.set_pinned(&principal, &id, false).await?;
     Ok(Json(JobResource::from(&row)))
+}
+
+/// Run a succeeded transient job's stored scenario again and say whether the results
+/// are identical to the bit and, if not, by how much. Editors and admins; at most one
+/// verification per worker runs at once, under the job time cap. Changes nothing stored.
+#[utoipa::path(post, path = "/api/v1/jobs/{id}/verify", tag = "jobs",
+    params(("id" = String, Path, description = "Job id")),
+    responses((status = 200, description = "The comparison", body = Verification),
+        (status = 403, body = Problem), (status = 404, body = Problem),
+        (status = 409, description = "Not a succeeded transient job, or its stored scenario \
+            no longer runs", body = Problem),
+        (status = 410, description = "Its trace was dropped by retention", body = Problem)))]
+async fn verify(
+    State(state): State<AppState>,
+    principal: Principal,
+    Path(id): Path<String>,
+) -> Result<Json<Verification>, AppError> {
+    Ok(Json(
+        state.jobs.verify(&principal, &id, &state.traces).await?,
+    ))
 }
 
 /// Server-Sent Events: `progress` and `status` events until the job ends.

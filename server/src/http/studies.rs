@@ -35,6 +35,7 @@ pub fn router() -> OpenApiRouter<AppState> {
         .routes(routes!(create, list))
         .routes(routes!(read, delete))
         .routes(routes!(cancel))
+        .routes(routes!(rerun_member))
         .routes(routes!(members))
         .routes(routes!(members_csv))
         .routes(routes!(events))
@@ -100,6 +101,43 @@ async fn cancel(
     Ok(Json(StudySummary::from(
         &state.studies.cancel(&principal, &id).await?,
     )))
+}
+
+/// Re-run a finished member with its trace: a new normal job (queued, listed, its trace
+/// kept as any job's) of the member's resolved scenario; the member's `job_id` becomes
+/// the new job's, whose `rerun_of` names the member. Editors. Deleting the study later
+/// keeps the re-run job.
+#[utoipa::path(post, path = "/api/v1/studies/{id}/members/{index}/rerun", tag = "studies",
+    params(("id" = String, Path, description = "Study id"),
+           ("index" = i64, Path, description = "The member's index")),
+    responses(
+        (status = 202, description = "The re-run job, queued", body = crate::jobs::model::JobResource,
+         headers(("Location" = String, description = "The job's URL"))),
+        (status = 403, body = Problem),
+        (status = 404, description = "No such study or member", body = Problem),
+        (status = 409, description = "The member has not finished", body = Problem),
+        (status = 429, description = "Job queue full", body = Problem)))]
+async fn rerun_member(
+    State(state): State<AppState>,
+    principal: Principal,
+    Path((id, index)): Path<(String, String)>,
+) -> Result<Response, AppError> {
+    let member: i64 = index
+        .parse()
+        .ok()
+        .filter(|i: &i64| *i >= 0)
+        .ok_or_else(|| AppError::NotFound(format!("study {id} has no member {index:?}")))?;
+    let job = state
+        .studies
+        .rerun(&principal, &state.jobs, &id, member)
+        .await?;
+    let location = format!("/api/v1/jobs/{}", job.id);
+    Ok((
+        StatusCode::ACCEPTED,
+        [(header::LOCATION, location)],
+        Json(crate::jobs::model::JobResource::from(&job)),
+    )
+        .into_response())
 }
 
 /// Delete a study and its members.

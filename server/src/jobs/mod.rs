@@ -5,6 +5,7 @@ pub mod events;
 pub mod model;
 pub mod service;
 pub mod store;
+pub mod verify;
 pub mod worker;
 
 pub use service::{JobError, JobService};

@@ -114,6 +114,11 @@ pub struct JobRow {
     pub pinned: bool,
     /// When retention dropped the trace (RFC 3339 UTC); its metrics and verdicts stay.
     pub trace_dropped_at: Option<String>,
+    /// The run's reproducibility receipt (`receipt::Receipt`), JSON; set when it succeeded.
+    pub receipt: Option<String>,
+    /// The study and member this job re-runs, if it is a member's re-run.
+    pub rerun_of_study: Option<String>,
+    pub rerun_of_member: Option<i64>,
 }
 
 /// The columns of [`JobRow`], for `SELECT` and `RETURNING` lists (a macro so that
@@ -122,7 +127,8 @@ macro_rules! job_columns {
     () => {
         "seq, id, status, analysis, label, scenario, scenario_id, scenario_version, progress, \
          attempts, created_at, started_at, finished_at, duration_s, error, metrics, verdicts, \
-         disturbances, owner, idempotency_sha256, pinned, trace_dropped_at"
+         disturbances, owner, idempotency_sha256, pinned, trace_dropped_at, receipt, \
+         rerun_of_study, rerun_of_member"
     };
 }
 pub(crate) use job_columns;
@@ -161,6 +167,20 @@ pub struct JobResource {
     /// True once retention dropped the trace: its metrics and verdicts are still here,
     /// and reading the trace answers 410 Gone.
     pub trace_dropped: bool,
+    /// What ran and what it produced (succeeded jobs); `POST /api/v1/jobs/{id}/verify`
+    /// runs the job again and holds the new run to it.
+    #[schema(value_type = Option<crate::receipt::Receipt>)]
+    pub receipt: Option<serde_json::Value>,
+    /// The study member this job re-runs with its trace, if it is such a re-run.
+    pub rerun_of: Option<RerunOf>,
+}
+
+/// A study member a job re-runs.
+#[derive(Debug, Clone, Serialize, ToSchema)]
+pub struct RerunOf {
+    pub study_id: String,
+    /// The member's index in the study.
+    pub member: i64,
 }
 
 impl From<&JobRow> for JobResource {
@@ -186,6 +206,14 @@ impl From<&JobRow> for JobResource {
             disturbances: row.disturbances.as_deref().map(stored_json),
             pinned: row.pinned,
             trace_dropped: row.trace_dropped_at.is_some(),
+            receipt: row.receipt.as_deref().map(stored_json),
+            rerun_of: match (&row.rerun_of_study, row.rerun_of_member) {
+                (Some(study_id), Some(member)) => Some(RerunOf {
+                    study_id: study_id.clone(),
+                    member,
+                }),
+                _ => None,
+            },
         }
     }
 }

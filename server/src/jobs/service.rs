@@ -1,18 +1,24 @@
 //! The rules of jobs: what may be submitted, cancelled and deleted, and when a job's
 //! results may be read. Handlers call this; this calls the stores and the worker pool.
 
-use sim_core::FieldError;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use sim_core::{FieldError, Flow, Scenario};
+use tokio::sync::Semaphore;
 
 use super::admission::Limits;
 use super::events::{Events, JobEvent};
 use super::model::{JobAnalysis, JobList, JobRequest, JobRow, JobSource, JobStatus, JobSummaryRow};
 use super::store::{Idempotency, Insert, JobStore, NewJob, Recovered};
+use super::verify::{Verification, compare_metrics, compare_traces};
 use super::worker::{StopReason, Workers};
 use crate::accounts::model::Forbidden;
 use crate::accounts::{Principal, Role};
 use crate::archive::{ArchiveError, ArchiveService};
 use crate::audit::Audit;
 use crate::db::StoreError;
+use crate::traces::{Block, TraceRequest, TraceService, selection::Selection};
 
 /// Longest accepted `Idempotency-Key`, bytes.
 pub const MAX_IDEMPOTENCY_KEY_BYTES: usize = 200;
@@ -44,6 +50,8 @@ pub enum JobError {
              on {dropped_at}; its metrics and verdicts are kept"
     )]
     TraceDropped { id: String, dropped_at: String },
+    #[error("job {id} cannot be verified: {reason}")]
+    Unverifiable { id: String, reason: String },
     #[error(transparent)]
     Forbidden(#[from] Forbidden),
     #[error(transparent)]
@@ -84,6 +92,8 @@ pub struct JobService {
     audit: Audit,
     /// What one job may cost and the queue may hold.
     limits: Limits,
+    /// Verifications running at once: one per worker at most (a verify runs a job).
+    verify_slots: Arc<Semaphore>,
 }
 
 /// Ok if `principal` may cancel or delete `job`: its owner, or an admin.
@@ -112,6 +122,7 @@ impl JobService {
         audit: Audit,
         limits: Limits,
     ) -> JobService {
+        let verify_slots = Arc::new(Semaphore::new(workers.settings().count.max(1)));
         JobService {
             store,
             archive,
@@ -119,6 +130,7 @@ impl JobService {
             workers,
             audit,
             limits,
+            verify_slots,
         }
     }
 
@@ -184,6 +196,7 @@ impl JobService {
             owner: &principal.user,
             idempotency,
             cost_steps,
+            rerun_of: None,
         };
         match self.store.insert(job, self.limits.queue).await? {
             Insert::Created(job) => {
@@ -211,6 +224,56 @@ impl JobService {
                     job,
                     created: false,
                 })
+            }
+            Insert::QueueFull {
+                queued,
+                queued_steps,
+            } => Err(JobError::QueueFull {
+                queued,
+                queued_steps,
+            }),
+        }
+    }
+
+    /// Queues a study member's re-run as a normal job of `principal`'s (editors): listed
+    /// like any job, its trace kept like any job's, and saying which member it re-runs.
+    pub async fn submit_rerun(
+        &self,
+        principal: &Principal,
+        scenario: &sim_core::ValidScenario,
+        label: &str,
+        study_id: &str,
+        member: i64,
+    ) -> Result<JobRow, JobError> {
+        principal.require(Role::Editor, "re-running a study member")?;
+        let cost_steps = self
+            .limits
+            .admit(scenario, sim_core::Analysis::Transient)
+            .map_err(JobError::Invalid)?;
+        let document = crate::input::stored(scenario);
+        let id = uuid::Uuid::now_v7().to_string();
+        let job = NewJob {
+            id: &id,
+            analysis: JobAnalysis::Transient,
+            label: Some(label),
+            scenario: &document,
+            simulated_s: scenario.scenario().duration_s,
+            scenario_id: None,
+            scenario_version: None,
+            owner: &principal.user,
+            idempotency: None,
+            cost_steps,
+            rerun_of: Some((study_id, member)),
+        };
+        match self.store.insert(job, self.limits.queue).await? {
+            Insert::Created(job) | Insert::Existing(job) => {
+                tracing::info!(job = %job.id, study = %study_id, member, "member re-run queued");
+                self.workers.wake();
+                self.events.publish(JobEvent::status(&job));
+                self.audit
+                    .record(principal, "job.submit", Some(&job.id), job.label.as_deref())
+                    .await?;
+                Ok(job)
             }
             Insert::QueueFull {
                 queued,
@@ -342,6 +405,104 @@ impl JobService {
         self.succeeded(id, JobAnalysis::Characteristic).await?;
         self.store.characteristic(id).await?.ok_or_else(|| {
             StoreError::Corrupt(format!("job {id} succeeded without its curves")).into()
+        })
+    }
+
+    /// Runs a succeeded transient job's stored scenario again and compares: editors and
+    /// admins (it changes nothing stored, but costs a run). At most one verification per
+    /// worker runs at once (others wait their turn), off the runtime, under the job time
+    /// cap.
+    pub async fn verify(
+        &self,
+        principal: &Principal,
+        id: &str,
+        traces: &TraceService,
+    ) -> Result<Verification, JobError> {
+        principal.require(Role::Editor, "verifying a job")?;
+        let row = self.succeeded(id, JobAnalysis::Transient).await?;
+        let unverifiable = |reason: String| JobError::Unverifiable {
+            id: id.to_string(),
+            reason,
+        };
+        let scenario: Scenario = serde_json::from_str(&row.scenario)
+            .map_err(|e| unverifiable(format!("its stored scenario cannot be read: {e}")))?;
+        let scenario = scenario.validate().map_err(|errors| {
+            let errors: Vec<String> = errors.iter().map(ToString::to_string).collect();
+            unverifiable(format!(
+                "its stored scenario is invalid: {}",
+                errors.join("; ")
+            ))
+        })?;
+        let request = TraceRequest {
+            selection: Selection::everything(),
+            max_points: None,
+        };
+        let stored = traces.columns(id, &request).await.map_err(|e| match e {
+            crate::traces::TraceError::Store(e) => JobError::Store(e),
+            e => unverifiable(e.to_string()),
+        })?;
+        let _slot = self
+            .verify_slots
+            .acquire()
+            .await
+            .expect("the verify semaphore is never closed");
+        let cap = Duration::from_secs_f64(self.workers.settings().time_cap_s.max(0.0));
+        let run_scenario = scenario.clone();
+        let ran = tokio::task::spawn_blocking(move || {
+            let started = Instant::now();
+            crate::run::execute(&run_scenario, sim_core::Analysis::Transient, |_| {
+                if started.elapsed() > cap {
+                    Flow::Stop
+                } else {
+                    Flow::Continue
+                }
+            })
+        })
+        .await
+        .map_err(|e| unverifiable(format!("the re-run failed: {e}")))?
+        .map_err(|e| match e {
+            sim_core::SimError::Cancelled => unverifiable(format!(
+                "the re-run exceeded the per-job time cap of {} s",
+                cap.as_secs_f64()
+            )),
+            e => unverifiable(format!("the re-run failed: {e}")),
+        })?;
+        let rerun = ran.receipt(&scenario);
+        let crate::run::Results::Transient { outcome, trace, .. } = ran else {
+            unreachable!("a transient analysis gives a transient result")
+        };
+        let blocks: Vec<Block> = trace.into_iter().map(Block::from).collect();
+        let rerun_columns: Vec<Vec<f64>> = (0..sim_core::CHANNEL_COUNT)
+            .map(|c| {
+                blocks
+                    .iter()
+                    .flat_map(|b| b.column(c, 0..b.samples()))
+                    .collect()
+            })
+            .collect();
+        let stored_metrics = row
+            .metrics
+            .as_deref()
+            .map(crate::input::stored_json)
+            .unwrap_or_default();
+        let rerun_metrics = serde_json::to_value(&outcome.metrics).expect("metrics serialise");
+        let metrics = compare_metrics(&stored_metrics, &rerun_metrics);
+        let trace = compare_traces(&stored, &rerun_columns);
+        let identical = metrics.differing.is_empty() && trace.identical;
+        self.audit
+            .record(
+                principal,
+                "job.verify",
+                Some(id),
+                Some(if identical { "identical" } else { "different" }),
+            )
+            .await?;
+        Ok(Verification {
+            identical,
+            receipt: row.receipt.as_deref().map(crate::input::stored_json),
+            rerun,
+            metrics,
+            trace,
         })
     }
 

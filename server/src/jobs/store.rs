@@ -7,6 +7,7 @@ use super::model::{
     JobAnalysis, JobRow, JobStatus, JobSummaryRow, job_columns, job_summary_columns,
 };
 use crate::db::{Database, Room, StoreResult, checkpoint, now_ms, reclaim_free_pages};
+use crate::receipt::Receipt;
 use crate::run::Results;
 use crate::traces::store::insert_blocks;
 
@@ -40,6 +41,8 @@ pub struct NewJob<'a> {
     pub idempotency: Option<Idempotency<'a>>,
     /// Integration steps it runs (sim-core's `ValidScenario::steps`).
     pub cost_steps: u64,
+    /// The study and member it re-runs, if it is a member's re-run.
+    pub rerun_of: Option<(&'a str, i64)>,
 }
 
 /// What the queue may hold: jobs, and the steps they run. An empty queue takes any job
@@ -97,6 +100,7 @@ pub struct MemberJob<'a> {
     pub duration_s: f64,
     pub outcome: &'a sim_core::Outcome,
     pub trace: &'a [crate::traces::TraceBlock],
+    pub receipt: &'a str,
 }
 
 /// Writes a study member's kept run as a succeeded job, in the caller's transaction (the
@@ -108,10 +112,10 @@ pub async fn insert_member_job(
     sqlx::query(
         "INSERT INTO jobs (id, status, analysis, label, scenario, simulated_s, owner, progress, \
          attempts, started_at, finished_at, duration_s, metrics, verdicts, disturbances, \
-         study_id, study_member) \
+         study_id, study_member, receipt) \
          VALUES (?, 'succeeded', 'transient', ?, ?, ?, ?, 1, 1, \
          strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), \
-         ?, ?, ?, ?, ?, ?)",
+         ?, ?, ?, ?, ?, ?, ?)",
     )
     .bind(job.id)
     .bind(job.label)
@@ -124,6 +128,7 @@ pub async fn insert_member_job(
     .bind(to_json(&job.outcome.disturbances))
     .bind(job.study_id)
     .bind(job.member)
+    .bind(job.receipt)
     .execute(&mut *connection)
     .await?;
     insert_blocks(connection, job.id, job.trace).await
@@ -172,8 +177,9 @@ impl JobStore {
         }
         let row: JobRow = sqlx::query_as(concat!(
             "INSERT INTO jobs (id, status, analysis, label, scenario, simulated_s, scenario_id, \
-             scenario_version, owner, idempotency_key, idempotency_sha256, cost_steps) \
-             VALUES (?, 'queued', ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING ",
+             scenario_version, owner, idempotency_key, idempotency_sha256, cost_steps, \
+             rerun_of_study, rerun_of_member) \
+             VALUES (?, 'queued', ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING ",
             job_columns!()
         ))
         .bind(job.id)
@@ -187,6 +193,8 @@ impl JobStore {
         .bind(&key)
         .bind(job.idempotency.map(|i| i.body_sha256))
         .bind(i64::try_from(job.cost_steps).unwrap_or(i64::MAX))
+        .bind(job.rerun_of.map(|(study, _)| study))
+        .bind(job.rerun_of.map(|(_, member)| member))
         .fetch_one(&mut *tx)
         .await?;
         tx.commit().await?;
@@ -275,8 +283,10 @@ impl JobStore {
         id: &str,
         owner: &str,
         duration_s: f64,
-        ended: Result<&Results, &str>,
+        ended: Result<(&Results, &Receipt), &str>,
     ) -> StoreResult<bool> {
+        let receipt = ended.ok().map(|(_, receipt)| receipt.to_text());
+        let ended = ended.map(|(results, _)| results);
         let (status, metrics, verdicts, disturbances, characteristic, error) = match ended {
             Ok(Results::Transient { outcome, .. }) => (
                 JobStatus::Succeeded,
@@ -308,7 +318,7 @@ impl JobStore {
         let mut tx = self.writer.begin_with("BEGIN IMMEDIATE").await?;
         let updated = sqlx::query(
             "UPDATE jobs SET status = ?1, metrics = ?2, verdicts = ?3, disturbances = ?4, \
-             characteristic = ?5, error = ?6, duration_s = ?7, \
+             characteristic = ?5, error = ?6, duration_s = ?7, receipt = ?10, \
              progress = CASE WHEN ?1 = 'succeeded' THEN 1 ELSE progress END, \
              finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), \
              lease_owner = NULL, lease_expires_ms = NULL \
@@ -323,6 +333,7 @@ impl JobStore {
         .bind(duration_s)
         .bind(id)
         .bind(owner)
+        .bind(receipt)
         .execute(&mut *tx)
         .await?;
         if updated.rows_affected() != 1 {
@@ -495,8 +506,12 @@ mod tests {
             owner: "tester",
             idempotency: None,
             cost_steps,
+            rerun_of: None,
         }
     }
+
+    static RECEIPT: std::sync::LazyLock<Receipt> =
+        std::sync::LazyLock::new(|| Receipt::of_document("{}", None));
 
     fn results() -> Results {
         let mut blocks = BlockWriter::default();
@@ -512,6 +527,7 @@ mod tests {
         Results::Transient {
             outcome: sim_core::run(&scenario, &mut sim_core::NullObserver).unwrap(),
             trace: blocks.finish(),
+            trace_sha256: String::new(),
         }
     }
 
@@ -539,6 +555,7 @@ mod tests {
         Results::Transient {
             outcome,
             trace: blocks.finish(),
+            trace_sha256: String::new(),
         }
     }
 
@@ -561,7 +578,7 @@ mod tests {
         ));
         let claimed = store.claim("w", 60_000).await?.unwrap();
         assert_eq!(claimed.id, id);
-        store.finish(id, "w", 1.0, Ok(results)).await
+        store.finish(id, "w", 1.0, Ok((results, &RECEIPT))).await
     }
 
     fn file_len(path: &std::path::Path) -> u64 {
@@ -637,7 +654,10 @@ mod tests {
             Insert::Created(_)
         ));
         store.claim("w", 60_000).await.unwrap().unwrap();
-        let full = store.finish("c", "w", 1.0, Ok(&results)).await.unwrap_err();
+        let full = store
+            .finish("c", "w", 1.0, Ok((&results, &RECEIPT)))
+            .await
+            .unwrap_err();
         assert!(matches!(full, crate::db::StoreError::Full(_)), "{full}");
         let blocks: i64 =
             sqlx::query_scalar("SELECT count(*) FROM trace_blocks WHERE job_id = 'c'")
@@ -693,7 +713,10 @@ mod tests {
             Insert::Created(_)
         ));
         store.claim("w", 60_000).await.unwrap().unwrap();
-        let full = store.finish("b", "w", 1.0, Ok(&results)).await.unwrap_err();
+        let full = store
+            .finish("b", "w", 1.0, Ok((&results, &RECEIPT)))
+            .await
+            .unwrap_err();
         assert!(
             matches!(&full, crate::db::StoreError::Full(m) if m.contains("full")),
             "{full}"
@@ -729,7 +752,7 @@ mod tests {
                 .unwrap()
         );
         let results = results();
-        let finish = |owner| store.finish("job-1", owner, 1.0, Ok(&results));
+        let finish = |owner| store.finish("job-1", owner, 1.0, Ok((&results, &RECEIPT)));
         assert!(
             !finish("zombie").await.unwrap(),
             "the zombie writes nothing"

@@ -14,6 +14,7 @@ use super::events::{Events, JobEvent};
 use super::model::JobRow;
 use super::store::JobStore;
 use crate::db::{StoreError, StoreResult};
+use crate::receipt::Receipt;
 use crate::run::{self, Results};
 use crate::telemetry::{Telemetry, panic_message};
 use crate::work::{MoreWork, Wake};
@@ -208,6 +209,11 @@ impl Workers {
         }
     }
 
+    /// The pool's size and per-run time cap, s.
+    pub fn settings(&self) -> &WorkerSettings {
+        &self.inner.settings
+    }
+
     pub fn running(&self) -> usize {
         self.inner.running.load(Ordering::SeqCst)
     }
@@ -218,7 +224,7 @@ fn compute(
     job: &JobRow,
     control: &RunControl,
     fault_injection: bool,
-) -> Result<Results, RunFailure> {
+) -> Result<(Results, Receipt), RunFailure> {
     let scenario: Scenario = serde_json::from_str(&job.scenario)
         .map_err(|e| RunFailure::Unreadable(format!("the stored scenario cannot be read: {e}")))?;
     let scenario = scenario.validate().map_err(|errors| {
@@ -231,13 +237,15 @@ fn compute(
     if fault_injection && job.label.as_deref() == Some("panic") {
         panic!("fault injection: job {} asked to panic", job.id);
     }
-    run::execute(&scenario, job.analysis.into(), |fraction| {
+    let results = run::execute(&scenario, job.analysis.into(), |fraction| {
         control.report(fraction)
     })
     .map_err(|error| match error {
         SimError::Cancelled => RunFailure::Stopped,
         error => RunFailure::Simulation(error),
-    })
+    })?;
+    let receipt = results.receipt(&scenario);
+    Ok((results, receipt))
 }
 
 impl Pool {
@@ -330,7 +338,10 @@ impl Pool {
         // A stop request explains a run that stopped; a run that failed on its own (a
         // panic, an unstable model) failed, whatever was asked of it meanwhile.
         let written = match (computed, control.reason()) {
-            (Ok(results), _) => self.store_results(&id, owner, duration_s, &results).await,
+            (Ok((results, receipt)), _) => {
+                self.store_results(&id, owner, duration_s, &results, &receipt)
+                    .await
+            }
             (Err(_), Some(StopReason::Cancelled | StopReason::LeaseLost)) => Ok(false),
             (Err(RunFailure::Stopped), Some(StopReason::Shutdown)) => {
                 tracing::info!(job = %id, "run interrupted by shutdown; back in the queue");
@@ -373,9 +384,14 @@ impl Pool {
         owner: &str,
         duration_s: f64,
         results: &Results,
+        receipt: &Receipt,
     ) -> StoreResult<bool> {
         let storing = Instant::now();
-        let written = match self.store.finish(id, owner, duration_s, Ok(results)).await {
+        let written = match self
+            .store
+            .finish(id, owner, duration_s, Ok((results, receipt)))
+            .await
+        {
             // No room for the results: the job fails and says why; the rest goes on.
             Err(full @ StoreError::Full(_)) => {
                 self.fail(id, owner, duration_s, &full.to_string()).await
@@ -424,6 +440,7 @@ mod tests {
             owner: "tester",
             idempotency: None,
             cost_steps: 1000,
+            rerun_of: None,
         };
         assert!(matches!(
             store

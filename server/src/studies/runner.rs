@@ -22,6 +22,7 @@ use super::results::MemberResult;
 use super::store::{FinishedMember, MemberRow, StudyRow, StudyStore};
 use crate::db::StoreResult;
 use crate::jobs::store::MemberJob;
+use crate::receipt::{Receipt, TraceHasher};
 use crate::traces::{BlockWriter, TraceBlock};
 use crate::work::{MoreWork, Wake};
 
@@ -45,6 +46,8 @@ pub struct StudyRunner {
 /// Keeps a member's trace, if it may be kept, and stops the run when asked.
 struct MemberObserver {
     trace: Option<BlockWriter>,
+    /// Every member's trace is hashed for its receipt, kept or not.
+    hash: TraceHasher,
     stop: Arc<AtomicBool>,
 }
 
@@ -53,6 +56,7 @@ impl Observer for MemberObserver {
         if let Some(trace) = &mut self.trace {
             trace.push(row);
         }
+        self.hash.push(row);
     }
 
     fn progress(&mut self, _fraction_done: f64) -> Flow {
@@ -75,6 +79,7 @@ struct Ran {
     result: MemberResult,
     outcome: Option<sim_core::Outcome>,
     trace: Vec<TraceBlock>,
+    trace_sha256: Option<String>,
 }
 
 impl StudyRunner {
@@ -204,6 +209,7 @@ impl StudyRunner {
                             },
                             outcome: None,
                             trace: Vec::new(),
+                            trace_sha256: None,
                         })
                     })
                     .collect()
@@ -226,6 +232,7 @@ impl StudyRunner {
                     },
                     outcome: None,
                     trace: Vec::new(),
+                    trace_sha256: None,
                 },
                 (Ok(_), Some(ran)) => ran,
                 (Ok(_), None) => continue,
@@ -256,6 +263,13 @@ impl StudyRunner {
         let job_id = uuid::Uuid::now_v7().to_string();
         let label = format!("{} · member {}", study.name, c.row.idx);
         let document = c.scenario.as_ref().ok().map(crate::input::stored);
+        // A member that ran has a receipt; one whose scenario did not validate has none.
+        let receipt = match (&ran.outcome, &document) {
+            (Some(_), Some(document)) => {
+                Some(Receipt::of_document(document, ran.trace_sha256.clone()).to_text())
+            }
+            _ => None,
+        };
         let member_job = match (&ran.outcome, &c.scenario, &document) {
             (Some(outcome), Ok(valid), Some(document)) if kept => Some(MemberJob {
                 id: &job_id,
@@ -268,6 +282,7 @@ impl StudyRunner {
                 duration_s,
                 outcome,
                 trace: &ran.trace,
+                receipt: receipt.as_deref().unwrap_or_default(),
             }),
             _ => None,
         };
@@ -279,7 +294,7 @@ impl StudyRunner {
                 owner,
                 FinishedMember {
                     result: &ran.result,
-                    receipt: None,
+                    receipt: receipt.as_deref(),
                     duration_s,
                     kept: member_job,
                 },
@@ -370,6 +385,7 @@ fn run(
         .iter()
         .map(|_| MemberObserver {
             trace: keep.then(BlockWriter::default),
+            hash: TraceHasher::default(),
             stop: Arc::clone(stop),
         })
         .collect();
@@ -379,6 +395,7 @@ fn run(
         .zip(observers)
         .map(|(outcome, observer)| Ran {
             result: MemberResult::of(&outcome),
+            trace_sha256: outcome.is_ok().then(|| observer.hash.finish()),
             outcome: outcome.ok(),
             trace: observer.trace.map(BlockWriter::finish).unwrap_or_default(),
         });

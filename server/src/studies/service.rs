@@ -31,6 +31,22 @@ pub enum StudyError {
     Invalid(Vec<FieldError>),
     #[error("study {0} has already finished; it cannot be cancelled")]
     AlreadyFinished(String),
+    #[error("study {study} has no member {member}")]
+    MemberNotFound { study: String, member: i64 },
+    #[error("member {member} of study {study} is {status}; it can be re-run once it has finished")]
+    MemberNotFinished {
+        study: String,
+        member: i64,
+        status: String,
+    },
+    #[error("member {member} of study {study} cannot be re-run: {reason}")]
+    MemberNotRunnable {
+        study: String,
+        member: i64,
+        reason: String,
+    },
+    #[error(transparent)]
+    Job(#[from] crate::jobs::JobError),
     #[error(transparent)]
     Forbidden(#[from] Forbidden),
     #[error(transparent)]
@@ -336,6 +352,68 @@ impl StudyService {
             .record(principal, "study.cancel", Some(id), None)
             .await?;
         self.row(id).await
+    }
+
+    /// Re-runs a finished member with its trace, as a new normal job of `principal`'s
+    /// (editors): the member's `job_id` becomes the new job's, and the job says which
+    /// member it re-runs. The job is queued first and linked after, so a failure between
+    /// the two leaves a listed job that is not linked, never a link to no job.
+    pub async fn rerun(
+        &self,
+        principal: &Principal,
+        jobs: &crate::jobs::JobService,
+        id: &str,
+        member: i64,
+    ) -> Result<crate::jobs::model::JobRow, StudyError> {
+        principal.require(Role::Editor, "re-running a study member")?;
+        let study = self.row(id).await?;
+        let row =
+            self.store
+                .member(id, member)
+                .await?
+                .ok_or_else(|| StudyError::MemberNotFound {
+                    study: id.to_string(),
+                    member,
+                })?;
+        if !matches!(row.status.as_str(), "succeeded" | "failed") {
+            return Err(StudyError::MemberNotFinished {
+                study: id.to_string(),
+                member,
+                status: row.status,
+            });
+        }
+        let base: Value = serde_json::from_str(&study.base).unwrap_or(Value::Null);
+        let values: Vec<Option<Value>> = serde_json::from_str::<Vec<Value>>(&row.parameters)
+            .unwrap_or_default()
+            .into_iter()
+            .map(|v| (!v.is_null()).then_some(v))
+            .collect();
+        let valid =
+            super::members::scenario(&base, &study.columns(), &values).map_err(|errors| {
+                let problems: Vec<String> = errors.iter().map(ToString::to_string).collect();
+                StudyError::MemberNotRunnable {
+                    study: id.to_string(),
+                    member,
+                    reason: format!("its scenario is invalid: {}", problems.join("; ")),
+                }
+            })?;
+        let label = format!("{} · member {member} (re-run)", study.name);
+        let job = jobs
+            .submit_rerun(principal, &valid, &label, id, member)
+            .await?;
+        if !self.store.link_job(id, member, &job.id).await? {
+            tracing::warn!(study = %id, member, job = %job.id, "the member went before its re-run was linked");
+        }
+        self.events.changed(id);
+        self.audit
+            .record(
+                principal,
+                "study.member.rerun",
+                Some(id),
+                Some(&format!("member {member} → job {}", job.id)),
+            )
+            .await?;
+        Ok(job)
     }
 
     pub async fn delete(&self, principal: &Principal, id: &str) -> Result<(), StudyError> {

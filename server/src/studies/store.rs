@@ -340,6 +340,31 @@ impl StudyStore {
         .await?)
     }
 
+    /// One member, by its index.
+    pub async fn member(&self, id: &str, idx: i64) -> StoreResult<Option<MemberRow>> {
+        Ok(sqlx::query_as(concat!(
+            "SELECT ",
+            member_columns!(),
+            " FROM study_members WHERE study_id = ? AND idx = ?"
+        ))
+        .bind(id)
+        .bind(idx)
+        .fetch_optional(&self.reader)
+        .await?)
+    }
+
+    /// Points a member at the job that holds its trace (a re-run); false if it is gone.
+    pub async fn link_job(&self, id: &str, idx: i64, job_id: &str) -> StoreResult<bool> {
+        let updated =
+            sqlx::query("UPDATE study_members SET job_id = ? WHERE study_id = ? AND idx = ?")
+                .bind(job_id)
+                .bind(id)
+                .bind(idx)
+                .execute(&self.writer)
+                .await?;
+        Ok(updated.rows_affected() == 1)
+    }
+
     /// Every finished member's values and result (a boundary search's next round follows
     /// from them).
     pub async fn finished(&self, id: &str) -> StoreResult<Vec<MemberRow>> {
