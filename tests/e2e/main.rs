@@ -18,6 +18,7 @@ mod jobs;
 mod lifecycle;
 mod odd_input;
 mod ops;
+mod receipts;
 mod reliability;
 mod scenarios;
 mod storage;
