@@ -356,3 +356,26 @@ async fn a_member_that_has_not_finished_is_not_rerun() {
     .await
     .expect_problem(409);
 }
+
+/// A verification is held to the job time cap: a stored scenario edited to run for long
+/// is stopped at the cap and says so, rather than running on.
+#[tokio::test]
+async fn a_verify_stops_at_the_job_time_cap() {
+    let app = TestApp::spawn(&["--workers", "1", "--job-time-cap-s", "1"]).await;
+    let id = app.jobs().submit_scenario(json!({"duration_s": 0.2})).await;
+    assert_eq!(app.jobs().wait_finished(&id).await["status"], "succeeded");
+    let options = sqlx::sqlite::SqliteConnectOptions::new().filename(&app.db_path);
+    let pool = sqlx::SqlitePool::connect_with(options).await.unwrap();
+    sqlx::query("UPDATE jobs SET scenario = json_set(scenario, '$.duration_s', 1000) WHERE id = ?")
+        .bind(&id)
+        .execute(&pool)
+        .await
+        .unwrap();
+    pool.close().await;
+    let problem = app
+        .post_json(&format!("/api/v1/jobs/{id}/verify"), &json!({}))
+        .await
+        .expect_problem(409);
+    let detail = problem["detail"].as_str().unwrap();
+    assert!(detail.contains("time cap of 1 s"), "{detail}");
+}
