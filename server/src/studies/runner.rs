@@ -33,12 +33,15 @@ const HEARTBEAT: Duration = Duration::from_millis(250);
 /// Starts a member's run may take the process down before it fails.
 pub const MAX_CRASHED_RUNS: i64 = 3;
 
+/// A study being run and its base, parsed.
+type RunningStudy = Arc<(StudyRow, Value)>;
+
 #[derive(Clone)]
 pub struct StudyRunner {
     store: StudyStore,
     /// The study whose members ran last, with its base parsed: a worker runs a study's
     /// members one batch after another, and what it reads of the study never changes.
-    last: Arc<std::sync::Mutex<Option<Arc<(StudyRow, Value)>>>>,
+    last: Arc<std::sync::Mutex<Option<RunningStudy>>>,
     events: StudyEvents,
     wake: Wake,
     shutdown: CancellationToken,
@@ -133,7 +136,7 @@ impl StudyRunner {
     }
 
     /// The study `id` and its parsed base, from the one-study cache or the store.
-    async fn study(&self, id: &str) -> StoreResult<Option<Arc<(StudyRow, Value)>>> {
+    async fn study(&self, id: &str) -> StoreResult<Option<RunningStudy>> {
         let cached = self.last.lock().unwrap_or_else(|p| p.into_inner()).clone();
         if let Some(cached) = cached.filter(|c| c.0.id == id) {
             return Ok(Some(cached));
@@ -177,7 +180,7 @@ impl StudyRunner {
                 Claimed { row, scenario }
             })
             .collect();
-        let keep = keep_traces(&study);
+        let keep = keep_traces(study);
         let stop = Arc::new(AtomicBool::new(false));
         let started = Instant::now();
         let scenarios: Vec<Option<ValidScenario>> = claimed
@@ -256,7 +259,7 @@ impl StudyRunner {
                 (Ok(_), Some(ran)) => ran,
                 (Ok(_), None) => continue,
             };
-            self.record(&study, c, owner, duration_s, keep, ran).await?;
+            self.record(study, c, owner, duration_s, keep, ran).await?;
         }
         if !self.store.unfinished(&study.id).await? {
             self.advance(&study.id).await?;
