@@ -2,15 +2,11 @@
 //! real server: the trace hash is checked against one computed here from the served
 //! trace, a verify that must differ does, and a re-run gives a twin's kept trace.
 
-use std::time::{Duration, Instant};
-
 use serde_json::{Value, json};
 use sha2::{Digest, Sha256};
 
 use crate::fixtures::{CHANNEL_NAMES, id_of};
 use crate::harness::{Api, TestApp};
-
-const STUDY_TIMEOUT: Duration = Duration::from_secs(300);
 
 fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
@@ -79,18 +75,6 @@ async fn create_study(api: &Api, definition: &Value) -> String {
             .await
             .expect(202),
     )
-}
-
-async fn wait_study(api: &Api, id: &str) -> Value {
-    let deadline = Instant::now() + STUDY_TIMEOUT;
-    loop {
-        let study = api.get(&format!("/api/v1/studies/{id}")).await.expect(200);
-        if study["status"] != "running" {
-            return study;
-        }
-        assert!(Instant::now() < deadline, "study {id} hung: {study}");
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
 }
 
 async fn members(api: &Api, id: &str) -> Vec<Value> {
@@ -219,8 +203,14 @@ async fn a_member_has_its_single_jobs_receipt_and_reruns_with_its_trace() {
     let app = TestApp::spawn(&["--workers", "2"]).await;
     let none = create_study(&app, &twin("none")).await;
     let all = create_study(&app, &twin("all")).await;
-    assert_eq!(wait_study(&app, &none).await["status"], "succeeded");
-    assert_eq!(wait_study(&app, &all).await["status"], "succeeded");
+    assert_eq!(
+        app.studies().wait_finished(&none).await["status"],
+        "succeeded"
+    );
+    assert_eq!(
+        app.studies().wait_finished(&all).await["status"],
+        "succeeded"
+    );
     let unkept = members(&app, &none).await;
     let kept = members(&app, &all).await;
     assert_eq!(unkept.len(), 2);

@@ -1,15 +1,12 @@
 //! Studies on the real server: members equal single jobs, invalid definitions stored
 //! never, members paged, sorted and tabled, a boundary found to its tolerance.
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use serde_json::{Value, json};
 
 use crate::fixtures::{error_fields, id_of};
 use crate::harness::{Api, TestApp};
-
-/// How long a study may take before the test calls it hung.
-const STUDY_TIMEOUT: Duration = Duration::from_secs(300);
 
 async fn create(api: &Api, definition: &Value) -> String {
     let answer = api.post_json("/api/v1/studies", definition).await;
@@ -17,21 +14,6 @@ async fn create(api: &Api, definition: &Value) -> String {
     let study = answer.expect(202);
     assert_eq!(location, format!("/api/v1/studies/{}", id_of(&study)));
     id_of(&study)
-}
-
-async fn wait_finished(api: &Api, id: &str) -> Value {
-    let deadline = Instant::now() + STUDY_TIMEOUT;
-    loop {
-        let study = api.get(&format!("/api/v1/studies/{id}")).await.expect(200);
-        if study["status"] != "running" {
-            return study;
-        }
-        assert!(
-            Instant::now() < deadline,
-            "study {id} never finished: {study}"
-        );
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
 }
 
 async fn all_members(api: &Api, id: &str, query: &str) -> Vec<Value> {
@@ -68,7 +50,7 @@ fn grid() -> Value {
 async fn a_grid_study_gives_each_member_the_results_of_its_single_job() {
     let app = TestApp::spawn(&["--workers", "2"]).await;
     let id = create(&app, &grid()).await;
-    let study = wait_finished(&app, &id).await;
+    let study = app.studies().wait_finished(&id).await;
     assert_eq!(study["status"], "succeeded");
     assert_eq!(study["members_total"], 12);
     assert_eq!(study["counts"]["succeeded"], 12);
@@ -241,7 +223,7 @@ async fn members_sort_by_any_metric_and_filter_by_status_and_verdict() {
     let mut definition = grid();
     definition["keep_traces"] = "none".into();
     let id = create(&app, &definition).await;
-    wait_finished(&app, &id).await;
+    app.studies().wait_finished(&id).await;
     let by_index = all_members(&app, &id, "").await;
     assert!(
         by_index.iter().all(|m| m["job_id"].is_null()),
@@ -308,7 +290,7 @@ async fn a_boundary_search_brackets_the_crossing_to_its_tolerance() {
         "keep_traces": "none",
     });
     let id = create(&app, &definition).await;
-    let study = wait_finished(&app, &id).await;
+    let study = app.studies().wait_finished(&id).await;
     let point = &study["boundary"][0];
     assert_eq!(point["crossing"], true, "{study}");
     assert_eq!(point["monotone"], true);
@@ -340,7 +322,7 @@ async fn a_boundary_search_brackets_the_crossing_to_its_tolerance() {
     let mut none = definition.clone();
     none["design"]["range"] = json!([2e-12, 1e-11]);
     let id = create(&app, &none).await;
-    let study = wait_finished(&app, &id).await;
+    let study = app.studies().wait_finished(&id).await;
     assert_eq!(study["boundary"][0]["crossing"], false, "{study}");
     assert!(
         study["boundary"][0]["summary"]
@@ -366,11 +348,7 @@ async fn a_cancelled_study_runs_no_more_members() {
         "keep_traces": "none",
     });
     let id = create(&app, &definition).await;
-    let deadline = Instant::now() + STUDY_TIMEOUT;
-    while app.get(&format!("/api/v1/studies/{id}")).await.expect(200)["counts"]["succeeded"] == 0 {
-        assert!(Instant::now() < deadline);
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
+    app.studies().wait_succeeded(&id, 1).await;
     let cancelled = app
         .post_json(&format!("/api/v1/studies/{id}/cancel"), &json!({}))
         .await
@@ -406,25 +384,14 @@ async fn a_study_killed_mid_run_finishes_every_member_exactly_once() {
         "keep_traces": "all",
     });
     let id = create(&server, &definition).await;
-    let deadline = Instant::now() + STUDY_TIMEOUT;
-    loop {
-        let study = server
-            .get(&format!("/api/v1/studies/{id}"))
-            .await
-            .expect(200);
-        let done = study["counts"]["succeeded"].as_u64().unwrap();
-        if done >= 4 {
-            assert!(done < 24, "the kill comes mid-study: {study}");
-            break;
-        }
-        assert!(Instant::now() < deadline);
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
+    let study = server.studies().wait_succeeded(&id, 4).await;
     server.kill();
+    let done = study["counts"]["succeeded"].as_u64().unwrap();
+    assert!(done < 24, "the kill comes mid-study: {study}");
     // What had finished is read from the file while no server runs.
     server.restart().await;
     let before: Vec<Value> = all_members(&server, &id, "status=succeeded").await;
-    let study = wait_finished(&server, &id).await;
+    let study = server.studies().wait_finished(&id).await;
     assert_eq!(study["counts"]["succeeded"], 24, "{study}");
     let members = all_members(&server, &id, "").await;
     for member in &before {
@@ -474,11 +441,7 @@ async fn a_job_submitted_during_a_study_starts_after_at_most_one_member() {
         "keep_traces": "none",
     });
     let id = create(&app, &definition).await;
-    let deadline = Instant::now() + STUDY_TIMEOUT;
-    while app.get(&format!("/api/v1/studies/{id}")).await.expect(200)["counts"]["succeeded"] == 0 {
-        assert!(Instant::now() < deadline);
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
+    app.studies().wait_succeeded(&id, 1).await;
     let job = app.jobs().submit_scenario(json!({"duration_s": 0.2})).await;
     let job = app.jobs().wait_finished(&job).await;
     let study = app.get(&format!("/api/v1/studies/{id}")).await.expect(200);
@@ -532,7 +495,7 @@ async fn the_command_line_and_the_server_give_the_same_members_and_results() {
         "keep_traces": "none",
     });
     let id = create(&app, &definition).await;
-    wait_finished(&app, &id).await;
+    app.studies().wait_finished(&id).await;
     let served = app
         .get(&format!("/api/v1/studies/{id}/members.csv"))
         .await

@@ -16,6 +16,8 @@ use serde_json::{Value, json};
 const REQUEST_TIMEOUT: Duration = Duration::from_secs(120);
 /// A hang guard for waiting on a job, not a speed requirement.
 const JOB_TIMEOUT: Duration = Duration::from_secs(240);
+/// How long a study may take before a test calls it hung.
+const STUDY_TIMEOUT: Duration = Duration::from_secs(300);
 /// A hang guard for paging through a listing.
 const MAX_PAGES: usize = 50;
 
@@ -186,6 +188,10 @@ impl Api {
 
     pub fn archive(&self) -> Archive<'_> {
         Archive { api: self }
+    }
+
+    pub fn studies(&self) -> Studies<'_> {
+        Studies { api: self }
     }
 
     /// GET `path`, whatever it answers.
@@ -455,6 +461,47 @@ impl SetCookie {
 /// `/api/v1/jobs`.
 pub struct Jobs<'a> {
     api: &'a Api,
+}
+
+/// `/api/v1/studies`, polled as a test waits for it.
+pub struct Studies<'a> {
+    api: &'a Api,
+}
+
+impl Studies<'_> {
+    /// Polls study `id` until `done` holds for it; panics after the hang guard.
+    pub async fn wait_until(&self, id: &str, what: &str, done: impl Fn(&Value) -> bool) -> Value {
+        let deadline = Instant::now() + STUDY_TIMEOUT;
+        loop {
+            let study = self
+                .api
+                .get(&format!("/api/v1/studies/{id}"))
+                .await
+                .expect(200);
+            if done(&study) {
+                return study;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "study {id} never became {what}: {study}"
+            );
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    }
+
+    /// Waits until study `id` has finished or been cancelled.
+    pub async fn wait_finished(&self, id: &str) -> Value {
+        self.wait_until(id, "finished", |s| s["status"] != "running")
+            .await
+    }
+
+    /// Waits until at least `members` of study `id` have succeeded.
+    pub async fn wait_succeeded(&self, id: &str, members: u64) -> Value {
+        self.wait_until(id, &format!("{members} members done"), |s| {
+            s["counts"]["succeeded"].as_u64().unwrap_or(0) >= members
+        })
+        .await
+    }
 }
 
 impl Jobs<'_> {
