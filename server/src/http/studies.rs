@@ -211,12 +211,7 @@ async fn members_csv(
             return None;
         }
         let records = page.iter().map(|m| {
-            let values: Vec<serde_json::Value> =
-                serde_json::from_str(&m.parameters).unwrap_or_default();
-            let values: Vec<Option<serde_json::Value>> = values
-                .into_iter()
-                .map(|v| (!v.is_null()).then_some(v))
-                .collect();
+            let values = m.values();
             let result: Option<MemberResult> = m
                 .result
                 .as_deref()

@@ -12,7 +12,7 @@ use sim_core::{FieldError, NullObserver, ValidScenario};
 use super::boundary::{self, CurvePoint};
 use super::definition::{Design, StudyPlan};
 use super::design::{Expansion, Member, expand};
-use super::members::{base_document, check_members, check_paths, scenario};
+use super::members::{base_document, check_members, check_paths, runnable};
 use super::results::{Counts, MemberResult, Tally};
 
 /// Members handed to sim-core at once. One while members run one after another; the
@@ -155,12 +155,7 @@ pub fn probe_scenarios(base: &Value, expansion: &Expansion) -> Vec<Result<ValidS
     expansion
         .members
         .iter()
-        .map(|m| {
-            scenario(base, &expansion.columns, &m.values).map_err(|errors| {
-                let problems: Vec<String> = errors.iter().map(ToString::to_string).collect();
-                format!("invalid scenario: {}", problems.join("; "))
-            })
-        })
+        .map(|m| runnable(base, &expansion.columns, &m.values))
         .collect()
 }
 

@@ -60,6 +60,18 @@ pub fn scenario(
     crate::input::scenario(document)
 }
 
+/// [`scenario`], or why it does not validate, in words (a probe or member that fails).
+pub fn runnable(
+    base: &Value,
+    columns: &[String],
+    values: &[Option<Value>],
+) -> Result<ValidScenario, String> {
+    scenario(base, columns, values).map_err(|errors| {
+        let problems: Vec<String> = errors.iter().map(ToString::to_string).collect();
+        format!("invalid scenario: {}", problems.join("; "))
+    })
+}
+
 /// Whether every path of the plan leads somewhere in the base: reported once, at the
 /// parameter, rather than at every member.
 pub fn check_paths(plan: &StudyPlan, base: &Value) -> Result<(), Vec<FieldError>> {

@@ -103,12 +103,10 @@ pub struct MemberItem {
 
 impl MemberItem {
     pub fn new(columns: &[String], row: &MemberRow) -> MemberItem {
-        let values: Vec<Value> = serde_json::from_str(&row.parameters).unwrap_or_default();
         let parameters = columns
             .iter()
-            .zip(values)
-            .filter(|(_, v)| !v.is_null())
-            .map(|(c, v)| (c.clone(), v))
+            .zip(row.values())
+            .filter_map(|(c, v)| Some((c.clone(), v?)))
             .collect();
         let result: Option<MemberResult> = row
             .result

@@ -17,9 +17,9 @@ use super::boundary;
 use super::definition::{Design, KeepTraces, StudyDefinition};
 use super::events::StudyEvents;
 use super::local::BATCH_MEMBERS;
-use super::members::scenario;
+use super::members::runnable;
 use super::results::MemberResult;
-use super::store::{FinishedMember, MemberRow, StudyRow, StudyStore};
+use super::store::{FinishedMember, MemberRow, StudyRow, StudyStore, values_text};
 use crate::db::StoreResult;
 use crate::jobs::store::MemberJob;
 use crate::receipt::{Receipt, TraceHasher};
@@ -167,16 +167,7 @@ impl StudyRunner {
         let claimed: Vec<Claimed> = rows
             .into_iter()
             .map(|row| {
-                let values: Vec<Option<Value>> =
-                    serde_json::from_str::<Vec<Value>>(&row.parameters)
-                        .unwrap_or_default()
-                        .into_iter()
-                        .map(|v| (!v.is_null()).then_some(v))
-                        .collect();
-                let scenario = scenario(base, &columns, &values).map_err(|errors| {
-                    let problems: Vec<String> = errors.iter().map(ToString::to_string).collect();
-                    format!("invalid scenario: {}", problems.join("; "))
-                });
+                let scenario = runnable(base, &columns, &row.values());
                 Claimed { row, scenario }
             })
             .collect();
@@ -348,17 +339,7 @@ impl StudyRunner {
             .finished(id)
             .await?
             .into_iter()
-            .filter_map(|m| {
-                let values = serde_json::from_str::<Vec<Value>>(&m.parameters).ok()?;
-                let result = serde_json::from_str(m.result.as_deref()?).ok()?;
-                Some((
-                    values
-                        .into_iter()
-                        .map(|v| (!v.is_null()).then_some(v))
-                        .collect(),
-                    result,
-                ))
-            })
+            .filter_map(|m| Some((m.values(), serde_json::from_str(m.result.as_deref()?).ok()?)))
             .collect();
         let probes = study.probes.unwrap_or(1).max(1) as u32;
         let max_round = self.store.last_round(id).await?;
@@ -370,17 +351,7 @@ impl StudyRunner {
             tracing::info!(study = %id, "boundary search finished");
             return Ok(());
         }
-        let members: Vec<String> = round
-            .members
-            .iter()
-            .map(|values| {
-                let values: Vec<&Value> = values
-                    .iter()
-                    .map(|v| v.as_ref().unwrap_or(&Value::Null))
-                    .collect();
-                serde_json::to_string(&values).expect("values serialise")
-            })
-            .collect();
+        let members: Vec<String> = round.members.iter().map(|v| values_text(v)).collect();
         if self.store.add_round(id, max_round + 1, &members).await? {
             self.wake.wake();
         }

@@ -12,7 +12,7 @@ use super::local::probe_scenarios;
 use super::members::{base_document, check_members, check_paths, resolved};
 use super::model::{MemberItem, MemberPage, StudyPage, StudyResource, StudySummary};
 use super::runner::StudyRunner;
-use super::store::{MemberQuery, MemberRow, NewStudy, StudyRow, StudyStore};
+use super::store::{MemberQuery, MemberRow, NewStudy, StudyRow, StudyStore, values_text};
 use crate::accounts::model::Forbidden;
 use crate::accounts::{Principal, Role};
 use crate::archive::{ArchiveError, ArchiveService};
@@ -86,17 +86,7 @@ type FirstMembers = (Vec<String>, Vec<Member>, Option<u32>);
 
 /// A study's first members as stored: JSON lists of values in column order.
 fn stored_members(members: &[Member]) -> Vec<String> {
-    members
-        .iter()
-        .map(|m| {
-            let values: Vec<&Value> = m
-                .values
-                .iter()
-                .map(|v| v.as_ref().unwrap_or(&Value::Null))
-                .collect();
-            serde_json::to_string(&values).expect("values serialise")
-        })
-        .collect()
+    members.iter().map(|m| values_text(&m.values)).collect()
 }
 
 impl StudyService {
@@ -400,13 +390,8 @@ impl StudyService {
             });
         }
         let base: Value = serde_json::from_str(&study.base).unwrap_or(Value::Null);
-        let values: Vec<Option<Value>> = serde_json::from_str::<Vec<Value>>(&row.parameters)
-            .unwrap_or_default()
-            .into_iter()
-            .map(|v| (!v.is_null()).then_some(v))
-            .collect();
         let valid =
-            super::members::scenario(&base, &study.columns(), &values).map_err(|errors| {
+            super::members::scenario(&base, &study.columns(), &row.values()).map_err(|errors| {
                 let problems: Vec<String> = errors.iter().map(ToString::to_string).collect();
                 StudyError::MemberNotRunnable {
                     study: id.to_string(),

@@ -4,6 +4,7 @@
 
 use std::collections::BTreeMap;
 
+use serde_json::Value;
 use sqlx::{QueryBuilder, Sqlite, SqlitePool};
 
 use super::results::{At, Counts, Extreme, MemberResult, PassFail};
@@ -49,6 +50,27 @@ pub struct StudyRow {
     pub created_at: String,
     pub finished_at: Option<String>,
     pub members_total: i64,
+}
+
+/// A member's values as stored: a JSON list in the study's column order, null for a
+/// path the member leaves as the base has it.
+pub fn values_text(values: &[Option<Value>]) -> String {
+    let values: Vec<&Value> = values
+        .iter()
+        .map(|v| v.as_ref().unwrap_or(&Value::Null))
+        .collect();
+    serde_json::to_string(&values).expect("values serialise")
+}
+
+impl MemberRow {
+    /// The member's values, read back from [`values_text`]'s list.
+    pub fn values(&self) -> Vec<Option<Value>> {
+        serde_json::from_str::<Vec<Value>>(&self.parameters)
+            .unwrap_or_default()
+            .into_iter()
+            .map(|v| (!v.is_null()).then_some(v))
+            .collect()
+    }
 }
 
 impl StudyRow {
