@@ -113,6 +113,7 @@ pub fn services(database: Database, config: ServeConfig) -> AppState {
         workers.wake_handle(),
         shutdown.clone(),
         config.max_study_members,
+        config.worker_count(),
     );
     workers.run_also(Arc::new(study_runner.clone()));
     let studies = StudyService::new(

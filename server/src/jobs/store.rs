@@ -89,6 +89,7 @@ fn to_json(value: &impl serde::Serialize) -> String {
 }
 
 /// A study member's run kept as a job: finished, with its results and trace.
+#[derive(Clone, Copy)]
 pub struct MemberJob<'a> {
     pub id: &'a str,
     pub study_id: &'a str,

@@ -185,9 +185,10 @@ impl Workers {
         }
     }
 
-    /// A job was queued: an idle worker takes it now rather than at its next poll.
+    /// A job was queued: an idle worker takes it now rather than at its next poll, and a
+    /// worker running study members takes it after the member it is running.
     pub fn wake(&self) {
-        self.inner.queue.wake();
+        self.inner.queue.job_queued();
     }
 
     /// Work the workers run when no job is queued; set once, before [`Workers::start`].
@@ -258,10 +259,12 @@ impl Pool {
     async fn work(&self, owner: String) {
         tracing::info!(%owner, "worker started");
         while !self.shutdown.is_cancelled() {
+            // Read before the claim: a job queued after it stops the members run next.
+            let jobs_seen = self.queue.jobs_queued();
             match self.store.claim(&owner, LEASE_MS).await {
                 Ok(Some(job)) => self.run(&owner, job).await,
-                // Single jobs first: a job queued during a study waits one batch at most.
-                Ok(None) if self.run_more(&owner).await => {}
+                // Single jobs first: a job queued during a study waits one member at most.
+                Ok(None) if self.run_more(&owner, jobs_seen).await => {}
                 Ok(None) => {
                     tokio::select! {
                         _ = self.queue.woken() => {}
@@ -278,9 +281,9 @@ impl Pool {
         tracing::info!(%owner, "worker stopped");
     }
 
-    async fn run_more(&self, owner: &str) -> bool {
+    async fn run_more(&self, owner: &str, jobs_seen: u64) -> bool {
         match self.more.get() {
-            Some(more) => more.run_one(owner).await,
+            Some(more) => more.run_some(owner, jobs_seen).await,
             None => false,
         }
     }

@@ -1,8 +1,12 @@
 //! Runs study members on the worker pool: a worker with no single job waiting claims a
-//! batch of members, hands it to sim-core's `run_many`, records each member's result
-//! (and its kept trace, as a job) under its lease, and, when a study's last member is
-//! done, adds a boundary search's next round or marks the study finished.
+//! group of members and hands them to sim-core's `run_many` a batch at a time on a
+//! blocking thread. Every heartbeat it records what finished since the last one (and
+//! kept traces, as jobs) and renews the rest's lease, in one transaction; a single job
+//! queued meanwhile ends the group after the member running, and what was not started
+//! goes back to the queue. When a study's last member is done it adds a boundary search's
+//! next round or marks the study finished.
 
+use std::collections::BTreeSet;
 use std::future::Future;
 use std::pin::Pin;
 use std::sync::Arc;
@@ -10,7 +14,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
-use sim_core::{Flow, Observer, TraceRow, ValidScenario};
+use sim_core::{Flow, Observer, SimError, TraceRow, ValidScenario};
 use tokio_util::sync::CancellationToken;
 
 use super::boundary;
@@ -19,7 +23,7 @@ use super::events::StudyEvents;
 use super::local::BATCH_MEMBERS;
 use super::members::runnable;
 use super::results::MemberResult;
-use super::store::{FinishedMember, MemberRow, StudyRow, StudyStore, values_text};
+use super::store::{FinishedMember, Leases, Settled, StudyRow, StudyStore, values_text};
 use crate::db::StoreResult;
 use crate::jobs::store::MemberJob;
 use crate::receipt::{Receipt, TraceHasher};
@@ -28,8 +32,13 @@ use crate::work::{MoreWork, Wake};
 
 /// How long a claimed member stays ours without a heartbeat.
 const LEASE_MS: i64 = 10_000;
-/// Heartbeat period; also how soon a cancelled study's running members stop.
+/// Heartbeat period: how often finished members are recorded, and how soon a cancelled
+/// study's running members stop.
 const HEARTBEAT: Duration = Duration::from_millis(250);
+/// Most members a worker claims at once. A claim and the group's last record are two
+/// flushed transactions, about 10 ms on this project's machine: over 64 members of a
+/// 2-s test-stand run (17 ms each) that is under 1 %.
+const CLAIM_MEMBERS: i64 = 64;
 /// Starts a member's run may take the process down before it fails.
 pub const MAX_CRASHED_RUNS: i64 = 3;
 
@@ -47,6 +56,8 @@ pub struct StudyRunner {
     shutdown: CancellationToken,
     /// Most members a study may have: a boundary search stops there.
     max_members: u32,
+    /// The pool's size: a worker claims at most its share of a study's queue.
+    workers: usize,
 }
 
 /// Keeps a member's trace, if it may be kept, and stops the run when asked.
@@ -74,18 +85,176 @@ impl Observer for MemberObserver {
     }
 }
 
-/// One claimed member, ready to run (or already failed: its scenario does not validate).
-struct Claimed {
-    row: MemberRow,
-    scenario: Result<ValidScenario, String>,
-}
-
-/// What a batch's blocking thread hands back per member.
-struct Ran {
+/// A member that has run (or failed without running), waiting to be recorded.
+struct Done {
+    idx: i64,
+    /// `None` for a member whose scenario does not validate.
+    scenario: Option<ValidScenario>,
     result: MemberResult,
     outcome: Option<sim_core::Outcome>,
     trace: Vec<TraceBlock>,
     trace_sha256: Option<String>,
+    duration_s: f64,
+}
+
+impl Done {
+    fn failed(idx: i64, scenario: Option<ValidScenario>, error: String, duration_s: f64) -> Done {
+        Done {
+            idx,
+            scenario,
+            result: MemberResult::Failed { error },
+            outcome: None,
+            trace: Vec::new(),
+            trace_sha256: None,
+            duration_s,
+        }
+    }
+}
+
+/// What a finished member's record is made of, beside the [`Done`] it borrows from.
+struct Prepared {
+    job_id: String,
+    label: String,
+    /// The resolved scenario as stored, for a member that validated.
+    document: Option<String>,
+    receipt: Option<String>,
+    /// Its run is kept as a job, with its trace.
+    kept: bool,
+}
+
+impl Prepared {
+    fn of(study: &StudyRow, keep: KeepTraces, done: &Done) -> Prepared {
+        let document = done.scenario.as_ref().map(crate::input::stored);
+        // A member that ran has a receipt; one that failed before its run has none.
+        let receipt = match (&done.outcome, &document) {
+            (Some(_), Some(document)) => {
+                Some(Receipt::of_document(document, done.trace_sha256.clone()).to_text())
+            }
+            _ => None,
+        };
+        let kept = done.outcome.is_some()
+            && match keep {
+                KeepTraces::All => true,
+                KeepTraces::Failed => !done.result.passed_all(),
+                KeepTraces::None => false,
+            };
+        Prepared {
+            job_id: uuid::Uuid::now_v7().to_string(),
+            label: format!("{} · member {}", study.name, done.idx),
+            document,
+            receipt,
+            kept,
+        }
+    }
+
+    fn member<'a>(&'a self, study: &'a StudyRow, done: &'a Done) -> FinishedMember<'a> {
+        let kept = match (&done.outcome, &done.scenario, &self.document) {
+            (Some(outcome), Some(valid), Some(document)) if self.kept => Some(MemberJob {
+                id: &self.job_id,
+                study_id: &study.id,
+                member: done.idx,
+                label: &self.label,
+                scenario: document,
+                simulated_s: valid.scenario().duration_s,
+                owner: &study.owner,
+                duration_s: done.duration_s,
+                outcome,
+                trace: &done.trace,
+                receipt: self.receipt.as_deref().unwrap_or_default(),
+            }),
+            _ => None,
+        };
+        FinishedMember {
+            result: &done.result,
+            receipt: self.receipt.as_deref(),
+            duration_s: done.duration_s,
+            kept,
+        }
+    }
+}
+
+/// A group's members on the blocking thread: run [`BATCH_MEMBERS`] at a time, each
+/// handed back as it finishes, until the group is done, a single job is queued, or the
+/// supervisor says stop.
+struct Members {
+    keep: bool,
+    stop: Arc<AtomicBool>,
+    wake: Wake,
+    jobs_seen: u64,
+    done: tokio::sync::mpsc::UnboundedSender<Done>,
+}
+
+impl Members {
+    /// Runs the members; gives back those whose run a stop request ended.
+    fn run(self, members: Vec<(i64, ValidScenario)>) -> Vec<i64> {
+        let mut stopped = Vec::new();
+        let mut members = members.into_iter();
+        // Between batches: a queued job, a cancel or a shutdown ends the group.
+        while !self.stop.load(Ordering::Relaxed) && self.wake.jobs_queued() == self.jobs_seen {
+            let batch: Vec<(i64, ValidScenario)> = members.by_ref().take(BATCH_MEMBERS).collect();
+            if batch.is_empty() {
+                break;
+            }
+            let started = Instant::now();
+            let ran = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.batch(&batch)));
+            let duration_s = started.elapsed().as_secs_f64() / batch.len() as f64;
+            let ran = match ran {
+                Ok(ran) => ran,
+                Err(payload) => {
+                    let error = format!(
+                        "the simulation panicked: {}",
+                        crate::telemetry::panic_message(payload.as_ref())
+                    );
+                    for (idx, scenario) in batch {
+                        let _ = self.done.send(Done::failed(
+                            idx,
+                            Some(scenario),
+                            error.clone(),
+                            duration_s,
+                        ));
+                    }
+                    continue;
+                }
+            };
+            for ((idx, scenario), (outcome, observer)) in batch.into_iter().zip(ran) {
+                if matches!(outcome, Err(SimError::Cancelled)) && self.stop.load(Ordering::Relaxed)
+                {
+                    stopped.push(idx);
+                    continue;
+                }
+                let _ = self.done.send(Done {
+                    idx,
+                    scenario: Some(scenario),
+                    result: MemberResult::of(&outcome),
+                    trace_sha256: outcome.is_ok().then(|| observer.hash.finish()),
+                    outcome: outcome.ok(),
+                    trace: observer.trace.map(BlockWriter::finish).unwrap_or_default(),
+                    duration_s,
+                });
+            }
+        }
+        stopped
+    }
+
+    /// One batch through sim-core's `run_many`.
+    fn batch(
+        &self,
+        batch: &[(i64, ValidScenario)],
+    ) -> Vec<(Result<sim_core::Outcome, SimError>, MemberObserver)> {
+        let scenarios: Vec<&ValidScenario> = batch.iter().map(|(_, s)| s).collect();
+        let mut observers: Vec<MemberObserver> = scenarios
+            .iter()
+            .map(|scenario| MemberObserver {
+                trace: self
+                    .keep
+                    .then(|| BlockWriter::with_step(scenario.scenario().solver.step_s)),
+                hash: TraceHasher::default(),
+                stop: Arc::clone(&self.stop),
+            })
+            .collect();
+        let outcomes = sim_core::run_many(&scenarios, &mut observers);
+        outcomes.into_iter().zip(observers).collect()
+    }
 }
 
 impl StudyRunner {
@@ -95,6 +264,7 @@ impl StudyRunner {
         wake: Wake,
         shutdown: CancellationToken,
         max_members: u32,
+        workers: usize,
     ) -> StudyRunner {
         StudyRunner {
             store,
@@ -103,6 +273,7 @@ impl StudyRunner {
             wake,
             shutdown,
             max_members,
+            workers: workers.max(1),
         }
     }
 
@@ -150,11 +321,11 @@ impl StudyRunner {
         Ok(Some(fresh))
     }
 
-    /// Claims and runs one batch for `owner`; false if no member was queued.
-    async fn run_batch(&self, owner: &str) -> StoreResult<bool> {
+    /// Claims a group of members for `owner` and runs it; false if no member was queued.
+    async fn run_group(&self, owner: &str, jobs_seen: u64) -> StoreResult<bool> {
         let rows = self
             .store
-            .claim(owner, LEASE_MS, BATCH_MEMBERS as i64)
+            .claim(owner, LEASE_MS, CLAIM_MEMBERS, self.workers as i64)
             .await?;
         let Some(first) = rows.first() else {
             return Ok(false);
@@ -164,25 +335,28 @@ impl StudyRunner {
         };
         let (study, base) = (&cached.0, &cached.1);
         let columns = study.columns();
-        let claimed: Vec<Claimed> = rows
-            .into_iter()
-            .map(|row| {
-                let scenario = runnable(base, &columns, &row.values());
-                Claimed { row, scenario }
-            })
-            .collect();
         let keep = keep_traces(study);
+        // A member whose scenario does not validate is finished at once: failed.
+        let mut pending: Vec<Done> = Vec::new();
+        let mut to_run: Vec<(i64, ValidScenario)> = Vec::new();
+        for row in &rows {
+            match runnable(base, &columns, &row.values()) {
+                Ok(scenario) => to_run.push((row.idx, scenario)),
+                Err(error) => pending.push(Done::failed(row.idx, None, error, 0.0)),
+            }
+        }
+        let mut outstanding: BTreeSet<i64> = to_run.iter().map(|(idx, _)| *idx).collect();
+
         let stop = Arc::new(AtomicBool::new(false));
-        let started = Instant::now();
-        let scenarios: Vec<Option<ValidScenario>> = claimed
-            .iter()
-            .map(|c| c.scenario.as_ref().ok().cloned())
-            .collect();
-        let thread_stop = Arc::clone(&stop);
-        let mut handle = tokio::task::spawn_blocking(move || {
-            run(&scenarios, keep != KeepTraces::None, &thread_stop)
-        });
-        let idx: Vec<i64> = claimed.iter().map(|c| c.row.idx).collect();
+        let (sender, mut done) = tokio::sync::mpsc::unbounded_channel();
+        let members = Members {
+            keep: keep != KeepTraces::None,
+            stop: Arc::clone(&stop),
+            wake: self.wake.clone(),
+            jobs_seen,
+            done: sender,
+        };
+        let mut handle = tokio::task::spawn_blocking(move || members.run(to_run));
         let mut tick = tokio::time::interval_at(tokio::time::Instant::now() + HEARTBEAT, HEARTBEAT);
         let mut interrupted = false;
         let joined = loop {
@@ -193,65 +367,53 @@ impl StudyRunner {
                     stop.store(true, Ordering::Relaxed);
                 }
                 _ = tick.tick() => {
-                    // A cancelled study takes its members' leases: they stop.
-                    match self.store.heartbeat(&study.id, &idx, owner, LEASE_MS).await {
-                        Ok(true) => {}
-                        Ok(false) => stop.store(true, Ordering::Relaxed),
-                        Err(error) => tracing::warn!(study = %study.id, %error, "heartbeat failed"),
+                    // What finished since the last tick is recorded, and the rest's leases
+                    // renewed, in one transaction; a cancelled study took the leases: stop.
+                    while let Ok(member) = done.try_recv() {
+                        outstanding.remove(&member.idx);
+                        pending.push(member);
+                    }
+                    let running: Vec<i64> = outstanding.iter().copied().collect();
+                    let leases = Leases { running: &running, lease_ms: LEASE_MS, ..Leases::default() };
+                    match self.settle(study, owner, keep, &pending, leases).await {
+                        Ok(settled) => {
+                            pending.clear();
+                            if !settled.held {
+                                stop.store(true, Ordering::Relaxed);
+                            }
+                            if settled.recorded > 0 {
+                                self.events.changed(&study.id);
+                            }
+                        }
+                        // Kept, to record at the next tick.
+                        Err(error) => tracing::warn!(study = %study.id, %error, "recording members failed"),
                     }
                 }
             }
         };
-        let duration_s = started.elapsed().as_secs_f64() / claimed.len() as f64;
-        let ran = match joined {
-            Ok(ran) => ran,
+        while let Ok(member) = done.try_recv() {
+            outstanding.remove(&member.idx);
+            pending.push(member);
+        }
+        // A shutdown stopped these members' runs (the thread says which); the rest of the
+        // group never started.
+        let stopped: Vec<i64> = match joined {
+            Ok(stopped) => stopped,
             Err(error) => {
-                let message = match error.try_into_panic() {
-                    Ok(payload) => format!(
-                        "the simulation panicked: {}",
-                        crate::telemetry::panic_message(payload.as_ref())
-                    ),
-                    Err(error) => format!("the simulation thread failed: {error}"),
-                };
-                claimed
-                    .iter()
-                    .map(|_| {
-                        Some(Ran {
-                            result: MemberResult::Failed {
-                                error: message.clone(),
-                            },
-                            outcome: None,
-                            trace: Vec::new(),
-                            trace_sha256: None,
-                        })
-                    })
-                    .collect()
+                tracing::error!(study = %study.id, %error, "the members' thread failed");
+                Vec::new()
             }
         };
-        if stop.load(Ordering::Relaxed) {
-            if interrupted {
-                for c in &claimed {
-                    self.store.requeue(&study.id, c.row.idx, owner).await?;
-                }
-            }
-            // Cancelled (or the lease lost): nothing of this batch is recorded.
-            return Ok(true);
+        for idx in &stopped {
+            outstanding.remove(idx);
         }
-        for (c, ran) in claimed.iter().zip(ran) {
-            let ran = match (&c.scenario, ran) {
-                (Err(error), _) => Ran {
-                    result: MemberResult::Failed {
-                        error: error.clone(),
-                    },
-                    outcome: None,
-                    trace: Vec::new(),
-                    trace_sha256: None,
-                },
-                (Ok(_), Some(ran)) => ran,
-                (Ok(_), None) => continue,
-            };
-            self.record(study, c, owner, duration_s, keep, ran).await?;
-        }
+        let unstarted: Vec<i64> = outstanding.into_iter().collect();
+        let leases = Leases {
+            unstarted: &unstarted,
+            interrupted: &stopped,
+            ..Leases::default()
+        };
+        self.settle(study, owner, keep, &pending, leases).await?;
         if !self.store.unfinished(&study.id).await? {
             self.advance(&study.id).await?;
         }
@@ -259,64 +421,25 @@ impl StudyRunner {
         Ok(true)
     }
 
-    async fn record(
+    /// Writes what the worker's group has come to: see [`StudyStore::settle`].
+    async fn settle(
         &self,
         study: &StudyRow,
-        c: &Claimed,
         owner: &str,
-        duration_s: f64,
         keep: KeepTraces,
-        ran: Ran,
-    ) -> StoreResult<()> {
-        let kept = match keep {
-            KeepTraces::All => true,
-            KeepTraces::Failed => !ran.result.passed_all(),
-            KeepTraces::None => false,
-        };
-        let job_id = uuid::Uuid::now_v7().to_string();
-        let label = format!("{} · member {}", study.name, c.row.idx);
-        let document = c.scenario.as_ref().ok().map(crate::input::stored);
-        // A member that ran has a receipt; one whose scenario did not validate has none.
-        let receipt = match (&ran.outcome, &document) {
-            (Some(_), Some(document)) => {
-                Some(Receipt::of_document(document, ran.trace_sha256.clone()).to_text())
-            }
-            _ => None,
-        };
-        let member_job = match (&ran.outcome, &c.scenario, &document) {
-            (Some(outcome), Ok(valid), Some(document)) if kept => Some(MemberJob {
-                id: &job_id,
-                study_id: &study.id,
-                member: c.row.idx,
-                label: &label,
-                scenario: document,
-                simulated_s: valid.scenario().duration_s,
-                owner: &study.owner,
-                duration_s,
-                outcome,
-                trace: &ran.trace,
-                receipt: receipt.as_deref().unwrap_or_default(),
-            }),
-            _ => None,
-        };
-        let recorded = self
-            .store
-            .finish_member(
-                &study.id,
-                c.row.idx,
-                owner,
-                FinishedMember {
-                    result: &ran.result,
-                    receipt: receipt.as_deref(),
-                    duration_s,
-                    kept: member_job,
-                },
-            )
-            .await?;
-        if !recorded {
-            tracing::info!(study = %study.id, member = c.row.idx, "member ended without its lease");
-        }
-        Ok(())
+        finished: &[Done],
+        leases: Leases<'_>,
+    ) -> StoreResult<Settled> {
+        let prepared: Vec<Prepared> = finished
+            .iter()
+            .map(|done| Prepared::of(study, keep, done))
+            .collect();
+        let finished: Vec<(i64, FinishedMember)> = finished
+            .iter()
+            .zip(&prepared)
+            .map(|(done, prepared)| (done.idx, prepared.member(study, done)))
+            .collect();
+        self.store.settle(&study.id, owner, &finished, leases).await
     }
 
     /// A study with no member left to run: a boundary search's next round, or done.
@@ -367,41 +490,14 @@ fn keep_traces(study: &StudyRow) -> KeepTraces {
     }
 }
 
-/// Runs a batch on this (blocking) thread; `None` for a member without a scenario.
-fn run(
-    scenarios: &[Option<ValidScenario>],
-    keep: bool,
-    stop: &Arc<AtomicBool>,
-) -> Vec<Option<Ran>> {
-    let runnable: Vec<&ValidScenario> = scenarios.iter().flatten().collect();
-    let mut observers: Vec<MemberObserver> = runnable
-        .iter()
-        .map(|scenario| MemberObserver {
-            trace: keep.then(|| BlockWriter::with_step(scenario.scenario().solver.step_s)),
-            hash: TraceHasher::default(),
-            stop: Arc::clone(stop),
-        })
-        .collect();
-    let outcomes = sim_core::run_many(&runnable, &mut observers);
-    let mut ran = outcomes
-        .into_iter()
-        .zip(observers)
-        .map(|(outcome, observer)| Ran {
-            result: MemberResult::of(&outcome),
-            trace_sha256: outcome.is_ok().then(|| observer.hash.finish()),
-            outcome: outcome.ok(),
-            trace: observer.trace.map(BlockWriter::finish).unwrap_or_default(),
-        });
-    scenarios
-        .iter()
-        .map(|s| s.as_ref().and_then(|_| ran.next()))
-        .collect()
-}
-
 impl MoreWork for StudyRunner {
-    fn run_one<'a>(&'a self, owner: &'a str) -> Pin<Box<dyn Future<Output = bool> + Send + 'a>> {
+    fn run_some<'a>(
+        &'a self,
+        owner: &'a str,
+        jobs_seen: u64,
+    ) -> Pin<Box<dyn Future<Output = bool> + Send + 'a>> {
         Box::pin(async move {
-            match self.run_batch(owner).await {
+            match self.run_group(owner, jobs_seen).await {
                 Ok(ran) => ran,
                 Err(error) => {
                     tracing::warn!(%owner, %error, "running study members failed; retrying");

@@ -401,13 +401,18 @@ impl StudyStore {
         .await?)
     }
 
-    /// Claims up to `limit` queued members (or members whose lease ran out) of the oldest
-    /// running study that has any, for `owner`.
+    /// Claims a group of queued members (or members whose lease ran out) of the oldest
+    /// running study that has any, for `owner`: up to `most`, and no more than a
+    /// `share`-th of what the study has queued, so that `share` workers all get some. A
+    /// member a dead process held (its `crashed_runs` above 0) is claimed alone: if it is
+    /// what takes the process down, the next crash is counted against it only, not
+    /// against a whole group.
     pub async fn claim(
         &self,
         owner: &str,
         lease_ms: i64,
-        limit: i64,
+        most: i64,
+        share: i64,
     ) -> StoreResult<Vec<MemberRow>> {
         let now = now_ms();
         let mut tx = self.writer.begin_with("BEGIN IMMEDIATE").await?;
@@ -420,23 +425,54 @@ impl StudyStore {
         .bind(now)
         .execute(&mut *tx)
         .await?;
-        // Studies in creation order, each one's queued members by index: CROSS JOIN keeps
-        // the studies the outer loop (SQLite does not reorder it), so the planner walks them
-        // by seq and, per study, the (status, study_id, idx) index, and stops at the limit:
-        // a claim reads a few rows whatever the queue holds (4 µs against 1.25 ms for a plain
-        // JOIN, which sorted every queued member, on a 10,000-member queue).
+        // Studies in creation order, the first with a queued member: CROSS JOIN keeps the
+        // studies the outer loop (SQLite does not reorder it), so the planner walks them by
+        // seq and, per study, the (status, study_id, idx) index: a few rows read whatever
+        // the queue holds (4 µs against 1.25 ms for a plain JOIN, which sorted every
+        // queued member, on a 10,000-member queue).
+        let study: Option<String> = sqlx::query_scalar(
+            "SELECT s.id FROM studies s CROSS JOIN study_members m \
+             ON m.study_id = s.id AND m.status = 'queued' \
+             WHERE s.status = 'running' ORDER BY s.seq LIMIT 1",
+        )
+        .fetch_optional(&mut *tx)
+        .await?;
+        let Some(study) = study else {
+            tx.commit().await?;
+            return Ok(Vec::new());
+        };
+        let retry: Option<i64> = sqlx::query_scalar(
+            "SELECT idx FROM study_members WHERE study_id = ? AND status = 'queued' \
+             AND crashed_runs > 0 ORDER BY idx LIMIT 1",
+        )
+        .bind(&study)
+        .fetch_optional(&mut *tx)
+        .await?;
+        let (first, limit) = match retry {
+            Some(idx) => (idx, 1),
+            None => {
+                let queued: i64 = sqlx::query_scalar(
+                    "SELECT count(*) FROM study_members WHERE status = 'queued' AND study_id = ?",
+                )
+                .bind(&study)
+                .fetch_one(&mut *tx)
+                .await?;
+                (0, (queued / share.max(1)).clamp(1, most.max(1)))
+            }
+        };
         let claimed = sqlx::query_as(concat!(
             "UPDATE study_members SET status = 'running', lease_owner = ?1, \
              lease_expires_ms = ?2, attempts = attempts + 1 \
-             WHERE (study_id, idx) IN ( \
-               SELECT m.study_id, m.idx FROM studies s \
-               CROSS JOIN study_members m ON m.study_id = s.id AND m.status = 'queued' \
-               WHERE s.status = 'running' ORDER BY s.seq, m.idx LIMIT ?3) \
+             WHERE study_id = ?3 AND idx IN ( \
+               SELECT idx FROM study_members WHERE status = 'queued' AND study_id = ?3 \
+               AND idx >= ?4 ORDER BY idx LIMIT ?5) \
              RETURNING ",
             member_columns!()
         ))
         .bind(owner)
         .bind(now + lease_ms)
+        .bind(&study)
+        .bind(first)
         .bind(limit)
         .fetch_all(&mut *tx)
         .await?;
@@ -444,84 +480,128 @@ impl StudyStore {
         Ok(claimed)
     }
 
-    /// Extends the lease of members `owner` runs; false if it lost any of them.
-    pub async fn heartbeat(
+    /// Settles, in one transaction, what `owner` holds of a claimed group: records the
+    /// finished members' results (and their kept runs, as jobs), renews the lease of the
+    /// ones still running, and gives back the ones it will not run. Members `owner` no
+    /// longer holds (the study was cancelled or deleted, or the lease passed to another
+    /// worker) are left alone; `held` says whether it still held all it named.
+    pub async fn settle(
         &self,
         study_id: &str,
-        idx: &[i64],
         owner: &str,
-        lease_ms: i64,
-    ) -> StoreResult<bool> {
-        let mut sql: QueryBuilder<Sqlite> =
-            QueryBuilder::new("UPDATE study_members SET lease_expires_ms = ");
-        sql.push_bind(now_ms() + lease_ms)
-            .push(" WHERE study_id = ")
-            .push_bind(study_id.to_string())
-            .push(" AND status = 'running' AND lease_owner = ")
-            .push_bind(owner.to_string())
-            .push(" AND idx IN (");
-        let mut list = sql.separated(", ");
-        for i in idx {
-            list.push_bind(*i);
+        finished: &[(i64, FinishedMember<'_>)],
+        settle: Leases<'_>,
+    ) -> StoreResult<Settled> {
+        let named: Vec<i64> = finished
+            .iter()
+            .map(|(idx, _)| *idx)
+            .chain(settle.running.iter().copied())
+            .chain(settle.unstarted.iter().copied())
+            .chain(settle.interrupted.iter().copied())
+            .collect();
+        if named.is_empty() {
+            return Ok(Settled {
+                held: true,
+                recorded: 0,
+            });
         }
-        sql.push(")");
-        let updated = sql.build().execute(&self.writer).await?.rows_affected();
-        Ok(updated == idx.len() as u64)
-    }
-
-    /// Records a member's result if `owner` still holds it, and its kept run as a job in
-    /// the same transaction; false if it does not hold it (the study was cancelled, or the
-    /// lease passed to another worker).
-    pub async fn finish_member(
-        &self,
-        study_id: &str,
-        idx: i64,
-        owner: &str,
-        finished: FinishedMember<'_>,
-    ) -> StoreResult<bool> {
         let mut tx = self.writer.begin_with("BEGIN IMMEDIATE").await?;
-        let job_id = finished.kept.as_ref().map(|job| job.id);
-        // The job first (the member refers to it); a member no longer ours rolls it back.
-        if let Some(job) = finished.kept {
-            insert_member_job(&mut tx, job).await?;
-        }
-        let status = match finished.result {
-            MemberResult::Succeeded { .. } => "succeeded",
-            MemberResult::Failed { .. } => "failed",
-        };
-        let updated = sqlx::query(
-            "UPDATE study_members SET status = ?1, result = ?2, passed_mask = ?3, receipt = ?4, \
-             duration_s = ?5, job_id = ?6, lease_owner = NULL, lease_expires_ms = NULL \
-             WHERE study_id = ?7 AND idx = ?8 AND status = 'running' AND lease_owner = ?9",
-        )
-        .bind(status)
-        .bind(serde_json::to_string(finished.result).expect("a result serialises"))
-        .bind(passed_mask(finished.result))
-        .bind(finished.receipt)
-        .bind(finished.duration_s)
-        .bind(job_id)
-        .bind(study_id)
-        .bind(idx)
-        .bind(owner)
-        .execute(&mut *tx)
-        .await?
-        .rows_affected();
-        if updated == 0 {
-            return Ok(false);
-        }
-        for (name, value) in sortable_values(finished.result) {
+        let mut sql: QueryBuilder<Sqlite> = QueryBuilder::new(
+            "SELECT idx FROM study_members WHERE status = 'running' AND study_id = ",
+        );
+        sql.push_bind(study_id.to_string())
+            .push(" AND lease_owner = ")
+            .push_bind(owner.to_string())
+            .push(" AND idx IN ");
+        push_list(&mut sql, &named);
+        let held: std::collections::HashSet<i64> = sql
+            .build_query_scalar()
+            .fetch_all(&mut *tx)
+            .await?
+            .into_iter()
+            .collect();
+        let mut recorded = 0;
+        let mut values: Vec<(i64, String, f64)> = Vec::new();
+        for (idx, finished) in finished.iter().filter(|(i, _)| held.contains(i)) {
+            let job_id = finished.kept.as_ref().map(|job| job.id);
+            // The job first: the member refers to it.
+            if let Some(job) = &finished.kept {
+                insert_member_job(&mut tx, *job).await?;
+            }
+            let status = match finished.result {
+                MemberResult::Succeeded { .. } => "succeeded",
+                MemberResult::Failed { .. } => "failed",
+            };
             sqlx::query(
-                "INSERT INTO study_member_values (study_id, idx, name, value) VALUES (?, ?, ?, ?)",
+                "UPDATE study_members SET status = ?1, result = ?2, passed_mask = ?3, \
+                 receipt = ?4, duration_s = ?5, job_id = ?6, lease_owner = NULL, \
+                 lease_expires_ms = NULL WHERE study_id = ?7 AND idx = ?8",
             )
+            .bind(status)
+            .bind(serde_json::to_string(finished.result).expect("a result serialises"))
+            .bind(passed_mask(finished.result))
+            .bind(finished.receipt)
+            .bind(finished.duration_s)
+            .bind(job_id)
             .bind(study_id)
             .bind(idx)
-            .bind(name)
-            .bind(value)
             .execute(&mut *tx)
             .await?;
+            values.extend(
+                sortable_values(finished.result)
+                    .into_iter()
+                    .map(|(name, value)| (*idx, name, value)),
+            );
+            recorded += 1;
+        }
+        // Batched: four binds a row, well under SQLite's 32,766.
+        for chunk in values.chunks(1000) {
+            let mut sql: QueryBuilder<Sqlite> =
+                QueryBuilder::new("INSERT INTO study_member_values (study_id, idx, name, value) ");
+            sql.push_values(chunk, |mut row, (idx, name, value)| {
+                row.push_bind(study_id.to_string())
+                    .push_bind(*idx)
+                    .push_bind(name.clone())
+                    .push_bind(*value);
+            });
+            sql.build().execute(&mut *tx).await?;
+        }
+        let held_of = |list: &[i64]| -> Vec<i64> {
+            list.iter().copied().filter(|i| held.contains(i)).collect()
+        };
+        let renew = held_of(settle.running);
+        if !renew.is_empty() {
+            let mut sql: QueryBuilder<Sqlite> =
+                QueryBuilder::new("UPDATE study_members SET lease_expires_ms = ");
+            sql.push_bind(now_ms() + settle.lease_ms)
+                .push(" WHERE study_id = ")
+                .push_bind(study_id.to_string())
+                .push(" AND idx IN ");
+            push_list(&mut sql, &renew);
+            sql.build().execute(&mut *tx).await?;
+        }
+        // Never started: back as if never claimed. Interrupted (a shutdown): back, with the
+        // attempt counted.
+        for (list, attempts) in [
+            (held_of(settle.unstarted), "attempts - 1"),
+            (held_of(settle.interrupted), "attempts"),
+        ] {
+            if list.is_empty() {
+                continue;
+            }
+            let mut sql: QueryBuilder<Sqlite> = QueryBuilder::new(format!(
+                "UPDATE study_members SET status = 'queued', lease_owner = NULL, \
+                 lease_expires_ms = NULL, attempts = {attempts} WHERE study_id = "
+            ));
+            sql.push_bind(study_id.to_string()).push(" AND idx IN ");
+            push_list(&mut sql, &list);
+            sql.build().execute(&mut *tx).await?;
         }
         tx.commit().await?;
-        Ok(true)
+        Ok(Settled {
+            held: held.len() == named.len(),
+            recorded,
+        })
     }
 
     /// Whether any member of the study is still queued or running.
@@ -646,22 +726,6 @@ impl StudyStore {
         Ok((requeued, failed))
     }
 
-    /// A shutdown interrupted the member's run: back in the queue, not counted a crash.
-    pub async fn requeue(&self, study_id: &str, idx: i64, owner: &str) -> StoreResult<bool> {
-        Ok(sqlx::query(
-            "UPDATE study_members SET status = 'queued', \
-             lease_owner = NULL, lease_expires_ms = NULL \
-             WHERE study_id = ? AND idx = ? AND status = 'running' AND lease_owner = ?",
-        )
-        .bind(study_id)
-        .bind(idx)
-        .bind(owner)
-        .execute(&self.writer)
-        .await?
-        .rows_affected()
-            > 0)
-    }
-
     /// Running studies with nothing queued or running: a crash came between a round's last
     /// member and the next round.
     pub async fn stalled(&self) -> StoreResult<Vec<String>> {
@@ -682,6 +746,37 @@ pub struct FinishedMember<'a> {
     pub duration_s: f64,
     /// The member's run kept as a job, with its trace (`keep_traces`).
     pub kept: Option<MemberJob<'a>>,
+}
+
+/// What becomes of the members of a worker's claimed group that have not finished.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Leases<'a> {
+    /// Members still to run: their lease is renewed by `lease_ms`.
+    pub running: &'a [i64],
+    /// Members the worker gives back without having started them.
+    pub unstarted: &'a [i64],
+    /// Members whose run a shutdown stopped.
+    pub interrupted: &'a [i64],
+    pub lease_ms: i64,
+}
+
+/// What [`StudyStore::settle`] found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Settled {
+    /// The worker still held every member it named.
+    pub held: bool,
+    /// Finished members recorded.
+    pub recorded: usize,
+}
+
+/// `(a, b, …)` of binds.
+fn push_list(sql: &mut QueryBuilder<Sqlite>, list: &[i64]) {
+    sql.push("(");
+    let mut items = sql.separated(", ");
+    for i in list {
+        items.push_bind(*i);
+    }
+    sql.push(")");
 }
 
 async fn insert_members(
@@ -706,4 +801,141 @@ async fn insert_members(
         sql.build().execute(&mut *tx).await?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const OWNER: &str = "node/worker-0";
+
+    async fn study_of(members: usize) -> (StudyStore, String) {
+        let database = Database::in_memory().await.unwrap();
+        let store = StudyStore::new(&database);
+        let values: Vec<String> = (0..members).map(|i| format!("[{i}]")).collect();
+        let row = store
+            .insert(
+                NewStudy {
+                    id: "study-1",
+                    name: "groups",
+                    owner: "tester",
+                    definition: "{}",
+                    base: "{}",
+                    columns: r#"["controller.pid.kp"]"#,
+                    scenario_id: None,
+                    scenario_version: None,
+                    keep_traces: "none",
+                    probes: None,
+                },
+                &values,
+            )
+            .await
+            .unwrap();
+        (store, row.id)
+    }
+
+    fn claimed(rows: &[MemberRow]) -> Vec<(i64, i64)> {
+        rows.iter().map(|m| (m.idx, m.attempts)).collect()
+    }
+
+    async fn state(store: &StudyStore, id: &str, idx: i64) -> (String, i64) {
+        let m = store.member(id, idx).await.unwrap().unwrap();
+        (m.status, m.attempts)
+    }
+
+    #[tokio::test]
+    async fn a_worker_claims_its_share_of_the_queue_and_settles_the_group_in_one_go() {
+        let (store, id) = study_of(10).await;
+        // Two workers share ten members: five each, not all ten to the first.
+        let group = store.claim(OWNER, 10_000, 64, 2).await.unwrap();
+        assert_eq!(claimed(&group), [(0, 1), (1, 1), (2, 1), (3, 1), (4, 1)]);
+        // No more than `most`, and at least one of a short queue.
+        assert_eq!(store.claim("other", 10_000, 2, 1).await.unwrap().len(), 2);
+        assert_eq!(store.claim("other", 10_000, 64, 8).await.unwrap().len(), 1);
+
+        let failed = MemberResult::Failed {
+            error: "boom".into(),
+        };
+        let finished = [(
+            0,
+            FinishedMember {
+                result: &failed,
+                receipt: None,
+                duration_s: 0.5,
+                kept: None,
+            },
+        )];
+        let settled = store
+            .settle(
+                &id,
+                OWNER,
+                &finished,
+                Leases {
+                    running: &[1, 2],
+                    unstarted: &[3],
+                    interrupted: &[4],
+                    lease_ms: 10_000,
+                },
+            )
+            .await
+            .unwrap();
+        assert_eq!(
+            settled,
+            Settled {
+                held: true,
+                recorded: 1
+            }
+        );
+        assert_eq!(state(&store, &id, 0).await, ("failed".into(), 1));
+        assert_eq!(state(&store, &id, 1).await, ("running".into(), 1));
+        // Given back unstarted: as if never claimed; stopped by a shutdown: the attempt
+        // stays counted.
+        assert_eq!(state(&store, &id, 3).await, ("queued".into(), 0));
+        assert_eq!(state(&store, &id, 4).await, ("queued".into(), 1));
+
+        // Another worker holds none of these: it writes nothing and is told so.
+        let settled = store
+            .settle(&id, "other", &finished, Leases::default())
+            .await
+            .unwrap();
+        assert_eq!(
+            settled,
+            Settled {
+                held: false,
+                recorded: 0
+            }
+        );
+    }
+
+    #[tokio::test]
+    async fn a_member_a_dead_process_held_is_claimed_alone() {
+        let (store, id) = study_of(6).await;
+        assert_eq!(store.claim(OWNER, 10_000, 64, 2).await.unwrap().len(), 3);
+        // The process dies: at the next start its three members are queued again, each
+        // with a crashed run counted.
+        assert_eq!(store.recover_running(3, "crashed").await.unwrap(), (3, 0));
+        for _ in 0..3 {
+            let group = store.claim(OWNER, 10_000, 64, 1).await.unwrap();
+            assert_eq!(group.len(), 1, "one at a time: {:?}", claimed(&group));
+            let finished = [(
+                group[0].idx,
+                FinishedMember {
+                    result: &MemberResult::Failed { error: "x".into() },
+                    receipt: None,
+                    duration_s: 0.1,
+                    kept: None,
+                },
+            )];
+            let settled = store
+                .settle(&id, OWNER, &finished, Leases::default())
+                .await
+                .unwrap();
+            assert!(settled.held);
+        }
+        // The rest, never held by a dead process, go as a group again.
+        assert_eq!(
+            claimed(&store.claim(OWNER, 10_000, 64, 1).await.unwrap()),
+            [(3, 1), (4, 1), (5, 1)]
+        );
+    }
 }
