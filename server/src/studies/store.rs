@@ -306,40 +306,64 @@ impl StudyStore {
 
     /// One page of members.
     pub async fn members(&self, id: &str, query: &MemberQuery) -> StoreResult<Vec<MemberRow>> {
-        let columns = member_columns!()
-            .split(", ")
-            .map(|c| format!("m.{c}"))
-            .collect::<Vec<_>>()
-            .join(", ");
-        let mut sql: QueryBuilder<Sqlite> =
-            QueryBuilder::new(format!("SELECT {columns} FROM study_members m "));
-        if let Some((name, _)) = &query.sort {
-            sql.push("LEFT JOIN study_member_values v ON v.study_id = m.study_id AND v.idx = m.idx AND v.name = ")
-                .push_bind(name.clone());
-        }
-        sql.push(" WHERE m.study_id = ").push_bind(id.to_string());
-        if let Some(status) = &query.status {
-            sql.push(" AND m.status = ").push_bind(status.clone());
-        }
-        if let Some((bit, passed)) = query.verdict {
-            sql.push(" AND m.status = 'succeeded' AND (m.passed_mask & ")
-                .push_bind(1i64 << bit)
-                .push(if passed { ") != 0" } else { ") = 0" });
-        }
-        match &query.sort {
-            // Members without the value (not run yet, or failed) sort last either way.
-            Some((_, descending)) => sql.push(if *descending {
-                " ORDER BY v.value IS NULL, v.value DESC, m.idx"
-            } else {
-                " ORDER BY v.value IS NULL, v.value, m.idx"
-            }),
-            None => sql.push(" ORDER BY m.idx"),
+        let Some((name, descending)) = &query.sort else {
+            let mut sql = select_members("FROM study_members m WHERE TRUE");
+            push_filters(&mut sql, id, query);
+            sql.push(" ORDER BY m.idx");
+            push_page(&mut sql, query.limit, query.offset);
+            return Ok(sql.build_query_as().fetch_all(&self.reader).await?);
         };
-        sql.push(" LIMIT ")
-            .push_bind(query.limit)
-            .push(" OFFSET ")
-            .push_bind(query.offset);
-        Ok(sql.build_query_as().fetch_all(&self.reader).await?)
+        // Members with the value first, walked in value order along the value index (ties
+        // in the same direction by index, so that nothing is sorted: 6 ms against 150 ms
+        // for the join sorted whole, on 10,000 members), then those without it (not run
+        // yet, or failed) by index.
+        let with_value = |sql: &mut QueryBuilder<Sqlite>| {
+            push_filters(sql, id, query);
+            sql.push(" AND v.study_id = ")
+                .push_bind(id.to_string())
+                .push(" AND v.name = ")
+                .push_bind(name.clone());
+        };
+        const VALUED: &str = "FROM study_member_values v JOIN study_members m \
+                              ON m.study_id = v.study_id AND m.idx = v.idx WHERE TRUE";
+        let mut sql = select_members(VALUED);
+        with_value(&mut sql);
+        sql.push(if *descending {
+            " ORDER BY v.value DESC, v.idx DESC"
+        } else {
+            " ORDER BY v.value, v.idx"
+        });
+        push_page(&mut sql, query.limit, query.offset);
+        let mut page: Vec<MemberRow> = sql.build_query_as().fetch_all(&self.reader).await?;
+        let short = query.limit - page.len() as i64;
+        if short <= 0 {
+            return Ok(page);
+        }
+        // The page runs past the members with the value: how many are there?
+        let valued = if page.is_empty() {
+            let mut count = QueryBuilder::new(format!("SELECT count(*) {VALUED}"));
+            with_value(&mut count);
+            count
+                .build_query_scalar::<i64>()
+                .fetch_one(&self.reader)
+                .await?
+        } else {
+            query.offset + page.len() as i64
+        };
+        let mut sql = select_members(
+            "FROM study_members m WHERE NOT EXISTS (SELECT 1 FROM study_member_values v \
+             WHERE v.study_id = m.study_id AND v.idx = m.idx AND v.name = ",
+        );
+        sql.push_bind(name.clone()).push(")");
+        push_filters(&mut sql, id, query);
+        sql.push(" ORDER BY m.idx");
+        push_page(&mut sql, short, (query.offset - valued).max(0));
+        page.extend(
+            sql.build_query_as::<MemberRow>()
+                .fetch_all(&self.reader)
+                .await?,
+        );
+        Ok(page)
     }
 
     /// Members in index order from `from_idx`, `limit` of them (the CSV streams these).
@@ -769,6 +793,36 @@ pub struct Settled {
     pub recorded: usize,
 }
 
+/// `SELECT` of a member's columns `from` (which ends in a `WHERE`).
+fn select_members(from: &str) -> QueryBuilder<Sqlite> {
+    let columns = member_columns!()
+        .split(", ")
+        .map(|c| format!("m.{c}"))
+        .collect::<Vec<_>>()
+        .join(", ");
+    QueryBuilder::new(format!("SELECT {columns} {from}"))
+}
+
+/// The study and the page's filters, as `AND` conditions on `m`.
+fn push_filters(sql: &mut QueryBuilder<Sqlite>, id: &str, query: &MemberQuery) {
+    sql.push(" AND m.study_id = ").push_bind(id.to_string());
+    if let Some(status) = &query.status {
+        sql.push(" AND m.status = ").push_bind(status.clone());
+    }
+    if let Some((bit, passed)) = query.verdict {
+        sql.push(" AND m.status = 'succeeded' AND (m.passed_mask & ")
+            .push_bind(1i64 << bit)
+            .push(if passed { ") != 0" } else { ") = 0" });
+    }
+}
+
+fn push_page(sql: &mut QueryBuilder<Sqlite>, limit: i64, offset: i64) {
+    sql.push(" LIMIT ")
+        .push_bind(limit)
+        .push(" OFFSET ")
+        .push_bind(offset);
+}
+
 /// `(a, b, …)` of binds.
 fn push_list(sql: &mut QueryBuilder<Sqlite>, list: &[i64]) {
     sql.push("(");
@@ -905,6 +959,94 @@ mod tests {
                 recorded: 0
             }
         );
+    }
+
+    /// A study whose member i succeeded with `peak = values[i]`, or failed (`None`), and
+    /// whose last member never ran.
+    async fn with_peaks(values: &[Option<f64>]) -> (StudyStore, String) {
+        let (store, id) = study_of(values.len() + 1).await;
+        let group = store
+            .claim(OWNER, 10_000, 64, 1)
+            .await
+            .unwrap()
+            .into_iter()
+            .take(values.len());
+        let results: Vec<MemberResult> = values
+            .iter()
+            .map(|v| match v {
+                Some(peak) => MemberResult::Succeeded {
+                    metrics: BTreeMap::from([("peak".to_string(), *peak)]),
+                    verdicts: Vec::new(),
+                },
+                None => MemberResult::Failed { error: "x".into() },
+            })
+            .collect();
+        let finished: Vec<(i64, FinishedMember)> = group
+            .zip(&results)
+            .map(|(m, result)| {
+                let member = FinishedMember {
+                    result,
+                    receipt: None,
+                    duration_s: 0.1,
+                    kept: None,
+                };
+                (m.idx, member)
+            })
+            .collect();
+        let leases = Leases {
+            unstarted: &[values.len() as i64],
+            ..Leases::default()
+        };
+        store.settle(&id, OWNER, &finished, leases).await.unwrap();
+        (store, id)
+    }
+
+    #[tokio::test]
+    async fn sorted_pages_give_the_members_with_the_value_in_order_then_the_rest_by_index() {
+        let peaks = [
+            Some(3.0),
+            None,
+            Some(1.0),
+            Some(3.0),
+            Some(2.0),
+            None,
+            Some(5.0),
+        ];
+        let (store, id) = with_peaks(&peaks).await;
+        let page = |descending: bool, offset: i64, limit: i64, status: Option<&str>| {
+            let query = MemberQuery {
+                status: status.map(str::to_string),
+                verdict: None,
+                sort: Some(("peak".to_string(), descending)),
+                offset,
+                limit,
+            };
+            let (store, id) = (store.clone(), id.clone());
+            async move {
+                let rows = store.members(&id, &query).await.unwrap();
+                rows.iter().map(|m| m.idx).collect::<Vec<i64>>()
+            }
+        };
+        // Ties go the sort's way by index; no value (failed 1 and 5, queued 7) last.
+        assert_eq!(page(true, 0, 100, None).await, [6, 3, 0, 4, 2, 1, 5, 7]);
+        assert_eq!(page(false, 0, 100, None).await, [2, 4, 0, 3, 6, 1, 5, 7]);
+        // Every page boundary, including pages that straddle the two parts or lie past
+        // the first, gives the same sequence.
+        for limit in 1..=8 {
+            let mut walked = Vec::new();
+            let mut offset = 0;
+            loop {
+                let rows = page(true, offset, limit, None).await;
+                if rows.is_empty() {
+                    break;
+                }
+                offset += rows.len() as i64;
+                walked.extend(rows);
+            }
+            assert_eq!(walked, [6, 3, 0, 4, 2, 1, 5, 7], "pages of {limit}");
+        }
+        assert_eq!(page(true, 0, 100, Some("failed")).await, [1, 5]);
+        assert_eq!(page(true, 1, 100, Some("queued")).await, Vec::<i64>::new());
     }
 
     #[tokio::test]
