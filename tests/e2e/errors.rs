@@ -162,6 +162,15 @@ async fn unstable_runs_time_caps_and_panics_fail_only_their_own_job() {
             .contains("numerically unstable"),
         "{job}"
     );
+    // A failed run has a receipt: what it failed on, with no trace to hash.
+    let receipt = &job["receipt"];
+    assert_eq!(
+        receipt["scenario_sha256"].as_str().map(str::len),
+        Some(64),
+        "{job}"
+    );
+    assert!(receipt["trace_sha256"].is_null(), "{job}");
+    assert!(receipt["kernel"].is_string(), "{job}");
 
     let job = app.jobs().wait_finished(&capped).await;
     assert_eq!(job["status"], "failed");

@@ -552,3 +552,154 @@ async fn a_study_streams_its_progress_and_ends_with_its_status() {
         .await
         .expect_problem(404);
 }
+
+/// A study definition saved in the archive beside scenarios: named, versioned, listed
+/// apart, checked like a study to run (nothing stored if it fails), exported and imported;
+/// a study run from it records the version it ran.
+#[tokio::test]
+async fn a_saved_study_is_versioned_in_the_archive_and_a_study_records_the_version_it_ran() {
+    let app = TestApp::spawn(&["--workers", "2"]).await;
+    let definition = |steps: u32| {
+        json!({
+            "base": {"scenario": {"duration_s": 0.3}},
+            "parameters": [{"path": "controller.pid.kp", "range": [1e-6, 4e-6], "steps": steps}],
+            "design": {"kind": "grid"},
+            "keep_traces": "none",
+        })
+    };
+    let saved = app
+        .archive()
+        .create(&json!({"name": "kp sweep", "tags": ["gains"], "study": definition(3)}))
+        .await
+        .expect(201);
+    let id = id_of(&saved);
+    assert_eq!(
+        (saved["kind"].as_str(), saved["version"].as_i64()),
+        (Some("study"), Some(1))
+    );
+    assert!(
+        saved.get("scenario").is_none(),
+        "a saved study has no scenario: {saved}"
+    );
+    assert_eq!(saved["study"]["parameters"][0]["steps"], 3);
+    assert_eq!(saved["study"]["keep_traces"], "none");
+
+    // Checked as a study is, members included; nothing stored when it fails.
+    let bad = json!({
+        "name": "bad sweep",
+        "study": {
+            "base": {"scenario": {"duration_s": 0.3}},
+            "parameters": [
+                {"path": "hydraulics.no_such_field", "values": [1.0]},
+                {"path": "controller.pid.kp", "values": [-1.0]},
+            ],
+            "design": {"kind": "grid"},
+        },
+    });
+    let problem = app.archive().create(&bad).await.expect_problem(422);
+    let fields = error_fields(&problem);
+    assert!(
+        fields.iter().any(|f| f.starts_with("parameters[0]")),
+        "the unknown path is named: {problem}"
+    );
+    let named = json!({"name": "named", "study": {"name": "x", "design": {"kind": "grid"}}});
+    let problem = app.archive().create(&named).await.expect_problem(422);
+    assert!(
+        error_fields(&problem).contains(&"name".to_string()),
+        "{problem}"
+    );
+
+    // Listed as studies, not as scenarios.
+    let studies = app.get("/api/v1/scenarios?kind=study").await.expect(200);
+    let names: Vec<&str> = studies["items"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["kp sweep"]);
+    let scenarios = app.get("/api/v1/scenarios").await.expect(200);
+    assert_eq!(
+        scenarios["items"].as_array().unwrap().len(),
+        0,
+        "{scenarios}"
+    );
+
+    // A new version; a scenario document is not one.
+    let second = app
+        .archive()
+        .put(
+            &id,
+            &json!({"name": "kp sweep", "tags": ["gains"], "study": definition(4)}),
+        )
+        .await
+        .expect(201);
+    assert_eq!(second["version"], 2);
+    let wrong = json!({"name": "kp sweep", "scenario": {"duration_s": 1.0}});
+    let problem = app.archive().put(&id, &wrong).await.expect_problem(422);
+    assert_eq!(error_fields(&problem), ["study"], "{problem}");
+    let diff = app.archive().diff(&id, 1, 2).await.expect(200);
+    // Lists differ whole, as a scenario's profiles do.
+    assert_eq!(diff["changes"][0]["path"], "parameters", "{diff}");
+    assert_eq!(diff["changes"][0]["b"][0]["steps"], 4, "{diff}");
+
+    // Run version 1, then the latest: each study says which version it ran.
+    let first = create(&app, &json!({"saved": {"id": id, "version": 1}})).await;
+    let latest = create(&app, &json!({"saved": {"id": id}, "name": "latest gains"})).await;
+    let first = app.studies().wait_finished(&first).await;
+    let latest = app.studies().wait_finished(&latest).await;
+    assert_eq!(first["saved"], json!({"id": id, "version": 1}));
+    assert_eq!(
+        (first["name"].as_str(), first["members_total"].as_u64()),
+        (Some("kp sweep"), Some(3))
+    );
+    assert_eq!(latest["saved"], json!({"id": id, "version": 2}));
+    assert_eq!(
+        (latest["name"].as_str(), latest["members_total"].as_u64()),
+        (Some("latest gains"), Some(4))
+    );
+    assert_eq!(latest["counts"]["succeeded"], 4);
+
+    // A saved study is no scenario to run as a job, nor a scenario a saved study.
+    let problem = app
+        .post_json("/api/v1/jobs", &json!({"scenario_id": id}))
+        .await
+        .expect_problem(422);
+    assert_eq!(error_fields(&problem), ["scenario_id"], "{problem}");
+    let scenario = app
+        .archive()
+        .create(&json!({"name": "plain", "scenario": {"duration_s": 0.3}}))
+        .await
+        .expect(201);
+    let problem = app
+        .post_json(
+            "/api/v1/studies",
+            &json!({"saved": {"id": id_of(&scenario)}}),
+        )
+        .await
+        .expect_problem(422);
+    assert_eq!(error_fields(&problem), ["saved.id"], "{problem}");
+    let problem = app
+        .post_json(
+            "/api/v1/studies",
+            &json!({"saved": {"id": id, "version": 9}}),
+        )
+        .await
+        .expect_problem(422);
+    assert_eq!(error_fields(&problem), ["saved.version"], "{problem}");
+
+    // Exported with its history and imported under another name, still a study.
+    let file = app.archive().export(&id).await.expect(200);
+    assert_eq!(file["kind"], "study");
+    assert_eq!(file["versions"][1]["study"]["parameters"][0]["steps"], 4);
+    let imported = app
+        .archive()
+        .import(&file, Some("kp sweep, imported"))
+        .await
+        .expect(201);
+    assert_eq!(
+        (imported["kind"].as_str(), imported["version"].as_i64()),
+        (Some("study"), Some(2))
+    );
+    assert_eq!(imported["study"], second["study"]);
+}

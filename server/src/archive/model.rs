@@ -37,6 +37,29 @@ pub struct ScenarioRow {
     /// Who may manage it; `None` for a scenario archived before accounts (admins only).
     pub owner: Option<String>,
     pub visibility: Visibility,
+    pub kind: Kind,
+}
+
+/// What an archive entry holds: a scenario, or a study definition (saved studies share the
+/// archive's names, versions, tags and access with scenarios).
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, sqlx::Type, ToSchema,
+)]
+#[serde(rename_all = "lowercase")]
+#[sqlx(rename_all = "lowercase")]
+pub enum Kind {
+    #[default]
+    Scenario,
+    Study,
+}
+
+impl Kind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Kind::Scenario => "scenario",
+            Kind::Study => "study",
+        }
+    }
 }
 
 /// A row of the `scenario_versions` table.
@@ -77,6 +100,11 @@ pub struct ScenarioBody {
     /// A (partial) scenario document; it is validated and stored resolved.
     #[schema(value_type = Option<Object>)]
     pub scenario: Option<serde_json::Value>,
+    /// Instead of `scenario`: a study definition as `POST /api/v1/studies` takes it, less
+    /// its `name` (the archive's names it). It is checked as a study is, members included,
+    /// and saved as a study: run it with `POST /api/v1/studies {"saved": {"id"}}`.
+    #[schema(value_type = Option<Object>)]
+    pub study: Option<serde_json::Value>,
 }
 
 /// The name, description, tags and author of one version, checked.
@@ -179,17 +207,31 @@ pub struct NewVersion {
     pub original_created_at: Option<String>,
 }
 
-/// A version to write: checked fields and a validated scenario.
+/// A version to write: checked fields and a validated scenario or study definition.
 pub struct Draft {
     pub metadata: Metadata,
-    /// The resolved scenario, JSON.
+    pub kind: Kind,
+    /// The resolved scenario, or the checked study definition, JSON.
     pub scenario: String,
 }
 
 impl ScenarioBody {
+    /// The study definition the body carries, taken out to be checked by the studies
+    /// service before [`ScenarioBody::parse`].
+    pub fn take_study(&mut self) -> Option<serde_json::Value> {
+        self.study.take()
+    }
+
     /// The version to write, or every problem with the body. Scenario fields are named
-    /// relative to the scenario, as `POST /api/v1/jobs` names them.
-    pub fn parse(self, author: &str) -> Result<Draft, Vec<FieldError>> {
+    /// relative to the scenario, as `POST /api/v1/jobs` names them, and a study's relative
+    /// to the study, as `POST /api/v1/studies` does. `study` is the body's study definition
+    /// as the studies service checked it (the caller takes it out of the body first, with
+    /// [`ScenarioBody::take_study`]): its canonical JSON, or its problems.
+    pub fn parse(
+        self,
+        author: &str,
+        study: Option<Result<String, Vec<FieldError>>>,
+    ) -> Result<Draft, Vec<FieldError>> {
         let mut c = Checker::new();
         let fields = MetadataFields {
             name: self.name,
@@ -197,19 +239,34 @@ impl ScenarioBody {
             tags: self.tags,
         };
         let metadata = fields.check(&mut c, author);
-        let scenario = match self.scenario {
-            Some(document) => crate::input::scenario(document)
+        let document = match (self.scenario, study) {
+            (Some(_), Some(_)) => {
+                c.push("study", "give a scenario or a study definition, not both");
+                None
+            }
+            (Some(document), None) => crate::input::scenario(document)
                 .map_err(|errors| c.extend(errors))
-                .ok(),
-            None => {
-                c.push("scenario", "required: the scenario document");
+                .ok()
+                .map(|scenario| (Kind::Scenario, crate::input::stored(&scenario))),
+            (None, Some(study)) => study
+                .map_err(|errors| c.extend(errors))
+                .ok()
+                .map(|definition| (Kind::Study, definition)),
+            (None, None) => {
+                c.push(
+                    "scenario",
+                    "required: the scenario document (or, to save a study, its definition as `study`)",
+                );
                 None
             }
         };
-        let draft = metadata.zip(scenario).map(|(metadata, scenario)| Draft {
-            metadata,
-            scenario: crate::input::stored(&scenario),
-        });
+        let draft = metadata
+            .zip(document)
+            .map(|(metadata, (kind, scenario))| Draft {
+                metadata,
+                kind,
+                scenario,
+            });
         c.into_result(draft)
             .map(|draft| draft.expect("a draft when nothing was reported"))
     }
@@ -223,6 +280,8 @@ pub struct ListQuery {
     q: Option<String>,
     /// Only scenarios with this tag (ignoring case).
     tag: Option<String>,
+    /// `scenario` (the default) or `study`: saved study definitions.
+    kind: Option<String>,
     /// Page size, 1 to 100 (default 20).
     limit: Option<String>,
     /// The `next_cursor` of the previous page.
@@ -234,6 +293,7 @@ pub struct ListQuery {
 pub struct ScenarioList {
     pub text: Option<String>,
     pub tag: Option<String>,
+    pub kind: Kind,
     pub page: PageRequest,
 }
 
@@ -245,6 +305,14 @@ impl ListQuery {
             c.max_chars("q", text, MAX_QUERY_CHARS);
         }
         let tag = self.tag.as_deref().map(str::trim).filter(|t| !t.is_empty());
+        let kind = match self.kind.as_deref().map(str::trim) {
+            None | Some("" | "scenario") => Kind::Scenario,
+            Some("study") => Kind::Study,
+            Some(other) => {
+                c.push("kind", format!("{other:?} is not `scenario` or `study`"));
+                Kind::Scenario
+            }
+        };
         let page = PageRequest::parse(
             self.limit.as_deref(),
             self.cursor.as_deref(),
@@ -255,6 +323,7 @@ impl ListQuery {
         c.into_result(ScenarioList {
             text: text.map(str::to_string),
             tag: tag.map(str::to_string),
+            kind,
             page,
         })
     }
@@ -375,6 +444,7 @@ pub struct ScenarioSummary {
     pub latest_version: i64,
     pub owner: Option<String>,
     pub visibility: Visibility,
+    pub kind: Kind,
 }
 
 impl From<&ScenarioRow> for ScenarioSummary {
@@ -390,6 +460,7 @@ impl From<&ScenarioRow> for ScenarioSummary {
             latest_version: row.latest_version,
             owner: row.owner.clone(),
             visibility: row.visibility,
+            kind: row.kind,
         }
     }
 }
@@ -412,9 +483,16 @@ pub struct ScenarioVersion {
     /// An imported version's author and date in the file it came from.
     pub original_author: Option<String>,
     pub original_created_at: Option<String>,
-    /// The resolved scenario document (validated, every default filled in).
-    #[schema(value_type = Object)]
-    pub scenario: serde_json::Value,
+    pub kind: Kind,
+    /// The resolved scenario document (validated, every default filled in); absent for a
+    /// saved study.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub scenario: Option<serde_json::Value>,
+    /// A saved study's definition, as checked (its `name` is the archive's).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub study: Option<serde_json::Value>,
     /// Who manages the scenario (null: archived before accounts; admins do).
     pub owner: Option<String>,
     pub visibility: Visibility,
@@ -447,7 +525,9 @@ impl ScenarioVersion {
             created_at: row.created_at.clone(),
             original_author: row.original_author.clone(),
             original_created_at: row.original_created_at.clone(),
-            scenario: stored_json(&row.scenario),
+            kind: archived.row.kind,
+            scenario: (archived.row.kind == Kind::Scenario).then(|| stored_json(&row.scenario)),
+            study: (archived.row.kind == Kind::Study).then(|| stored_json(&row.scenario)),
             owner: archived.row.owner.clone(),
             visibility: archived.row.visibility,
             grants: archived.grants.clone(),

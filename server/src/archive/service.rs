@@ -5,8 +5,8 @@ use sim_core::{FieldError, ValidScenario};
 
 use super::diff;
 use super::model::{
-    Access, Archived, Change, Draft, Level, NewVersion, ScenarioList, ScenarioRow, VersionRow,
-    Visibility,
+    Access, Archived, Change, Draft, Kind, Level, NewVersion, ScenarioList, ScenarioRow,
+    VersionRow, Visibility,
 };
 use super::store::{ArchiveStore, Write};
 use super::transfer::ExportFile;
@@ -155,7 +155,12 @@ impl ArchiveService {
         };
         match self
             .store
-            .create(&id, &principal.user, std::slice::from_ref(&version))
+            .create(
+                &id,
+                &principal.user,
+                draft.kind,
+                std::slice::from_ref(&version),
+            )
             .await?
         {
             Write::Done { latest } => {
@@ -185,6 +190,19 @@ impl ArchiveService {
     ) -> Result<(Written, Archived), ArchiveError> {
         let archived = self.find(principal, id).await?;
         require(principal, &archived, Level::Edit, "writing a version")?;
+        if draft.kind != archived.row.kind {
+            let (field, message) = match archived.row.kind {
+                Kind::Study => (
+                    "study",
+                    format!("{id} is a saved study: send its new definition as `study`"),
+                ),
+                Kind::Scenario => (
+                    "scenario",
+                    format!("{id} is a scenario: send its new document as `scenario`"),
+                ),
+            };
+            return Err(ArchiveError::Invalid(vec![FieldError::new(field, message)]));
+        }
         if draft.metadata.name != archived.row.name {
             require(principal, &archived, Level::Manage, "renaming a scenario")?;
         }
@@ -260,6 +278,7 @@ impl ArchiveService {
             .store
             .list(
                 reader,
+                query.kind,
                 query.text.as_deref(),
                 query.tag.as_deref(),
                 page.cursor,
@@ -353,11 +372,16 @@ impl ArchiveService {
     pub async fn import(
         &self,
         principal: &Principal,
+        kind: Kind,
         versions: Vec<NewVersion>,
     ) -> Result<(VersionRow, Archived), ArchiveError> {
         principal.require(Role::Editor, "importing a scenario")?;
         let id = uuid::Uuid::now_v7().to_string();
-        match self.store.create(&id, &principal.user, &versions).await? {
+        match self
+            .store
+            .create(&id, &principal.user, kind, &versions)
+            .await?
+        {
             Write::Done { latest } => {
                 tracing::info!(scenario = %id, versions = versions.len(), "scenario imported");
                 let detail = format!("{} versions", versions.len());
@@ -393,6 +417,15 @@ impl ArchiveService {
             ArchiveError::Invalid(vec![FieldError::new(field, message)])
         };
         let scenario = match self.find(principal, id).await {
+            Ok(archived) if archived.row.kind == Kind::Study => {
+                return Err(invalid(
+                    "scenario_id",
+                    format!(
+                        "{id} is a saved study, not a scenario: run it with \
+                         POST /api/v1/studies {{\"saved\": {{\"id\": \"{id}\"}}}}"
+                    ),
+                ));
+            }
             Ok(archived) => archived.row,
             Err(ArchiveError::NotFound(_)) => {
                 return Err(invalid(
@@ -432,5 +465,48 @@ impl ArchiveService {
             )
         })?;
         Ok((valid, number))
+    }
+
+    /// The study definition saved as `id`, version `version` (the latest if `None`): the
+    /// definition as checked when it was saved, its version number and the archive's name
+    /// for it. No such saved study or version is a problem with the `saved` fields.
+    pub async fn saved_study(
+        &self,
+        principal: &Principal,
+        id: &str,
+        version: Option<i64>,
+    ) -> Result<(serde_json::Value, i64, String), ArchiveError> {
+        let invalid = |field: &str, message: String| {
+            ArchiveError::Invalid(vec![FieldError::new(field, message)])
+        };
+        let saved = match self.find(principal, id).await {
+            Ok(archived) if archived.row.kind == Kind::Study => archived.row,
+            Ok(_) => {
+                return Err(invalid(
+                    "saved.id",
+                    format!(
+                        "{id} is an archived scenario, not a saved study: use it as \
+                         `base: {{\"scenario_id\": \"{id}\"}}`"
+                    ),
+                ));
+            }
+            Err(ArchiveError::NotFound(_)) => {
+                return Err(invalid("saved.id", format!("there is no saved study {id}")));
+            }
+            Err(error) => return Err(error),
+        };
+        let number = version.unwrap_or(saved.latest_version);
+        let Some(row) = self.store.version(id, number).await? else {
+            return Err(invalid(
+                "saved.version",
+                format!(
+                    "saved study {id} has no version {number}; its versions are 1 to {}",
+                    saved.latest_version
+                ),
+            ));
+        };
+        let definition = serde_json::from_str(&row.scenario)
+            .map_err(|error| StoreError::Corrupt(format!("a saved study is not JSON: {error}")))?;
+        Ok((definition, number, row.name))
     }
 }

@@ -4,7 +4,7 @@
 
 use sqlx::{Sqlite, SqlitePool, Transaction};
 
-use super::model::{Access, Grant, Metadata, NewVersion, ScenarioRow, VersionRow};
+use super::model::{Access, Grant, Kind, Metadata, NewVersion, ScenarioRow, VersionRow};
 use crate::db::{Database, Room, StoreResult};
 use crate::text::{name_key, name_skeleton};
 
@@ -23,7 +23,7 @@ pub struct ArchiveStore {
 macro_rules! scenario_columns {
     () => {
         "id, name, description, tags, author, created_at, updated_at, latest_version, touched, \
-         owner, visibility"
+         owner, visibility, kind"
     };
 }
 macro_rules! version_columns {
@@ -99,6 +99,7 @@ impl ArchiveStore {
     pub async fn list(
         &self,
         reader: Option<&str>,
+        kind: Kind,
         text: Option<&str>,
         tag: Option<&str>,
         before_touched: Option<i64>,
@@ -108,7 +109,7 @@ impl ArchiveStore {
         Ok(sqlx::query_as(concat!(
             "SELECT ",
             scenario_columns!(),
-            " FROM scenarios WHERE (?1 IS NULL OR name LIKE ?1 ESCAPE '\\' OR description LIKE ?1 ESCAPE '\\') \
+            " FROM scenarios WHERE kind = ?6 AND (?1 IS NULL OR name LIKE ?1 ESCAPE '\\' OR description LIKE ?1 ESCAPE '\\') \
              AND (?2 IS NULL OR EXISTS \
                   (SELECT 1 FROM json_each(scenarios.tags) WHERE lower(value) = lower(?2))) \
              AND (?3 IS NULL OR touched < ?3) \
@@ -122,6 +123,7 @@ impl ArchiveStore {
         .bind(before_touched)
         .bind(limit)
         .bind(reader)
+        .bind(kind)
         .fetch_all(&self.reader)
         .await?)
     }
@@ -173,6 +175,7 @@ impl ArchiveStore {
         &self,
         id: &str,
         owner: &str,
+        kind: Kind,
         versions: &[NewVersion],
     ) -> StoreResult<Write> {
         let (Some(first), Some(last)) = (versions.first(), versions.last()) else {
@@ -187,9 +190,9 @@ impl ArchiveStore {
         sqlx::query(
             "INSERT INTO scenarios \
              (id, name, name_key, name_skeleton, description, tags, author, created_at, updated_at, \
-              latest_version, touched, owner) \
+              latest_version, touched, owner, kind) \
              VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, \
-              (SELECT coalesce(max(touched), 0) + 1 FROM scenarios), ?)",
+              (SELECT coalesce(max(touched), 0) + 1 FROM scenarios), ?, ?)",
         )
         .bind(id)
         .bind(&last.metadata.name)
@@ -202,6 +205,7 @@ impl ArchiveStore {
         .bind(&now)
         .bind(last.version)
         .bind(owner)
+        .bind(kind)
         .execute(&mut *tx)
         .await?;
         let mut latest = None;

@@ -6,7 +6,7 @@ use sim_core::{Checker, FieldError};
 use utoipa::{IntoParams, ToSchema};
 
 use super::model::{
-    MAX_AUTHOR_CHARS, MetadataFields, NewVersion, ScenarioRow, VersionRow, check_document,
+    Kind, MAX_AUTHOR_CHARS, MetadataFields, NewVersion, ScenarioRow, VersionRow, check_document,
     check_name,
 };
 use crate::text::check_line;
@@ -37,6 +37,10 @@ pub struct ExportedVersion {
     pub tags: Option<Vec<String>>,
     #[schema(value_type = Option<Object>)]
     pub scenario: Option<serde_json::Value>,
+    /// A saved study's definition, in place of `scenario`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub study: Option<serde_json::Value>,
 }
 
 /// `GET /api/v1/scenarios/{id}/export`, `POST /api/v1/scenarios/import`: a scenario with
@@ -48,6 +52,9 @@ pub struct ExportFile {
     pub format: Option<String>,
     /// Always 1.
     pub format_version: Option<i64>,
+    /// `study` for a saved study; absent for a scenario.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kind: Option<Kind>,
     pub scenario: Option<ExportedScenario>,
     pub versions: Option<Vec<ExportedVersion>>,
 }
@@ -64,9 +71,11 @@ impl ExportFile {
     /// The file of scenario `scenario` with its history `versions`, oldest first.
     pub fn new(scenario: ScenarioRow, versions: Vec<VersionRow>) -> ExportFile {
         let tags = |text: &str| serde_json::from_str(text).ok();
+        let study = scenario.kind == Kind::Study;
         ExportFile {
             format: Some(EXPORT_FORMAT.to_string()),
             format_version: Some(EXPORT_FORMAT_VERSION),
+            kind: study.then_some(Kind::Study),
             scenario: Some(ExportedScenario {
                 name: Some(scenario.name),
                 description: Some(scenario.description),
@@ -78,14 +87,23 @@ impl ExportFile {
                 versions
                     .into_iter()
                     // An imported version keeps the author and date it was first written with.
-                    .map(|row| ExportedVersion {
-                        version: Some(row.version),
-                        created_at: Some(row.original_created_at.unwrap_or(row.created_at)),
-                        author: Some(row.original_author.unwrap_or(row.author)),
-                        tags: tags(&row.tags),
-                        name: Some(row.name),
-                        description: Some(row.description),
-                        scenario: serde_json::from_str(&row.scenario).ok(),
+                    .map(|row| {
+                        let document = serde_json::from_str(&row.scenario).ok();
+                        let (scenario, study) = if study {
+                            (None, document)
+                        } else {
+                            (document, None)
+                        };
+                        ExportedVersion {
+                            version: Some(row.version),
+                            created_at: Some(row.original_created_at.unwrap_or(row.created_at)),
+                            author: Some(row.original_author.unwrap_or(row.author)),
+                            tags: tags(&row.tags),
+                            name: Some(row.name),
+                            description: Some(row.description),
+                            scenario,
+                            study,
+                        }
                     })
                     .collect(),
             ),
@@ -99,7 +117,10 @@ impl ExportFile {
         self,
         rename: Option<String>,
         importer: &str,
-    ) -> Result<Vec<NewVersion>, Vec<FieldError>> {
+        studies: Vec<Option<Result<String, Vec<FieldError>>>>,
+    ) -> Result<(Kind, Vec<NewVersion>), Vec<FieldError>> {
+        let kind = self.kind.unwrap_or_default();
+        let mut studies = studies.into_iter();
         let mut c = Checker::new();
         if self.format.as_deref() != Some(EXPORT_FORMAT) {
             c.push("format", format!("must be {EXPORT_FORMAT:?}"));
@@ -161,19 +182,47 @@ impl ExportFile {
                 tags: version.tags,
             };
             let metadata = fields.check(&mut item, importer);
-            let scenario = check_document(&mut item, "scenario", version.scenario);
-            if let (Some(metadata), Some(scenario)) = (metadata, scenario) {
+            let document = match kind {
+                Kind::Scenario => check_document(&mut item, "scenario", version.scenario)
+                    .map(|scenario| crate::input::stored(&scenario)),
+                Kind::Study => match studies.next().flatten() {
+                    Some(Ok(definition)) => Some(definition),
+                    Some(Err(errors)) => {
+                        item.at("study").extend(errors);
+                        None
+                    }
+                    None => {
+                        item.push("study", "required: the saved study's definition");
+                        None
+                    }
+                },
+            };
+            if let (Some(metadata), Some(document)) = (metadata, document) {
                 checked.push(NewVersion {
                     version: expected,
                     metadata,
-                    scenario: crate::input::stored(&scenario),
+                    scenario: document,
                     original_author,
                     original_created_at: created_at,
                 });
             }
         }
         drop(list);
-        c.into_result(checked)
+        c.into_result((kind, checked))
+    }
+
+    /// A saved study's definitions, one per version (`None` where a version has none),
+    /// taken out of the file to be checked by the studies service before
+    /// [`ExportFile::parse`]; empty for a scenario.
+    pub fn take_studies(&mut self) -> Vec<Option<serde_json::Value>> {
+        if self.kind != Some(Kind::Study) {
+            return Vec::new();
+        }
+        self.versions
+            .iter_mut()
+            .flatten()
+            .map(|version| version.study.take())
+            .collect()
     }
 }
 

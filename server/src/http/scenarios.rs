@@ -12,8 +12,8 @@ use super::extract::{ApiJson, ApiQuery, ImportJson};
 use crate::accounts::Principal;
 use crate::app::state::AppState;
 use crate::archive::model::{
-    Access, Archived, Diff, JobsDiffQuery, ListQuery, ScenarioBody, ScenarioPage, ScenarioSummary,
-    ScenarioVersion, VersionList, VersionRow, VersionSummary,
+    Access, Archived, Diff, Draft, JobsDiffQuery, ListQuery, ScenarioBody, ScenarioPage,
+    ScenarioSummary, ScenarioVersion, VersionList, VersionRow, VersionSummary,
 };
 use crate::archive::service::diff_documents;
 use crate::archive::transfer::{ExportFile, ImportQuery};
@@ -42,7 +42,21 @@ fn written(row: &VersionRow, archived: &Archived, status: StatusCode, changed: b
     (status, [(header::LOCATION, location)], Json(resource)).into_response()
 }
 
-/// Archive a new scenario (version 1).
+/// The version a body asks to write; a study definition is checked by the studies
+/// service, as a study to run would be.
+async fn draft(
+    state: &AppState,
+    principal: &Principal,
+    mut body: ScenarioBody,
+) -> Result<Draft, AppError> {
+    let study = match body.take_study() {
+        Some(definition) => Some(state.studies.check_saved(principal, definition).await?),
+        None => None,
+    };
+    Ok(body.parse(&principal.user, study)?)
+}
+
+/// Archive a new scenario, or a study definition (version 1).
 #[utoipa::path(post, path = "/api/v1/scenarios", tag = "scenarios", request_body = ScenarioBody,
     responses(
         (status = 201, description = "Stored as version 1", body = ScenarioVersion,
@@ -56,7 +70,7 @@ async fn create(
     principal: Principal,
     ApiJson(body): ApiJson<ScenarioBody>,
 ) -> Result<Response, AppError> {
-    let draft = body.parse(&principal.user)?;
+    let draft = draft(&state, &principal, body).await?;
     let (row, archived) = state.archive.create(&principal, draft).await?;
     Ok(written(&row, &archived, StatusCode::CREATED, true))
 }
@@ -80,7 +94,7 @@ async fn update(
     Path(id): Path<String>,
     ApiJson(body): ApiJson<ScenarioBody>,
 ) -> Result<Response, AppError> {
-    let draft = body.parse(&principal.user)?;
+    let draft = draft(&state, &principal, body).await?;
     let (version, archived) = state.archive.update(&principal, &id, draft).await?;
     let status = if version.changed {
         StatusCode::CREATED
@@ -261,9 +275,16 @@ async fn import(
     State(state): State<AppState>,
     principal: Principal,
     ApiQuery(query): ApiQuery<ImportQuery>,
-    ImportJson(file): ImportJson<ExportFile>,
+    ImportJson(mut file): ImportJson<ExportFile>,
 ) -> Result<Response, AppError> {
-    let versions = file.parse(query.rename, &principal.user)?;
-    let (row, archived) = state.archive.import(&principal, versions).await?;
+    let mut studies = Vec::new();
+    for definition in file.take_studies() {
+        studies.push(match definition {
+            Some(definition) => Some(state.studies.check_saved(&principal, definition).await?),
+            None => None,
+        });
+    }
+    let (kind, versions) = file.parse(query.rename, &principal.user, studies)?;
+    let (row, archived) = state.archive.import(&principal, kind, versions).await?;
     Ok(written(&row, &archived, StatusCode::CREATED, true))
 }

@@ -124,8 +124,9 @@ fn check(document: Value, limits: &Limits) -> Result<bool, TestCaseError> {
         description: None,
         tags: None,
         scenario: Some(document.clone()),
+        study: None,
     };
-    match body.parse("tester") {
+    match body.parse("tester", None) {
         Ok(_) => prop_assert!(scenario(document.clone()).is_ok()),
         Err(errors) => check_errors(&errors)?,
     }

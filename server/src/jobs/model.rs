@@ -114,7 +114,8 @@ pub struct JobRow {
     pub pinned: bool,
     /// When retention dropped the trace (RFC 3339 UTC); its metrics and verdicts stay.
     pub trace_dropped_at: Option<String>,
-    /// The run's reproducibility receipt (`receipt::Receipt`), JSON; set when it succeeded.
+    /// The run's reproducibility receipt (`receipt::Receipt`), JSON; set when it ended (a
+    /// failed run's has no trace hash).
     pub receipt: Option<String>,
     /// The study and member this job re-runs, if it is a member's re-run.
     pub rerun_of_study: Option<String>,
@@ -167,8 +168,9 @@ pub struct JobResource {
     /// True once retention dropped the trace: its metrics and verdicts are still here,
     /// and reading the trace answers 410 Gone.
     pub trace_dropped: bool,
-    /// What ran and what it produced (succeeded jobs); `POST /api/v1/jobs/{id}/verify`
-    /// runs the job again and holds the new run to it.
+    /// What ran and what it produced, once the job ended (a failed run's has no trace
+    /// hash); `POST /api/v1/jobs/{id}/verify` runs a succeeded job again and holds the new
+    /// run to it.
     #[schema(value_type = Option<crate::receipt::Receipt>)]
     pub receipt: Option<serde_json::Value>,
     /// The study member this job re-runs with its trace, if it is such a re-run.

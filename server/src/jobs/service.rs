@@ -590,12 +590,12 @@ mod tests {
         let (jobs, archive) = service().await;
         let alice = Principal::system("alice", Role::Editor);
         let (first, _) = archive
-            .create(&alice, body(2e-12).parse("alice").unwrap())
+            .create(&alice, body(2e-12).parse("alice", None).unwrap())
             .await
             .unwrap();
         let id = first.scenario_id.clone();
         let (second, _) = archive
-            .update(&alice, &id, body(6e-12).parse("alice").unwrap())
+            .update(&alice, &id, body(6e-12).parse("alice", None).unwrap())
             .await
             .unwrap();
         assert_eq!((second.version.version, second.changed), (2, true));

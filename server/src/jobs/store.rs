@@ -284,10 +284,16 @@ impl JobStore {
         id: &str,
         owner: &str,
         duration_s: f64,
-        ended: Result<(&Results, &Receipt), &str>,
+        ended: Result<(&Results, &Receipt), (&str, &Receipt)>,
     ) -> StoreResult<bool> {
-        let receipt = ended.ok().map(|(_, receipt)| receipt.to_text());
-        let ended = ended.map(|(results, _)| results);
+        // A failed run has a receipt too (no trace hash): what build, kernel and scenario
+        // it failed on.
+        let receipt = match ended {
+            Ok((_, receipt)) | Err((_, receipt)) => receipt.to_text(),
+        };
+        let ended = ended
+            .map(|(results, _)| results)
+            .map_err(|(error, _)| error);
         let (status, metrics, verdicts, disturbances, characteristic, error) = match ended {
             Ok(Results::Transient { outcome, .. }) => (
                 JobStatus::Succeeded,
@@ -669,7 +675,7 @@ mod tests {
         // Its failure is small and is stored.
         assert!(
             store
-                .finish("c", "w", 1.0, Err("storage full"))
+                .finish("c", "w", 1.0, Err(("storage full", &RECEIPT)))
                 .await
                 .unwrap()
         );
@@ -724,7 +730,7 @@ mod tests {
         );
         assert!(
             store
-                .finish("b", "w", 1.0, Err("storage full"))
+                .finish("b", "w", 1.0, Err(("storage full", &RECEIPT)))
                 .await
                 .unwrap()
         );

@@ -298,6 +298,8 @@ impl Pool {
 
         let time_cap = Duration::from_secs_f64(self.settings.time_cap_s.max(0.0));
         let fault_injection = self.settings.fault_injection;
+        // What a failure is recorded with: the stored scenario's, with no trace.
+        let receipt = Receipt::of_document(&job.scenario, None);
         let run_control = Arc::clone(&control);
         let mut handle =
             tokio::task::spawn_blocking(move || compute(&job, &run_control, fault_injection));
@@ -355,10 +357,10 @@ impl Pool {
                     "the run exceeded the per-job time cap of {} s and was stopped",
                     self.settings.time_cap_s
                 );
-                self.fail(&id, owner, duration_s, &error).await
+                self.fail(&id, owner, duration_s, &error, &receipt).await
             }
             (Err(failure), _) => {
-                self.fail(&id, owner, duration_s, &failure.to_string())
+                self.fail(&id, owner, duration_s, &failure.to_string(), &receipt)
                     .await
             }
         };
@@ -376,9 +378,18 @@ impl Pool {
         }
     }
 
-    async fn fail(&self, id: &str, owner: &str, duration_s: f64, error: &str) -> StoreResult<bool> {
+    async fn fail(
+        &self,
+        id: &str,
+        owner: &str,
+        duration_s: f64,
+        error: &str,
+        receipt: &Receipt,
+    ) -> StoreResult<bool> {
         tracing::warn!(job = %id, %error, "run failed");
-        self.store.finish(id, owner, duration_s, Err(error)).await
+        self.store
+            .finish(id, owner, duration_s, Err((error, receipt)))
+            .await
     }
 
     async fn store_results(
@@ -397,7 +408,12 @@ impl Pool {
         {
             // No room for the results: the job fails and says why; the rest goes on.
             Err(full @ StoreError::Full(_)) => {
-                self.fail(id, owner, duration_s, &full.to_string()).await
+                let receipt = Receipt {
+                    trace_sha256: None,
+                    ..receipt.clone()
+                };
+                self.fail(id, owner, duration_s, &full.to_string(), &receipt)
+                    .await
             }
             written => written,
         };

@@ -41,11 +41,33 @@ pub struct StudyResource {
     /// The archived scenario and version of the base, if it came from the archive.
     pub scenario_id: Option<String>,
     pub scenario_version: Option<i64>,
-    /// The definition as sent.
+    /// The saved study (archive id and version) it was created from, if it was.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub saved: Option<SavedRef>,
+    /// The definition as sent (as saved, for a study from the archive).
     #[schema(value_type = Object)]
     pub definition: Value,
     pub created_at: String,
     pub finished_at: Option<String>,
+}
+
+/// A saved study in the archive, by id and version.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct SavedRef {
+    pub id: String,
+    /// The latest if absent (in a request); always given in an answer.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub version: Option<i64>,
+}
+
+/// `POST /api/v1/studies` of a saved study: run version `saved.version` of it, named as
+/// the archive names it unless `name` is given.
+#[derive(Debug, Clone, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct FromSaved {
+    pub saved: SavedRef,
+    pub name: Option<String>,
 }
 
 /// A study in a list.

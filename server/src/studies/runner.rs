@@ -125,13 +125,11 @@ struct Prepared {
 impl Prepared {
     fn of(study: &StudyRow, keep: KeepTraces, done: &Done) -> Prepared {
         let document = done.scenario.as_ref().map(crate::input::stored);
-        // A member that ran has a receipt; one that failed before its run has none.
-        let receipt = match (&done.outcome, &document) {
-            (Some(_), Some(document)) => {
-                Some(Receipt::of_document(document, done.trace_sha256.clone()).to_text())
-            }
-            _ => None,
-        };
+        // A member with a scenario has a receipt (a failed run's has no trace hash); one
+        // whose scenario does not validate has none.
+        let receipt = document
+            .as_ref()
+            .map(|document| Receipt::of_document(document, done.trace_sha256.clone()).to_text());
         let kept = done.outcome.is_some()
             && match keep {
                 KeepTraces::All => true,

@@ -10,7 +10,9 @@ use super::design::{Expansion, Member, expand};
 use super::events::{StudyEvent, StudyEvents};
 use super::local::probe_scenarios;
 use super::members::{base_document, check_members, check_paths, resolved};
-use super::model::{MemberItem, MemberPage, StudyPage, StudyResource, StudySummary};
+use super::model::{
+    FromSaved, MemberItem, MemberPage, SavedRef, StudyPage, StudyResource, StudySummary,
+};
 use super::runner::StudyRunner;
 use super::store::{MemberQuery, MemberRow, NewStudy, StudyRow, StudyStore, values_text};
 use crate::accounts::model::Forbidden;
@@ -84,6 +86,18 @@ pub struct StudyService {
 /// A study's columns, its first members, and a boundary search's probes per round.
 type FirstMembers = (Vec<String>, Vec<Member>, Option<u32>);
 
+/// A definition checked whole, ready to store.
+struct Checked {
+    definition: StudyDefinition,
+    plan: StudyPlan,
+    /// The resolved base, and the archived scenario and version it came from.
+    base: Value,
+    archived: Option<(String, i64)>,
+    columns: Vec<String>,
+    members: Vec<Member>,
+    probes: Option<u32>,
+}
+
 /// A study's first members as stored: JSON lists of values in column order.
 fn stored_members(members: &[Member]) -> Vec<String> {
     members.iter().map(|m| values_text(&m.values)).collect()
@@ -111,24 +125,20 @@ impl StudyService {
     }
 
     /// Checks the definition, expands and validates every member, and stores the study
-    /// and its members in one transaction; nothing is stored if anything fails.
-    pub async fn create(
-        &self,
-        principal: &Principal,
-        definition: Value,
-    ) -> Result<StudyRow, StudyError> {
+    /// and its members in one transaction; nothing is stored if anything fails. `body` is
+    /// a definition, or `{"saved": {"id", "version"}, "name"}`: a saved study.
+    pub async fn create(&self, principal: &Principal, body: Value) -> Result<StudyRow, StudyError> {
         principal.require(Role::Editor, "creating a study")?;
+        let (definition, saved) = match body.get("saved") {
+            Some(_) => self.saved_definition(principal, body).await?,
+            None => (body, None),
+        };
         let text = definition.to_string();
-        let definition: StudyDefinition =
-            crate::input::from_value(definition).map_err(|error| vec![error])?;
-        let plan = definition.check()?;
-        let (base, archived) = self.base(principal, &plan).await?;
-        check_paths(&plan, &base)?;
-        let (columns, members, probes) = self.first_members(&plan, &base)?;
+        let checked = self.check(principal, definition).await?;
         let id = uuid::Uuid::now_v7().to_string();
-        let base_text = base.to_string();
-        let columns_text = serde_json::to_string(&columns).expect("paths serialise");
-        let keep = match plan.keep_traces {
+        let base_text = checked.base.to_string();
+        let columns_text = serde_json::to_string(&checked.columns).expect("paths serialise");
+        let keep = match checked.plan.keep_traces {
             super::definition::KeepTraces::None => "none",
             super::definition::KeepTraces::Failed => "failed",
             super::definition::KeepTraces::All => "all",
@@ -138,25 +148,103 @@ impl StudyService {
             .insert(
                 NewStudy {
                     id: &id,
-                    name: &plan.name,
+                    name: &checked.plan.name,
                     owner: &principal.user,
                     definition: &text,
                     base: &base_text,
                     columns: &columns_text,
-                    scenario_id: archived.as_ref().map(|(id, _)| id.as_str()),
-                    scenario_version: archived.as_ref().map(|(_, v)| *v),
+                    scenario_id: checked.archived.as_ref().map(|(id, _)| id.as_str()),
+                    scenario_version: checked.archived.as_ref().map(|(_, v)| *v),
                     keep_traces: keep,
-                    probes,
+                    probes: checked.probes,
+                    saved: saved.as_ref().map(|(id, v)| (id.as_str(), *v)),
                 },
-                &stored_members(&members),
+                &stored_members(&checked.members),
             )
             .await?;
-        tracing::info!(study = %id, members = members.len(), "study created");
+        tracing::info!(study = %id, members = checked.members.len(), "study created");
         self.wake.wake();
         self.audit
-            .record(principal, "study.create", Some(&id), Some(&plan.name))
+            .record(
+                principal,
+                "study.create",
+                Some(&id),
+                Some(&checked.plan.name),
+            )
             .await?;
         Ok(row)
+    }
+
+    /// The definition a saved study holds, named, and the saved study's id and version.
+    async fn saved_definition(
+        &self,
+        principal: &Principal,
+        body: Value,
+    ) -> Result<(Value, Option<(String, i64)>), StudyError> {
+        let request: FromSaved = crate::input::from_value(body).map_err(|error| vec![error])?;
+        let (mut definition, version, name) = self
+            .archive
+            .saved_study(principal, &request.saved.id, request.saved.version)
+            .await?;
+        if let Some(object) = definition.as_object_mut() {
+            object.insert("name".into(), Value::String(request.name.unwrap_or(name)));
+        }
+        Ok((definition, Some((request.saved.id, version))))
+    }
+
+    /// Everything `create` checks, nothing stored.
+    async fn check(&self, principal: &Principal, definition: Value) -> Result<Checked, StudyError> {
+        let definition: StudyDefinition =
+            crate::input::from_value(definition).map_err(|error| vec![error])?;
+        let plan = definition.clone().check()?;
+        let (base, archived) = self.base(principal, &plan).await?;
+        check_paths(&plan, &base)?;
+        let (columns, members, probes) = self.first_members(&plan, &base)?;
+        Ok(Checked {
+            definition,
+            plan,
+            base,
+            archived,
+            columns,
+            members,
+            probes,
+        })
+    }
+
+    /// A study definition to save in the archive, checked as [`StudyService::create`]
+    /// checks one (an archived base resolved, every member expanded and validated) but not
+    /// stored: its canonical JSON, without `name` (the archive's names it), or its
+    /// problems, named relative to the definition.
+    pub async fn check_saved(
+        &self,
+        principal: &Principal,
+        mut definition: Value,
+    ) -> Result<Result<String, Vec<FieldError>>, StudyError> {
+        let Some(object) = definition.as_object_mut() else {
+            let error = FieldError::new("study", "must be a study definition: a JSON object");
+            return Ok(Err(vec![error]));
+        };
+        if object.contains_key("name") {
+            let error = FieldError::new(
+                "name",
+                "a saved study is named by its archive entry: leave `name` out of `study`",
+            );
+            return Ok(Err(vec![error]));
+        }
+        object.insert("name".into(), Value::String("saved study".into()));
+        match self.check(principal, definition).await {
+            Ok(checked) => {
+                let mut canonical =
+                    serde_json::to_value(&checked.definition).expect("a definition serialises");
+                if let Some(object) = canonical.as_object_mut() {
+                    object.remove("name");
+                }
+                Ok(Ok(canonical.to_string()))
+            }
+            Err(StudyError::Invalid(errors))
+            | Err(StudyError::Archive(ArchiveError::Invalid(errors))) => Ok(Err(errors)),
+            Err(error) => Err(error),
+        }
     }
 
     /// The resolved base, and the archived scenario and version it came from.
@@ -277,6 +365,10 @@ impl StudyService {
             keep_traces: row.keep_traces,
             scenario_id: row.scenario_id,
             scenario_version: row.scenario_version,
+            saved: row.saved_id.map(|id| SavedRef {
+                id,
+                version: row.saved_version,
+            }),
             definition: stored_json(&row.definition),
             created_at: row.created_at,
             finished_at: row.finished_at,

@@ -29,6 +29,8 @@ pub struct NewStudy<'a> {
     pub scenario_version: Option<i64>,
     pub keep_traces: &'a str,
     pub probes: Option<u32>,
+    /// The saved study (archive id and version) it was created from.
+    pub saved: Option<(&'a str, i64)>,
 }
 
 /// A study as stored.
@@ -50,6 +52,8 @@ pub struct StudyRow {
     pub created_at: String,
     pub finished_at: Option<String>,
     pub members_total: i64,
+    pub saved_id: Option<String>,
+    pub saved_version: Option<i64>,
 }
 
 /// A member's values as stored: a JSON list in the study's column order, null for a
@@ -85,7 +89,8 @@ macro_rules! study_columns {
     () => {
         "seq, id, name, owner, status, definition, base, columns, scenario_id, \
          scenario_version, keep_traces, probes, boundary, created_at, finished_at, \
-         (SELECT count(*) FROM study_members m WHERE m.study_id = studies.id) AS members_total"
+         (SELECT count(*) FROM study_members m WHERE m.study_id = studies.id) AS members_total, \
+         saved_id, saved_version"
     };
 }
 
@@ -169,8 +174,8 @@ impl StudyStore {
         let mut tx = self.writer.begin_with("BEGIN IMMEDIATE").await?;
         sqlx::query(
             "INSERT INTO studies (id, name, owner, status, definition, base, columns, \
-             scenario_id, scenario_version, keep_traces, probes) \
-             VALUES (?, ?, ?, 'running', ?, ?, ?, ?, ?, ?, ?)",
+             scenario_id, scenario_version, keep_traces, probes, saved_id, saved_version) \
+             VALUES (?, ?, ?, 'running', ?, ?, ?, ?, ?, ?, ?, ?, ?)",
         )
         .bind(study.id)
         .bind(study.name)
@@ -182,6 +187,8 @@ impl StudyStore {
         .bind(study.scenario_version)
         .bind(study.keep_traces)
         .bind(study.probes.map(i64::from))
+        .bind(study.saved.map(|(id, _)| id))
+        .bind(study.saved.map(|(_, version)| version))
         .execute(&mut *tx)
         .await?;
         insert_members(&mut tx, study.id, 0, 0, members).await?;
@@ -880,6 +887,7 @@ mod tests {
                     scenario_version: None,
                     keep_traces: "none",
                     probes: None,
+                    saved: None,
                 },
                 &values,
             )
