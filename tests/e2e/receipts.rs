@@ -109,6 +109,7 @@ async fn a_finished_job_verifies_identical_and_its_receipt_hashes_its_trace() {
     assert_eq!(verified["metrics"]["max_abs_difference"], 0.0);
     assert_eq!(verified["trace"]["identical"], true);
     assert_eq!(verified["trace"]["max_abs_difference"], 0.0);
+    assert_eq!(verified["trace"]["by"], "samples");
     assert!(verified["trace"]["first_differing_time_s"].is_null());
 
     // Viewers may not spend a run; characteristics and unknown jobs are refused.

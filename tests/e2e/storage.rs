@@ -211,6 +211,17 @@ async fn retention_drops_old_unpinned_traces_keeps_their_metrics_and_answers_410
     assert_eq!(job["status"], "succeeded");
     assert_eq!(job["metrics"], metrics, "the metrics stay");
     assert!(job["verdicts"].is_array());
+    // Verify holds a re-run to the receipt's trace hash: the trace itself is gone.
+    let verified = kept
+        .post_json(&format!("/api/v1/jobs/{dropped}/verify"), &json!({}))
+        .await
+        .expect(200);
+    assert_eq!(verified["identical"], true, "{verified}");
+    assert_eq!(verified["trace"]["by"], "sha256", "{verified}");
+    assert_eq!(
+        verified["rerun"]["trace_sha256"],
+        job["receipt"]["trace_sha256"]
+    );
     // The pinned job keeps its trace.
     let job = kept.jobs().get(&pinned).await.expect(200);
     assert_eq!(

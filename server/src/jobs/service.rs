@@ -11,13 +11,14 @@ use super::admission::Limits;
 use super::events::{Events, JobEvent};
 use super::model::{JobAnalysis, JobList, JobRequest, JobRow, JobSource, JobStatus, JobSummaryRow};
 use super::store::{Idempotency, Insert, JobStore, NewJob, Recovered};
-use super::verify::{Verification, compare_metrics, compare_traces};
+use super::verify::{Verification, compare_metrics, compare_trace_hashes, compare_traces};
 use super::worker::{StopReason, Workers};
 use crate::accounts::model::Forbidden;
 use crate::accounts::{Principal, Role};
 use crate::archive::{ArchiveError, ArchiveService};
 use crate::audit::Audit;
 use crate::db::StoreError;
+use crate::receipt::Receipt;
 use crate::traces::{Block, TraceRequest, TraceService, selection::Selection};
 
 /// Longest accepted `Idempotency-Key`, bytes.
@@ -81,6 +82,14 @@ pub struct Submitted {
     pub job: JobRow,
     /// False when the idempotency key named a job submitted before.
     pub created: bool,
+}
+
+/// What a verification holds a re-run's trace to.
+enum Stored {
+    /// The stored trace, as columns in channel order.
+    Samples(Vec<Vec<f64>>),
+    /// The stored receipt's trace hash: the trace itself was dropped.
+    Hash(String),
 }
 
 #[derive(Clone)]
@@ -437,10 +446,32 @@ impl JobService {
             selection: Selection::everything(),
             max_points: None,
         };
-        let stored = traces.columns(id, &request).await.map_err(|e| match e {
-            crate::traces::TraceError::Store(e) => JobError::Store(e),
-            e => unverifiable(e.to_string()),
-        })?;
+        // A trace the retention dropped is held to the hash its receipt keeps.
+        let stored_receipt: Option<Receipt> = row
+            .receipt
+            .as_deref()
+            .and_then(|text| serde_json::from_str(text).ok());
+        let stored = match (&row.trace_dropped_at, &stored_receipt) {
+            (None, _) => {
+                Stored::Samples(traces.columns(id, &request).await.map_err(|e| match e {
+                    crate::traces::TraceError::Store(e) => JobError::Store(e),
+                    e => unverifiable(e.to_string()),
+                })?)
+            }
+            (
+                Some(_),
+                Some(Receipt {
+                    trace_sha256: Some(hash),
+                    ..
+                }),
+            ) => Stored::Hash(hash.clone()),
+            (Some(dropped_at), _) => {
+                return Err(unverifiable(format!(
+                    "the trace retention dropped its trace on {dropped_at}, and it has no \
+                     receipt whose trace hash a re-run could be held to"
+                )));
+            }
+        };
         let _slot = self
             .verify_slots
             .acquire()
@@ -487,7 +518,12 @@ impl JobService {
             .unwrap_or_default();
         let rerun_metrics = serde_json::to_value(&outcome.metrics).expect("metrics serialise");
         let metrics = compare_metrics(&stored_metrics, &rerun_metrics);
-        let trace = compare_traces(&stored, &rerun_columns);
+        let trace = match &stored {
+            Stored::Samples(stored) => compare_traces(stored, &rerun_columns),
+            Stored::Hash(hash) => {
+                compare_trace_hashes(hash, rerun.trace_sha256.as_deref().unwrap_or_default())
+            }
+        };
         let identical = metrics.differing.is_empty() && trace.identical;
         self.audit
             .record(

@@ -34,11 +34,32 @@ pub struct MetricsComparison {
 pub struct TraceComparison {
     /// Same number of samples and every value the same bits.
     pub identical: bool,
-    /// Largest |stored − re-run| over the samples both have, any channel; 0 when equal.
-    pub max_abs_difference: f64,
+    /// What was compared: `samples`, the stored trace value by value, or `sha256`, the
+    /// stored receipt's trace hash (the trace retention dropped the trace itself).
+    pub by: TraceCompared,
+    /// Largest |stored − re-run| over the samples both have, any channel; 0 when equal,
+    /// null when compared by hash.
+    pub max_abs_difference: Option<f64>,
     /// The stored time of the first sample that differs (or the first one only one of
-    /// the two traces has); null when identical.
+    /// the two traces has); null when identical or compared by hash.
     pub first_differing_time_s: Option<f64>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum TraceCompared {
+    Samples,
+    Sha256,
+}
+
+/// Compares a re-run's trace hash with the stored receipt's, for a trace no longer kept.
+pub fn compare_trace_hashes(stored: &str, rerun: &str) -> TraceComparison {
+    TraceComparison {
+        identical: stored == rerun,
+        by: TraceCompared::Sha256,
+        max_abs_difference: None,
+        first_differing_time_s: None,
+    }
 }
 
 /// Compares stored metrics (JSON) with a re-run's, leaf by leaf.
@@ -112,7 +133,8 @@ pub fn compare_traces(stored: &[Vec<f64>], rerun: &[Vec<f64>]) -> TraceCompariso
     };
     TraceComparison {
         identical: first.is_none(),
-        max_abs_difference,
+        by: TraceCompared::Samples,
+        max_abs_difference: Some(max_abs_difference),
         first_differing_time_s: first.and_then(time_at),
     }
 }
@@ -144,12 +166,16 @@ mod tests {
         changed[1][1] = 2.5;
         let c = compare_traces(&stored, &changed);
         assert!(!c.identical);
-        assert_eq!(c.max_abs_difference, 0.5);
+        assert_eq!(c.by, TraceCompared::Samples);
+        assert_eq!(c.max_abs_difference, Some(0.5));
         assert_eq!(c.first_differing_time_s, Some(0.1));
         let shorter: Vec<Vec<f64>> = stored.iter().map(|c| c[..2].to_vec()).collect();
         let c = compare_traces(&stored, &shorter);
         assert!(!c.identical);
-        assert_eq!(c.max_abs_difference, 0.0);
+        assert_eq!(c.max_abs_difference, Some(0.0));
         assert_eq!(c.first_differing_time_s, Some(0.2));
+        let by_hash = compare_trace_hashes("ab", "ab");
+        assert!(by_hash.identical && by_hash.by == TraceCompared::Sha256);
+        assert!(!compare_trace_hashes("ab", "ac").identical);
     }
 }
