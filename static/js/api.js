@@ -170,3 +170,20 @@ export const setScenarioAccess = (id, access) => request("PUT", `/scenarios/${en
 export const importScenario = (file, rename) => request("POST", "/scenarios/import" + query({ rename }), file);
 
 export const isTerminal = (status) => status === "succeeded" || status === "failed" || status === "cancelled";
+
+/** A study definition (API.md "Studies") → its summary; 422 names every bad field, members by index. */
+export const createStudy = (definition) => request("POST", "/studies", definition);
+export const listStudies = (params = {}) => request("GET", "/studies" + query(params));
+export const getStudy = (id) => request("GET", `/studies/${encodeURIComponent(id)}`);
+export const cancelStudy = (id) => request("POST", `/studies/${encodeURIComponent(id)}/cancel`);
+export const deleteStudy = (id) => request("DELETE", `/studies/${encodeURIComponent(id)}`);
+/** A page of members; `params` = `{sort, status, verdict, limit, cursor}`. */
+export const studyMembers = (id, params = {}) => request("GET", `/studies/${encodeURIComponent(id)}/members` + query(params));
+export const studyMembersCsvUrl = (id) => `${BASE}/studies/${encodeURIComponent(id)}/members.csv`;
+/** Re-run a finished member with its trace kept: the new job. */
+export const rerunMember = (id, index) => request("POST", `/studies/${encodeURIComponent(id)}/members/${index}/rerun`);
+
+/** `progress` events while the study runs, one `status` event when it ends. */
+export function studyEvents(id) {
+  return new EventSource(`${BASE}/studies/${encodeURIComponent(id)}/events`);
+}

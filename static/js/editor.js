@@ -42,6 +42,9 @@ export function openInEditor(picked) {
   routes.navigate(routes.editor());
 }
 
+/** The scenario the editor holds (a copy), or null before it has held one. */
+export const editorScenario = () => (state.scenario ? { scenario: structuredClone(state.scenario), source: state.source } : null);
+
 const get = (obj, path) => path.split(".").reduce((o, k) => (o == null ? undefined : o[k]), obj);
 function set(obj, path, value) {
   const keys = path.split(".");

@@ -12,14 +12,15 @@ import { render as login } from "./login.js";
 import { registry, widthOf } from "./plots.js";
 import * as routes from "./routes.js";
 import * as session from "./session.js";
+import { render as studies } from "./studies.js";
 import { render as tokens } from "./tokens.js";
 import { render as users } from "./users.js";
 
 // An honest hook for tests and curious users: the live uPlot instances, by name.
 window.csdlab = { plots: registry };
 
-const VIEWS = { archive, compare, editor, job, login, tokens, users };
-const NAV = { archive: routes.archive(), editor: routes.editor(), tokens: routes.tokens(), users: routes.users() };
+const VIEWS = { archive, compare, editor, job, login, studies, tokens, users };
+const NAV = { archive: routes.archive(), studies: routes.studies(), editor: routes.editor(), tokens: routes.tokens(), users: routes.users() };
 const view = document.getElementById("view");
 let dispose = () => {};
 let booted = false;

@@ -50,12 +50,15 @@ export function metricLabel(path) {
   return LABELS[path] || path.replace(/^energy\./, "energy ").replace(/_(hz|pct|mpa|deg|kj|rpm|s)$/, "").replaceAll("_", " ");
 }
 
+/** A metric's unit from its name ("" for none; efficiency is a fraction). */
+export const metricUnit = (path) => UNITS.find(([suffix]) => path.endsWith(suffix))?.[1] ?? "";
+
 /** A metric value with its unit (efficiency, a fraction, is shown in %). */
 export function metricValue(path, v) {
   if (typeof v !== "number") return v === null || v === undefined ? "–" : String(v);
   if (path === "energy.efficiency") return `${(v * 100).toFixed(2)} %`;
-  const unit = UNITS.find(([suffix]) => path.endsWith(suffix));
-  return unit ? `${formatNumber(v)} ${unit[1]}` : formatNumber(v);
+  const unit = metricUnit(path);
+  return unit ? `${formatNumber(v)} ${unit}` : formatNumber(v);
 }
 
 /** Known metrics in the order of MODEL.md §8, then any others in the order reported. */

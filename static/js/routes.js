@@ -3,6 +3,8 @@
 //   #/jobs/{id}           one job (link to it by URL)
 //   #/compare/{id},{id}   several jobs overlaid
 //   #/archive[/{id}]      the scenario archive, one archived scenario
+//   #/studies             the studies, and the form that defines one
+//   #/studies/{id}[?plot=&metric=]  one study, read with the chosen plot and metric
 //   #/login[?next=#/…]    the login screen; after signing in, the page goes to `next`
 //   #/tokens              the signed-in user's API tokens
 //   #/users               the user accounts (admins)
@@ -22,6 +24,12 @@ export const job = (id) => `#/jobs/${encode(id)}`;
 export const compare = (ids) => `#/compare/${ids.map(encode).join(",")}`;
 export const archive = (id) => (id ? `#/archive/${encode(id)}` : "#/archive");
 
+/** `#/studies`, or one study with its view choices `{plot, metric}` (empty ones left out). */
+export function studies(id, choices = {}) {
+  if (!id) return "#/studies";
+  const q = new URLSearchParams(Object.entries(choices).filter(([, v]) => v)).toString();
+  return `#/studies/${encode(id)}${q ? `?${q}` : ""}`;
+}
 export const tokens = () => "#/tokens";
 export const users = () => "#/users";
 /** The login screen, remembering `next` (a route of this page) to return to. */
@@ -38,6 +46,11 @@ export function replace(href) {
   location.replace(href);
 }
 
+/** Put `href` in the address bar without a navigation (a view recording its own choices). */
+export function replaceQuietly(href) {
+  history.replaceState(null, "", href);
+}
+
 /** `fn()` after every navigation, by link, by `navigate` or by the browser's history. */
 export const onNavigate = (fn) => addEventListener("hashchange", fn);
 
@@ -45,6 +58,7 @@ const SHAPES = [
   ["job", /^#\/jobs\/([^/?#]+)$/, (m) => ({ id: decode(m[1]) })],
   ["compare", /^#\/compare\/([^/?#]+)$/, (m) => ({ ids: m[1].split(",").map(decode).filter(Boolean) })],
   ["archive", /^#\/archive(?:\/([^/?#]+))?$/, (m) => ({ id: m[1] ? decode(m[1]) : null })],
+  ["studies", /^#\/studies(?:\/([^/?#]+))?(?:\?([^#]*))?$/, (m) => ({ id: m[1] ? decode(m[1]) : null, ...Object.fromEntries(new URLSearchParams(m[2] || "")) })],
   ["login", /^#\/login(?:\?next=([^#]*))?$/, (m) => ({ next: m[1] ? decode(m[1]) : null })],
   ["tokens", /^#\/tokens$/, () => ({})],
   ["users", /^#\/users$/, () => ({})],
