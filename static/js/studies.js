@@ -72,13 +72,21 @@ async function renderStudy(container, params, life) {
   const design = definition.design || {};
   const specOf = (path) => (definition.parameters || []).find((p) => p.path === path);
   const isLog = (path) => specOf(path)?.scale === "log" || specOf(path)?.distribution?.kind === "lognormal" || (design.kind === "boundary" && path === design.parameter && design.range?.[1] / design.range?.[0] >= 100);
-  const verdicts = Object.keys(study.verdicts || {}).length ? Object.keys(study.verdicts) : ["csd_acceptance"];
-  const metrics = Object.keys(study.extremes || {});
-  const choice = {
-    plot: plotsFor(study.columns.length).includes(params.plot) ? params.plot : plotsFor(study.columns.length)[0],
-    metric: metrics.includes(params.metric) ? params.metric : metrics.includes(`${design.verdict || "csd_acceptance"}_margin`) ? `${design.verdict || "csd_acceptance"}_margin` : metrics[0] || "csd_acceptance_margin",
-    verdict: verdicts.includes(params.verdict) ? params.verdict : verdicts.includes(design.verdict) ? design.verdict : verdicts[0],
-  };
+  // The metrics and verdicts come with the first finished member: until then, none to choose.
+  let verdicts = [];
+  let metrics = [];
+  const choice = { plot: plotsFor(study.columns.length).includes(params.plot) ? params.plot : plotsFor(study.columns.length)[0], metric: params.metric, verdict: params.verdict };
+  /** Whether the study now offers other metrics or verdicts than shown (then controls and table are drawn anew). */
+  function learnChoices() {
+    const nowVerdicts = Object.keys(study.verdicts || {}).length ? Object.keys(study.verdicts) : [design.verdict || "csd_acceptance"];
+    const nowMetrics = Object.keys(study.extremes || {});
+    if (JSON.stringify([nowVerdicts, nowMetrics]) === JSON.stringify([verdicts, metrics])) return false;
+    [verdicts, metrics] = [nowVerdicts, nowMetrics];
+    const margin = `${design.verdict || "csd_acceptance"}_margin`;
+    if (!metrics.includes(choice.metric)) choice.metric = params.metric && !metrics.length ? params.metric : metrics.includes(margin) ? margin : metrics[0] || margin;
+    if (!verdicts.includes(choice.verdict)) choice.verdict = verdicts.includes(design.verdict) ? design.verdict : verdicts[0];
+    return true;
+  }
   let brushes = {};
 
   const header = h("section", { class: "card study-head" });
@@ -115,16 +123,17 @@ async function renderStudy(container, params, life) {
     );
     return el;
   };
-  controls.replaceChildren(
-    h("label", { for: "study-plot-kind" }, "Plot"),
-    select("study-plot-kind", plotsFor(study.columns.length).map((p) => [p, PLOT_NAMES[p]]), "plot"),
-    h("label", { for: "study-metric" }, "Metric"),
-    select("study-metric", metrics.map((m) => [m, label(m)]), "metric"),
-    h("label", { for: "study-verdict" }, "Pass/fail by"),
-    select("study-verdict", verdicts.map((v) => [v, v]), "verdict"),
-    h("a", { class: "button", href: api.studyMembersCsvUrl(id), download: `study-${id}.csv`, id: "study-csv" }, "Download CSV"),
-    h("span", { class: "legend-key" }, h("span", { class: "key pass-key" }), "pass", h("span", { class: "key fail-key" }), "fail", h("span", { class: "key unjudged-key" }), "not judged"),
-  );
+  const drawControls = () =>
+    controls.replaceChildren(
+      h("label", { for: "study-plot-kind" }, "Plot"),
+      select("study-plot-kind", plotsFor(study.columns.length).map((p) => [p, PLOT_NAMES[p]]), "plot"),
+      h("label", { for: "study-metric" }, "Metric"),
+      select("study-metric", metrics.map((m) => [m, label(m)]), "metric"),
+      h("label", { for: "study-verdict" }, "Pass/fail by"),
+      select("study-verdict", verdicts.map((v) => [v, v]), "verdict"),
+      h("a", { class: "button", href: api.studyMembersCsvUrl(id), download: `study-${id}.csv`, id: "study-csv" }, "Download CSV"),
+      h("span", { class: "legend-key" }, h("span", { class: "key pass-key" }), "pass", h("span", { class: "key fail-key" }), "fail", h("span", { class: "key unjudged-key" }), "not judged"),
+    );
 
   function drawHeader() {
     const c = study.counts;
@@ -299,9 +308,13 @@ async function renderStudy(container, params, life) {
   }
 
   const makeTable = () => memberTable(tableSlot, { columns: study.columns, metric: choice.metric, verdicts, extremes: study.extremes, onOpen: openMember, onCompare: (ids) => routes.navigate(routes.compare(ids)) });
-  let table = makeTable();
+  let table = null;
 
   function drawAll() {
+    if (learnChoices() || !table) {
+      drawControls();
+      table = makeTable();
+    }
     drawHeader();
     drawResults();
     drawBoundary();
@@ -310,10 +323,14 @@ async function renderStudy(container, params, life) {
   }
 
   let refreshing = null;
+  let drawn = JSON.stringify([study, members]);
   async function refresh() {
     refreshing ??= (async () => {
       const [s, m] = await Promise.all([api.getStudy(id), allMembers(id)]);
-      if (life.ended) return;
+      // Unchanged answers draw nothing: a redraw would drop the user's hover, focus or drag.
+      const now = JSON.stringify([s, m]);
+      if (life.ended || now === drawn) return;
+      drawn = now;
       study = s;
       members = m;
       drawAll();
