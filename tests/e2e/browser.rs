@@ -8,7 +8,7 @@
 //! Needs Debian's `chromium` and `chromium-driver`. Without them the tests say so and pass,
 //! except under CI (`CI=true`), where their absence is a failure.
 
-mod webdriver;
+pub(crate) mod webdriver;
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -22,11 +22,11 @@ use crate::harness::{ADMIN, TestServer};
 const CHROMIUM: &str = "/usr/bin/chromium";
 const CHROMEDRIVER: &str = "/usr/bin/chromedriver";
 /// Only a guard against hangs: the runs are 1 s scenarios.
-const HANG_GUARD: Duration = Duration::from_secs(180);
+pub(crate) const HANG_GUARD: Duration = Duration::from_secs(180);
 
 /// Signs the browser in as the server's admin `tester` (whose token the server's [`Api`]
 /// carries) by a one-time login link, and waits until the top bar names the user.
-async fn sign_in_as_admin(session: &Session, server: &TestServer) {
+pub(crate) async fn sign_in_as_admin(session: &Session, server: &TestServer) {
     sign_in_as(session, server, ADMIN).await;
 }
 
@@ -79,13 +79,13 @@ async fn sign_in_by_password(session: &Session, user: &str, password: &str) {
 }
 
 /// A browser on a fresh profile; `None` (after saying so) when Chromium is not installed.
-struct Browser {
-    session: Session,
+pub(crate) struct Browser {
+    pub(crate) session: Session,
     _driver: ChromeDriver,
     _profile: tempfile::TempDir,
 }
 
-async fn browser() -> Option<Browser> {
+pub(crate) async fn browser() -> Option<Browser> {
     let missing: Vec<&str> = [CHROMIUM, CHROMEDRIVER]
         .into_iter()
         .filter(|p| !Path::new(p).exists())
@@ -126,7 +126,7 @@ async fn browser() -> Option<Browser> {
 
 /// SEVERE console entries, less network errors for the `(path, status)` answers the test
 /// provoked on purpose.
-fn console_errors(
+pub(crate) fn console_errors(
     entries: Vec<LogEntry>,
     server: &TestServer,
     expected: &[(&str, u16)],
@@ -217,7 +217,7 @@ async fn plotted_frequency(session: &Session) -> Vec<f64> {
         .collect()
 }
 
-async fn save_screenshot(session: &Session, name: &str) -> PathBuf {
+pub(crate) async fn save_screenshot(session: &Session, name: &str) -> PathBuf {
     let dir = crate::harness::workspace_root().join("target/screenshots");
     std::fs::create_dir_all(&dir).expect("create target/screenshots");
     let path = dir.join(name);

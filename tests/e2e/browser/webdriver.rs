@@ -222,6 +222,30 @@ impl Session {
             .collect()
     }
 
+    /// Presses the mouse at `from` and releases it at `to`, offsets in CSS pixels from the
+    /// element's centre, moving in between as a hand would (WebDriver actions).
+    pub async fn drag(&self, element: &Element, from: (i64, i64), to: (i64, i64)) {
+        let origin = json!({ ELEMENT_KEY: element.0 });
+        let step = |t: f64, ms: u64| {
+            json!({ "type": "pointerMove", "duration": ms, "origin": origin,
+                "x": from.0 + ((to.0 - from.0) as f64 * t) as i64,
+                "y": from.1 + ((to.1 - from.1) as f64 * t) as i64 })
+        };
+        let actions = json!({ "actions": [{
+            "type": "pointer", "id": "mouse", "parameters": { "pointerType": "mouse" },
+            "actions": [
+                step(0.0, 0),
+                { "type": "pointerDown", "button": 0 },
+                step(0.5, 50),
+                step(1.0, 50),
+                { "type": "pointerUp", "button": 0 },
+            ],
+        }]});
+        self.call(reqwest::Method::POST, "/actions", Some(actions))
+            .await;
+        self.call(reqwest::Method::DELETE, "/actions", None).await;
+    }
+
     pub async fn close(self) {
         self.call(reqwest::Method::DELETE, "", None).await;
     }
