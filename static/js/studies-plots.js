@@ -8,6 +8,8 @@ import { h, nextId } from "./dom.js";
 import { cssVar, formatNumber, widthOf } from "./plots.js";
 
 const NS = "http://www.w3.org/2000/svg";
+/** The brushed axis to focus again once parallel coordinates are redrawn (keyboard brushing). */
+let refocus = null;
 const MARGIN = { left: 78, right: 24, top: 14, bottom: 46 };
 /** A sequential ramp (viridis' ends and middle), readable on both schemes. */
 const RAMP = [
@@ -317,7 +319,23 @@ export function parallelPlot(target, spec) {
     const b = spec.brushes[a.path];
     const brush = s("rect", { class: "brush", x: xAt(i) - 9, width: 18, y: b ? y(b[1]) : 0, height: b ? Math.max(2, y(b[0]) - y(b[1])) : 0, hidden: !b, dataset: b ? { low: b[0], high: b[1] } : {} });
     // The hit area along the axis: a drag brushes, a click clears.
-    const hit = s("rect", { class: "brush-area", x: xAt(i) - 14, width: 28, y: top, height: bottom - top, dataset: { path: a.path }, "aria-label": `brush ${a.label}` });
+    const hit = s("rect", { class: "brush-area", x: xAt(i) - 14, width: 28, y: top, height: bottom - top, tabindex: "0", role: "slider", dataset: { path: a.path }, "aria-label": `brush ${a.label}: ↑ raises its low end, ↓ lowers its high end (with Shift the other way), Escape clears`, "aria-valuetext": b ? `${formatNumber(b[0])} to ${formatNumber(b[1])}` : "all" });
+    // By keyboard: each arrow moves one end of the brush by a twentieth of the axis.
+    hit.addEventListener("keydown", (e) => {
+      const step = (bottom - top) / 20;
+      let [high, low] = b ? [y(b[1]), y(b[0])] : [top, bottom];
+      if (e.key === "ArrowUp") e.shiftKey ? (high -= step) : (low -= step);
+      else if (e.key === "ArrowDown") e.shiftKey ? (low += step) : (high += step);
+      else if (e.key !== "Escape") return;
+      e.preventDefault();
+      [high, low] = [Math.max(top, high), Math.min(bottom, low)];
+      const next = { ...spec.brushes };
+      if (e.key === "Escape") delete next[a.path];
+      else if (low - high >= 2) next[a.path] = [Math.min(y.invert(low), y.invert(high)), Math.max(y.invert(low), y.invert(high))];
+      else return;
+      refocus = a.path;
+      spec.onBrush(next);
+    });
     let from = null;
     const posY = (e) => Math.min(bottom, Math.max(top, e.clientY - svg.getBoundingClientRect().top));
     hit.addEventListener("pointerdown", (e) => {
@@ -347,5 +365,6 @@ export function parallelPlot(target, spec) {
     g.append(brush, hit);
     svg.append(g);
   });
-  return { inBrushes };
+  if (refocus) target.querySelector(`.brush-area[data-path="${CSS.escape(refocus)}"]`)?.focus();
+  refocus = null;
 }

@@ -135,12 +135,13 @@ async function renderStudy(container, params, life) {
       h("span", { class: "legend-key" }, h("span", { class: "key pass-key" }), "pass", h("span", { class: "key fail-key" }), "fail", h("span", { class: "key unjudged-key" }), "not judged"),
     );
 
+  // Kept across redraws: the header is drawn anew on every progress event.
+  const cancelButton = h("button", session.guard({ type: "button", id: "study-cancel", onclick: cancelStudy }, session.needsRole("editor")), "Cancel study");
+  const removeButton = h("button", session.guard({ type: "button", class: "danger", id: "study-delete", onclick: deleteStudy }, session.needsRole("editor")), "Delete study");
   function drawHeader() {
     const c = study.counts;
     const done = c.succeeded + c.failed + c.cancelled;
     const running = study.status === "running";
-    const cancel = h("button", session.guard({ type: "button", id: "study-cancel", onclick: cancelStudy }, session.needsRole("editor")), "Cancel study");
-    const remove = h("button", session.guard({ type: "button", class: "danger", id: "study-delete", onclick: deleteStudy }, session.needsRole("editor")), "Delete study");
     header.replaceChildren(
       h("div", { class: "job-title-row" }, h("h2", {}, study.name), h("span", { class: `badge status-${study.status}`, id: "study-status" }, study.status), h("span", { class: "hint" }, `${study.members_total} members · ${design.kind || "?"} design · traces kept: ${study.keep_traces} · by ${study.owner} · ${formatTime(study.created_at)}`)),
       h("progress", { max: 1, value: study.progress || 0, "aria-label": "members finished" }),
@@ -154,7 +155,7 @@ async function renderStudy(container, params, life) {
         ` · ${c.cancelled} cancelled`,
       ),
       h("p", { class: "study-verdicts", id: "study-verdicts" }, ...Object.entries(study.verdicts || {}).flatMap(([name, pf]) => [h("span", { class: "verdict-count", dataset: { verdict: name, passed: pf.passed, failed: pf.failed } }, h("strong", {}, name), ` ${pf.passed} passed, ${pf.failed} failed`), " "])),
-      h("div", { class: "actions" }, running ? cancel : null, remove, refused),
+      h("div", { class: "actions" }, running ? cancelButton : null, removeButton, refused),
     );
   }
 

@@ -425,7 +425,8 @@ async fn a_boundary_study_defined_on_the_page_shows_the_apis_bracket_and_reruns_
 }
 
 #[tokio::test]
-async fn three_parameters_show_parallel_coordinates_and_brushing_an_axis_narrows_the_table() {
+async fn three_parameters_show_parallel_coordinates_brushing_narrows_the_table_and_a_running_study_is_watched_and_cancelled()
+ {
     let Some(browser) = browser().await else {
         return;
     };
@@ -516,6 +517,53 @@ async fn three_parameters_show_parallel_coordinates_and_brushing_an_axis_narrows
         .await;
     assert_eq!(dimmed.as_u64(), Some(8 - expected.len() as u64));
     save_screenshot(session, "studies-parallel-brushed.png").await;
+
+    // A long study, watched live and cancelled from the page.
+    let long = server
+        .post_json(
+            "/api/v1/studies",
+            &json!({
+                "name": "long",
+                "base": {"scenario": {"duration_s": 1.0}},
+                "parameters": [{"path": "controller.pid.kp", "range": [1e-6, 4e-6], "steps": 200}],
+                "design": {"kind": "grid"},
+                "keep_traces": "none",
+            }),
+        )
+        .await
+        .expect(202);
+    let long = long["id"].as_str().expect("an id").to_string();
+    session
+        .goto(&server.url(&format!("/#/studies/{long}")))
+        .await;
+    session
+        .wait_for(
+            "members finishing while the study runs",
+            HANG_GUARD,
+            "const c = document.querySelector('.count-succeeded'); \
+             return document.querySelector('#study-status')?.textContent === 'running' \
+               && c && parseInt(c.textContent) >= 2 && document.querySelector('#study-cancel')",
+        )
+        .await;
+    save_screenshot(session, "studies-running.png").await;
+    session.click(&session.find("#study-cancel").await).await;
+    session
+        .wait_for(
+            "the page to show the study cancelled",
+            HANG_GUARD,
+            "return document.querySelector('#study-status')?.textContent === 'cancelled' \
+               && !document.querySelector('#study-cancel')",
+        )
+        .await;
+    let cancelled = server
+        .get(&format!("/api/v1/studies/{long}"))
+        .await
+        .expect(200);
+    assert_eq!(cancelled["status"], "cancelled", "{cancelled}");
+    assert!(
+        cancelled["counts"]["succeeded"].as_u64() < Some(200),
+        "cancelled mid-study: {cancelled}"
+    );
 
     let errors = console_errors(session.browser_log().await, &server, &[]);
     assert!(errors.is_empty(), "console errors: {errors:#?}");
