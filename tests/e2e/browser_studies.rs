@@ -396,6 +396,12 @@ async fn a_boundary_study_defined_on_the_page_shows_the_apis_bracket_and_reruns_
             && a.ends_with("m³/(s·Pa)")),
         "the answer in words: {shown}"
     );
+    session
+        .execute(
+            "document.querySelector('.boundary-point').scrollIntoView({block: 'center'})",
+            vec![],
+        )
+        .await;
     save_screenshot(session, "studies-boundary.png").await;
 
     // A member whose trace was not kept: re-run it with its trace from the page.
