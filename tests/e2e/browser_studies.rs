@@ -250,6 +250,44 @@ async fn a_grid_study_defined_on_the_page_runs_and_its_heatmap_holds_one_cell_pe
         }
     }
 
+    // Sorted by a column, descending on a second click: the rows follow the members' margins.
+    for _ in 0..2 {
+        session
+            .click(
+                &session
+                    .find("table.members th[data-key=\"csd_acceptance_margin\"] button")
+                    .await,
+            )
+            .await;
+    }
+    let order = session
+        .execute(
+            "return [...document.querySelectorAll('table.members tbody tr')].map(r => Number(r.dataset.index))",
+            vec![],
+        )
+        .await;
+    let margins: Vec<f64> = order
+        .as_array()
+        .expect("rows")
+        .iter()
+        .map(|i| {
+            let member = &members[i.as_u64().unwrap() as usize];
+            member["verdicts"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|v| v["name"] == "csd_acceptance")
+                .unwrap()["worst_margin"]
+                .as_f64()
+                .unwrap()
+        })
+        .collect();
+    assert_eq!(margins.len(), 6);
+    assert!(
+        margins.windows(2).all(|w| w[0] >= w[1]),
+        "rows by descending margin: {order} {margins:?}"
+    );
+
     // Two members selected in the table overlay on the compare view.
     for index in [0, 5] {
         session
