@@ -100,7 +100,21 @@ async function renderStudy(container, params, life) {
     h("div", { class: "study" }, header, h("section", { class: "card" }, h("h3", {}, "Results"), controls, plotTarget), boundaryCard, memberPanel, h("section", { class: "card" }, h("h3", {}, "Members"), tableSlot)),
   );
 
-  const label = (key) => (key.endsWith("_margin") ? `${key.replace(/_margin$/, "")} worst margin` : study.columns.includes(key) ? withUnit(key) : metricLabel(key) + (metricUnit(key) ? ` (${metricUnit(key)})` : ""));
+  /** A verdict margin's unit, as the members' verdicts give it ("" until one has run). */
+  const marginUnit = (key) => {
+    const name = key.replace(/_margin$/, "");
+    for (const m of members) {
+      const verdict = (m.verdicts || []).find((v) => v.name === name);
+      if (verdict && verdict.margin_unit) return verdict.margin_unit;
+    }
+    return "";
+  };
+  const label = (key) =>
+    key.endsWith("_margin")
+      ? `${key.replace(/_margin$/, "")} worst margin${marginUnit(key) ? ` (${marginUnit(key)})` : ""}`
+      : study.columns.includes(key)
+        ? withUnit(key)
+        : metricLabel(key) + (metricUnit(key) ? ` (${metricUnit(key)})` : "");
   const describe = (m) =>
     [`member ${m.index}`, ...study.columns.map((p) => `${p} = ${shortValue(valueOf(m, p))}`), `${label(choice.metric)} = ${shortValue(valueOf(m, choice.metric))}`, `${choice.verdict}: ${verdictWord(passedOf(m, choice.verdict))}`, m.error ? `run failed: ${m.error}` : null, m.job_id ? "trace kept" : "trace not kept"].filter(Boolean).join(" · ");
 
@@ -195,7 +209,7 @@ async function renderStudy(container, params, life) {
       scatterPlot(plotTarget, { members, param, paramLabel: withUnit(param), metric: choice.metric, metricLabel: label(choice.metric), verdict: choice.verdict, logX: isLog(param), brackets: curve().filter((c) => Number.isFinite(c.pass) && Number.isFinite(c.fail) && c.point.crossing).map((c) => [c.pass, c.fail]), describe, onOpen });
     } else if (choice.plot === "heatmap") {
       const [x, y] = design.kind === "boundary" ? [design.parameter, design.across.path] : cols;
-      heatmapPlot(plotTarget, { members, x, y, xLabel: withUnit(x), yLabel: withUnit(y), metric: choice.metric, metricLabel: label(choice.metric), unit: choice.metric.endsWith("_margin") ? "margin" : metricUnit(choice.metric), verdict: choice.verdict, logX: isLog(x), logY: isLog(y), curve: design.kind === "boundary" ? curve().filter((c) => c.point.crossing) : [], describe, onOpen });
+      heatmapPlot(plotTarget, { members, x, y, xLabel: withUnit(x), yLabel: withUnit(y), metric: choice.metric, metricLabel: label(choice.metric), unit: choice.metric.endsWith("_margin") ? marginUnit(choice.metric) || "margin" : metricUnit(choice.metric), verdict: choice.verdict, logX: isLog(x), logY: isLog(y), curve: design.kind === "boundary" ? curve().filter((c) => c.point.crossing) : [], describe, onOpen });
     } else {
       const axes = [...cols.map((p) => ({ path: p, label: withUnit(p), log: isLog(p) })), { path: choice.metric, label: label(choice.metric), log: false }];
       parallelPlot(plotTarget, {

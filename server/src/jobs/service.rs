@@ -384,8 +384,22 @@ impl JobService {
         Ok(dropped.len())
     }
 
-    /// The job, if it ran `analysis` and has succeeded: only then are its results there.
+    /// The job, if it ran `analysis` and has succeeded with its trace still kept: only
+    /// then are all its results there.
     pub async fn succeeded(&self, id: &str, analysis: JobAnalysis) -> Result<JobRow, JobError> {
+        let row = self.succeeded_at_all(id, analysis).await?;
+        if let Some(dropped_at) = &row.trace_dropped_at {
+            return Err(JobError::TraceDropped {
+                id: id.to_string(),
+                dropped_at: dropped_at.clone(),
+            });
+        }
+        Ok(row)
+    }
+
+    /// The job, if it ran `analysis` and has succeeded, whether or not the trace retention
+    /// has dropped its trace since.
+    async fn succeeded_at_all(&self, id: &str, analysis: JobAnalysis) -> Result<JobRow, JobError> {
         let row = self.get(id).await?;
         if row.analysis != analysis {
             return Err(JobError::OtherAnalysis {
@@ -398,12 +412,6 @@ impl JobService {
                 id: id.to_string(),
                 status: row.status,
                 wanted: analysis,
-            });
-        }
-        if let Some(dropped_at) = &row.trace_dropped_at {
-            return Err(JobError::TraceDropped {
-                id: id.to_string(),
-                dropped_at: dropped_at.clone(),
             });
         }
         Ok(row)
@@ -428,7 +436,7 @@ impl JobService {
         traces: &TraceService,
     ) -> Result<Verification, JobError> {
         principal.require(Role::Editor, "verifying a job")?;
-        let row = self.succeeded(id, JobAnalysis::Transient).await?;
+        let row = self.succeeded_at_all(id, JobAnalysis::Transient).await?;
         let unverifiable = |reason: String| JobError::Unverifiable {
             id: id.to_string(),
             reason,

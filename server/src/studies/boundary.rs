@@ -352,6 +352,7 @@ mod tests {
                     name: "csd_acceptance".into(),
                     passed: x < 4e-12 * kp / 1e-6,
                     worst_margin: None,
+                    margin_unit: "Hz".into(),
                     first_violation_s: None,
                     checked_s: 1.0,
                 }],

@@ -14,6 +14,9 @@ pub struct MemberVerdict {
     pub name: String,
     pub passed: bool,
     pub worst_margin: Option<f64>,
+    /// What the margin is measured in (`Hz`, `V`, `s`, …).
+    #[serde(default)]
+    pub margin_unit: String,
     pub first_violation_s: Option<f64>,
     pub checked_s: f64,
 }
@@ -45,6 +48,7 @@ impl MemberResult {
                         name: v.name.clone(),
                         passed: v.passed,
                         worst_margin: v.worst_margin,
+                        margin_unit: v.margin_unit.clone(),
                         first_violation_s: v.first_violation_s,
                         checked_s: v.checked_s,
                     })
