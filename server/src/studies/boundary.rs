@@ -115,9 +115,19 @@ impl Search {
             return Next::Probe(inside);
         }
         let converged = narrow || inside.is_empty();
+        // As many digits as tell the two ends apart, and two more (the values themselves
+        // are in `last_pass` and `first_fail` to the bit).
+        let width = b.value - a.value;
+        let scale = pass.abs().max(fail.abs());
+        let digits = if width > 0.0 && scale > 0.0 {
+            ((scale / width).log10().ceil() as usize + 2).clamp(3, 17)
+        } else {
+            17
+        };
+        let p = digits - 1;
         let mut summary = format!(
-            "the verdict passes at {pass:e} and fails at {fail:e} ({:e} wide) after {runs} runs",
-            (b.value - a.value)
+            "the verdict passes at {pass:.p$e} and fails at {fail:.p$e} ({width:.3e} wide) \
+             after {runs} runs"
         );
         if !converged {
             summary.push_str("; stopped at the member cap before the tolerance");
