@@ -10,7 +10,9 @@ use std::collections::BTreeSet;
 use serde_json::{Value, json};
 
 use crate::browser::webdriver::Session;
-use crate::browser::{HANG_GUARD, browser, console_errors, save_screenshot, sign_in_as_admin};
+use crate::browser::{
+    Browser, HANG_GUARD, browser, console_errors, save_screenshot, sign_in_as_admin,
+};
 use crate::harness::TestServer;
 
 /// Opens `#/studies` and waits for the define form with its presets and parameter rows.
@@ -98,15 +100,22 @@ fn passed(member: &Value, verdict: &str) -> Option<bool> {
         .as_bool()
 }
 
+/// A browser signed in as the admin on the Studies view's define form of a fresh server
+/// with two workers; `None` where there is no browser (see `browser`).
+async fn on_the_define_form() -> Option<(Browser, TestServer)> {
+    let browser = browser().await?;
+    let server = TestServer::start(&["--workers", "2"]).await;
+    sign_in_as_admin(&browser.session, &server).await;
+    open_define_form(&browser.session, &server).await;
+    Some((browser, server))
+}
+
 #[tokio::test]
 async fn a_grid_study_defined_on_the_page_runs_and_its_heatmap_holds_one_cell_per_member() {
-    let Some(browser) = browser().await else {
+    let Some((browser, server)) = on_the_define_form().await else {
         return;
     };
     let session = &browser.session;
-    let server = TestServer::start(&["--workers", "2"]).await;
-    sign_in_as_admin(session, &server).await;
-    open_define_form(session, &server).await;
 
     fill(session, "#study-name", "wear × gain").await;
     fill(session, "#study-duration", "0.5").await;
@@ -359,13 +368,10 @@ async fn a_grid_study_defined_on_the_page_runs_and_its_heatmap_holds_one_cell_pe
 
 #[tokio::test]
 async fn a_boundary_study_defined_on_the_page_shows_the_apis_bracket_and_reruns_a_member() {
-    let Some(browser) = browser().await else {
+    let Some((browser, server)) = on_the_define_form().await else {
         return;
     };
     let session = &browser.session;
-    let server = TestServer::start(&["--workers", "2"]).await;
-    sign_in_as_admin(session, &server).await;
-    open_define_form(session, &server).await;
 
     fill(session, "#study-name", "how worn may the pump get").await;
     choose(session, "#study-preset", "load-steps").await;
@@ -471,13 +477,10 @@ async fn a_boundary_study_defined_on_the_page_shows_the_apis_bracket_and_reruns_
 #[tokio::test]
 async fn three_parameters_show_parallel_coordinates_brushing_narrows_the_table_and_a_running_study_is_watched_and_cancelled()
  {
-    let Some(browser) = browser().await else {
+    let Some((browser, server)) = on_the_define_form().await else {
         return;
     };
     let session = &browser.session;
-    let server = TestServer::start(&["--workers", "2"]).await;
-    sign_in_as_admin(session, &server).await;
-    open_define_form(session, &server).await;
 
     fill(session, "#study-name", "three gains").await;
     fill(session, "#study-duration", "0.5").await;

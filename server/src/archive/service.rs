@@ -99,6 +99,11 @@ fn require(
     Ok(())
 }
 
+/// One field's problem.
+fn invalid(field: &str, message: String) -> ArchiveError {
+    ArchiveError::Invalid(vec![FieldError::new(field, message)])
+}
+
 /// A write's answer: the version written, and whether it is new.
 pub struct Written {
     pub version: VersionRow,
@@ -413,9 +418,6 @@ impl ArchiveService {
         id: &str,
         version: Option<i64>,
     ) -> Result<(ValidScenario, i64), ArchiveError> {
-        let invalid = |field: &str, message: String| {
-            ArchiveError::Invalid(vec![FieldError::new(field, message)])
-        };
         let scenario = match self.find(principal, id).await {
             Ok(archived) if archived.row.kind == Kind::Study => {
                 return Err(invalid(
@@ -476,9 +478,6 @@ impl ArchiveService {
         id: &str,
         version: Option<i64>,
     ) -> Result<(serde_json::Value, i64, String), ArchiveError> {
-        let invalid = |field: &str, message: String| {
-            ArchiveError::Invalid(vec![FieldError::new(field, message)])
-        };
         let saved = match self.find(principal, id).await {
             Ok(archived) if archived.row.kind == Kind::Study => archived.row,
             Ok(_) => {
