@@ -598,6 +598,7 @@ mod tests {
     use super::*;
     use crate::lanes::{Fused, Separate};
     use approx::assert_relative_eq;
+    use proptest::prelude::*;
 
     #[test]
     fn default_droop_slope_is_the_published_one() {
@@ -671,30 +672,136 @@ mod tests {
                 x_cmd,
             };
             let h = 1e-5;
-            let (start, mid, end) = (at(0.0), at(0.5 * h), at(h));
-            let (expected, expected_powers) = reference_step(&plant, &y, h, [&start, &mid, &end]);
-            let mut fast = y;
-            let powers = plant
-                .rk4_step(m, &mut fast, &plant.step_size(h), &start, &mid, &end)
-                .to_powers()
-                / 6.0;
-            for (i, (a, b)) in fast.iter().zip(expected.iter()).enumerate() {
-                let scale = b.abs().max(1e-3);
-                let diff = if i == THETA_P || i == THETA_M {
-                    // The fast step keeps angles modulo the ripple period.
-                    let period = plant.ripple.period();
-                    let d = (a - b).rem_euclid(period);
-                    d.min(period - d)
-                } else {
-                    (a - b).abs()
-                };
-                assert!(diff <= 1e-12 * scale, "{name}: state {i}: {a} against {b}");
-            }
-            for (i, (a, b)) in powers.iter().zip(expected_powers.iter()).enumerate() {
-                assert!(
-                    (a - b).abs() <= 1e-12 * b.abs().max(1.0),
-                    "{name}: power {i}: {a} against {b}"
-                );
+            assert_step_matches(m, &plant, &y, h, [&at(0.0), &at(0.5 * h), &at(h)], name);
+        }
+    }
+
+    /// The fast step from `y` against [`reference_step`]: every state to 1e-12 of its size
+    /// (angles modulo the ripple period, as the fast step keeps them), every power flow's
+    /// RK4 sum to 1e-12 of its size or 1 W.
+    fn assert_step_matches(
+        m: impl MulAdd,
+        plant: &Plant,
+        y: &State,
+        h: f64,
+        u: [&Inputs; 3],
+        name: &str,
+    ) {
+        let (expected, expected_powers) = reference_step(plant, y, h, u);
+        let mut fast = *y;
+        let powers = plant
+            .rk4_step(m, &mut fast, &plant.step_size(h), u[0], u[1], u[2])
+            .to_powers()
+            / 6.0;
+        for (i, (a, b)) in fast.iter().zip(expected.iter()).enumerate() {
+            let scale = b.abs().max(1e-3);
+            let diff = if i == THETA_P || i == THETA_M {
+                let period = plant.ripple.period();
+                let d = (a - b).rem_euclid(period);
+                d.min(period - d)
+            } else {
+                (a - b).abs()
+            };
+            assert!(diff <= 1e-12 * scale, "{name}: state {i}: {a} against {b}");
+        }
+        for (i, (a, b)) in powers.iter().zip(expected_powers.iter()).enumerate() {
+            assert!(
+                (a - b).abs() <= 1e-12 * b.abs().max(1.0),
+                "{name}: power {i}: {a} against {b}"
+            );
+        }
+    }
+
+    /// A state and inputs of a valid scenario, anywhere the run can take them: pressure
+    /// from a tenth of on-speed to past the relief valve, output from a tenth of its speed
+    /// to a third over, any angles, the actuator anywhere on its stroke and commanded
+    /// anywhere (beyond the stops included), a power or a torque load, the engine
+    /// accelerating or slowing, the ripple of 3 to 14 pistons or none.
+    #[derive(Debug, Clone)]
+    struct Case {
+        pistons: u32,
+        ripple: bool,
+        leakage_scale: f64,
+        n2_rpm: f64,
+        alpha_in: f64,
+        p_scale: f64,
+        w_out_scale: f64,
+        theta: (f64, f64),
+        x: f64,
+        x_cmd: f64,
+        load: Load,
+    }
+
+    fn cases() -> impl Strategy<Value = Case> {
+        let load = prop_oneof![
+            (0.0f64..90e3).prop_map(Load::Power),
+            (0.0f64..200.0).prop_map(Load::Torque),
+        ];
+        (
+            (3u32..=14, any::<bool>(), 0.25f64..4.0),
+            (4_000.0f64..12_500.0, -3_000.0f64..3_000.0),
+            (0.1f64..40.0, 0.1f64..1.3),
+            (0.0f64..std::f64::consts::TAU, 0.0f64..std::f64::consts::TAU),
+            (-1.0f64..=1.0, -1.5f64..=1.5),
+            load,
+        )
+            .prop_map(
+                |(
+                    (pistons, ripple, leakage_scale),
+                    (n2_rpm, alpha_in),
+                    (p_scale, w_out_scale),
+                    theta,
+                    (x, x_cmd),
+                    load,
+                )| Case {
+                    pistons,
+                    ripple,
+                    leakage_scale,
+                    n2_rpm,
+                    alpha_in,
+                    p_scale,
+                    w_out_scale,
+                    theta,
+                    x,
+                    x_cmd,
+                    load,
+                },
+            )
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(400))]
+
+        /// The hand-picked cases above, generalised: the fast step is RK4 on `derivative`
+        /// over random valid states, commands and loads, on every kernel this CPU has.
+        #[test]
+        fn fast_step_is_rk4_on_the_derivative_everywhere(case in cases()) {
+            let mut s = Scenario::default();
+            s.hydraulics.pistons = case.pistons;
+            s.hydraulics.ripple = case.ripple;
+            s.hydraulics.leakage_coefficient *= case.leakage_scale;
+            let plant = Plant::new(&s);
+            let omega_in = plant.input_omega(case.n2_rpm);
+            let on = plant.on_speed(omega_in, Load::Power(30e3));
+            let mut y = plant.initial_state(&on);
+            y[P] = on.pressure_pa.abs().max(1e5) * case.p_scale;
+            y[OMEGA_M] = (case.w_out_scale * plant.omega_ref - plant.carrier_ratio * omega_in)
+                / plant.ring_ratio;
+            y[THETA_P] = case.theta.0 % plant.ripple.period();
+            y[THETA_M] = case.theta.1 % plant.ripple.period();
+            y[X] = case.x * plant.servo.stroke;
+            let at = |dt: f64| Inputs {
+                omega_in: omega_in + case.alpha_in * dt,
+                alpha_in: case.alpha_in,
+                load: case.load,
+                x_cmd: case.x_cmd * plant.servo.stroke,
+            };
+            let h = 1e-5;
+            let u = [&at(0.0), &at(0.5 * h), &at(h)];
+            let name = format!("{case:?}");
+            assert_step_matches(Separate, &plant, &y, h, u, &name);
+            if let Some(fused) = Fused::detect() {
+                assert_step_matches(fused, &plant, &y, h, u, &name);
             }
         }
     }
