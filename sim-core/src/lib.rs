@@ -29,7 +29,8 @@ pub mod validate;
 
 pub use characteristic::{Characteristic, Curve, characteristic};
 pub use metrics::{
-    Disturbance, DisturbanceKind, Energy, METRIC_NAMES, Metrics, VERDICT_NAMES, Verdict,
+    Disturbance, DisturbanceKind, Energy, METRIC_NAMES, Metrics, VERDICT_MARGIN_UNITS,
+    VERDICT_NAMES, Verdict, VerdictInfo, verdicts,
 };
 pub use presets::{Preset, preset, presets};
 pub use scenario::{Analysis, Feedforward, FeedforwardTable, Scenario};

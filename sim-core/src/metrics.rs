@@ -134,6 +134,33 @@ pub const VERDICT_NAMES: [&str; 3] = [
     "mil_std_704_transient",
 ];
 
+/// What each verdict's worst margin is measured in, in [`VERDICT_NAMES`] order.
+pub const VERDICT_MARGIN_UNITS: [&str; 3] = ["% of reference speed", "Hz", "Hz"];
+
+/// A verdict a run gives, before any run: its name, its margin's unit and the limit it
+/// cites.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct VerdictInfo {
+    pub name: &'static str,
+    pub margin_unit: &'static str,
+    pub description: &'static str,
+}
+
+/// Every verdict a transient run gives, in the order it gives them.
+pub fn verdicts() -> [VerdictInfo; 3] {
+    let l = limits();
+    let descriptions = [
+        l.csd_acceptance.description.as_str(),
+        l.mil_std_704f_steady_state.description.as_str(),
+        l.mil_std_704_transient.description.as_str(),
+    ];
+    std::array::from_fn(|i| VerdictInfo {
+        name: VERDICT_NAMES[i],
+        margin_unit: VERDICT_MARGIN_UNITS[i],
+        description: descriptions[i],
+    })
+}
+
 /// A pass/fail judgement against a cited limit.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Verdict {
@@ -690,21 +717,21 @@ impl Monitor {
             self.acceptance.verdict(
                 h,
                 VERDICT_NAMES[0],
-                "% of reference speed",
+                VERDICT_MARGIN_UNITS[0],
                 self.acceptance.checked_steps as f64 * h,
                 &l.csd_acceptance.description,
             ),
             self.steady.verdict(
                 h,
                 VERDICT_NAMES[1],
-                "Hz",
+                VERDICT_MARGIN_UNITS[1],
                 self.steady_checked_windows as f64 * window_s,
                 &l.mil_std_704f_steady_state.description,
             ),
             self.transient.verdict(
                 h,
                 VERDICT_NAMES[2],
-                "Hz",
+                VERDICT_MARGIN_UNITS[2],
                 self.transient.checked_steps as f64 * h,
                 &l.mil_std_704_transient.description,
             ),

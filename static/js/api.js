@@ -108,6 +108,8 @@ export const updateUser = (name, body) => request("PATCH", `/users/${encodeURICo
 export const deleteUser = (name) => request("DELETE", `/users/${encodeURIComponent(name)}`);
 
 export const presets = once(() => request("GET", "/presets"));
+/** `[{name, margin_unit, description}]`: the verdicts every run is judged by. */
+export const verdicts = once(() => request("GET", "/verdicts"));
 
 /** The trace channels `[{name, unit}]` in MODEL.md §7 order, `time_s` first. */
 export const channels = once(() => request("GET", "/channels"));

@@ -12,9 +12,6 @@ import { formatNumber } from "./plots.js";
 import * as routes from "./routes.js";
 import * as session from "./session.js";
 
-/** The verdicts a study may judge (sim-core `VERDICT_NAMES`; the API names no list). */
-const VERDICTS = ["csd_acceptance", "mil_std_704f_steady_state", "mil_std_704_transient"];
-
 /** Units of scenario fields whose names do not carry them (sim-core scenario.rs). */
 const NAMED_UNITS = {
   "hydraulics.leakage_coefficient": "m³/(s·Pa)",
@@ -104,6 +101,7 @@ export function boundaryRuns(low, high, probes, tolerance) {
 /** The define form in `container`; a created study opens in its own view. */
 export async function renderDefineForm(container, life) {
   const presets = await api.presets();
+  const verdicts = await api.verdicts();
   if (life.ended) return;
   const submitRefusal = session.needsRole("editor");
   /** The base as chosen: `{spec, scenario}`, the spec as sent and the full scenario it reads. */
@@ -130,7 +128,7 @@ export async function renderDefineForm(container, life) {
   const bParam = select({ id: "study-boundary-parameter" }, []);
   const bLow = input({ type: "number", step: "any", id: "study-boundary-low" });
   const bHigh = input({ type: "number", step: "any", id: "study-boundary-high" });
-  const bVerdict = select({ id: "study-boundary-verdict" }, VERDICTS.map((v) => [v, v]), "csd_acceptance");
+  const bVerdict = select({ id: "study-boundary-verdict" }, verdicts.map((v) => [v.name, v.name]), "csd_acceptance");
   const bTolKind = select({ id: "study-tolerance-kind" }, [["relative", "relative"], ["absolute", "absolute (parameter's unit)"]], "relative");
   const bTol = input({ type: "number", step: "any", id: "study-tolerance", value: "0.02" });
   const bProbes = input({ type: "number", id: "study-probes", value: "2", min: "1", step: "1" });

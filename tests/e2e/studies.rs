@@ -57,6 +57,22 @@ async fn a_grid_study_gives_each_member_the_results_of_its_single_job() {
     assert_eq!(study["progress"], 1.0);
     let members = all_members(&app, &id, "").await;
     assert_eq!(members.len(), 12);
+    // The verdicts the API lists are the ones each member was judged by, with their units.
+    let listed = app.get("/api/v1/verdicts").await.expect(200);
+    let listed: Vec<(Value, Value)> = listed
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| (v["name"].clone(), v["margin_unit"].clone()))
+        .collect();
+    let judged: Vec<(Value, Value)> = members[0]["verdicts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| (v["name"].clone(), v["margin_unit"].clone()))
+        .collect();
+    assert_eq!(listed, judged);
+    assert_eq!(listed.len(), 3);
     // The study's extremes are the members': the largest peak pressure is a member's own.
     let peak = &study["extremes"]["peak_pressure_mpa"]["max"];
     let at = &members[peak["member"].as_u64().unwrap() as usize];

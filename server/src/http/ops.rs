@@ -19,6 +19,7 @@ pub fn router() -> OpenApiRouter<AppState> {
         .routes(routes!(readyz))
         .routes(routes!(metrics))
         .routes(routes!(presets))
+        .routes(routes!(verdicts))
         .routes(routes!(openapi))
 }
 
@@ -97,6 +98,15 @@ async fn metrics(State(state): State<AppState>) -> Result<Response, AppError> {
                body = Vec<Object>)))]
 async fn presets() -> Json<serde_json::Value> {
     Json(serde_json::to_value(sim_core::presets()).expect("presets serialise"))
+}
+
+/// The verdicts every transient run (and study member) is judged by: name, the unit of
+/// its worst margin, and the limit it cites.
+#[utoipa::path(get, path = "/api/v1/verdicts", tag = "presets",
+    responses((status = 200, description = "`[{name, margin_unit, description}]`",
+               body = Vec<Object>)))]
+async fn verdicts() -> Json<serde_json::Value> {
+    Json(serde_json::to_value(sim_core::verdicts()).expect("verdicts serialise"))
 }
 
 /// This document.
