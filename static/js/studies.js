@@ -19,6 +19,9 @@ import { memberTable } from "./studies-table.js";
 const MEMBER_PAGE = 1000;
 /** Refetch members at most this often while a study runs, ms. */
 const REFRESH_MS = 1000;
+/** Members refetched per REFRESH_MS at most: a 10,000-member study (about 15 MB of members)
+ * is refetched every 10 s while it runs, not every second; the counts follow every event. */
+const REFRESH_MEMBERS = 1000;
 
 /** `#/studies` or `#/studies/{id}?plot=&metric=`. */
 export const render = routedView(async (container, params, life) => {
@@ -354,7 +357,8 @@ async function renderStudy(container, params, life) {
   }
 
   drawAll();
-  // Live: counts on every event; members and results refetched at most once a second.
+  // Live: counts on every event; members and results refetched at most once a second (less
+  // often for large studies).
   if (study.status === "running") {
     const source = api.studyEvents(id);
     life.add(() => source.close());
@@ -364,7 +368,7 @@ async function renderStudy(container, params, life) {
       timer = setTimeout(() => {
         timer = null;
         refresh().catch(() => {});
-      }, REFRESH_MS);
+      }, REFRESH_MS * Math.max(1, Math.ceil((study.members_total || 0) / REFRESH_MEMBERS)));
     };
     life.add(() => clearTimeout(timer));
     source.addEventListener("progress", (e) => {
