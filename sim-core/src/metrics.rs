@@ -712,3 +712,6 @@ impl Monitor {
         (metrics, disturbances, verdicts)
     }
 }
+
+#[cfg(test)]
+pub(crate) mod judges;

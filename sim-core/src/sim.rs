@@ -384,6 +384,8 @@ fn run_with<M: MulAdd>(
                     ));
                 }
                 monitor.command_saturated(n, command.abs() > stroke);
+                #[cfg(test)]
+                crate::metrics::judges::tap_tick(n, command.abs() > stroke);
                 x_cmd = command.clamp(-stroke, stroke);
             }
             if n == events.sample {
@@ -405,6 +407,9 @@ fn run_with<M: MulAdd>(
         let error = frequency - s.generator.frequency_hz;
         stats.observe(frequency, error, y[drive::P], y[drive::X]);
         monitor.observe(n, omega_out, frequency, error, y[drive::X]);
+        // The reference judges' hook: what the monitor saw, recorded in tests only.
+        #[cfg(test)]
+        crate::metrics::judges::tap_step(omega_out, frequency, y[drive::X]);
         if n == steps.total {
             break;
         }
