@@ -658,6 +658,16 @@ proptest! {
         let problems = case_disagreements(&case);
         prop_assert!(problems.is_empty(), "{:#?}", problems);
     }
+
+    /// Disturbance times anywhere, as a user's breakpoints may be.
+    #[test]
+    #[ignore = "discrepancy for the owner: the monitor puts a disturbance at step round(t_d/h), \
+                up to h/2 before t_d, so the step before it is judged as after it; see \
+                transient_judges_the_instant_before_an_off_grid_disturbance_by_the_band"]
+    fn the_monitor_agrees_with_the_reference_judge_off_the_step_grid(case in cases(false)) {
+        let problems = case_disagreements(&case);
+        prop_assert!(problems.is_empty(), "{:#?}", problems);
+    }
 }
 
 // Direct tests on hand-made series: 10 ms steps, f_ref 400 Hz, 4 pole pairs, a GCU tick
@@ -1035,5 +1045,44 @@ fn stop_and_saturation_times_count_each_step_until_the_next() {
     ] {
         approx::assert_abs_diff_eq!(stop_s, 0.7, epsilon = 1e-9);
         approx::assert_abs_diff_eq!(saturated_s, 0.2, epsilon = 1e-9);
+    }
+}
+
+// A disturbance between two steps: MODEL.md §8 judges each instant against the most recent
+// disturbance *before* it, and skips the window that contains t_d.
+
+#[test]
+#[ignore = "discrepancy for the owner: the monitor takes a disturbance at 2.004 s as from \
+            step round(2.004/h) = 200, t = 2.000 s, before it: the 420 Hz there is held to \
+            ±25 Hz (margin +5 Hz) instead of the band (−13 Hz)"]
+fn transient_judges_the_instant_before_an_off_grid_disturbance_by_the_band() {
+    // A load step at 2.004 s; 420 Hz at 2.000 s, an instant before it, where the band
+    // 393–407 Hz still applies: margin 407 − 420 = −13 Hz, the first violation at 2 s.
+    let run = HandRun::new(4.0, |n| if n == 200 { 420.0 } else { 400.0 }, &[2.004], &[]);
+    for (passed, first, worst, _) in run.verdict(TRANSIENT) {
+        assert!(!passed);
+        assert_eq!(first, Some(2.0));
+        assert_margin(worst, -13.0);
+    }
+}
+
+#[test]
+#[ignore = "discrepancy for the owner: the monitor skips the window of step round(t_d/h): a \
+            disturbance at 2.996 s (step 300, t = 3 s) skips [3, 4) and judges [2, 3), \
+            which contains it"]
+fn steady_state_skips_the_window_that_contains_an_off_grid_disturbance() {
+    // A load step at 2.996 s lies in [2, 3): that window (420 Hz) is skipped, [3, 4)
+    // (400 Hz, margin 7 Hz) is judged with [0, 1) and [1, 2): 3 s, passed.
+    let run = HandRun::new(
+        4.0,
+        |n| if window(n) == 2 { 420.0 } else { 400.0 },
+        &[2.996],
+        &[],
+    );
+    for (passed, first, worst, checked_s) in run.verdict(STEADY_STATE) {
+        assert!(passed);
+        assert_eq!(first, None);
+        assert_margin(worst, 7.0);
+        approx::assert_abs_diff_eq!(checked_s, 3.0, epsilon = 1e-12);
     }
 }
