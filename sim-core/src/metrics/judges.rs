@@ -1086,3 +1086,50 @@ fn steady_state_skips_the_window_that_contains_an_off_grid_disturbance() {
         approx::assert_abs_diff_eq!(checked_s, 3.0, epsilon = 1e-12);
     }
 }
+
+#[test]
+#[ignore = "discrepancy for the owner: the envelope's steps compare since < until_s with no \
+            rounding slack (the acceptance allowance has 1e-9 s): with h = 1 ms and a load \
+            step at 0.025 s, since at t = 1.025 s computes to 0.9999999999999999 s, so the \
+            monitor holds 421 Hz there to ±25 Hz (margin +4 Hz) instead of ±20 Hz (−1 Hz)"]
+fn transient_envelope_narrows_exactly_one_second_after_a_disturbance_whatever_the_rounding() {
+    // A valid step of 1 ms, a load step at 0.025 s, and 421 Hz at step 1025 (t = 1.025 s),
+    // exactly 1 s after it: ±20 Hz applies, margin 20 − 21 = −1 Hz, the first violation.
+    let setting = Setting {
+        step_s: 1e-3,
+        ..hand_setting()
+    };
+    let steps = (0..=2000)
+        .map(|n| {
+            let frequency = if n == 1025 { 421.0 } else { 400.0 };
+            StepSample {
+                omega_out: frequency * 2.0 * std::f64::consts::PI / 4.0,
+                frequency,
+                x: 0.0,
+            }
+        })
+        .collect();
+    let series = Series {
+        steps,
+        ticks: Vec::new(),
+    };
+    let (_, _, verdicts) = monitored(&setting, &series, &[(0.025, DisturbanceKind::Load)], &[]);
+    let reference = judge(&setting, &series, &[0.025], &[]);
+    let transient = &verdicts[TRANSIENT];
+    for (passed, first, worst) in [
+        (
+            transient.passed,
+            transient.first_violation_s,
+            transient.worst_margin,
+        ),
+        (
+            reference.transient.passed,
+            reference.transient.first_violation_s,
+            reference.transient.worst_margin,
+        ),
+    ] {
+        assert!(!passed);
+        assert_eq!(first, Some(1025.0 * 1e-3));
+        assert_margin(worst, -1.0);
+    }
+}
