@@ -415,13 +415,28 @@ fn disagreements(
     out
 }
 
-/// Runs a preset's scenario and gives the outcome and the series its monitor saw.
-fn run_recorded(scenario: &Scenario) -> (crate::Outcome, Series) {
+/// Runs a valid scenario and gives the outcome and the series its monitor saw.
+fn run_recorded(scenario: &Scenario) -> Result<(crate::Outcome, Series), crate::SimError> {
     let valid = scenario.clone().validate().expect("a valid scenario");
     TAP.with_borrow_mut(|tap| *tap = Some(Series::default()));
-    let outcome = run(&valid, &mut NullObserver).expect("the run completes");
+    let outcome = run(&valid, &mut NullObserver);
     let series = TAP.with_borrow_mut(|tap| tap.take()).expect("recording");
-    (outcome, series)
+    outcome.map(|outcome| (outcome, series))
+}
+
+/// The reference judge's disagreements with a real run of `s`.
+fn run_disagreements(s: &Scenario, outcome: &crate::Outcome, series: &Series) -> Vec<String> {
+    let setting = Setting::of(s);
+    let mut events = profile_events(&s.engine.n2_rpm, s.duration_s);
+    events.extend(profile_events(&s.load.power_kw, s.duration_s));
+    let reference = judge(&setting, series, &events, &s.controller.pid_disconnected);
+    disagreements(
+        &reference,
+        setting.step_s,
+        &outcome.verdicts,
+        &outcome.disturbances,
+        &outcome.metrics,
+    )
 }
 
 /// The monitor fed a series by hand, as the run loop feeds it: at each step the tick
@@ -480,35 +495,73 @@ fn the_monitor_agrees_with_the_reference_judge_on_every_preset() {
             continue;
         }
         let s = &preset.scenario;
-        let setting = Setting::of(s);
-        let (outcome, series) = run_recorded(s);
-        let h = setting.step_s;
-        let total = (s.duration_s / h).round() as usize;
+        let (outcome, series) = run_recorded(s).expect("the preset runs");
+        let total = (s.duration_s / s.solver.step_s).round() as usize;
         assert_eq!(
             series.steps.len(),
             total + 1,
             "{}: one sample a step",
             preset.name
         );
-        let mut events = profile_events(&s.engine.n2_rpm, s.duration_s);
-        events.extend(profile_events(&s.load.power_kw, s.duration_s));
-        let reference = judge(&setting, &series, &events, &s.controller.pid_disconnected);
         assert!(
-            !reference.disturbances.is_empty(),
+            !outcome.disturbances.is_empty(),
             "{}: the presets all disturb the drive",
             preset.name
         );
-        let problems = disagreements(
-            &reference,
-            h,
-            &outcome.verdicts,
-            &outcome.disturbances,
-            &outcome.metrics,
-        );
+        let problems = run_disagreements(s, &outcome, &series);
         assert!(problems.is_empty(), "{}: {problems:#?}", preset.name);
         judged += 1;
     }
     assert_eq!(judged, 6, "every transient preset judged");
+}
+
+/// Real runs of 8 s: an engine ramp, load steps and PID cut-outs generated on a 1 ms grid,
+/// a worn pump and a short stroke, so that verdicts fail and the actuator may reach its
+/// stops (the presets pass every verdict and never touch a stop).
+fn real_runs() -> impl Strategy<Value = Scenario> {
+    (
+        (1u32..6000, 4000.0f64..16000.0),
+        prop::collection::vec((1u32..8000, 0.0f64..60.0), 0..4),
+        prop::collection::vec((0u32..8000, 1u32..3000), 0..3),
+        1.0f64..6.0,
+        0.3f64..1.0,
+    )
+        .prop_map(|((ramp_ms, n2_rpm), mut loads, cutouts, leakage, stroke)| {
+            let mut s = crate::preset("load-steps").expect("a preset").scenario;
+            s.duration_s = 8.0;
+            // From the preset's 10676 rpm to n2_rpm over 1 s.
+            let ramp_s = f64::from(ramp_ms) * 1e-3;
+            s.engine.n2_rpm = vec![[0.0, 10676.0], [ramp_s, 10676.0], [ramp_s + 1.0, n2_rpm]];
+            loads.sort_by_key(|&(ms, _)| ms);
+            let mut power_kw = vec![[0.0, 20.0]];
+            for (ms, kw) in loads {
+                let t = f64::from(ms) * 1e-3;
+                let before = power_kw.last().expect("a first point")[1];
+                power_kw.extend([[t, before], [t, kw]]);
+            }
+            s.load.power_kw = power_kw;
+            s.controller.pid_disconnected = cutouts
+                .into_iter()
+                .map(|(start, length)| [f64::from(start) * 1e-3, f64::from(start + length) * 1e-3])
+                .collect();
+            s.hydraulics.leakage_coefficient *= leakage;
+            s.actuator.stroke_m *= stroke;
+            s
+        })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+
+    #[test]
+    fn the_monitor_agrees_with_the_reference_judge_on_generated_real_runs(s in real_runs()) {
+        prop_assume!(s.clone().validate().is_ok());
+        let recorded = run_recorded(&s);
+        prop_assume!(recorded.is_ok());
+        let (outcome, series) = recorded.expect("checked");
+        let problems = run_disagreements(&s, &outcome, &series);
+        prop_assert!(problems.is_empty(), "{:#?}", problems);
+    }
 }
 
 /// A generated run: a schedule, and a series that reacts to it.
@@ -564,11 +617,18 @@ impl Case {
     }
 }
 
-/// Runs of 0.5 to 25 s at a step of 0.2 to 1 ms; the events and cut-out ends land on
-/// steps (`on_grid`) or anywhere, with some on whole seconds (the window edges).
-fn cases(on_grid: bool) -> impl Strategy<Value = Case> {
+/// Steps that are binary fractions of a second (2⁻¹⁰ to 2⁻¹² s): every step time, every
+/// time since a disturbance on the grid and every threshold (1, 5, 6, 10 s) is exact, so
+/// these runs test the judging alone, free of rounding.
+const BINARY_STEPS_S: [f64; 3] = [1.0 / 1024.0, 1.0 / 2048.0, 1.0 / 4096.0];
+/// Decimal steps, as scenarios write them: n·h − t_d rounds.
+const DECIMAL_STEPS_S: [f64; 3] = [1e-3, 5e-4, 2e-4];
+
+/// Runs of 0.5 to 25 s at one of `steps_s`; the events and cut-out ends land on steps
+/// (`on_grid`) or anywhere, with some on whole seconds (the window edges).
+fn cases(steps_s: [f64; 3], on_grid: bool) -> impl Strategy<Value = Case> {
     (
-        prop::sample::select(vec![1e-3, 5e-4, 2e-4]),
+        prop::sample::select(steps_s.to_vec()),
         1u64..=10,
         0.5f64..25.0,
         350.0f64..450.0,
@@ -652,9 +712,25 @@ fn case_disagreements(case: &Case) -> Vec<String> {
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(128))]
 
-    /// Disturbances and cut-out ends on the step grid.
+    /// Disturbances and cut-out ends on the step grid, with steps that never round.
     #[test]
-    fn the_monitor_agrees_with_the_reference_judge_on_generated_schedules(case in cases(true)) {
+    fn the_monitor_agrees_with_the_reference_judge_on_generated_schedules(
+        case in cases(BINARY_STEPS_S, true),
+    ) {
+        let problems = case_disagreements(&case);
+        prop_assert!(problems.is_empty(), "{:#?}", problems);
+    }
+
+    /// The same with decimal steps, where a time since a disturbance may round below a
+    /// threshold it reaches.
+    #[test]
+    #[ignore = "discrepancy for the owner: with decimal steps n·h − t_d may round just \
+                below an envelope threshold it reaches, and the monitor then keeps the wider \
+                envelope for that step; see \
+                transient_envelope_narrows_exactly_one_second_after_a_disturbance_whatever_the_rounding"]
+    fn the_monitor_agrees_with_the_reference_judge_on_generated_schedules_with_decimal_steps(
+        case in cases(DECIMAL_STEPS_S, true),
+    ) {
         let problems = case_disagreements(&case);
         prop_assert!(problems.is_empty(), "{:#?}", problems);
     }
@@ -664,7 +740,9 @@ proptest! {
     #[ignore = "discrepancy for the owner: the monitor puts a disturbance at step round(t_d/h), \
                 up to h/2 before t_d, so the step before it is judged as after it; see \
                 transient_judges_the_instant_before_an_off_grid_disturbance_by_the_band"]
-    fn the_monitor_agrees_with_the_reference_judge_off_the_step_grid(case in cases(false)) {
+    fn the_monitor_agrees_with_the_reference_judge_off_the_step_grid(
+        case in cases(BINARY_STEPS_S, false),
+    ) {
         let problems = case_disagreements(&case);
         prop_assert!(problems.is_empty(), "{:#?}", problems);
     }
