@@ -1211,3 +1211,29 @@ fn transient_envelope_narrows_exactly_one_second_after_a_disturbance_whatever_th
         assert_margin(worst, -1.0);
     }
 }
+
+#[test]
+fn disturbances_closer_than_the_gcu_period_merge_into_one() {
+    // T_c = 0.1 s: load steps at 2.0 and 2.05 s and the cut-out start at 2.08 s all lie
+    // within 0.1 s of 2.0 s and make one disturbance there; the cut-out end at 3 s makes
+    // another. (Every event here is within T_c of the first, so the reading "closer than
+    // T_c to the one it merges into" and "closer than T_c to its neighbour" agree.)
+    let run = HandRun::new(5.0, |_| 400.0, &[2.0, 2.05], &[[2.08, 3.0]]);
+    let monitored: Vec<(f64, Vec<DisturbanceKind>)> = run
+        .disturbances
+        .iter()
+        .map(|d| (d.time_s, d.causes.clone()))
+        .collect();
+    assert_eq!(
+        monitored,
+        [
+            (
+                2.0,
+                vec![DisturbanceKind::Load, DisturbanceKind::PidDisconnect]
+            ),
+            (3.0, vec![DisturbanceKind::PidReconnect]),
+        ]
+    );
+    let times: Vec<f64> = run.reference.disturbances.iter().map(|d| d.0).collect();
+    assert_eq!(times, [2.0, 3.0]);
+}
