@@ -739,3 +739,6 @@ impl Monitor {
         (metrics, disturbances, verdicts)
     }
 }
+
+#[cfg(test)]
+pub(crate) mod judges;
