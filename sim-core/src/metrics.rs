@@ -255,6 +255,10 @@ impl Schedule {
         merge_s: f64,
     ) -> Schedule {
         let step_of = |t: f64| (t / step_s).round() as u64;
+        // A disturbance applies from the first step at or after it (MODEL.md §8 judges
+        // each instant against the most recent disturbance before it), with a millionth
+        // of a step of slack for times that are on the grid but do not divide exactly.
+        let first_step_at = |t: f64| ((t / step_s) - 1e-6).ceil().max(0.0) as u64;
         events.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         let mut disturbances: Vec<(u64, f64, Vec<DisturbanceKind>)> = Vec::new();
         for (t, kind) in events {
@@ -264,7 +268,7 @@ impl Schedule {
                         last.2.push(kind);
                     }
                 }
-                _ => disturbances.push((step_of(t), t, vec![kind])),
+                _ => disturbances.push((first_step_at(t), t, vec![kind])),
             }
         }
         // Overlapping windows merge, so the cut-outs are disjoint and sorted.
@@ -433,10 +437,12 @@ impl Monitor {
         let window_skipped = (0..windows)
             .map(|k| {
                 let (a, b) = (window_boundaries[k], window_boundaries[k + 1]);
+                // The window that contains the disturbance's time (not its first step,
+                // which may be the next window's); a time on a boundary opens the window.
                 let disturbed = schedule
                     .disturbances
                     .iter()
-                    .any(|(n, _, _)| (a..b).contains(n));
+                    .any(|(_, t_d, _)| ((t_d / window_s) + 1e-9).floor() as usize == k);
                 let cut_out = schedule.cutouts.iter().any(|&(s, e)| s < b && e > a);
                 disturbed || cut_out
             })
@@ -580,7 +586,9 @@ impl Monitor {
         let allowance = self.limits.csd_acceptance.settle_allowance_s.value - 1e-9;
         self.accepting = since >= allowance;
         let envelope = &self.limits.mil_std_704_transient.envelope;
-        let step = envelope.iter().find(|e| since < e.until_s);
+        // The same rounding slack as the allowance's: a time since that computes to
+        // 0.9999999999999999 s has reached 1 s.
+        let step = envelope.iter().find(|e| since < e.until_s - 1e-9);
         self.transient_bound = match step {
             Some(e) => TransientBound::Envelope(e.deviation_hz * self.scale),
             None => TransientBound::Band,
@@ -590,7 +598,7 @@ impl Monitor {
                 next = next.min(self.first_step_since(t_d, allowance, n));
             }
             if let Some(e) = step {
-                next = next.min(self.first_step_since(t_d, e.until_s, n));
+                next = next.min(self.first_step_since(t_d, e.until_s - 1e-9, n));
             }
         }
         self.next_change = next.max(n + 1);

@@ -724,10 +724,6 @@ proptest! {
     /// The same with decimal steps, where a time since a disturbance may round below a
     /// threshold it reaches.
     #[test]
-    #[ignore = "discrepancy for the owner: with decimal steps n·h − t_d may round just \
-                below an envelope threshold it reaches, and the monitor then keeps the wider \
-                envelope for that step; see \
-                transient_envelope_narrows_exactly_one_second_after_a_disturbance_whatever_the_rounding"]
     fn the_monitor_agrees_with_the_reference_judge_on_generated_schedules_with_decimal_steps(
         case in cases(DECIMAL_STEPS_S, true),
     ) {
@@ -737,9 +733,6 @@ proptest! {
 
     /// Disturbance times anywhere, as a user's breakpoints may be.
     #[test]
-    #[ignore = "discrepancy for the owner: the monitor puts a disturbance at step round(t_d/h), \
-                up to h/2 before t_d, so the step before it is judged as after it; see \
-                transient_judges_the_instant_before_an_off_grid_disturbance_by_the_band"]
     fn the_monitor_agrees_with_the_reference_judge_off_the_step_grid(
         case in cases(BINARY_STEPS_S, false),
     ) {
@@ -1130,9 +1123,6 @@ fn stop_and_saturation_times_count_each_step_until_the_next() {
 // disturbance *before* it, and skips the window that contains t_d.
 
 #[test]
-#[ignore = "discrepancy for the owner: the monitor takes a disturbance at 2.004 s as from \
-            step round(2.004/h) = 200, t = 2.000 s, before it: the 420 Hz there is held to \
-            ±25 Hz (margin +5 Hz) instead of the band (−13 Hz)"]
 fn transient_judges_the_instant_before_an_off_grid_disturbance_by_the_band() {
     // A load step at 2.004 s; 420 Hz at 2.000 s, an instant before it, where the band
     // 393–407 Hz still applies: margin 407 − 420 = −13 Hz, the first violation at 2 s.
@@ -1145,9 +1135,6 @@ fn transient_judges_the_instant_before_an_off_grid_disturbance_by_the_band() {
 }
 
 #[test]
-#[ignore = "discrepancy for the owner: the monitor skips the window of step round(t_d/h): a \
-            disturbance at 2.996 s (step 300, t = 3 s) skips [3, 4) and judges [2, 3), \
-            which contains it"]
 fn steady_state_skips_the_window_that_contains_an_off_grid_disturbance() {
     // A load step at 2.996 s lies in [2, 3): that window (420 Hz) is skipped, [3, 4)
     // (400 Hz, margin 7 Hz) is judged with [0, 1) and [1, 2): 3 s, passed.
@@ -1166,10 +1153,6 @@ fn steady_state_skips_the_window_that_contains_an_off_grid_disturbance() {
 }
 
 #[test]
-#[ignore = "discrepancy for the owner: the envelope's steps compare since < until_s with no \
-            rounding slack (the acceptance allowance has 1e-9 s): with h = 1 ms and a load \
-            step at 0.025 s, since at t = 1.025 s computes to 0.9999999999999999 s, so the \
-            monitor holds 421 Hz there to ±25 Hz (margin +4 Hz) instead of ±20 Hz (−1 Hz)"]
 fn transient_envelope_narrows_exactly_one_second_after_a_disturbance_whatever_the_rounding() {
     // A valid step of 1 ms, a load step at 0.025 s, and 421 Hz at step 1025 (t = 1.025 s),
     // exactly 1 s after it: ±20 Hz applies, margin 20 − 21 = −1 Hz, the first violation.
