@@ -1,181 +1,14 @@
-//! Metrics, disturbances and verdicts (MODEL.md §8), computed at every step of the run,
-//! not from the decimated trace.
+//! The per-step monitor: the phase machine that judges the verdicts and times the
+//! disturbances' recoveries (MODEL.md §8), held to a plain reference judge by
+//! `metrics/judges.rs`.
 
-use serde::Serialize;
-
+use super::{
+    Disturbance, Energy, Metrics, Schedule, Stats, VERDICT_MARGIN_UNITS, VERDICT_NAMES, Verdict,
+};
 use crate::actuator::Servo;
 use crate::compare::{larger, smaller};
-use crate::drive::{PowerPairs, power};
-use crate::lanes::{f64x2, pair};
+use crate::drive::power;
 use crate::limits::{Limits, limits};
-
-/// What caused a disturbance.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, PartialOrd, Ord)]
-#[serde(rename_all = "snake_case")]
-pub enum DisturbanceKind {
-    /// The engine N2 profile bends (a ramp starts or ends).
-    Engine,
-    /// The load profile steps or bends.
-    Load,
-    /// A `pid_disconnected` window starts.
-    PidDisconnect,
-    /// A `pid_disconnected` window ends.
-    PidReconnect,
-}
-
-/// One disturbance and how the output speed recovered from it.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Disturbance {
-    pub time_s: f64,
-    /// Every cause merged into this event (events closer than the GCU period merge).
-    pub causes: Vec<DisturbanceKind>,
-    /// Time from the disturbance to the last instant outside ±2 % of the reference speed
-    /// before the next disturbance (0 if it never left the band); `None` when not settled.
-    pub settling_time_s: Option<f64>,
-    /// False when the band is still violated just before the next disturbance (or the end).
-    pub settled: bool,
-}
-
-/// Energy bookkeeping over the run, kJ (integrated with the RK4 stage weights).
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Energy {
-    /// ∫ T_in·ω_in dt, signed.
-    pub input_kj: f64,
-    /// ∫ T_L·ω_out dt, delivered to the electrical load.
-    pub output_kj: f64,
-    pub leakage_kj: f64,
-    pub relief_kj: f64,
-    /// Pump and motor viscous losses.
-    pub viscous_kj: f64,
-    pub windage_kj: f64,
-    pub losses_kj: f64,
-    /// Stored energy (rotating masses, compressed oil) at the end minus at the start.
-    pub stored_change_kj: f64,
-    /// input − output − losses − stored change: the integration error.
-    pub residual_kj: f64,
-    /// output / input.
-    pub efficiency: f64,
-}
-
-/// Every metric's path in the serialised metrics, in the order [`Metrics::values`] gives.
-pub const METRIC_NAMES: [&str; 19] = [
-    "frequency_min_hz",
-    "frequency_max_hz",
-    "frequency_mean_hz",
-    "frequency_rms_error_hz",
-    "max_deviation_pct",
-    "peak_pressure_mpa",
-    "max_swashplate_deg",
-    "actuator_at_stop_s",
-    "command_saturated_s",
-    "energy.input_kj",
-    "energy.output_kj",
-    "energy.leakage_kj",
-    "energy.relief_kj",
-    "energy.viscous_kj",
-    "energy.windage_kj",
-    "energy.losses_kj",
-    "energy.stored_change_kj",
-    "energy.residual_kj",
-    "energy.efficiency",
-];
-
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Metrics {
-    pub frequency_min_hz: f64,
-    pub frequency_max_hz: f64,
-    pub frequency_mean_hz: f64,
-    pub frequency_rms_error_hz: f64,
-    /// Largest |f − f_ref| as a percentage of f_ref.
-    pub max_deviation_pct: f64,
-    pub peak_pressure_mpa: f64,
-    pub max_swashplate_deg: f64,
-    /// Time the actuator rested on a stop (|x| ≥ stroke − 1 µm), s.
-    pub actuator_at_stop_s: f64,
-    /// Time the GCU's command lay beyond the stroke, s.
-    pub command_saturated_s: f64,
-    pub energy: Energy,
-}
-
-impl Metrics {
-    /// Every metric with its path in the serialised metrics (`energy.input_kj`), in
-    /// [`METRIC_NAMES`] order.
-    pub fn values(&self) -> [(&'static str, f64); 19] {
-        let e = &self.energy;
-        let values = [
-            self.frequency_min_hz,
-            self.frequency_max_hz,
-            self.frequency_mean_hz,
-            self.frequency_rms_error_hz,
-            self.max_deviation_pct,
-            self.peak_pressure_mpa,
-            self.max_swashplate_deg,
-            self.actuator_at_stop_s,
-            self.command_saturated_s,
-            e.input_kj,
-            e.output_kj,
-            e.leakage_kj,
-            e.relief_kj,
-            e.viscous_kj,
-            e.windage_kj,
-            e.losses_kj,
-            e.stored_change_kj,
-            e.residual_kj,
-            e.efficiency,
-        ];
-        std::array::from_fn(|i| (METRIC_NAMES[i], values[i]))
-    }
-}
-
-/// The verdicts every transient run gives, in the order it gives them.
-pub const VERDICT_NAMES: [&str; 3] = [
-    "csd_acceptance",
-    "mil_std_704f_steady_state",
-    "mil_std_704_transient",
-];
-
-/// What each verdict's worst margin is measured in, in [`VERDICT_NAMES`] order.
-pub const VERDICT_MARGIN_UNITS: [&str; 3] = ["% of reference speed", "Hz", "Hz"];
-
-/// A verdict a run gives, before any run: its name, its margin's unit and the limit it
-/// cites.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct VerdictInfo {
-    pub name: &'static str,
-    pub margin_unit: &'static str,
-    pub description: &'static str,
-}
-
-/// Every verdict a transient run gives, in the order it gives them.
-pub fn verdicts() -> [VerdictInfo; 3] {
-    let l = limits();
-    let descriptions = [
-        l.csd_acceptance.description.as_str(),
-        l.mil_std_704f_steady_state.description.as_str(),
-        l.mil_std_704_transient.description.as_str(),
-    ];
-    std::array::from_fn(|i| VerdictInfo {
-        name: VERDICT_NAMES[i],
-        margin_unit: VERDICT_MARGIN_UNITS[i],
-        description: descriptions[i],
-    })
-}
-
-/// A pass/fail judgement against a cited limit.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Verdict {
-    pub name: String,
-    pub passed: bool,
-    /// The first instant (or window start) that broke the limit.
-    pub first_violation_s: Option<f64>,
-    /// The smallest distance to the limit over everything checked (negative: violated);
-    /// `None` when nothing could be checked.
-    pub worst_margin: Option<f64>,
-    pub margin_unit: String,
-    /// How much of the run the verdict actually judged, s.
-    pub checked_s: f64,
-    pub description: String,
-}
 
 /// Tracks the worst margin and the first violation of one verdict.
 #[derive(Debug, Clone, Copy)]
@@ -229,67 +62,6 @@ impl Judge {
             margin_unit: unit.to_owned(),
             checked_s,
             description: description.to_owned(),
-        }
-    }
-}
-
-/// Where the run's disturbances and PID cut-outs lie, in whole steps.
-#[derive(Debug, Clone)]
-pub struct Schedule {
-    pub step_s: f64,
-    pub total_steps: u64,
-    /// Sorted, merged disturbances: (step index, time, causes).
-    pub disturbances: Vec<(u64, f64, Vec<DisturbanceKind>)>,
-    /// PID cut-out windows as disjoint, sorted step ranges [start, end).
-    pub cutouts: Vec<(u64, u64)>,
-}
-
-impl Schedule {
-    /// Builds the schedule from raw events (time, cause); events closer than `merge_s`
-    /// merge into the first of them.
-    pub fn new(
-        step_s: f64,
-        total_steps: u64,
-        mut events: Vec<(f64, DisturbanceKind)>,
-        cutouts: &[[f64; 2]],
-        merge_s: f64,
-    ) -> Schedule {
-        let step_of = |t: f64| (t / step_s).round() as u64;
-        // A disturbance applies from the first step at or after it (MODEL.md §8 judges
-        // each instant against the most recent disturbance before it), with a millionth
-        // of a step of slack for times that are on the grid but do not divide exactly.
-        let first_step_at = |t: f64| ((t / step_s) - 1e-6).ceil().max(0.0) as u64;
-        events.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-        let mut disturbances: Vec<(u64, f64, Vec<DisturbanceKind>)> = Vec::new();
-        for (t, kind) in events {
-            match disturbances.last_mut() {
-                Some(last) if t - last.1 < merge_s => {
-                    if !last.2.contains(&kind) {
-                        last.2.push(kind);
-                    }
-                }
-                _ => disturbances.push((first_step_at(t), t, vec![kind])),
-            }
-        }
-        // Overlapping windows merge, so the cut-outs are disjoint and sorted.
-        let mut ranges: Vec<(u64, u64)> = cutouts
-            .iter()
-            .map(|[t0, t1]| (step_of(*t0), step_of(*t1)))
-            .filter(|(a, b)| b > a)
-            .collect();
-        ranges.sort_unstable();
-        let mut cutouts: Vec<(u64, u64)> = Vec::with_capacity(ranges.len());
-        for (a, b) in ranges {
-            match cutouts.last_mut() {
-                Some(last) if a <= last.1 => last.1 = last.1.max(b),
-                _ => cutouts.push((a, b)),
-            }
-        }
-        Schedule {
-            step_s,
-            total_steps,
-            disturbances,
-            cutouts,
         }
     }
 }
@@ -364,57 +136,6 @@ pub struct Monitor {
     window_count: u64,
 
     stored_start: f64,
-}
-
-/// The statistics every step adds to, whatever the phase, and the energies: the run
-/// loop keeps them apart from the [`Monitor`], as a local the compiler can hold in
-/// registers, and hands them to [`Monitor::finish`].
-#[derive(Debug, Clone, Copy)]
-pub struct Stats {
-    /// (max f, max −f): the largest frequency and the smallest, negated.
-    extremes: f64x2,
-    /// (Σ f, Σ (f − f_ref)²).
-    sums: f64x2,
-    /// (max |f − f_ref|, max |p|).
-    peaks: f64x2,
-    max_abs_x: f64,
-    /// The energies, J.
-    energy: PowerPairs,
-    /// h/6, the weight of the power flows' RK4 sums.
-    sixth_step_s: f64,
-}
-
-impl Stats {
-    pub fn new(step_s: f64) -> Stats {
-        Stats {
-            extremes: f64x2::splat(f64::NEG_INFINITY),
-            sums: f64x2::ZERO,
-            peaks: f64x2::ZERO,
-            max_abs_x: 0.0,
-            energy: PowerPairs::default(),
-            sixth_step_s: step_s / 6.0,
-        }
-    }
-
-    /// Adds one step's frequency f, its error f − f_ref, the pressure and the actuator
-    /// position.
-    #[inline(always)]
-    pub fn observe(&mut self, frequency: f64, error: f64, pressure: f64, x: f64) {
-        // `fast_max` is `larger` lane by lane: the same compare, so the same result.
-        self.extremes = self.extremes.fast_max(pair(frequency, -frequency));
-        self.sums += pair(frequency, error * error);
-        self.peaks = self.peaks.fast_max(pair(error, pressure).abs());
-        self.max_abs_x = larger(self.max_abs_x, x.abs());
-    }
-
-    /// Adds one step's energies, from the power flows' RK4 sums P1 + 2·P2 + 2·P3 + P4.
-    #[inline(always)]
-    pub fn add_energy(&mut self, rk4_sums: &PowerPairs) {
-        let weight = f64x2::splat(self.sixth_step_s);
-        for (energy, sum) in self.energy.0.iter_mut().zip(rk4_sums.0) {
-            *energy += weight * sum;
-        }
-    }
 }
 
 impl Monitor {
@@ -747,6 +468,3 @@ impl Monitor {
         (metrics, disturbances, verdicts)
     }
 }
-
-#[cfg(test)]
-pub(crate) mod judges;
