@@ -1,8 +1,8 @@
 //! The swash-plate servo: a rate-limited first-order lag on the GCU's command, with
 //! mechanical stops at ±stroke; the plate angle is γ = asin(x/arm) (paper Table 1 col. 5).
 
-use crate::compare::limit;
-use crate::lanes::{MulAdd, f64x2, pair};
+use crate::numerics::compare::limit;
+use crate::numerics::lanes::{MulAdd, f64x2, pair};
 use crate::scenario::Actuator;
 
 /// RK4's free-lag stages for one step length h: (β_1, β_2), (β_3, β_4) and the step's
@@ -160,7 +160,7 @@ impl Servo {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::lanes::Separate;
+    use crate::numerics::lanes::Separate;
     use approx::assert_abs_diff_eq;
 
     #[test]

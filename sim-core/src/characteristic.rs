@@ -5,7 +5,7 @@
 use serde::Serialize;
 
 use crate::drive::{Inputs, Load, Plant, RPM_PER_RAD_S};
-use crate::lanes::Separate;
+use crate::numerics::lanes::Separate;
 use crate::sim::{PROGRESS_STEPS, check_stable};
 use crate::validate::{ValidScenario, whole_steps};
 use crate::{Flow, Observer, SimError};

@@ -13,13 +13,12 @@
 
 pub mod actuator;
 pub mod characteristic;
-mod compare;
 pub mod drive;
 pub mod gcu;
 pub mod hydraulics;
-pub mod lanes;
 pub mod limits;
 pub mod metrics;
+pub mod numerics;
 pub mod presets;
 pub mod profile;
 pub mod scenario;

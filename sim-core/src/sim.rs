@@ -7,8 +7,9 @@ use serde::Serialize;
 
 use crate::drive::{self, Inputs, Load, Plant, RPM_PER_RAD_S, State};
 use crate::gcu::{FeedforwardMap, Pid};
-use crate::lanes::{Fused, MulAdd, Separate};
 use crate::metrics::{Disturbance, DisturbanceKind, Metrics, Monitor, Schedule, Stats, Verdict};
+pub use crate::numerics::kernel::{Kernel, kernel_name};
+use crate::numerics::lanes::{Fused, MulAdd, Separate};
 use crate::profile::{Cursor, Profile};
 use crate::trace::{CHANNELS, TraceRow, idx};
 use crate::validate::{ValidScenario, whole_steps};
@@ -231,36 +232,6 @@ pub fn run_on(
         Kernel::Fused(fused) => unsafe { run_fma(fused, scenario, observer) },
         _ => run_with(Separate, scenario, observer),
     }
-}
-
-/// Which compilation of the run this CPU takes.
-#[derive(Debug, Clone, Copy)]
-pub enum Kernel {
-    /// Every x86-64: separate multiplies and adds.
-    Separate,
-    /// Fused multiply-add.
-    Fused(Fused),
-}
-
-impl Kernel {
-    /// The fastest kernel this CPU runs.
-    pub fn detect() -> Kernel {
-        Fused::detect().map_or(Kernel::Separate, Kernel::Fused)
-    }
-
-    /// The kernel's name in a reproducibility receipt: `"fused"` or `"portable"` (the
-    /// separate multiplies and adds every x86-64 has).
-    pub fn name(self) -> &'static str {
-        match self {
-            Kernel::Separate => "portable",
-            Kernel::Fused(_) => "fused",
-        }
-    }
-}
-
-/// The name of the kernel [`run`] and [`run_many`] take on this CPU (see [`Kernel::name`]).
-pub fn kernel_name() -> &'static str {
-    Kernel::detect().name()
 }
 
 /// [`run`] compiled for FMA (which implies AVX).

@@ -6,9 +6,9 @@ use std::f64::consts::PI;
 use nalgebra::SVector;
 
 use crate::actuator::{FreeLag, Servo};
-use crate::compare::larger;
 use crate::hydraulics::{Loop, Ripple};
-use crate::lanes::{MulAdd, f64x2, pair};
+use crate::numerics::compare::larger;
+use crate::numerics::lanes::{MulAdd, f64x2, pair};
 use crate::scenario::Scenario;
 
 pub mod power;
@@ -285,7 +285,7 @@ impl Plant {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::lanes::{Fused, Separate};
+    use crate::numerics::lanes::{Fused, Separate};
     use approx::assert_relative_eq;
     use proptest::prelude::*;
 

@@ -4,7 +4,7 @@
 
 use nalgebra::SVector;
 
-use crate::lanes::f64x2;
+use crate::numerics::lanes::f64x2;
 
 /// Instantaneous power flows, W, for the energy balance of MODEL.md §8, as one vector
 /// so that the RK4 weighting and the integration are packed operations.

@@ -6,9 +6,9 @@ use super::{
     Disturbance, Energy, Metrics, Schedule, Stats, VERDICT_MARGIN_UNITS, VERDICT_NAMES, Verdict,
 };
 use crate::actuator::Servo;
-use crate::compare::{larger, smaller};
 use crate::drive::power;
 use crate::limits::{Limits, limits};
+use crate::numerics::compare::{larger, smaller};
 
 /// Tracks the worst margin and the first violation of one verdict.
 #[derive(Debug, Clone, Copy)]

@@ -1,8 +1,8 @@
 //! The statistics every step adds to whatever the phase, and the energies.
 
-use crate::compare::larger;
 use crate::drive::PowerPairs;
-use crate::lanes::{f64x2, pair};
+use crate::numerics::compare::larger;
+use crate::numerics::lanes::{f64x2, pair};
 
 /// The statistics every step adds to, whatever the phase, and the energies: the run
 /// loop keeps them apart from the [`Monitor`], as a local the compiler can hold in

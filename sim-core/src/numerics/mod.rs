@@ -1,0 +1,8 @@
+//! The numerics the model is computed with, apart from the model: packed lanes and how
+//! a·b + c is rounded, the compares that give min and max, the cosine series, and which
+//! compilation of the run loop the CPU takes.
+
+pub(crate) mod compare;
+pub(crate) mod cosine;
+pub mod kernel;
+pub mod lanes;
