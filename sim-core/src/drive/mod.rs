@@ -11,10 +11,10 @@ use crate::numerics::compare::larger;
 use crate::numerics::lanes::{MulAdd, f64x2, pair};
 use crate::scenario::Scenario;
 
-pub mod power;
+mod power;
 mod rk4;
 
-pub use power::{PowerPairs, Powers};
+pub use power::{PowerFlows, PowerPairs};
 
 /// The integrated state: loop pressure p (Pa), motor speed ω_m (rad/s), pump, motor and
 /// output shaft angles θ_p, θ_m, θ_out (rad) and actuator position x (m).
@@ -209,7 +209,7 @@ impl Plant {
 
     /// The state derivative of MODEL.md §3, with the signals and power flows it implies:
     /// the definition the RK4 step is tested against, and the trace rows' signals.
-    pub fn derivative(&self, y: &State, u: &Inputs) -> (State, Signals, Powers) {
+    pub fn derivative(&self, y: &State, u: &Inputs) -> (State, Signals, PowerFlows) {
         let h = &self.hydraulics;
         let p = y[P];
         let omega_m = y[OMEGA_M];
@@ -262,14 +262,14 @@ impl Plant {
             motor_torque,
             input_torque,
         };
-        let powers = Powers::from([
-            input_torque * u.omega_in,
-            load_torque * omega_out,
-            leakage_flow * p,
-            relief_flow * p,
-            h.pump_viscous * omega_p * omega_p + h.motor_viscous * omega_m * omega_m,
-            self.windage * omega_out * omega_out,
-        ]);
+        let powers = PowerFlows {
+            input: input_torque * u.omega_in,
+            output: load_torque * omega_out,
+            leakage: leakage_flow * p,
+            relief: relief_flow * p,
+            viscous: h.pump_viscous * omega_p * omega_p + h.motor_viscous * omega_m * omega_m,
+            windage: self.windage * omega_out * omega_out,
+        };
         (dy, signals, powers)
     }
 
@@ -299,7 +299,7 @@ mod tests {
     }
 
     /// The textbook RK4 step on `derivative`, angles unwrapped.
-    fn reference_step(plant: &Plant, y: &State, h: f64, u: [&Inputs; 3]) -> (State, Powers) {
+    fn reference_step(plant: &Plant, y: &State, h: f64, u: [&Inputs; 3]) -> (State, PowerFlows) {
         let (k1, _, p1) = plant.derivative(y, u[0]);
         let (k2, _, p2) = plant.derivative(&(y + k1 * (0.5 * h)), u[1]);
         let (k3, _, p3) = plant.derivative(&(y + k2 * (0.5 * h)), u[1]);
@@ -380,8 +380,8 @@ mod tests {
         let mut fast = *y;
         let powers = plant
             .rk4_step(m, &mut fast, &plant.step_size(h), u[0], u[1], u[2])
-            .to_powers()
-            / 6.0;
+            .to_flows()
+            * (1.0 / 6.0);
         for (i, (a, b)) in fast.iter().zip(expected.iter()).enumerate() {
             let scale = b.abs().max(1e-3);
             let diff = if i == THETA_P || i == THETA_M {
@@ -393,7 +393,12 @@ mod tests {
             };
             assert!(diff <= 1e-12 * scale, "{name}: state {i}: {a} against {b}");
         }
-        for (i, (a, b)) in powers.iter().zip(expected_powers.iter()).enumerate() {
+        for (i, (a, b)) in powers
+            .to_array()
+            .iter()
+            .zip(expected_powers.to_array().iter())
+            .enumerate()
+        {
             assert!(
                 (a - b).abs() <= 1e-12 * b.abs().max(1.0),
                 "{name}: power {i}: {a} against {b}"

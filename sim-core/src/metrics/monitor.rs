@@ -6,7 +6,6 @@ use super::{
     Disturbance, Energy, Metrics, Schedule, Stats, VERDICT_MARGIN_UNITS, VERDICT_NAMES, Verdict,
 };
 use crate::actuator::Servo;
-use crate::drive::power;
 use crate::limits::{Limits, limits};
 use crate::numerics::compare::{larger, smaller};
 
@@ -405,18 +404,17 @@ impl Monitor {
             })
             .collect();
         let h = self.step_s;
-        let e = stats.energy.to_powers();
-        let (input, output) = (e[power::INPUT], e[power::OUTPUT]);
-        let losses = e[power::LEAKAGE] + e[power::RELIEF] + e[power::VISCOUS] + e[power::WINDAGE];
+        let e = stats.energy.to_flows();
+        let (input, output, losses) = (e.input, e.output, e.losses());
         let stored_change = stored_end - self.stored_start;
         let kj = 1e-3;
         let energy = Energy {
             input_kj: input * kj,
             output_kj: output * kj,
-            leakage_kj: e[power::LEAKAGE] * kj,
-            relief_kj: e[power::RELIEF] * kj,
-            viscous_kj: e[power::VISCOUS] * kj,
-            windage_kj: e[power::WINDAGE] * kj,
+            leakage_kj: e.leakage * kj,
+            relief_kj: e.relief * kj,
+            viscous_kj: e.viscous * kj,
+            windage_kj: e.windage * kj,
             losses_kj: losses * kj,
             stored_change_kj: stored_change * kj,
             residual_kj: (input - output - losses - stored_change) * kj,
