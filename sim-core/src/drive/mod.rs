@@ -424,6 +424,8 @@ mod tests {
         x: f64,
         x_cmd: f64,
         load: Load,
+        /// kW/s for a power load, N·m/s for a torque load.
+        load_slope: f64,
     }
 
     fn cases() -> impl Strategy<Value = Case> {
@@ -437,7 +439,7 @@ mod tests {
             (0.1f64..40.0, 0.1f64..1.3),
             (0.0f64..std::f64::consts::TAU, 0.0f64..std::f64::consts::TAU),
             (-1.0f64..=1.0, -1.5f64..=1.5),
-            load,
+            (load, -500.0f64..500.0),
         )
             .prop_map(
                 |(
@@ -446,7 +448,7 @@ mod tests {
                     (p_scale, w_out_scale),
                     theta,
                     (x, x_cmd),
-                    load,
+                    (load, load_slope),
                 )| Case {
                     pistons,
                     ripple,
@@ -459,6 +461,7 @@ mod tests {
                     x,
                     x_cmd,
                     load,
+                    load_slope,
                 },
             )
     }
@@ -484,10 +487,14 @@ mod tests {
             y[THETA_P] = case.theta.0 % plant.ripple.period();
             y[THETA_M] = case.theta.1 % plant.ripple.period();
             y[X] = case.x * plant.servo.stroke;
+            // The load ramps within the step, as a load profile's segment does.
             let at = |dt: f64| Inputs {
                 omega_in: omega_in + case.alpha_in * dt,
                 alpha_in: case.alpha_in,
-                load: case.load,
+                load: match case.load {
+                    Load::Power(watts) => Load::Power(watts + case.load_slope * 1e3 * dt),
+                    Load::Torque(torque) => Load::Torque(torque + case.load_slope * dt),
+                },
                 x_cmd: case.x_cmd * plant.servo.stroke,
             };
             let h = 1e-5;

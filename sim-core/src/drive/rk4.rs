@@ -182,6 +182,7 @@ impl Plant {
         Stage {
             rates: pair(dp, d_omega_m),
             g,
+            load_rate: self.load_rate(u.load),
             inv_o,
             powers: [
                 m.mul_add2(
@@ -217,7 +218,8 @@ impl Plant {
     }
 
     /// The next stage's p, ω_m and ω_out, a·h on from the step's start along stage k's
-    /// rates; `u` are the next stage's inputs.
+    /// rates; `u` are the next stage's inputs (its ω_in gives its ω_out), stage k's load
+    /// is in `k` (a load that ramps within the step pulls stage k by its own value).
     #[inline(always)]
     fn advance<M: MulAdd>(
         &self,
@@ -229,7 +231,7 @@ impl Plant {
         k: &Stage,
     ) -> (f64, f64, f64) {
         let k_r = self.ring_ratio;
-        let load_step = a * self.load_rate(u.load);
+        let load_step = a * k.load_rate;
         let [dp, _] = k.rates.to_array();
         let w_rest = m.mul_add(a, k.g, w1);
         let o_rest = m.mul_add(
@@ -259,6 +261,8 @@ struct Stage {
     rates: f64x2,
     /// dω_m/dt without the power load's part.
     g: f64,
+    /// k_r·P_L/J of this stage's load: dω_m/dt = g − load_rate/ω_out.
+    load_rate: f64,
     /// 1/max(ω_out, ω_ref/4).
     inv_o: f64,
     /// (input, output) and (relief, windage), W, and (p², ω_m²), which the step's
