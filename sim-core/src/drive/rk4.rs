@@ -1,6 +1,40 @@
 //! The fast RK4 step of the drive: [`Plant::derivative`](super::Plant::derivative)'s
 //! equations (MODEL.md §3) arranged for speed, held to the plain RK4 on `derivative` by the
 //! tests `fast_step_is_rk4_on_the_derivative` and `…_everywhere`.
+//!
+//! # Algebra sheet
+//!
+//! One stage at (p, ω_m) with that stage's inputs (ω_in, α_in, the load P_L or T_torque, x),
+//! J = J_m + k_r²·J_g:
+//!
+//! - (S1) ω_out = k_c·ω_in + k_r·ω_m, ω_p = k_p·ω_in (§3 kinematics).
+//! - (S2) c·tan γ from x (§3 swash plate): `c_tan_gamma12`, `tan_gamma3`, `tan_gamma4`.
+//! - (S3) r_p = r(θ_p), r_m = r(θ_m) (§3 ripple factor): `pump_ripple*`, `motor_ripple*`;
+//!   `pump_disp*` = c·tan γ·r_p.
+//! - (S4) dp/dt = (c·tan γ·r_p·ω_p − D_m·r_m·ω_m − K·p − Q_r(p))/C_h (§3, first state
+//!   equation): `dp`.
+//! - (S5) dω_m/dt = free_rate − load_rate/ω_out*, with ω_out* = max(ω_out, ω_ref/4),
+//!   load_rate = k_r·P_L/J and
+//!   free_rate = (D_m·r_m/J)·p − ((B_m + k_r²·B_g)/J)·ω_m − (k_r/J)·(B_g·k_c·ω_in +
+//!   J_g·k_c·α_in + T_torque): §3's J·dω_m/dt = D_m·p·r_m − B_m·ω_m − k_r·(T_L + B_g·ω_out +
+//!   J_g·k_c·α_in) with ω_out expanded by (S1) and T_L = P_L/ω_out* + T_torque.
+//! - (S6) dθ_p/dt = ω_p, dθ_m/dt = ω_m, dθ_out/dt = ω_out; dx/dt from the actuator
+//!   (`Servo::stages`).
+//! - (S7) Power flows (§8): input = k_c·T_out·ω_in + Q_p·p + B_p·ω_p² (that is T_in·ω_in, with
+//!   T_out = T_L + B_g·ω_out + J_g·(k_c·α_in + k_r·dω_m/dt)), output = T_L·ω_out,
+//!   leakage = K·p², relief = Q_r·p, viscous = B_p·ω_p² + B_m·ω_m², windage = B_g·ω_out².
+//!
+//! RK4 (§6), stage k + 1 at a·h from the step's start (a = ½, ½, 1), along stage k's rates:
+//!
+//! - (R1) p_{k+1} = p_1 + a·h·dp_k.
+//! - (R2) ω_m,k+1 = (ω_m,1 + a·h·free_rate_k) − a·h·load_rate_k·(1/ω_out*_k), and ω_out,k+1 =
+//!   (k_c·ω_in,k+1 + k_r·ω_m,1 + k_r·a·h·free_rate_k) − k_r·a·h·load_rate_k·(1/ω_out*_k): (S1)
+//!   regrouped so that the chain through 1/ω_out is one multiply-add (`advance`).
+//! - (R3) θ_p depends on the inputs only: θ_p,end = θ_p + h/6·(ω_p,start + 4·ω_p,mid +
+//!   ω_p,end), and its stages' ripple phases are known before any stage.
+//! - (R4) y_end = y_1 + h/6·Σ w_k·f_k with w = 1, 2, 2, 1 (`Sums`); θ_p and θ_m are kept
+//!   modulo the ripple period (`Ripple::wrap`), and B_p·ω_p², which depends on the inputs
+//!   alone, is added to the input and viscous power once a step.
 
 use super::*;
 
@@ -49,26 +83,29 @@ impl Plant {
         y[X] = self.servo.clamp(x_end);
         // c·tan γ of stages 1 and 2 (the pump displacement before its ripple), and tan γ
         // of stages 3 and 4, whose pump ripple pairs with the motor's further down.
-        let c_tan12 = f64x2::splat(c) * self.servo.tan_angles(m, x12);
-        let [tan3, tan4] = self.servo.tan_angles(m, x34).to_array();
+        let c_tan_gamma12 = f64x2::splat(c) * self.servo.tan_angles(m, x12);
+        let [tan_gamma3, tan_gamma4] = self.servo.tan_angles(m, x34).to_array();
 
-        let (p1, w1, theta_p, theta_m) = (y[P], y[OMEGA_M], y[THETA_P], y[THETA_M]);
+        let (p1, omega_m1, theta_p, theta_m) = (y[P], y[OMEGA_M], y[THETA_P], y[THETA_M]);
         let (omega_p_start, omega_p_mid, omega_p_end) = (
             self.pump_ratio * start.omega_in,
             self.pump_ratio * mid.omega_in,
             self.pump_ratio * end.omega_in,
         );
         // The ripple's angles less half its period, at the step's start.
-        let (um, up) = (
+        let (motor_phase, pump_phase) = (
             theta_m - ripple.half_period(),
             theta_p - ripple.half_period(),
         );
-        let u_mp = pair(um, up);
-        let [pd1, pd2] = (c_tan12
-            * ripple.factors_centred(m, pair(up, m.mul_add(half, omega_p_start, up))))
+        let phases = pair(motor_phase, pump_phase);
+        let [pump_disp1, pump_disp2] = (c_tan_gamma12
+            * ripple.factors_centred(
+                m,
+                pair(pump_phase, m.mul_add(half, omega_p_start, pump_phase)),
+            ))
         .to_array();
-        let [rm1, rm2] = ripple
-            .factors_centred(m, pair(um, m.mul_add(half, w1, um)))
+        let [motor_ripple1, motor_ripple2] = ripple
+            .factors_centred(m, pair(motor_phase, m.mul_add(half, omega_m1, motor_phase)))
             .to_array();
         y[THETA_P] = ripple.wrap(m.mul_add(
             sixth,
@@ -77,32 +114,59 @@ impl Plant {
         ));
 
         let mut sums = Sums::default();
-        let o1 = m.mul_add(k_r, w1, self.carrier_ratio * start.omega_in);
-        let k1 = self.stage(m, p1, w1, o1, rm1, pd1, start);
-        sums.add(m, &k1, w1, o1, 1.0);
-        let (p2, w2, o2) = self.advance(m, p1, w1, mid, half, &k1);
-        let [rm3, rp3] = ripple
+        let omega_out1 = m.mul_add(k_r, omega_m1, self.carrier_ratio * start.omega_in);
+        let k1 = self.stage(
+            m,
+            p1,
+            omega_m1,
+            omega_out1,
+            motor_ripple1,
+            pump_disp1,
+            start,
+        );
+        sums.add(m, &k1, omega_m1, omega_out1, 1.0);
+        let (p2, omega_m2, omega_out2) = self.advance(m, p1, omega_m1, mid, half, &k1);
+        let [motor_ripple3, pump_ripple3] = ripple
             .factors_centred(
                 m,
-                m.mul_add2(f64x2::splat(half), pair(w2, omega_p_mid), u_mp),
+                m.mul_add2(f64x2::splat(half), pair(omega_m2, omega_p_mid), phases),
             )
             .to_array();
-        let k2 = self.stage(m, p2, w2, o2, rm2, pd2, mid);
-        sums.add(m, &k2, w2, o2, 2.0);
-        let (p3, w3, o3) = self.advance(m, p1, w1, mid, half, &k2);
-        let [rm4, rp4] = ripple
-            .factors_centred(m, m.mul_add2(f64x2::splat(h), pair(w3, omega_p_mid), u_mp))
+        let k2 = self.stage(m, p2, omega_m2, omega_out2, motor_ripple2, pump_disp2, mid);
+        sums.add(m, &k2, omega_m2, omega_out2, 2.0);
+        let (p3, omega_m3, omega_out3) = self.advance(m, p1, omega_m1, mid, half, &k2);
+        let [motor_ripple4, pump_ripple4] = ripple
+            .factors_centred(
+                m,
+                m.mul_add2(f64x2::splat(h), pair(omega_m3, omega_p_mid), phases),
+            )
             .to_array();
-        let k3 = self.stage(m, p3, w3, o3, rm3, c * tan3 * rp3, mid);
-        sums.add(m, &k3, w3, o3, 2.0);
-        let (p4, w4, o4) = self.advance(m, p1, w1, end, h, &k3);
-        let k4 = self.stage(m, p4, w4, o4, rm4, c * tan4 * rp4, end);
-        sums.add(m, &k4, w4, o4, 1.0);
+        let k3 = self.stage(
+            m,
+            p3,
+            omega_m3,
+            omega_out3,
+            motor_ripple3,
+            c * tan_gamma3 * pump_ripple3,
+            mid,
+        );
+        sums.add(m, &k3, omega_m3, omega_out3, 2.0);
+        let (p4, omega_m4, omega_out4) = self.advance(m, p1, omega_m1, end, h, &k3);
+        let k4 = self.stage(
+            m,
+            p4,
+            omega_m4,
+            omega_out4,
+            motor_ripple4,
+            c * tan_gamma4 * pump_ripple4,
+            end,
+        );
+        sums.add(m, &k4, omega_m4, omega_out4, 1.0);
 
         let [dp, d_omega_m] = sums.rates.to_array();
         let [omega_m, omega_out] = sums.speeds.to_array();
         y[P] = m.mul_add(sixth, dp, p1);
-        y[OMEGA_M] = m.mul_add(sixth, d_omega_m, w1);
+        y[OMEGA_M] = m.mul_add(sixth, d_omega_m, omega_m1);
         y[THETA_M] = ripple.wrap(m.mul_add(sixth, omega_m, theta_m));
         y[THETA_OUT] = m.mul_add(sixth, omega_out, y[THETA_OUT]);
 
@@ -127,9 +191,9 @@ impl Plant {
         ])
     }
 
-    /// One stage's rates and power flows at (p, ω_m) with ω_out = o, the motor ripple
-    /// r_m and the pump displacement c·tan γ·r_p: the equations of
-    /// [`Plant::derivative`], with dω_m/dt = g − (k_r·P_L/J)/ω_out.
+    /// One stage's rates and power flows at (p, ω_m, ω_out), with the motor ripple r_m and
+    /// the pump displacement c·tan γ·r_p: (S4), (S5) and (S7) of the sheet above, with
+    /// dω_m/dt = free_rate − load_rate/ω_out*.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     fn stage<M: MulAdd>(
@@ -137,18 +201,18 @@ impl Plant {
         m: M,
         p: f64,
         omega_m: f64,
-        o: f64,
-        r_m: f64,
+        omega_out: f64,
+        motor_ripple: f64,
         pump_displacement: f64,
         u: &Inputs,
     ) -> Stage {
         let h = &self.hydraulics;
-        let inv_o = if o > self.min_load_speed {
-            1.0 / o
+        let inv_omega_out = if omega_out > self.min_load_speed {
+            1.0 / omega_out
         } else {
-            self.inv_load_speed(o)
+            self.inv_load_speed(omega_out)
         };
-        let motor_displacement = h.motor_displacement * r_m;
+        let motor_displacement = h.motor_displacement * motor_ripple;
         let pump_flow = pump_displacement * (self.pump_ratio * u.omega_in);
         let relief_flow = h.relief_flow(p);
         let dp = m.mul_add(
@@ -161,7 +225,7 @@ impl Plant {
         let carrier_speed = self.carrier_ratio * u.omega_in;
         let inertial_torque = self.generator_inertia * self.carrier_ratio * u.alpha_in;
         let (load_power, fixed_torque) = self.load_parts(u.load);
-        let g = m.mul_add(
+        let free_rate = m.mul_add(
             -(self.ring_ratio * self.inv_reflected_inertia),
             m.mul_add(self.windage, carrier_speed, inertial_torque) + fixed_torque,
             m.mul_add(
@@ -170,10 +234,10 @@ impl Plant {
                 -(self.omega_m_damping * omega_m),
             ),
         );
-        let d_omega_m = m.mul_add(-self.load_rate(u.load), inv_o, g);
+        let d_omega_m = m.mul_add(-self.load_rate(u.load), inv_omega_out, free_rate);
 
-        let load_torque = m.mul_add(load_power, inv_o, fixed_torque);
-        let windage_torque = self.windage * o;
+        let load_torque = m.mul_add(load_power, inv_omega_out, fixed_torque);
+        let windage_torque = self.windage * omega_out;
         let output_torque = m.mul_add(
             self.generator_inertia * self.ring_ratio,
             d_omega_m,
@@ -181,13 +245,13 @@ impl Plant {
         );
         Stage {
             rates: pair(dp, d_omega_m),
-            g,
+            free_rate,
             load_rate: self.load_rate(u.load),
-            inv_o,
+            inv_omega_out,
             powers: [
                 m.mul_add2(
                     pair(output_torque, load_torque),
-                    pair(carrier_speed, o),
+                    pair(carrier_speed, omega_out),
                     pair(pump_flow * p, 0.0),
                 ),
                 // K·p² and B_m·ω_m², their constants applied to the step's sums.
@@ -195,7 +259,7 @@ impl Plant {
                     let p_w = pair(p, omega_m);
                     p_w * p_w
                 },
-                pair(relief_flow, windage_torque) * pair(p, o),
+                pair(relief_flow, windage_torque) * pair(p, omega_out),
             ],
         }
     }
@@ -225,7 +289,7 @@ impl Plant {
         &self,
         m: M,
         p1: f64,
-        w1: f64,
+        omega_m1: f64,
         u: &Inputs,
         a: f64,
         k: &Stage,
@@ -233,24 +297,24 @@ impl Plant {
         let k_r = self.ring_ratio;
         let load_step = a * k.load_rate;
         let [dp, _] = k.rates.to_array();
-        let w_rest = m.mul_add(a, k.g, w1);
-        let o_rest = m.mul_add(
+        let omega_m_rest = m.mul_add(a, k.free_rate, omega_m1);
+        let omega_out_rest = m.mul_add(
             k_r * a,
-            k.g,
-            m.mul_add(k_r, w1, self.carrier_ratio * u.omega_in),
+            k.free_rate,
+            m.mul_add(k_r, omega_m1, self.carrier_ratio * u.omega_in),
         );
         (
             m.mul_add(a, dp, p1),
-            m.mul_add(-load_step, k.inv_o, w_rest),
-            m.mul_add(-(k_r * load_step), k.inv_o, o_rest),
+            m.mul_add(-load_step, k.inv_omega_out, omega_m_rest),
+            m.mul_add(-(k_r * load_step), k.inv_omega_out, omega_out_rest),
         )
     }
 
     /// 1/max(ω_out, ω_ref/4): below a quarter of the reference speed the power load
     /// is limited (MODEL.md §3). Inline on purpose, as are the other rare branches.
     #[inline(always)]
-    fn inv_load_speed(&self, o: f64) -> f64 {
-        1.0 / larger(o, self.min_load_speed)
+    fn inv_load_speed(&self, omega_out: f64) -> f64 {
+        1.0 / larger(omega_out, self.min_load_speed)
     }
 }
 
@@ -260,11 +324,11 @@ struct Stage {
     /// (dp/dt, dω_m/dt).
     rates: f64x2,
     /// dω_m/dt without the power load's part.
-    g: f64,
-    /// k_r·P_L/J of this stage's load: dω_m/dt = g − load_rate/ω_out.
+    free_rate: f64,
+    /// k_r·P_L/J of this stage's load: dω_m/dt = free_rate − load_rate/ω_out.
     load_rate: f64,
     /// 1/max(ω_out, ω_ref/4).
-    inv_o: f64,
+    inv_omega_out: f64,
     /// (input, output) and (relief, windage), W, and (p², ω_m²), which the step's
     /// sums turn into the leakage and motor viscous powers K·p² and B_m·ω_m².
     powers: [f64x2; 3],
