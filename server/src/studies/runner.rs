@@ -36,8 +36,9 @@ const LEASE_MS: i64 = 10_000;
 /// study's running members stop.
 const HEARTBEAT: Duration = Duration::from_millis(250);
 /// Most members a worker claims at once. A claim and the group's last record are two
-/// flushed transactions, about 10 ms on this project's machine: over 64 members of a
-/// 2-s test-stand run (17 ms each) that is under 1 %.
+/// flushed transactions, about 10 ms on this project's machine, beside 64 members of a
+/// 2-s test-stand run at 17 ms each; with the heartbeats' records the whole machinery
+/// measured 1.5 % (BENCHMARKS "Studies").
 const CLAIM_MEMBERS: i64 = 64;
 /// Starts a member's run may take the process down before it fails.
 pub const MAX_CRASHED_RUNS: i64 = 3;

@@ -521,14 +521,14 @@ impl StudyStore {
         study_id: &str,
         owner: &str,
         finished: &[(i64, FinishedMember<'_>)],
-        settle: Leases<'_>,
+        leases: Leases<'_>,
     ) -> StoreResult<Settled> {
         let named: Vec<i64> = finished
             .iter()
             .map(|(idx, _)| *idx)
-            .chain(settle.running.iter().copied())
-            .chain(settle.unstarted.iter().copied())
-            .chain(settle.interrupted.iter().copied())
+            .chain(leases.running.iter().copied())
+            .chain(leases.unstarted.iter().copied())
+            .chain(leases.interrupted.iter().copied())
             .collect();
         if named.is_empty() {
             return Ok(Settled {
@@ -600,11 +600,11 @@ impl StudyStore {
         let held_of = |list: &[i64]| -> Vec<i64> {
             list.iter().copied().filter(|i| held.contains(i)).collect()
         };
-        let renew = held_of(settle.running);
+        let renew = held_of(leases.running);
         if !renew.is_empty() {
             let mut sql: QueryBuilder<Sqlite> =
                 QueryBuilder::new("UPDATE study_members SET lease_expires_ms = ");
-            sql.push_bind(now_ms() + settle.lease_ms)
+            sql.push_bind(now_ms() + leases.lease_ms)
                 .push(" WHERE study_id = ")
                 .push_bind(study_id.to_string())
                 .push(" AND idx IN ");
@@ -614,8 +614,8 @@ impl StudyStore {
         // Never started: back as if never claimed. Interrupted (a shutdown): back, with the
         // attempt counted.
         for (list, attempts) in [
-            (held_of(settle.unstarted), "attempts - 1"),
-            (held_of(settle.interrupted), "attempts"),
+            (held_of(leases.unstarted), "attempts - 1"),
+            (held_of(leases.interrupted), "attempts"),
         ] {
             if list.is_empty() {
                 continue;

@@ -234,7 +234,8 @@ impl Plant {
                 -(self.omega_m_damping * omega_m),
             ),
         );
-        let d_omega_m = m.mul_add(-self.load_rate(u.load), inv_omega_out, free_rate);
+        let load_rate = self.load_rate(u.load);
+        let d_omega_m = m.mul_add(-load_rate, inv_omega_out, free_rate);
 
         let load_torque = m.mul_add(load_power, inv_omega_out, fixed_torque);
         let windage_torque = self.windage * omega_out;
@@ -246,7 +247,7 @@ impl Plant {
         Stage {
             rates: pair(dp, d_omega_m),
             free_rate,
-            load_rate: self.load_rate(u.load),
+            load_rate,
             inv_omega_out,
             powers: [
                 m.mul_add2(
