@@ -15,13 +15,23 @@ pub struct FreeLag {
     gain: f64,
 }
 
+impl FreeLag {
+    /// (β_2, β_3, β_4, the step's gain): the closed form's coefficients (see
+    /// [`Servo::stages`]).
+    pub(crate) fn coefficients(&self) -> [f64; 4] {
+        let [_, b2] = self.b12.to_array();
+        let [b3, b4] = self.b34.to_array();
+        [b2, b3, b4, self.gain]
+    }
+}
+
 #[derive(Debug, Clone, Copy)]
 pub struct Servo {
     pub arm: f64,
-    inv_arm: f64,
+    pub(crate) inv_arm: f64,
     pub stroke: f64,
-    inv_time_constant: f64,
-    max_rate: f64,
+    pub(crate) inv_time_constant: f64,
+    pub(crate) max_rate: f64,
 }
 
 impl Servo {

@@ -3,6 +3,7 @@
 use std::f64::consts::PI;
 
 use crate::numerics::cosine::{COS_TAYLOR, cos_small, floor};
+use crate::numerics::f64s::F64s;
 use crate::numerics::lanes::{MulAdd, f64x2, pair};
 use crate::scenario::Hydraulics;
 
@@ -169,6 +170,45 @@ impl Ripple {
     fn centred(&self, theta: f64x2) -> f64x2 {
         let [a, b] = theta.to_array();
         pair(self.reduce(a), self.reduce(b)) - f64x2::splat(self.half_period)
+    }
+
+    /// r(θ) for L angles at once, one per scenario of an ensemble (any θ): the packed
+    /// series of [`Ripple::factors_centred`], lane by lane, after reducing θ to
+    /// [0, period) by the floor of [`Ripple::factor`].
+    #[inline(always)]
+    pub fn factor_lanes<M: MulAdd, const L: usize>(&self, m: M, theta: F64s<L>) -> F64s<L> {
+        if !self.enabled {
+            return F64s::splat(1.0);
+        }
+        let u = self.wrap_lanes(theta) - self.half_period;
+        let c = self.coefficients.map(|c| F64s::splat(c.to_array()[0]));
+        let z = u * u;
+        let z2 = z * z;
+        let low = c[1].mul_add(m, z, c[0]);
+        let z23 = c[3].mul_add(m, z, c[2]);
+        if self.series == Series::Economised {
+            return z2.mul_add(m, z2.mul_add(m, c[4], z23), low);
+        }
+        let low = z2.mul_add(m, z23, low);
+        let z4 = z2 * z2;
+        let mid = c[5].mul_add(m, z, c[4]);
+        if self.series == Series::Short {
+            z4.mul_add(m, mid, low)
+        } else {
+            let high = z4.mul_add(m, c[8], z2.mul_add(m, c[7].mul_add(m, z, c[6]), mid));
+            z4.mul_add(m, high, low)
+        }
+    }
+
+    /// θ modulo the period, in [0, period), for L angles at once: [`Ripple::wrap`]'s
+    /// result by its floor, without its branches.
+    #[inline(always)]
+    pub fn wrap_lanes<const L: usize>(&self, theta: F64s<L>) -> F64s<L> {
+        let (period, inv_period) = (self.period, self.inv_period);
+        theta.map(|theta| {
+            let phase = theta - floor(theta * inv_period) * period;
+            if phase < period { phase } else { 0.0 }
+        })
     }
 
     /// The direct sum of eq. (8), for tests and as the definition.

@@ -4,20 +4,14 @@
 use std::f64::consts::PI;
 
 use rustfft::{FftPlanner, num_complex::Complex};
+
+mod common;
+use common::{assert_frequencies_agree, assert_outcomes_agree, column, valid};
 use sim_core::trace::channel_index;
 use sim_core::{
     Analysis, Feedforward, Flow, NullObserver, Observer, Scenario, SimError, TraceRecorder,
     TraceRow, ValidScenario, preset, presets,
 };
-
-fn valid(s: Scenario) -> ValidScenario {
-    s.validate().expect("scenario is valid")
-}
-
-fn column(rows: &[TraceRow], name: &str) -> Vec<f64> {
-    let i = channel_index(name).expect("channel exists");
-    rows.iter().map(|r| r[i]).collect()
-}
 
 /// The outcome of a preset's transient run, trace not kept.
 fn run_preset(name: &str) -> sim_core::Outcome {
@@ -477,32 +471,6 @@ fn every_preset_is_complete_and_valid() {
 }
 
 /// Every number in `a` and `b` (the same JSON shape), pairwise, with their path.
-fn numbers(
-    a: &serde_json::Value,
-    b: &serde_json::Value,
-    path: String,
-    out: &mut Vec<(String, f64, f64)>,
-) {
-    use serde_json::Value;
-    match (a, b) {
-        (Value::Number(x), Value::Number(y)) => {
-            out.push((path, x.as_f64().unwrap(), y.as_f64().unwrap()))
-        }
-        (Value::Array(x), Value::Array(y)) => {
-            assert_eq!(x.len(), y.len(), "{path}: lengths differ");
-            for (i, (x, y)) in x.iter().zip(y).enumerate() {
-                numbers(x, y, format!("{path}[{i}]"), out);
-            }
-        }
-        (Value::Object(x), Value::Object(y)) => {
-            for (k, x) in x {
-                numbers(x, &y[k], format!("{path}.{k}"), out);
-            }
-        }
-        (x, y) => assert_eq!(x, y, "{path}"),
-    }
-}
-
 #[test]
 fn the_fused_and_the_portable_kernel_agree() {
     use sim_core::sim::{Kernel, run_on};
@@ -519,22 +487,11 @@ fn the_fused_and_the_portable_kernel_agree() {
         let mut traces = [TraceRecorder::default(), TraceRecorder::default()];
         let [portable, fast] = [Kernel::Separate, Kernel::Fused(fused)].map(|kernel| {
             let i = usize::from(matches!(kernel, Kernel::Fused(_)));
-            let outcome = run_on(kernel, &scenario, &mut traces[i]).expect("run succeeds");
-            serde_json::to_value(outcome).unwrap()
+            run_on(kernel, &scenario, &mut traces[i]).expect("run succeeds")
         });
-        // The kernels round multiply-adds differently, nothing else: every metric agrees
-        // to 1e-9 relative (1e-9 absolute near 0), and a time, which the run measures in
-        // whole steps, to two steps (a band crossing may move by a step).
-        let mut pairs = Vec::new();
-        numbers(&portable, &fast, p.name.to_owned(), &mut pairs);
-        for (path, a, b) in pairs {
-            let tolerance = if path.ends_with("_s") {
-                2.0 * step + 1e-12
-            } else {
-                1e-9 * a.abs().max(1.0)
-            };
-            assert!((a - b).abs() <= tolerance, "{path}: {a} against {b}");
-        }
+        // The kernels round multiply-adds differently, nothing else.
+        assert_outcomes_agree(&portable, &fast, step, p.name);
+        let fast = serde_json::to_value(fast).unwrap();
         // On a CPU with AVX-512 the fused kernel is compiled for its 32 registers; the
         // instructions are the same, so the results are too, to the bit.
         if fused.avx512() {
@@ -552,16 +509,7 @@ fn the_fused_and_the_portable_kernel_agree() {
             );
         }
         // The frequency trace agrees to a microhertz at every sample.
-        let [f_portable, f_fast] =
-            [&traces[0], &traces[1]].map(|t| column(&t.rows, "frequency_hz"));
-        assert_eq!(f_portable.len(), f_fast.len());
-        for (k, (a, b)) in f_portable.iter().zip(&f_fast).enumerate() {
-            assert!(
-                (a - b).abs() <= 1e-6,
-                "{}: sample {k}: {a} against {b} Hz",
-                p.name
-            );
-        }
+        assert_frequencies_agree(&traces[0].rows, &traces[1].rows, p.name);
     }
 }
 

@@ -11,6 +11,7 @@ use crate::numerics::compare::larger;
 use crate::numerics::lanes::{MulAdd, f64x2, pair};
 use crate::scenario::Scenario;
 
+pub mod ensemble;
 mod power;
 mod rk4;
 
@@ -503,6 +504,129 @@ mod tests {
             assert_step_matches(Separate, &plant, &y, h, u, &name);
             if let Some(fused) = Fused::detect() {
                 assert_step_matches(fused, &plant, &y, h, u, &name);
+            }
+        }
+    }
+
+    /// A case's plant, state, step and inputs at the step's start, middle and end (the
+    /// engine and a power load ramping within it); the case's piston count and ripple
+    /// replaced by the given ones.
+    fn case_step(case: &Case, pistons: u32, ripple: bool, h: f64) -> (Plant, State, [Inputs; 3]) {
+        let mut s = Scenario::default();
+        s.hydraulics.pistons = pistons;
+        s.hydraulics.ripple = ripple;
+        s.hydraulics.leakage_coefficient *= case.leakage_scale;
+        let plant = Plant::new(&s);
+        let omega_in = plant.input_omega(case.n2_rpm);
+        let on = plant.on_speed(omega_in, Load::Power(30e3));
+        let mut y = plant.initial_state(&on);
+        y[P] = on.pressure_pa.abs().max(1e5) * case.p_scale;
+        y[OMEGA_M] = (case.w_out_scale * plant.omega_ref - plant.carrier_ratio * omega_in)
+            / plant.ring_ratio;
+        y[THETA_P] = case.theta.0 % plant.ripple.period();
+        y[THETA_M] = case.theta.1 % plant.ripple.period();
+        y[X] = case.x * plant.servo.stroke;
+        let watts = match case.load {
+            Load::Power(watts) => watts,
+            Load::Torque(torque) => torque * 1e3,
+        };
+        let at = |dt: f64| Inputs {
+            omega_in: omega_in + case.alpha_in * dt,
+            alpha_in: case.alpha_in,
+            load: Load::Power(watts + case.load_slope * 1e3 * dt),
+            x_cmd: case.x_cmd * plant.servo.stroke,
+        };
+        (plant, y, [at(0.0), at(0.5 * h), at(h)])
+    }
+
+    /// The ensemble step on L lanes of cases against [`reference_step`] lane by lane, to
+    /// the tolerances of [`assert_step_matches`].
+    fn assert_ensemble_matches<const L: usize>(m: impl MulAdd, cases: &[Case], steps: &[f64]) {
+        use crate::numerics::f64s::F64s;
+        use ensemble::{InputLanes, PlantLanes, StateLanes};
+        let (pistons, ripple) = (cases[0].pistons, cases[0].ripple);
+        let lanes: Vec<_> = (0..L)
+            .map(|i| {
+                let h = steps[i % steps.len()];
+                (case_step(&cases[i % cases.len()], pistons, ripple, h), h)
+            })
+            .collect();
+        let mut plants = PlantLanes::<L>::default();
+        let mut y = StateLanes::<L>::ZERO;
+        let mut inputs = [InputLanes::<L>::ZERO; 3];
+        let mut x_cmd = F64s::<L>::ZERO;
+        for (i, ((plant, y0, u), h)) in lanes.iter().enumerate() {
+            plants.set(i, plant, *h);
+            y.set(i, y0);
+            for (lanes, u) in inputs.iter_mut().zip(u) {
+                let Load::Power(watts) = u.load else {
+                    unreachable!("power loads only")
+                };
+                lanes.set(i, u.omega_in, u.alpha_in, watts);
+            }
+            x_cmd.0[i] = u[0].x_cmd;
+        }
+        let ripple_series = lanes[0].0.0.ripple;
+        let flows = plants.rk4_step(
+            m,
+            &ripple_series,
+            &mut y,
+            x_cmd,
+            [&inputs[0], &inputs[1], &inputs[2]],
+        );
+        for (i, ((plant, y0, u), h)) in lanes.iter().enumerate() {
+            let (expected, expected_powers) = reference_step(plant, y0, *h, [&u[0], &u[1], &u[2]]);
+            let name = format!("lane {i} of {L}, h = {h}: {:?}", cases[i % cases.len()]);
+            for (k, (a, b)) in y.get(i).iter().zip(expected.iter()).enumerate() {
+                let scale = b.abs().max(1e-3);
+                let diff = if k == THETA_P || k == THETA_M {
+                    let period = plant.ripple.period();
+                    let d = (a - b).rem_euclid(period);
+                    d.min(period - d)
+                } else {
+                    (a - b).abs()
+                };
+                assert!(diff <= 1e-12 * scale, "{name}: state {k}: {a} against {b}");
+            }
+            // Each power flow to 1e-12 of the largest (the input power is a difference of
+            // terms of that size, and cancels where the pressure is far past the relief).
+            let powers = flows.get(i) * (1.0 / 6.0);
+            let expected_powers = expected_powers.to_array();
+            let largest = expected_powers.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+            for (k, (a, b)) in powers.to_array().iter().zip(expected_powers).enumerate() {
+                assert!(
+                    (a - b).abs() <= 1e-12 * largest,
+                    "{name}: power {k}: {a} against {b}"
+                );
+            }
+            // A lane's stability is its own state's.
+            let limit = 10.0 * plant.hydraulics.relief_pressure;
+            let y_i = y.get(i);
+            assert_eq!(
+                plants.stable(&y).0[i],
+                y_i[P].abs() <= limit && y_i[OMEGA_M].is_finite(),
+                "{name}"
+            );
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(200))]
+
+        /// The ensemble step is RK4 on `derivative` in every lane, for lanes that differ in
+        /// every constant, state, input and step length (and share the ripple series), on
+        /// 2, 4 and 8 lanes with either rounding.
+        #[test]
+        fn ensemble_step_is_rk4_on_the_derivative(
+            cases in proptest::collection::vec(cases(), 8),
+            steps in proptest::collection::vec(1e-6f64..4e-5, 1..4),
+        ) {
+            assert_ensemble_matches::<2>(Separate, &cases, &steps);
+            assert_ensemble_matches::<4>(Separate, &cases, &steps);
+            assert_ensemble_matches::<8>(Separate, &cases, &steps);
+            if let Some(fused) = Fused::detect() {
+                assert_ensemble_matches::<4>(fused, &cases, &steps);
+                assert_ensemble_matches::<8>(fused, &cases, &steps);
             }
         }
     }

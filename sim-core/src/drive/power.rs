@@ -4,7 +4,7 @@
 
 use std::ops::{Add, Mul};
 
-use crate::numerics::lanes::f64x2;
+use crate::numerics::lanes::{f64x2, pair};
 
 /// Instantaneous power flows, W (or, summed over a run, energies, J).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -72,6 +72,17 @@ impl Mul<f64> for PowerFlows {
 /// P1 + 2·P2 + 2·P3 + P4 (W); the run adds up h/6 of those, the energies (J).
 #[derive(Debug, Clone, Copy, Default)]
 pub struct PowerPairs(pub [f64x2; 3]);
+
+impl From<PowerFlows> for PowerPairs {
+    #[inline(always)]
+    fn from(f: PowerFlows) -> PowerPairs {
+        PowerPairs([
+            pair(f.input, f.output),
+            pair(f.leakage, f.viscous),
+            pair(f.relief, f.windage),
+        ])
+    }
+}
 
 impl PowerPairs {
     /// The six, named.

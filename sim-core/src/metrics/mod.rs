@@ -11,7 +11,7 @@ mod stats;
 
 pub use monitor::Monitor;
 pub use schedule::Schedule;
-pub use stats::Stats;
+pub use stats::{Stats, StatsLanes};
 
 /// What caused a disturbance.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, PartialOrd, Ord)]

@@ -1,0 +1,81 @@
+//! The ensemble kernel's throughput against one run after another, as a ratio measured in
+//! one process: `cargo run --release -p sim-core --example ensemble_ratio -- [SECONDS]
+//! [MEMBERS]` (defaults: the whole 40-s `b737-mission`, 64 members varying leakage and kp,
+//! ripple on). The criterion benchmark `ensemble` measures the same; this is the quick
+//! look, kernel by kernel.
+
+use std::time::Instant;
+
+use sim_core::sim::{Kernel, lanes_for, run_many_on, run_on};
+use sim_core::{NullObserver, ValidScenario, preset};
+
+fn main() {
+    let mut args: Vec<String> = std::env::args().skip(1).collect();
+    // `--ensemble-only`: skip the runs one by one (for a profiler).
+    let ensemble_only = args.iter().any(|a| a == "--ensemble-only");
+    // `--portable`: the portable kernel alone (valgrind decodes it).
+    let portable_only = args.iter().any(|a| a == "--portable");
+    // `--fused`: the fused kernel alone.
+    let fused_only = args.iter().any(|a| a == "--fused");
+    args.retain(|a| !a.starts_with("--"));
+    let seconds: f64 = args.first().map_or(40.0, |a| a.parse().expect("SECONDS"));
+    let count: usize = args.get(1).map_or(64, |a| a.parse().expect("MEMBERS"));
+    let members = b737_members(seconds, count);
+    let refs: Vec<&ValidScenario> = members.iter().collect();
+    let mut kernels = if fused_only {
+        vec![]
+    } else {
+        vec![Kernel::Separate]
+    };
+    if let Kernel::Fused(fused) = Kernel::detect()
+        && !portable_only
+    {
+        kernels.push(Kernel::Fused(fused));
+    }
+    for kernel in kernels {
+        // The fastest of five rounds of each, interleaved, so that what else the machine
+        // does costs both alike.
+        let (mut one_by_one, mut ensemble) = (f64::INFINITY, f64::INFINITY);
+        for _ in 0..if ensemble_only { 1 } else { 5 } {
+            let begin = Instant::now();
+            for s in refs.iter().filter(|_| !ensemble_only) {
+                run_on(kernel, s, &mut NullObserver).expect("runs");
+            }
+            one_by_one = one_by_one.min(begin.elapsed().as_secs_f64());
+            let begin = Instant::now();
+            let mut observers: Vec<NullObserver> = refs.iter().map(|_| NullObserver).collect();
+            for outcome in run_many_on(kernel, &refs, &mut observers) {
+                outcome.expect("runs");
+            }
+            ensemble = ensemble.min(begin.elapsed().as_secs_f64());
+        }
+        let simulated = seconds * count as f64;
+        println!(
+            "{} ×{}: one by one {one_by_one:.3} s ({:.0}× real time), ensemble {ensemble:.3} s \
+             ({:.0}× real time): {:.2}×",
+            kernel.name(),
+            lanes_for(kernel),
+            simulated / one_by_one,
+            simulated / ensemble,
+            one_by_one / ensemble
+        );
+    }
+}
+
+/// `count` members of `b737-mission` cut to `seconds`, leakage ×0.8 to ×1.6 and kp ×0.7 to
+/// ×1.3 on a grid.
+pub fn b737_members(seconds: f64, count: usize) -> Vec<ValidScenario> {
+    let base = preset("b737-mission").expect("preset exists").scenario;
+    let side = (count as f64).sqrt().ceil() as usize;
+    (0..count)
+        .map(|k| {
+            let mut s = base.clone();
+            s.duration_s = seconds;
+            let (i, j) = ((k % side) as f64, (k / side) as f64);
+            let frac = |v: f64| if side > 1 { v / (side - 1) as f64 } else { 0.5 };
+            s.hydraulics.leakage_coefficient *= 0.8 + 0.8 * frac(i);
+            s.controller.pid.kp *= 0.7 + 0.6 * frac(j);
+            s.validate().expect("valid")
+        })
+        .collect()
+}
