@@ -172,15 +172,35 @@ impl Ripple {
         pair(self.reduce(a), self.reduce(b)) - f64x2::splat(self.half_period)
     }
 
-    /// r(θ) for L angles at once, one per scenario of an ensemble (any θ): the packed
-    /// series of [`Ripple::factors_centred`], lane by lane, after reducing θ to
-    /// [0, period) by the floor of [`Ripple::factor`].
+    /// [`Ripple::factors_centred`] for L pairs (a, b) at once, one pair per scenario of
+    /// an ensemble: lane by lane the same operations, the reduction included (both of a
+    /// pair's angles are reduced when either is out of range, as there).
     #[inline(always)]
-    pub fn factor_lanes<M: MulAdd, const L: usize>(&self, m: M, theta: F64s<L>) -> F64s<L> {
+    pub fn factors_centred_lanes<M: MulAdd, const L: usize>(
+        &self,
+        m: M,
+        a: F64s<L>,
+        b: F64s<L>,
+    ) -> (F64s<L>, F64s<L>) {
         if !self.enabled {
-            return F64s::splat(1.0);
+            let one = F64s::splat(1.0);
+            return (one, one);
         }
-        let u = self.wrap_lanes(theta) - self.half_period;
+        let half = F64s::splat(self.half_period);
+        let out = |u: F64s<L>| u.ge(half).or(u.lt(-half));
+        let reduce = out(a).or(out(b));
+        let (a, b) = if reduce.any() {
+            let centred = |u: F64s<L>| (u + half).map(|theta| self.reduce(theta)) - half;
+            (reduce.select(centred(a), a), reduce.select(centred(b), b))
+        } else {
+            (a, b)
+        };
+        (self.series_lanes(m, a), self.series_lanes(m, b))
+    }
+
+    /// The packed evaluation's polynomial of [`Ripple::factors_centred`] in every lane.
+    #[inline(always)]
+    fn series_lanes<M: MulAdd, const L: usize>(&self, m: M, u: F64s<L>) -> F64s<L> {
         let c = self.coefficients.map(|c| F64s::splat(c.to_array()[0]));
         let z = u * u;
         let z2 = z * z;
@@ -200,15 +220,24 @@ impl Ripple {
         }
     }
 
-    /// θ modulo the period, in [0, period), for L angles at once: [`Ripple::wrap`]'s
-    /// result by its floor, without its branches.
+    /// [`Ripple::wrap`] for L angles at once: the same result lane by lane, its branches
+    /// as selects (the floor only when some lane needs it).
     #[inline(always)]
     pub fn wrap_lanes<const L: usize>(&self, theta: F64s<L>) -> F64s<L> {
-        let (period, inv_period) = (self.period, self.inv_period);
-        theta.map(|theta| {
-            let phase = theta - floor(theta * inv_period) * period;
-            if phase < period { phase } else { 0.0 }
-        })
+        let p = F64s::splat(self.period);
+        let zero = F64s::ZERO;
+        let (less, more) = (theta - p, theta + p);
+        let above = theta.ge(p);
+        let one_above = above.and(less.lt(p));
+        let in_range = (!above).and(theta.ge(zero));
+        let one_below = (!above).and(!theta.ge(zero)).and(more.ge(zero));
+        let near = one_above.or(in_range).or(one_below);
+        let wrapped = one_above.select(less, in_range.select(theta, more));
+        if near.all() {
+            wrapped
+        } else {
+            near.select(wrapped, theta.map(|theta| self.reduce(theta)))
+        }
     }
 
     /// The direct sum of eq. (8), for tests and as the definition.

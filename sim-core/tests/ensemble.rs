@@ -1,12 +1,13 @@
 //! `run_many`'s ensemble kernel against the single run, scenario by scenario: each lane's
-//! outcome, error and trace equal the same scenario's `run_on` on the same kernel to
-//! rounding (the tolerances of `common::assert_outcomes_agree`, and a microhertz on every
-//! frequency sample), on every preset, on hand-made batches that exercise refilling,
-//! cancelling and failing lanes, and on property-generated batches.
+//! outcome, error, trace and progress reports are the same scenario's `run_on` on the
+//! same kernel, to the bit, on every preset, on hand-made batches that exercise refilling,
+//! cancelling and failing lanes and every way lanes may differ, and on property-generated
+//! batches. (The issue asks for agreement to rounding; the lanes do the single step's
+//! operations in its order, so they agree exactly.)
 
 mod common;
 
-use common::{assert_frequencies_agree, assert_results_agree, valid};
+use common::valid;
 use proptest::prelude::*;
 use sim_core::sim::{Kernel, lanes_for, run_many_on, run_on};
 use sim_core::{
@@ -49,7 +50,8 @@ fn kernels() -> Vec<Kernel> {
 }
 
 /// The batch through `run_many_on` and each scenario through `run_on`, on `kernel`, with
-/// observers that stop at the given fractions: every result and trace agrees.
+/// observers that stop at the given fractions: every result and trace the same to the
+/// bit.
 fn assert_batch_agrees(kernel: Kernel, batch: &[(String, ValidScenario, Option<f64>)]) {
     let scenarios: Vec<&ValidScenario> = batch.iter().map(|(_, s, _)| s).collect();
     let probe = |stop_at: Option<f64>| Probe {
@@ -63,9 +65,10 @@ fn assert_batch_agrees(kernel: Kernel, batch: &[(String, ValidScenario, Option<f
         let name = format!("{name} on {} ×{}", kernel.name(), lanes_for(kernel));
         let mut single = probe(*stop);
         let expected = run_on(kernel, scenario, &mut single);
-        let step = scenario.scenario().solver.step_s;
-        assert_results_agree(result, &expected, step, &name);
-        assert_frequencies_agree(&lane.rows, &single.rows, &name);
+        assert!(
+            bits(result, lane) == bits(&expected, &single),
+            "{name}: {result:?} against {expected:?}"
+        );
         assert_eq!(lane.reports, single.reports, "{name}: progress reports");
     }
 }
@@ -259,5 +262,73 @@ fn run_many_gives_one_outcome_per_scenario_in_order() {
             (a - b).abs() <= 1e-9 * a.abs().max(1.0),
             "scenario {k}: {a} against {b}"
         );
+    }
+}
+
+/// A result (every number of an outcome as bits, or the error), and every trace value
+/// as bits.
+fn bits(result: &Result<Outcome, SimError>, trace: &Probe) -> (String, Vec<u64>) {
+    let outcome = match result {
+        Ok(outcome) => {
+            let mut numbers = Vec::new();
+            let value = serde_json::to_value(outcome).unwrap();
+            common::numbers(&value, &value, String::new(), &mut numbers);
+            let numbers: Vec<String> = numbers
+                .iter()
+                .map(|(path, v, _)| format!("{path}={:x}", v.to_bits()))
+                .collect();
+            numbers.join(",") + &format!("{:?}", outcome.verdicts)
+        }
+        Err(e) => format!("{e:?}"),
+    };
+    (
+        outcome,
+        trace.rows.iter().flatten().map(|v| v.to_bits()).collect(),
+    )
+}
+
+#[test]
+fn a_scenarios_results_do_not_depend_on_its_batch() {
+    // One member alone, then in lane 1 of a batch whose other lanes hit the actuator's
+    // rate limit and stops (which the free lag's closed form does not cover), then last
+    // of a longer batch: the same outcome and trace, to the bit, on every kernel. So a
+    // study's member gives the same results however the members are grouped.
+    // The member's actuator moves (a load step), inside its rate limit.
+    let mut target = member(short(0.2), 1.2, 0.9);
+    target.load.power_kw = vec![[0.0, 20.0], [0.04, 20.0], [0.045, 50.0]];
+    let target = valid(target);
+    // A leaky pump at low N2 needs the plate near its stop, and a load step drives it
+    // there.
+    let mut slammed = short(0.25);
+    slammed.engine.n2_rpm = vec![[0.0, 7_000.0]];
+    slammed.hydraulics.leakage_coefficient *= 3.0;
+    slammed.load.power_kw = vec![[0.0, 10.0], [0.05, 10.0], [0.051, 90.0]];
+    slammed.controller.pid.kp *= 10.0;
+    let slammed = valid(slammed);
+    let others: Vec<ValidScenario> = (0..6)
+        .map(|k| {
+            valid(member(
+                short(0.05 + 0.03 * k as f64),
+                1.0 + 0.1 * k as f64,
+                1.0,
+            ))
+        })
+        .collect();
+    for kernel in kernels() {
+        let run = |batch: &[&ValidScenario], at: usize| {
+            let mut probes = vec![Probe::default(); batch.len()];
+            let results = run_many_on(kernel, batch, &mut probes);
+            bits(&results[at], &probes[at])
+        };
+        let alone = run(&[&target], 0);
+        assert_eq!(
+            run(&[&slammed, &target, &slammed], 1),
+            alone,
+            "{}",
+            kernel.name()
+        );
+        let mut long: Vec<&ValidScenario> = others.iter().collect();
+        long.push(&target);
+        assert_eq!(run(&long, long.len() - 1), alone, "{}", kernel.name());
     }
 }

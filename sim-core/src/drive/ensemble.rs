@@ -1,13 +1,17 @@
-//! The ensemble step: classical RK4 on [`Plant::derivative`]'s equations (MODEL.md §3,
-//! §6) for L scenarios at once, one per lane of [`F64s`]. The lanes share the ripple
-//! series (the piston count and whether ripple is on) and nothing else: every constant,
-//! the step length, the inputs and the state are the lane's own.
+//! The ensemble step: [`Plant::rk4_step`] for L scenarios at once, one per lane of
+//! [`F64s`]. The lanes share the ripple series (the piston count and whether ripple is
+//! on) and nothing else: every constant, the step length, the inputs and the state are
+//! the lane's own.
 //!
-//! Written as the plain model is, equation by equation: a scenario's step is a chain of
-//! dependent operations that leaves most of a vector register idle, and L scenarios side
-//! by side fill it. The rare branches (the relief valve, the low-speed load limit, the
-//! actuator's rate limit and stops) are lane-by-lane selects. The test
-//! `ensemble_step_is_rk4_on_the_derivative` holds each lane to the reference RK4 on
+//! A scenario's step is a chain of dependent operations that leaves most of a vector
+//! register idle; L scenarios side by side fill it. Lane by lane this is the single step
+//! of `rk4.rs`, operation for operation in the same order (its algebra sheet, S1–S7 and
+//! R1–R4, names the equations), so that a lane's results are the single run's to the
+//! bit: where the single step branches (the actuator's free lag or walk, the ripple's
+//! reduction, the angles' wrap, the relief valve, the low-speed load limit), the lanes
+//! take both ways where they differ and select. The tests
+//! `ensemble_step_is_the_single_step_to_the_bit` and
+//! `ensemble_step_is_rk4_on_the_derivative` hold it to `rk4.rs` and to the plain RK4 on
 //! `derivative`.
 
 use super::{OMEGA_M, P, PowerFlows};
@@ -32,6 +36,8 @@ pub struct PlantLanes<const L: usize> {
     motor_viscous: F64s<L>,
     inv_capacitance: F64s<L>,
     inv_reflected_inertia: F64s<L>,
+    /// (B_m + k_r²·B_g)/J.
+    omega_m_damping: F64s<L>,
     generator_inertia: F64s<L>,
     windage: F64s<L>,
     min_load_speed: F64s<L>,
@@ -41,7 +47,10 @@ pub struct PlantLanes<const L: usize> {
     max_rate: F64s<L>,
     /// Ten relief settings: beyond it the run is unstable (MODEL.md §6).
     pressure_limit: F64s<L>,
+    /// h, h/2 and h/6 as [`StepSize`](super::StepSize) has them.
     h: F64s<L>,
+    half: F64s<L>,
+    sixth: F64s<L>,
     /// The actuator's closed-form stages for this h: β_2, β_3, β_4 and the step's gain
     /// (see [`Servo::stages`](crate::actuator::Servo::stages)).
     lag: [F64s<L>; 4],
@@ -79,40 +88,80 @@ pub struct FlowLanes<const L: usize> {
     pub windage: F64s<L>,
 }
 
-/// dy/dt of a stage, the actuator's apart (θ_out's rate ω_out only sums).
+/// One stage's rates and power flows in every lane (`rk4.rs`'s `Stage`, its pairs apart).
 #[derive(Clone, Copy)]
-struct Rates<const L: usize> {
+struct Stage<const L: usize> {
     dp: F64s<L>,
     d_omega_m: F64s<L>,
-    omega_p: F64s<L>,
+    /// dω_m/dt without the power load's part.
+    free_rate: F64s<L>,
+    /// k_r·P_L/J: dω_m/dt = free_rate − load_rate/ω_out.
+    load_rate: F64s<L>,
+    inv_omega_out: F64s<L>,
+    /// Input and output power, W, without the pump's viscous loss.
+    input: F64s<L>,
+    output: F64s<L>,
+    /// p² and ω_m², of which the step's sums make K·p² and B_m·ω_m².
+    p2: F64s<L>,
+    omega_m2: F64s<L>,
+    relief: F64s<L>,
+    windage: F64s<L>,
+}
+
+/// The RK4 sums Σ w_k·(stage k's value), w = 1, 2, 2, 1, kept as the stages go (`rk4.rs`'s
+/// `Sums`, its pairs apart).
+struct Sums<const L: usize> {
+    dp: F64s<L>,
+    d_omega_m: F64s<L>,
     omega_m: F64s<L>,
     omega_out: F64s<L>,
+    input: F64s<L>,
+    output: F64s<L>,
+    p2: F64s<L>,
+    omega_m2: F64s<L>,
+    relief: F64s<L>,
+    windage: F64s<L>,
 }
 
-impl<const L: usize> Rates<L> {
-    /// self + w·k, lane by lane.
+impl<const L: usize> Sums<L> {
     #[inline(always)]
-    fn add<M: MulAdd>(&mut self, m: M, w: f64, k: &Rates<L>) {
-        let w = F64s::splat(w);
-        self.dp = w.mul_add(m, k.dp, self.dp);
-        self.d_omega_m = w.mul_add(m, k.d_omega_m, self.d_omega_m);
-        self.omega_p = w.mul_add(m, k.omega_p, self.omega_p);
-        self.omega_m = w.mul_add(m, k.omega_m, self.omega_m);
-        self.omega_out = w.mul_add(m, k.omega_out, self.omega_out);
+    fn zero() -> Sums<L> {
+        let z = F64s::ZERO;
+        Sums {
+            dp: z,
+            d_omega_m: z,
+            omega_m: z,
+            omega_out: z,
+            input: z,
+            output: z,
+            p2: z,
+            omega_m2: z,
+            relief: z,
+            windage: z,
+        }
     }
-}
 
-impl<const L: usize> FlowLanes<L> {
-    /// self + w·k, lane by lane.
     #[inline(always)]
-    fn add<M: MulAdd>(&mut self, m: M, w: f64, k: &FlowLanes<L>) {
-        let w = F64s::splat(w);
-        self.input = w.mul_add(m, k.input, self.input);
-        self.output = w.mul_add(m, k.output, self.output);
-        self.leakage = w.mul_add(m, k.leakage, self.leakage);
-        self.relief = w.mul_add(m, k.relief, self.relief);
-        self.viscous = w.mul_add(m, k.viscous, self.viscous);
-        self.windage = w.mul_add(m, k.windage, self.windage);
+    fn add<M: MulAdd>(
+        &mut self,
+        m: M,
+        k: &Stage<L>,
+        omega_m: F64s<L>,
+        omega_out: F64s<L>,
+        weight: f64,
+    ) {
+        let w = F64s::splat(weight);
+        let add = |sum: &mut F64s<L>, v: F64s<L>| *sum = w.mul_add(m, v, *sum);
+        add(&mut self.dp, k.dp);
+        add(&mut self.d_omega_m, k.d_omega_m);
+        add(&mut self.omega_m, omega_m);
+        add(&mut self.omega_out, omega_out);
+        add(&mut self.input, k.input);
+        add(&mut self.output, k.output);
+        add(&mut self.p2, k.p2);
+        add(&mut self.omega_m2, k.omega_m2);
+        add(&mut self.relief, k.relief);
+        add(&mut self.windage, k.windage);
     }
 }
 
@@ -145,6 +194,7 @@ impl<const L: usize> PlantLanes<L> {
             motor_viscous: z,
             inv_capacitance: z,
             inv_reflected_inertia: z,
+            omega_m_damping: z,
             generator_inertia: z,
             windage: z,
             min_load_speed: z,
@@ -154,6 +204,8 @@ impl<const L: usize> PlantLanes<L> {
             max_rate: z,
             pressure_limit: z,
             h: z,
+            half: z,
+            sixth: z,
             lag: [z; 4],
         }
     }
@@ -178,6 +230,7 @@ impl<const L: usize> PlantLanes<L> {
 
     /// Puts `plant`, stepping by h, in lane i.
     pub fn set(&mut self, i: usize, plant: &Plant, h: f64) {
+        let step = plant.step_size(h);
         let hy = &plant.hydraulics;
         let servo = &plant.servo;
         for (lanes, value) in [
@@ -196,6 +249,7 @@ impl<const L: usize> PlantLanes<L> {
             (&mut self.motor_viscous, hy.motor_viscous),
             (&mut self.inv_capacitance, plant.inv_capacitance),
             (&mut self.inv_reflected_inertia, plant.inv_reflected_inertia),
+            (&mut self.omega_m_damping, plant.omega_m_damping),
             (&mut self.generator_inertia, plant.generator_inertia),
             (&mut self.windage, plant.windage),
             (&mut self.min_load_speed, plant.min_load_speed),
@@ -205,18 +259,21 @@ impl<const L: usize> PlantLanes<L> {
             (&mut self.max_rate, servo.max_rate),
             (&mut self.pressure_limit, 10.0 * hy.relief_pressure),
             (&mut self.h, h),
+            (&mut self.half, step.half),
+            (&mut self.sixth, step.sixth),
         ] {
             lanes.0[i] = value;
         }
-        for (lanes, value) in self.lag.iter_mut().zip(servo.free_lag(h).coefficients()) {
+        for (lanes, value) in self.lag.iter_mut().zip(step.lag.coefficients()) {
             lanes.0[i] = value;
         }
     }
 
-    /// One classical RK4 step of every lane: `start`, `mid` and `end` are the inputs at
-    /// t, t + h/2 and t + h, `x_cmd` the held commands. Returns the power flows' RK4 sums
-    /// P1 + 2·P2 + 2·P3 + P4 (W), of which h/6 is the step's energy. θ_p and θ_m are kept
-    /// modulo the ripple period, x inside the stops, as [`Plant::rk4_step`] keeps them.
+    /// [`Plant::rk4_step`] in every lane: one classical RK4 step, `start`, `mid` and `end`
+    /// the inputs at t, t + h/2 and t + h, `x_cmd` the held commands. Returns the power
+    /// flows' RK4 sums P1 + 2·P2 + 2·P3 + P4 (W), of which h/6 is the step's energy.
+    /// Lane by lane the operations of `rk4.rs`, in its order; see its sheet for the
+    /// equations (R1)–(R4) and (S1)–(S7) named below.
     #[inline(always)]
     pub fn rk4_step<M: MulAdd>(
         &self,
@@ -226,127 +283,205 @@ impl<const L: usize> PlantLanes<L> {
         x_cmd: F64s<L>,
         [start, mid, end]: [&InputLanes<L>; 3],
     ) -> FlowLanes<L> {
-        let h = self.h;
-        let half = h * 0.5;
-        let y1 = *y;
-        // The actuator's stages, and with them its step, first: nothing else feeds them.
-        let (x, x_end) = self.actuator_stages(m, y1.x, x_cmd);
-        // (R1)–(R4) of `rk4.rs`'s sheet, without its regrouping: y_k+1 = y_1 + a·h·f_k.
-        let along = |a: F64s<L>, k: &Rates<L>, x: F64s<L>| StateLanes {
-            p: a.mul_add(m, k.dp, y1.p),
-            omega_m: a.mul_add(m, k.d_omega_m, y1.omega_m),
-            theta_p: a.mul_add(m, k.omega_p, y1.theta_p),
-            theta_m: a.mul_add(m, k.omega_m, y1.theta_m),
-            theta_out: y1.theta_out,
-            x,
-        };
-        // Σ w_k·f_k with w = 1, 2, 2, 1, kept as the stages go, so that a stage's values
-        // die with it.
-        let (k1, mut flows) = self.derivative(m, ripple, &y1, start);
-        let mut sums = k1;
-        let (k2, p2) = self.derivative(m, ripple, &along(half, &k1, x[1]), mid);
-        sums.add(m, 2.0, &k2);
-        flows.add(m, 2.0, &p2);
-        let (k3, p3) = self.derivative(m, ripple, &along(half, &k2, x[2]), mid);
-        sums.add(m, 2.0, &k3);
-        flows.add(m, 2.0, &p3);
-        let (k4, p4) = self.derivative(m, ripple, &along(h, &k3, x[3]), end);
-        sums.add(m, 1.0, &k4);
-        flows.add(m, 1.0, &p4);
+        let (h, half, sixth) = (self.h, self.half, self.sixth);
+        let (c, k_r) = (self.displacement_coefficient, self.ring_ratio);
 
-        let sixth = h * (1.0 / 6.0);
-        y.p = sixth.mul_add(m, sums.dp, y1.p);
-        y.omega_m = sixth.mul_add(m, sums.d_omega_m, y1.omega_m);
-        y.theta_p = ripple.wrap_lanes(sixth.mul_add(m, sums.omega_p, y1.theta_p));
-        y.theta_m = ripple.wrap_lanes(sixth.mul_add(m, sums.omega_m, y1.theta_m));
-        y.theta_out = sixth.mul_add(m, sums.omega_out, y1.theta_out);
+        // (S2) and (S6): the actuator's stages, and with them its step, first: nothing
+        // else feeds them.
+        let ([x1, x2, x3, x4], x_end) = self.actuator_stages(m, y.x, x_cmd);
         y.x = x_end.limit(self.stroke);
-        flows
+        let (c_tan_gamma1, c_tan_gamma2) = (c * self.tan_angle(m, x1), c * self.tan_angle(m, x2));
+        let (tan_gamma3, tan_gamma4) = (self.tan_angle(m, x3), self.tan_angle(m, x4));
+
+        let (p1, omega_m1, theta_p, theta_m) = (y.p, y.omega_m, y.theta_p, y.theta_m);
+        let (omega_p_start, omega_p_mid, omega_p_end) = (
+            self.pump_ratio * start.omega_in,
+            self.pump_ratio * mid.omega_in,
+            self.pump_ratio * end.omega_in,
+        );
+        // (S3) and (R3): the ripple's angles less half its period, at the step's start.
+        let half_period = ripple.half_period();
+        let (motor_phase, pump_phase) = (theta_m - half_period, theta_p - half_period);
+        let (pump_ripple1, pump_ripple2) =
+            ripple.factors_centred_lanes(m, pump_phase, half.mul_add(m, omega_p_start, pump_phase));
+        let (pump_disp1, pump_disp2) = (c_tan_gamma1 * pump_ripple1, c_tan_gamma2 * pump_ripple2);
+        let (motor_ripple1, motor_ripple2) =
+            ripple.factors_centred_lanes(m, motor_phase, half.mul_add(m, omega_m1, motor_phase));
+        let four = F64s::splat(4.0);
+        y.theta_p = ripple.wrap_lanes(sixth.mul_add(
+            m,
+            four.mul_add(m, omega_p_mid, omega_p_start + omega_p_end),
+            theta_p,
+        ));
+
+        // (R1), (R2), (R4): the stages, their sums kept as they go.
+        let mut sums = Sums::zero();
+        let omega_out1 = k_r.mul_add(m, omega_m1, self.carrier_ratio * start.omega_in);
+        let k1 = self.stage(
+            m,
+            p1,
+            omega_m1,
+            omega_out1,
+            motor_ripple1,
+            pump_disp1,
+            start,
+        );
+        sums.add(m, &k1, omega_m1, omega_out1, 1.0);
+        let (p2, omega_m2, omega_out2) = self.advance(m, p1, omega_m1, mid, half, &k1);
+        let (motor_ripple3, pump_ripple3) = ripple.factors_centred_lanes(
+            m,
+            half.mul_add(m, omega_m2, motor_phase),
+            half.mul_add(m, omega_p_mid, pump_phase),
+        );
+        let k2 = self.stage(m, p2, omega_m2, omega_out2, motor_ripple2, pump_disp2, mid);
+        sums.add(m, &k2, omega_m2, omega_out2, 2.0);
+        let (p3, omega_m3, omega_out3) = self.advance(m, p1, omega_m1, mid, half, &k2);
+        let (motor_ripple4, pump_ripple4) = ripple.factors_centred_lanes(
+            m,
+            h.mul_add(m, omega_m3, motor_phase),
+            h.mul_add(m, omega_p_mid, pump_phase),
+        );
+        let pump_disp3 = c * tan_gamma3 * pump_ripple3;
+        let k3 = self.stage(m, p3, omega_m3, omega_out3, motor_ripple3, pump_disp3, mid);
+        sums.add(m, &k3, omega_m3, omega_out3, 2.0);
+        let (p4, omega_m4, omega_out4) = self.advance(m, p1, omega_m1, end, h, &k3);
+        let pump_disp4 = c * tan_gamma4 * pump_ripple4;
+        let k4 = self.stage(m, p4, omega_m4, omega_out4, motor_ripple4, pump_disp4, end);
+        sums.add(m, &k4, omega_m4, omega_out4, 1.0);
+
+        y.p = sixth.mul_add(m, sums.dp, p1);
+        y.omega_m = sixth.mul_add(m, sums.d_omega_m, omega_m1);
+        y.theta_m = ripple.wrap_lanes(sixth.mul_add(m, sums.omega_m, theta_m));
+        y.theta_out = sixth.mul_add(m, sums.omega_out, y.theta_out);
+
+        // B_p·ω_p² depends on the inputs alone: once a step, into the input and viscous
+        // power.
+        let pump_viscous = self.pump_viscous
+            * four.mul_add(
+                m,
+                omega_p_mid * omega_p_mid,
+                omega_p_start.mul_add(m, omega_p_start, omega_p_end * omega_p_end),
+            );
+        FlowLanes {
+            input: sums.input + pump_viscous,
+            output: sums.output + 0.0,
+            leakage: self.leakage_coefficient * sums.p2 + 0.0,
+            viscous: self.motor_viscous * sums.omega_m2 + pump_viscous,
+            relief: sums.relief,
+            windage: sums.windage,
+        }
     }
 
-    /// [`Plant::derivative`] in every lane: the rates of MODEL.md §3 and the power flows
-    /// of §8 (θ_out is not read).
+    /// tan γ for actuator position x (S2): [`Servo::tan_angles`](crate::actuator::Servo)
+    /// lane by lane.
     #[inline(always)]
-    fn derivative<M: MulAdd>(
+    fn tan_angle<M: MulAdd>(&self, m: M, x: F64s<L>) -> F64s<L> {
+        let one = F64s::splat(1.0);
+        let s = (x * self.inv_arm).limit(one);
+        let w = (-s).mul_add(m, s, one);
+        w.sqrt() * (s / w)
+    }
+
+    /// One stage's rates and power flows (S4), (S5), (S7) at (p, ω_m, ω_out), with the
+    /// motor ripple r_m and the pump displacement c·tan γ·r_p: `rk4.rs`'s `stage`.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn stage<M: MulAdd>(
         &self,
         m: M,
-        ripple: &Ripple,
-        y: &StateLanes<L>,
+        p: F64s<L>,
+        omega_m: F64s<L>,
+        omega_out: F64s<L>,
+        motor_ripple: F64s<L>,
+        pump_displacement: F64s<L>,
         u: &InputLanes<L>,
-    ) -> (Rates<L>, FlowLanes<L>) {
-        let (p, omega_m) = (y.p, y.omega_m);
-        // §3 kinematics.
-        let omega_out = self
-            .carrier_ratio
-            .mul_add(m, u.omega_in, self.ring_ratio * omega_m);
-        let omega_p = self.pump_ratio * u.omega_in;
-        // §3 swash plate: tan γ = sin γ/cos γ, sin γ = x/arm within the stops.
-        let sin_gamma = (y.x * self.inv_arm).limit(F64s::splat(1.0));
-        let cos2_gamma = (-sin_gamma).mul_add(m, sin_gamma, F64s::splat(1.0));
-        let tan_gamma = cos2_gamma.sqrt() * (sin_gamma / cos2_gamma);
-        let pump_displacement = self.displacement_coefficient * tan_gamma;
-        // §3 ripple factor, eq. (8).
-        let (r_p, r_m) = (
-            ripple.factor_lanes(m, y.theta_p),
-            ripple.factor_lanes(m, y.theta_m),
-        );
-
-        // Flows: eq. (3) for the pump, eq. (4) for the motor, eq. (5) for the leakage,
-        // and the relief valve beyond its setting.
-        let pump_flow = pump_displacement * omega_p * r_p;
-        let motor_flow = self.motor_displacement * omega_m * r_m;
-        let leakage_flow = self.leakage_coefficient * p;
-        let relief_flow = (self.relief_coefficient
-            * (p.abs() - self.relief_pressure).larger(F64s::ZERO))
-        .copysign(p);
-        let dp = (pump_flow - motor_flow - leakage_flow - relief_flow) * self.inv_capacitance;
-
-        // Torques: eq. (8) with the mean of eq. (9) corrected to D_m·p; the power load
-        // limited below a quarter of the reference speed.
-        let load_torque = u.power / omega_out.larger(self.min_load_speed);
-        let motor_torque = self.motor_displacement * p * r_m;
-        let (k_r, k_c) = (self.ring_ratio, self.carrier_ratio);
-        let output_drag = self.windage.mul_add(m, omega_out, load_torque)
-            + self.generator_inertia * k_c * u.alpha_in;
-        let d_omega_m = ((-self.motor_viscous).mul_add(m, omega_m, motor_torque)
-            - k_r * output_drag)
-            * self.inv_reflected_inertia;
-
-        let d_omega_out = k_c.mul_add(m, u.alpha_in, k_r * d_omega_m);
-        let output_torque = self.generator_inertia.mul_add(
+    ) -> Stage<L> {
+        // 1/max(ω_out, ω_ref/4): the single step's two branches give this same value.
+        let inv_omega_out = F64s::splat(1.0) / omega_out.larger(self.min_load_speed);
+        let motor_displacement = self.motor_displacement * motor_ripple;
+        let pump_flow = pump_displacement * (self.pump_ratio * u.omega_in);
+        // `Loop::relief_flow`: open beyond the setting.
+        let over = p.abs() - self.relief_pressure;
+        let relief_flow = p
+            .abs()
+            .gt(self.relief_pressure)
+            .select((self.relief_coefficient * over).copysign(p), F64s::ZERO);
+        let dp = (-motor_displacement).mul_add(
             m,
-            d_omega_out,
-            self.windage.mul_add(m, omega_out, load_torque),
+            omega_m,
+            (-self.leakage_coefficient).mul_add(m, p, pump_flow - relief_flow),
+        ) * self.inv_capacitance;
+        let carrier_speed = self.carrier_ratio * u.omega_in;
+        let inertial_torque = self.generator_inertia * self.carrier_ratio * u.alpha_in;
+        // A power load's fixed torque is −0, which a sum leaves out, as there.
+        let fixed_torque = F64s::splat(-0.0);
+        let free_rate = (-(self.ring_ratio * self.inv_reflected_inertia)).mul_add(
+            m,
+            self.windage.mul_add(m, carrier_speed, inertial_torque) + fixed_torque,
+            (motor_displacement * self.inv_reflected_inertia).mul_add(
+                m,
+                p,
+                -(self.omega_m_damping * omega_m),
+            ),
         );
-        let pump_torque = pump_displacement * p * r_p + self.pump_viscous * omega_p;
-        let input_torque = k_c.mul_add(m, output_torque, self.pump_ratio * pump_torque);
+        let load_rate = self.ring_ratio * self.inv_reflected_inertia * u.power;
+        let d_omega_m = (-load_rate).mul_add(m, inv_omega_out, free_rate);
 
-        let rates = Rates {
+        let load_torque = u.power.mul_add(m, inv_omega_out, fixed_torque);
+        let windage_torque = self.windage * omega_out;
+        let output_torque = (self.generator_inertia * self.ring_ratio).mul_add(
+            m,
+            d_omega_m,
+            (windage_torque + inertial_torque) + load_torque,
+        );
+        Stage {
             dp,
             d_omega_m,
-            omega_p,
-            omega_m,
-            omega_out,
-        };
-        let flows = FlowLanes {
-            input: input_torque * u.omega_in,
-            output: load_torque * omega_out,
-            leakage: leakage_flow * p,
+            free_rate,
+            load_rate,
+            inv_omega_out,
+            input: output_torque.mul_add(m, carrier_speed, pump_flow * p),
+            output: load_torque.mul_add(m, omega_out, F64s::ZERO),
+            p2: p * p,
+            omega_m2: omega_m * omega_m,
             relief: relief_flow * p,
-            viscous: (self.pump_viscous * omega_p).mul_add(
-                m,
-                omega_p,
-                self.motor_viscous * omega_m * omega_m,
-            ),
-            windage: self.windage * omega_out * omega_out,
-        };
-        (rates, flows)
+            windage: windage_torque * omega_out,
+        }
+    }
+
+    /// The next stage's p, ω_m and ω_out, a·h on from the step's start along stage k's
+    /// rates (R1), (R2): `rk4.rs`'s `advance`.
+    #[inline(always)]
+    fn advance<M: MulAdd>(
+        &self,
+        m: M,
+        p1: F64s<L>,
+        omega_m1: F64s<L>,
+        u: &InputLanes<L>,
+        a: F64s<L>,
+        k: &Stage<L>,
+    ) -> (F64s<L>, F64s<L>, F64s<L>) {
+        let k_r = self.ring_ratio;
+        let load_step = a * k.load_rate;
+        let omega_m_rest = a.mul_add(m, k.free_rate, omega_m1);
+        let omega_out_rest = (k_r * a).mul_add(
+            m,
+            k.free_rate,
+            k_r.mul_add(m, omega_m1, self.carrier_ratio * u.omega_in),
+        );
+        (
+            a.mul_add(m, k.dp, p1),
+            (-load_step).mul_add(m, k.inv_omega_out, omega_m_rest),
+            (-(k_r * load_step)).mul_add(m, k.inv_omega_out, omega_out_rest),
+        )
     }
 
     /// [`Servo::stages`](crate::actuator::Servo::stages) in every lane: RK4's four stage
     /// positions over the step from x1 under the held command, and the step's end (before
-    /// the stops clamp it). Where every lane is away from the rate limit and the stops,
-    /// the closed form of the free lag; elsewhere RK4's walk on the rate.
+    /// the stops clamp it). Away from the rate limit and the stops, the closed form of the
+    /// free lag; elsewhere RK4's walk on the rate, lane by lane, so that a lane's result
+    /// never depends on the other lanes'. When every lane is free, which is nearly
+    /// always, the walk is not computed.
     #[inline(always)]
     fn actuator_stages<M: MulAdd>(
         &self,
@@ -360,26 +495,30 @@ impl<const L: usize> PlantLanes<L> {
             .le(self.max_rate)
             .and(x1.abs().lt(self.stroke))
             .and(command.abs().lt(self.stroke));
+        let [b2, b3, b4, gain] = self.lag;
+        let stage = |b: F64s<L>| b.mul_add(m, d, x1);
+        let closed = (
+            [stage(F64s::ZERO), stage(b2), stage(b3), stage(b4)],
+            gain.mul_add(m, d, x1),
+        );
         if free.all() {
-            let [b2, b3, b4, gain] = self.lag;
-            let stage = |b: F64s<L>| b.mul_add(m, d, x1);
-            (
-                [x1, stage(b2), stage(b3), stage(b4)],
-                gain.mul_add(m, d, x1),
-            )
-        } else {
-            let h = self.h;
-            let half = h * 0.5;
-            let v1 = self.actuator_rate(x1, command);
-            let x2 = half.mul_add(m, v1, x1);
-            let v2 = self.actuator_rate(x2, command);
-            let x3 = half.mul_add(m, v2, x1);
-            let v3 = self.actuator_rate(x3, command);
-            let x4 = h.mul_add(m, v3, x1);
-            let v4 = self.actuator_rate(x4, command);
-            let sum = F64s::splat(2.0).mul_add(m, v2 + v3, v1 + v4);
-            ([x1, x2, x3, x4], (h * (1.0 / 6.0)).mul_add(m, sum, x1))
+            return closed;
         }
+        let h = self.h;
+        let half = h * 0.5;
+        let v1 = self.actuator_rate(x1, command);
+        let x2 = half.mul_add(m, v1, x1);
+        let v2 = self.actuator_rate(x2, command);
+        let x3 = half.mul_add(m, v2, x1);
+        let v3 = self.actuator_rate(x3, command);
+        let x4 = h.mul_add(m, v3, x1);
+        let v4 = self.actuator_rate(x4, command);
+        let sum = F64s::splat(2.0).mul_add(m, v2 + v3, v1 + v4);
+        let walk = ([x1, x2, x3, x4], (h / 6.0).mul_add(m, sum, x1));
+        (
+            std::array::from_fn(|k| free.select(closed.0[k], walk.0[k])),
+            free.select(closed.1, walk.1),
+        )
     }
 
     /// [`Servo::rate`](crate::actuator::Servo::rate) in every lane: the lag towards the

@@ -610,6 +610,86 @@ mod tests {
         }
     }
 
+    /// The ensemble step on L lanes of cases against the single fast step of each lane's
+    /// case: every state variable and power sum the same to the bit.
+    fn assert_ensemble_is_the_single_step<const L: usize>(
+        m: impl MulAdd,
+        cases: &[Case],
+        steps: &[f64],
+    ) {
+        use crate::numerics::f64s::F64s;
+        use ensemble::{InputLanes, PlantLanes, StateLanes};
+        let (pistons, ripple) = (cases[0].pistons, cases[0].ripple);
+        let lanes: Vec<_> = (0..L)
+            .map(|i| {
+                let h = steps[i % steps.len()];
+                (case_step(&cases[i % cases.len()], pistons, ripple, h), h)
+            })
+            .collect();
+        let mut plants = PlantLanes::<L>::default();
+        let mut y = StateLanes::<L>::ZERO;
+        let mut inputs = [InputLanes::<L>::ZERO; 3];
+        let mut x_cmd = F64s::<L>::ZERO;
+        for (i, ((plant, y0, u), h)) in lanes.iter().enumerate() {
+            plants.set(i, plant, *h);
+            y.set(i, y0);
+            for (lanes, u) in inputs.iter_mut().zip(u) {
+                let Load::Power(watts) = u.load else {
+                    unreachable!("power loads only")
+                };
+                lanes.set(i, u.omega_in, u.alpha_in, watts);
+            }
+            x_cmd.0[i] = u[0].x_cmd;
+        }
+        let series = lanes[0].0.0.ripple;
+        let flows = plants.rk4_step(
+            m,
+            &series,
+            &mut y,
+            x_cmd,
+            [&inputs[0], &inputs[1], &inputs[2]],
+        );
+        for (i, ((plant, y0, u), h)) in lanes.iter().enumerate() {
+            let mut single = *y0;
+            let powers = plant.rk4_step(m, &mut single, &plant.step_size(*h), &u[0], &u[1], &u[2]);
+            let bits = |v: &[f64]| v.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            let name = format!("lane {i} of {L}, h = {h}: {:?}", cases[i % cases.len()]);
+            assert_eq!(
+                bits(y.get(i).as_slice()),
+                bits(single.as_slice()),
+                "{name}: state"
+            );
+            assert_eq!(
+                bits(&flows.get(i).to_array()),
+                bits(&powers.to_flows().to_array()),
+                "{name}: powers"
+            );
+        }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(300))]
+
+        /// Lane by lane, the ensemble step is the single fast step to the bit, for lanes
+        /// that differ in every constant, state, input and step length (and share the
+        /// ripple series), on 2, 4 and 8 lanes with either rounding; the cases reach every
+        /// rare branch (relief, slow output, actuator at its limit or a stop, angles out
+        /// of range).
+        #[test]
+        fn ensemble_step_is_the_single_step_to_the_bit(
+            cases in proptest::collection::vec(cases(), 8),
+            steps in proptest::collection::vec(1e-6f64..4e-5, 1..4),
+        ) {
+            assert_ensemble_is_the_single_step::<2>(Separate, &cases, &steps);
+            assert_ensemble_is_the_single_step::<4>(Separate, &cases, &steps);
+            assert_ensemble_is_the_single_step::<8>(Separate, &cases, &steps);
+            if let Some(fused) = Fused::detect() {
+                assert_ensemble_is_the_single_step::<4>(fused, &cases, &steps);
+                assert_ensemble_is_the_single_step::<8>(fused, &cases, &steps);
+            }
+        }
+    }
+
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(200))]
 

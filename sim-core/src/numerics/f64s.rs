@@ -11,7 +11,7 @@
 //! Lane i of every result is the scalar operation on lane i of the operands, rounded
 //! the same way: `a.mul_add(m, b, c)` is [`MulAdd::mul_add`] lane by lane.
 
-use std::ops::{Add, Div, Mul, Neg, Sub};
+use std::ops::{Add, Div, Mul, Neg, Not, Sub};
 
 use super::lanes::MulAdd;
 
@@ -169,6 +169,15 @@ lane_by_lane!(Add, add, +);
 lane_by_lane!(Sub, sub, -);
 lane_by_lane!(Mul, mul, *);
 lane_by_lane!(Div, div, /);
+
+impl<const L: usize> Not for Mask<L> {
+    type Output = Mask<L>;
+    /// The condition's negation, lane by lane.
+    #[inline(always)]
+    fn not(self) -> Mask<L> {
+        Mask(self.0.map(|b| !b))
+    }
+}
 
 impl<const L: usize> Neg for F64s<L> {
     type Output = F64s<L>;

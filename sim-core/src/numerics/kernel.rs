@@ -28,7 +28,8 @@ impl Kernel {
     }
 }
 
-/// The name of the kernel `sim::run` and `sim::run_many` take on this CPU (see [`Kernel::name`]).
+/// The name of the kernel `sim::run` and `sim::run_many` take on this CPU (see
+/// [`Kernel::name`]): the ensemble's lanes give the single run's results to the bit.
 pub fn kernel_name() -> &'static str {
     Kernel::detect().name()
 }

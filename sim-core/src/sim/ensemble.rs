@@ -17,7 +17,7 @@ use super::parts::{
     Events, Gcu, LineLanes, Prepared, ProfileInputs, Start, finish, progress_every, report,
     unstable,
 };
-use super::{Kernel, Outcome, SimError, run_on};
+use super::{Kernel, Outcome, SimError};
 use crate::Observer;
 use crate::drive::ensemble::{InputLanes, PlantLanes, StateLanes};
 use crate::drive::{Load, State};
@@ -58,10 +58,6 @@ pub fn run_many_on<O: Observer>(
             scenarios,
             members: &group,
         };
-        if let [only] = group[..] {
-            outcomes[only] = Some(run_on(kernel, scenarios[only], &mut observers[only]));
-            continue;
-        }
         match kernel {
             // SAFETY: a `Fused` exists only once `Fused::detect` has found FMA (and with
             // it AVX2 on every CPU that has FMA), and says AVX-512 only where it found

@@ -58,9 +58,9 @@ pub fn run(scenario: &ValidScenario, observer: &mut impl Observer) -> Result<Out
 /// the same order. Scenarios that share a ripple series (piston count, ripple on or off)
 /// step together, several at once in the vector lanes of the ensemble kernel ([`lanes_for`]:
 /// 8 with AVX-512, 4 with AVX2 and FMA, 2 elsewhere); a lane that finishes, fails or is
-/// cancelled takes the next scenario. Each outcome equals the scenario's [`run`] to
-/// rounding (the tests `ensemble_*` hold them to that); a scenario alone in its series
-/// takes [`run`]'s kernel.
+/// cancelled takes the next scenario. The lanes do [`run`]'s operations in its order, so
+/// each scenario's outcome, trace and progress reports are its [`run`]'s to the bit,
+/// whatever batch it runs in (the tests in `tests/ensemble.rs` hold them to that).
 ///
 /// # Panics
 /// If `scenarios` and `observers` differ in length.
