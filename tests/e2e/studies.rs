@@ -356,10 +356,11 @@ fn sim_preset(name: &str) -> Value {
 #[tokio::test]
 async fn a_cancelled_study_runs_no_more_members() {
     let app = TestApp::spawn(&["--workers", "1"]).await;
+    // 400 s of simulated time: seconds on one worker even with the ensemble's lanes.
     let definition = json!({
         "name": "long",
-        "base": {"scenario": {"duration_s": 1.0}},
-        "parameters": [{"path": "controller.pid.kp", "range": [1e-6, 4e-6], "steps": 50}],
+        "base": {"scenario": {"duration_s": 2.0}},
+        "parameters": [{"path": "controller.pid.kp", "range": [1e-6, 4e-6], "steps": 200}],
         "design": {"kind": "grid"},
         "keep_traces": "none",
     });
@@ -444,10 +445,11 @@ async fn rusqlite_free_count(db: &std::path::Path, study: &str) -> i64 {
     count
 }
 
-/// A single job submitted while a long study runs starts within about one member's run
-/// time: the workers take queued jobs before members.
+/// A single job submitted while a long study runs starts within about one batch's run
+/// time (the ensemble kernel's lane count of members, run side by side): the workers take
+/// queued jobs before members.
 #[tokio::test]
-async fn a_job_submitted_during_a_study_starts_after_at_most_one_member() {
+async fn a_job_submitted_during_a_study_starts_after_at_most_one_batch() {
     let app = TestApp::spawn(&["--workers", "1"]).await;
     let definition = json!({
         "name": "long",
@@ -466,18 +468,21 @@ async fn a_job_submitted_during_a_study_starts_after_at_most_one_member() {
         finished < 200,
         "the job did not wait for the study: {study}"
     );
-    // The job waited for the member running when it came, and no other: between its
-    // submission and its start at most two members finished (the one running, and one
-    // that may have been claimed in the instant before the job was queued).
+    // The job waited for the batch running when it came, and no other: between its
+    // submission and its start at most two batches finished (the one running, and one
+    // that may have been started in the instant before the job was queued). A member's
+    // duration is its batch's over the batch's members.
     let members = all_members(&app, &id, "status=succeeded").await;
     let longest = members
         .iter()
         .map(|m| m["duration_s"].as_f64().unwrap())
         .fold(0.0, f64::max);
+    let batch = sim_core::sim::lanes_for(sim_core::sim::Kernel::detect()) as f64;
     let waited = seconds_between(&job["created_at"], &job["started_at"]);
     assert!(
-        waited <= 2.0 * longest + 0.5,
-        "waited {waited} s; a member takes {longest} s"
+        waited <= 2.0 * batch * longest + 0.5,
+        "waited {waited} s; a batch of {batch} takes {} s",
+        batch * longest
     );
     app.post_json(&format!("/api/v1/studies/{id}/cancel"), &json!({}))
         .await

@@ -263,7 +263,7 @@ impl Pool {
             let jobs_seen = self.queue.jobs_queued();
             match self.store.claim(&owner, LEASE_MS).await {
                 Ok(Some(job)) => self.run(&owner, job).await,
-                // Single jobs first: a job queued during a study waits one member at most.
+                // Single jobs first: a job queued during a study waits one batch at most.
                 Ok(None) if self.run_more(&owner, jobs_seen).await => {}
                 Ok(None) => {
                     tokio::select! {

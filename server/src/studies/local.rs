@@ -15,9 +15,12 @@ use super::design::{Expansion, Member, expand};
 use super::members::{base_document, check_members, check_paths, runnable};
 use super::results::{Counts, MemberResult, Tally};
 
-/// Members handed to sim-core at once. One while members run one after another; the
-/// ensemble kernel raises it to its lane count.
-pub const BATCH_MEMBERS: usize = 1;
+/// Members handed to sim-core's `run_many` at once: the ensemble kernel's lane count on
+/// this CPU (4 with AVX2, 8 with AVX-512, 2 elsewhere), so that its lanes are full and a
+/// queued single job waits for one batch at most.
+pub fn batch_members() -> usize {
+    sim_core::sim::lanes_for(sim_core::sim::Kernel::detect())
+}
 
 /// A finished member of a local study.
 #[derive(Debug, Clone, PartialEq)]
@@ -159,7 +162,7 @@ pub fn probe_scenarios(base: &Value, expansion: &Expansion) -> Vec<Result<ValidS
         .collect()
 }
 
-/// Runs the scenarios on `workers` threads, [`BATCH_MEMBERS`] at a time; results in order.
+/// Runs the scenarios on `workers` threads, [`batch_members`] at a time; results in order.
 fn run_members(
     scenarios: &[ValidScenario],
     workers: usize,
@@ -167,17 +170,18 @@ fn run_members(
 ) -> Vec<MemberResult> {
     let next = AtomicUsize::new(0);
     let done = AtomicUsize::new(0);
+    let batch_size = batch_members();
     let results: Mutex<Vec<Option<MemberResult>>> = Mutex::new(vec![None; scenarios.len()]);
     std::thread::scope(|scope| {
         for _ in 0..workers.max(1).min(scenarios.len().max(1)) {
             scope.spawn(|| {
                 loop {
-                    let start = next.fetch_add(BATCH_MEMBERS, Ordering::Relaxed);
+                    let start = next.fetch_add(batch_size, Ordering::Relaxed);
                     if start >= scenarios.len() {
                         break;
                     }
                     let batch: Vec<&ValidScenario> = scenarios
-                        [start..(start + BATCH_MEMBERS).min(scenarios.len())]
+                        [start..(start + batch_size).min(scenarios.len())]
                         .iter()
                         .collect();
                     let mut observers: Vec<NullObserver> =

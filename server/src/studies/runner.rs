@@ -20,7 +20,7 @@ use tokio_util::sync::CancellationToken;
 use super::boundary;
 use super::definition::{Design, KeepTraces, StudyDefinition};
 use super::events::StudyEvents;
-use super::local::BATCH_MEMBERS;
+use super::local::batch_members;
 use super::members::runnable;
 use super::results::MemberResult;
 use super::store::{FinishedMember, Leases, Settled, StudyRow, StudyStore, values_text};
@@ -172,7 +172,7 @@ impl Prepared {
     }
 }
 
-/// A group's members on the blocking thread: run [`BATCH_MEMBERS`] at a time, each
+/// A group's members on the blocking thread: run [`batch_members`] at a time, each
 /// handed back as it finishes, until the group is done, a single job is queued, or the
 /// supervisor says stop.
 struct Members {
@@ -188,9 +188,10 @@ impl Members {
     fn run(self, members: Vec<(i64, ValidScenario)>) -> Vec<i64> {
         let mut stopped = Vec::new();
         let mut members = members.into_iter();
+        let batch_size = batch_members();
         // Between batches: a queued job, a cancel or a shutdown ends the group.
         while !self.stop.load(Ordering::Relaxed) && self.wake.jobs_queued() == self.jobs_seen {
-            let batch: Vec<(i64, ValidScenario)> = members.by_ref().take(BATCH_MEMBERS).collect();
+            let batch: Vec<(i64, ValidScenario)> = members.by_ref().take(batch_size).collect();
             if batch.is_empty() {
                 break;
             }
