@@ -1,11 +1,16 @@
 //! `cargo bench -p sim-core`: the step loop on `b737-mission` (40 s at step 1e-5) with
-//! ripple on and off, ripple on again on the portable kernel, and the cost per step
-//! against the number of profile breakpoints and the run's length. Results and machine
-//! are recorded in BENCHMARKS.md.
+//! ripple on and off, ripple on again on the portable kernel; the cost per step against
+//! the number of profile breakpoints and the run's length; and a batch of 64 members of
+//! the mission through `run_many`'s ensemble lanes against the same members one after
+//! another, on each kernel. Results and machine are recorded in BENCHMARKS.md.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use sim_core::sim::{Kernel, run_on};
+use sim_core::sim::{Kernel, lanes_for, run_many_on, run_on};
 use sim_core::{NullObserver, Scenario, ValidScenario, preset};
+
+#[path = "support/members.rs"]
+mod members;
+use members::b737_members;
 
 fn mission(ripple: bool) -> ValidScenario {
     let mut s = preset("b737-mission").expect("preset exists").scenario;
@@ -78,5 +83,39 @@ fn step_cost_scaling(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, b737_mission, step_cost_scaling);
+/// 64 members of the mission's first 10 s (a fourth of it, to keep the benchmark's length
+/// reasonable; the step's cost does not depend on the run's length), one after another
+/// (`run_on`) and in the ensemble's lanes (`run_many_on`), on each kernel this CPU has.
+fn ensemble(c: &mut Criterion) {
+    let members = b737_members(10.0, 64);
+    let refs: Vec<&ValidScenario> = members.iter().collect();
+    let mut group = c.benchmark_group("ensemble-64-b737");
+    group.sample_size(10);
+    group.throughput(Throughput::Elements(refs.iter().map(|s| steps(s)).sum()));
+    let mut kernels = vec![Kernel::Separate];
+    if let Kernel::Fused(fused) = Kernel::detect() {
+        kernels.push(Kernel::Fused(fused));
+    }
+    for kernel in kernels {
+        let name = kernel.name();
+        group.bench_function(format!("{name}/one-by-one"), |b| {
+            b.iter(|| {
+                for s in &refs {
+                    run_on(kernel, s, &mut NullObserver).expect("runs");
+                }
+            })
+        });
+        group.bench_function(format!("{name}/lanes-{}", lanes_for(kernel)), |b| {
+            b.iter(|| {
+                let mut observers: Vec<NullObserver> = refs.iter().map(|_| NullObserver).collect();
+                for outcome in run_many_on(kernel, &refs, &mut observers) {
+                    outcome.expect("runs");
+                }
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, b737_mission, step_cost_scaling, ensemble);
 criterion_main!(benches);

@@ -7,7 +7,11 @@
 use std::time::Instant;
 
 use sim_core::sim::{Kernel, lanes_for, run_many_on, run_on};
-use sim_core::{NullObserver, ValidScenario, preset};
+use sim_core::{NullObserver, ValidScenario};
+
+#[path = "../benches/support/members.rs"]
+mod members;
+use members::b737_members;
 
 fn main() {
     let mut args: Vec<String> = std::env::args().skip(1).collect();
@@ -60,22 +64,4 @@ fn main() {
             one_by_one / ensemble
         );
     }
-}
-
-/// `count` members of `b737-mission` cut to `seconds`, leakage ×0.8 to ×1.6 and kp ×0.7 to
-/// ×1.3 on a grid.
-pub fn b737_members(seconds: f64, count: usize) -> Vec<ValidScenario> {
-    let base = preset("b737-mission").expect("preset exists").scenario;
-    let side = (count as f64).sqrt().ceil() as usize;
-    (0..count)
-        .map(|k| {
-            let mut s = base.clone();
-            s.duration_s = seconds;
-            let (i, j) = ((k % side) as f64, (k / side) as f64);
-            let frac = |v: f64| if side > 1 { v / (side - 1) as f64 } else { 0.5 };
-            s.hydraulics.leakage_coefficient *= 0.8 + 0.8 * frac(i);
-            s.controller.pid.kp *= 0.7 + 0.6 * frac(j);
-            s.validate().expect("valid")
-        })
-        .collect()
 }
