@@ -84,6 +84,7 @@ impl Ripple {
     }
 
     /// The angle after which r repeats, rad.
+    #[cfg(test)]
     pub fn period(&self) -> f64 {
         self.period
     }
@@ -124,6 +125,7 @@ impl Ripple {
 
     /// r at two angles at once, as packed (SIMD) operations; cheapest for angles within
     /// a period of [0, period), which is where the step evaluates it.
+    #[cfg(test)]
     #[inline(always)]
     pub fn factors<M: MulAdd>(&self, m: M, theta: f64x2) -> f64x2 {
         self.factors_centred(m, theta - f64x2::splat(self.half_period))
@@ -241,6 +243,7 @@ impl Ripple {
     }
 
     /// The direct sum of eq. (8), for tests and as the definition.
+    #[cfg(test)]
     pub fn factor_by_sum(pistons: u32, theta: f64) -> f64 {
         let n = f64::from(pistons);
         let sum: f64 = (0..pistons)

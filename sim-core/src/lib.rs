@@ -11,14 +11,14 @@
 //! assert!((outcome.metrics.frequency_mean_hz - 400.0).abs() < 0.5);
 //! ```
 
-pub mod actuator;
+pub(crate) mod actuator;
 pub mod characteristic;
-pub mod drive;
-pub mod gcu;
-pub mod hydraulics;
-pub mod limits;
-pub mod metrics;
-pub mod numerics;
+pub(crate) mod drive;
+pub(crate) mod gcu;
+pub(crate) mod hydraulics;
+pub(crate) mod limits;
+pub(crate) mod metrics;
+pub(crate) mod numerics;
 pub mod presets;
 pub mod profile;
 pub mod scenario;

@@ -5,10 +5,14 @@ use std::sync::OnceLock;
 
 use serde::Deserialize;
 
+/// A number with its citation. The citation is not read at run time; it is in the type so
+/// that a `limits.json` with a number that cites no source does not load.
 #[derive(Debug, Clone, Deserialize)]
 pub struct Cited {
     pub value: f64,
+    #[allow(dead_code, reason = "required by the format, not read at run time")]
     pub source: String,
+    #[allow(dead_code, reason = "required by the format, not read at run time")]
     pub confidence: String,
 }
 
@@ -31,7 +35,9 @@ pub struct SteadyState {
 pub struct EnvelopeStep {
     pub until_s: f64,
     pub deviation_hz: f64,
+    #[allow(dead_code, reason = "required by the format, not read at run time")]
     pub source: String,
+    #[allow(dead_code, reason = "required by the format, not read at run time")]
     pub confidence: String,
 }
 

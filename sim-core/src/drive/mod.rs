@@ -79,7 +79,6 @@ pub struct StepSize {
 pub struct OnSpeed {
     pub omega_m: f64,
     pub pressure_pa: f64,
-    pub tan_gamma: f64,
     pub actuator_m: f64,
 }
 
@@ -183,7 +182,6 @@ impl Plant {
         OnSpeed {
             omega_m,
             pressure_pa,
-            tan_gamma,
             actuator_m: self.servo.position_for_tan(tan_gamma),
         }
     }

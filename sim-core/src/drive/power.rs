@@ -30,6 +30,7 @@ impl PowerFlows {
     }
 
     /// The six in declaration order.
+    #[cfg(test)]
     pub fn to_array(self) -> [f64; 6] {
         [
             self.input,

@@ -13,10 +13,7 @@
 //! the order the single run shows them. A lane that ends, fails or is cancelled takes the
 //! next scenario of the batch.
 
-use super::parts::{
-    Events, Gcu, LineLanes, Prepared, ProfileInputs, Start, finish, progress_every, report,
-    unstable,
-};
+use super::parts::{Events, Gcu, Prepared, Start, finish, progress_every, report, unstable};
 use super::{Kernel, Outcome, SimError};
 use crate::Observer;
 use crate::drive::ensemble::{InputLanes, PlantLanes, StateLanes};
@@ -24,6 +21,7 @@ use crate::drive::{Load, State};
 use crate::metrics::{Monitor, StatsLanes};
 use crate::numerics::f64s::{F64s, Mask};
 use crate::numerics::lanes::{MulAdd, Separate};
+use crate::profile::{InputLines, InputSchedule, LineLanes};
 use crate::validate::ValidScenario;
 
 /// How many scenarios the ensemble steps at once with this kernel: 8 in AVX-512's
@@ -330,7 +328,7 @@ impl<const L: usize> Lanes<L> {
                     && !covered.0[i]
                 {
                     let [mid, end] = member.profiles.step(m, t_mid.0[i], t_end.0[i]);
-                    self.lines.set(i, &member.profiles.lines);
+                    self.lines.set(i, member.profiles.lines());
                     let (_, omega_in, alpha_in, power) = mid;
                     self.inputs[1].set(i, omega_in, alpha_in, power);
                     let (n2, omega_in, alpha_in, power) = end;
@@ -397,7 +395,7 @@ impl Idle {
         for u in &mut lanes.inputs {
             u.set(i, self.omega_in, 0.0, self.power);
         }
-        let mut lines = super::parts::InputLines::NONE;
+        let mut lines = InputLines::NONE;
         lines.from = f64::NEG_INFINITY;
         lines.until = f64::INFINITY;
         lines.omega_in = (self.omega_in, 0.0);
@@ -416,7 +414,7 @@ struct Member<'a> {
     /// The scenario's index in the batch.
     index: usize,
     prepared: &'a Prepared,
-    profiles: ProfileInputs<'a>,
+    profiles: InputSchedule<'a>,
     gcu: Gcu<'a>,
     monitor: Monitor,
     events: Events,
@@ -456,7 +454,7 @@ impl<'a> Member<'a> {
         lanes.y.set(i, &y);
         lanes.inputs[0].set(i, omega_in, alpha_in, power);
         lanes.n2.0[i] = n2;
-        lanes.lines.set(i, &profiles.lines);
+        lanes.lines.set(i, profiles.lines());
         lanes.t.0[i] = 0.0;
         lanes.steps_done.0[i] = 0.0;
         lanes.x_cmd.0[i] = gcu.x_cmd;

@@ -1,5 +1,6 @@
-//! The pieces a transient run is made of, apart from the drive's step: its clock, its
-//! inputs, its start, the GCU's tick, the trace rows and the end. The single run's loop
+//! The pieces a transient run is made of, apart from the drive's step and its input
+//! schedule (`profile::InputSchedule`): its clock, its start, the GCU's tick, the trace
+//! rows and the end. The single run's loop
 //! (`single.rs`) and the ensemble's (`ensemble.rs`) are both built of them.
 
 use std::f64::consts::PI;
@@ -8,9 +9,7 @@ use super::{Outcome, PROGRESS_STEPS, SimError};
 use crate::drive::{self, Inputs, Load, Plant, RPM_PER_RAD_S, State};
 use crate::gcu::{FeedforwardLookup, FeedforwardMap, Pid};
 use crate::metrics::{DisturbanceKind, Monitor, Schedule, Stats};
-use crate::numerics::f64s::{F64s, Mask};
-use crate::numerics::lanes::MulAdd;
-use crate::profile::{Cursor, Profile};
+use crate::profile::{InputSchedule, Profile};
 use crate::trace::{CHANNELS, TraceRow, idx};
 use crate::validate::{ValidScenario, whole_steps};
 use crate::{Flow, Observer};
@@ -37,13 +36,8 @@ impl Prepared {
         }
     }
 
-    pub fn profile_inputs(&self) -> ProfileInputs<'_> {
-        ProfileInputs {
-            n2: self.n2.cursor(),
-            load: self.load.cursor(),
-            plant: &self.plant,
-            lines: InputLines::NONE,
-        }
+    pub fn profile_inputs(&self) -> InputSchedule<'_> {
+        InputSchedule::new(&self.n2, &self.load, self.plant.gearbox_ratio)
     }
 }
 
@@ -62,7 +56,7 @@ impl<'a> Start<'a> {
     pub fn new(
         scenario: &ValidScenario,
         prepared: &'a Prepared,
-        profiles: &mut ProfileInputs,
+        profiles: &mut InputSchedule,
     ) -> Start<'a> {
         let s = scenario.scenario();
         let plant = &prepared.plant;
@@ -241,174 +235,6 @@ impl Steps {
             output: whole(s.solver.output_interval_s),
             gcu: whole(s.controller.sample_s),
         }
-    }
-}
-
-/// The profiles as the drive sees them: N2 with the CSD input speed and its slope,
-/// and the load.
-pub(super) struct ProfileInputs<'a> {
-    n2: Cursor<'a>,
-    load: Cursor<'a>,
-    plant: &'a Plant,
-    /// Both profiles are linear on [from, until), so there every input is a line in t.
-    pub lines: InputLines,
-}
-
-/// N2, ω_in and P_L (W) as value + slope·(t − origin) on [from, until); α_in is the
-/// slope of ω_in. Built where a step leaves the previous span: each value at the origin
-/// is the one the cursors gave there.
-#[derive(Debug, Clone, Copy)]
-pub(super) struct InputLines {
-    pub from: f64,
-    pub until: f64,
-    pub origin: f64,
-    pub n2: (f64, f64),
-    pub omega_in: (f64, f64),
-    pub power: (f64, f64),
-}
-
-impl InputLines {
-    /// A span that holds no time, so that the first step builds the lines.
-    pub const NONE: InputLines = InputLines {
-        from: f64::INFINITY,
-        until: f64::NEG_INFINITY,
-        origin: 0.0,
-        n2: (0.0, 0.0),
-        omega_in: (0.0, 0.0),
-        power: (0.0, 0.0),
-    };
-
-    /// (N2, ω_in, α_in, P_L) at t in [from, until).
-    #[inline(always)]
-    fn at<M: MulAdd>(&self, m: M, t: f64) -> (f64, f64, f64, f64) {
-        let d = t - self.origin;
-        let line = |(value, slope): (f64, f64)| m.mul_add(slope, d, value);
-        (
-            line(self.n2),
-            line(self.omega_in),
-            self.omega_in.1,
-            line(self.power),
-        )
-    }
-}
-
-/// [`InputLines`] of L scenarios, lane by lane: within every lane's span, the
-/// ensemble's inputs come from these by the same multiply-adds as the single run's.
-#[derive(Debug, Clone, Copy)]
-pub(super) struct LineLanes<const L: usize> {
-    from: F64s<L>,
-    until: F64s<L>,
-    origin: F64s<L>,
-    n2: (F64s<L>, F64s<L>),
-    omega_in: (F64s<L>, F64s<L>),
-    power: (F64s<L>, F64s<L>),
-}
-
-impl<const L: usize> LineLanes<L> {
-    /// Every lane [`InputLines::NONE`].
-    pub fn none() -> LineLanes<L> {
-        let mut lanes = LineLanes {
-            from: F64s::ZERO,
-            until: F64s::ZERO,
-            origin: F64s::ZERO,
-            n2: (F64s::ZERO, F64s::ZERO),
-            omega_in: (F64s::ZERO, F64s::ZERO),
-            power: (F64s::ZERO, F64s::ZERO),
-        };
-        for i in 0..L {
-            lanes.set(i, &InputLines::NONE);
-        }
-        lanes
-    }
-
-    /// Puts `lines` in lane i.
-    pub fn set(&mut self, i: usize, lines: &InputLines) {
-        self.from.0[i] = lines.from;
-        self.until.0[i] = lines.until;
-        self.origin.0[i] = lines.origin;
-        for (lanes, (value, slope)) in [
-            (&mut self.n2, lines.n2),
-            (&mut self.omega_in, lines.omega_in),
-            (&mut self.power, lines.power),
-        ] {
-            lanes.0.0[i] = value;
-            lanes.1.0[i] = slope;
-        }
-    }
-
-    /// Whether t_mid and t_end lie in the lane's span, lane by lane.
-    #[inline(always)]
-    pub fn cover(&self, t_mid: F64s<L>, t_end: F64s<L>) -> Mask<L> {
-        t_mid.ge(self.from).and(t_end.lt(self.until))
-    }
-
-    /// [`InputLines::at`] in every lane: (N2, ω_in, α_in, P_L).
-    #[inline(always)]
-    pub fn at<M: MulAdd>(&self, m: M, t: F64s<L>) -> [F64s<L>; 4] {
-        let d = t - self.origin;
-        let line = |(value, slope): (F64s<L>, F64s<L>)| slope.mul_add(m, d, value);
-        [
-            line(self.n2),
-            line(self.omega_in),
-            self.omega_in.1,
-            line(self.power),
-        ]
-    }
-}
-
-impl ProfileInputs<'_> {
-    /// (N2 rpm, ω_in, α_in, P_L in W) from N2 and its slope and the load in kW, converted
-    /// by [`Plant::input_omega`].
-    #[inline(always)]
-    fn converted(&self, (n2, slope): (f64, f64), kw: f64) -> (f64, f64, f64, f64) {
-        let plant = self.plant;
-        (
-            n2,
-            plant.input_omega(n2),
-            plant.input_omega(slope),
-            kw * 1e3,
-        )
-    }
-
-    /// (N2 rpm, ω_in, α_in, P_L in W) at t.
-    #[inline(always)]
-    pub fn at(&mut self, t: f64) -> (f64, f64, f64, f64) {
-        let n2 = self.n2.eval(t);
-        let (kw, _) = self.load.eval(t);
-        self.converted(n2, kw)
-    }
-
-    /// [`ProfileInputs::at`] at the middle and at the end of a step: from the lines
-    /// when both times lie in their span, which is nearly always.
-    #[inline(always)]
-    pub fn step<M: MulAdd>(&mut self, m: M, t_mid: f64, t_end: f64) -> [(f64, f64, f64, f64); 2] {
-        let l = &self.lines;
-        if t_mid >= l.from && t_end < l.until {
-            [l.at(m, t_mid), l.at(m, t_end)]
-        } else {
-            self.step_by_cursors(t_mid, t_end)
-        }
-    }
-
-    /// [`ProfileInputs::step`] from the cursors, which then also give the next lines.
-    #[inline(never)]
-    fn step_by_cursors(&mut self, t_mid: f64, t_end: f64) -> [(f64, f64, f64, f64); 2] {
-        let (n2_mid, n2_end) = self.n2.eval_pair(t_mid, t_end);
-        let ((kw_mid, _), (kw_end, kw_slope)) = self.load.eval_pair(t_mid, t_end);
-        let mid = self.converted(n2_mid, kw_mid);
-        let end = self.converted(n2_end, kw_end);
-        let (n2_from, n2_until) = self.n2.span();
-        let (load_from, load_until) = self.load.span();
-        let (n2, omega_in, alpha_in, power) = end;
-        self.lines = InputLines {
-            from: n2_from.max(load_from),
-            until: n2_until.min(load_until),
-            origin: t_end,
-            n2: (n2, n2_end.1),
-            omega_in: (omega_in, alpha_in),
-            power: (power, kw_slope * 1e3),
-        };
-        [mid, end]
     }
 }
 

@@ -1,6 +1,10 @@
 //! Breakpoint profiles (MODEL.md §2): linear between points, held before the first and
 //! after the last, right-continuous at steps (the later of two points at one time wins).
 
+mod schedule;
+
+pub use schedule::{InputLines, InputSchedule, LineLanes};
+
 /// A validated breakpoint list with its segment slopes precomputed.
 #[derive(Debug, Clone)]
 pub struct Profile {
