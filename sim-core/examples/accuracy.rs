@@ -1,15 +1,20 @@
 //! How the frequency trace's error depends on the step, preset by preset: each transient
 //! preset at a reference step and at coarser ones, the largest |Δf| against the reference
 //! at the common trace samples, and what step doubling (Richardson) would estimate.
-//! `cargo run --release -p sim-core --example accuracy -- [REFERENCE_STEP]` (default 1e-6).
+//! `cargo run --release -p sim-core --example accuracy -- [REFERENCE_STEP] [--ripple-off]`
+//! (default 1e-6).
 //! The study of issue 19 (a tolerance-chosen step) starts from these numbers.
 
 use sim_core::trace::channel_index;
 use sim_core::{Analysis, TraceRecorder, presets};
 
 fn main() {
-    let reference: f64 = std::env::args()
-        .nth(1)
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    // `--ripple-off`: every preset without the piston ripple.
+    let ripple_off = args.iter().any(|a| a == "--ripple-off");
+    let reference: f64 = args
+        .iter()
+        .find(|a| !a.starts_with("--"))
         .map_or(1e-6, |a| a.parse().expect("REFERENCE_STEP"));
     let steps = [1e-5, 2e-5, 2.5e-5, 5e-5, 1e-4];
     let f = channel_index("frequency_hz").expect("channel");
@@ -21,6 +26,9 @@ fn main() {
             let mut s = p.scenario.clone();
             s.solver.step_s = h;
             s.solver.output_interval_s = 1e-3;
+            if ripple_off {
+                s.hydraulics.ripple = false;
+            }
             let s = s.validate().expect("valid");
             let mut trace = TraceRecorder::default();
             sim_core::run(&s, &mut trace).expect("runs");
@@ -42,7 +50,10 @@ fn main() {
             println!(
                 "{:16} h={h:.1e} err={err:.3e} Hz  |f_h - f_2h|={}",
                 p.name,
-                rich.map_or("-".to_owned(), |d| format!("{d:.3e} (ratio {:.2})", d / err))
+                rich.map_or("-".to_owned(), |d| format!(
+                    "{d:.3e} (ratio {:.2})",
+                    d / err
+                ))
             );
         }
     }

@@ -16,11 +16,15 @@ pub struct InputSchedule<'a> {
     load: Cursor<'a>,
     /// The accessory gearbox's ratio: ω_in = ratio·N2 (rpm → rad/s).
     gearbox_ratio: f64,
+    /// A millionth of the step: a step's end this close to a breakpoint is on it (the
+    /// clock counts n·h in floating point, which lands a rounding error off).
+    slack: f64,
     /// Both profiles are linear on [from, until), so there every input is a line in t.
     lines: InputLines,
 }
 
-/// N2, ω_in and P_L (W) as value + slope·(t − origin) on [from, until); α_in is the
+/// N2, ω_in and P_L (W) as value + slope·(t − origin) on [from, until), `until` a
+/// millionth of a step short of the breakpoint that ends the span; α_in is the
 /// slope of ω_in. Built where a step leaves the previous span: each value at the origin
 /// is the one the cursors gave there.
 #[derive(Debug, Clone, Copy)]
@@ -124,12 +128,18 @@ impl<const L: usize> LineLanes<L> {
 
 impl<'a> InputSchedule<'a> {
     /// The schedule of an engine N2 profile (rpm) and a load profile (kW) through a
-    /// gearbox of this ratio.
-    pub fn new(n2: &'a Profile, load: &'a Profile, gearbox_ratio: f64) -> InputSchedule<'a> {
+    /// gearbox of this ratio, for a run of step `step_s`.
+    pub fn new(
+        n2: &'a Profile,
+        load: &'a Profile,
+        gearbox_ratio: f64,
+        step_s: f64,
+    ) -> InputSchedule<'a> {
         InputSchedule {
             n2: n2.cursor(),
             load: load.cursor(),
             gearbox_ratio,
+            slack: 1e-6 * step_s,
             lines: InputLines::NONE,
         }
     }
@@ -159,36 +169,60 @@ impl<'a> InputSchedule<'a> {
         self.converted(n2, kw)
     }
 
-    /// [`InputSchedule::at`] at the middle and at the end of a step: from the lines
-    /// when both times lie in their span, which is nearly always.
+    /// The inputs over a step from t to t_end: at its middle, at its end, and at the next
+    /// step's start, each (N2 rpm, ω_in, α_in, P_L in W). RK4 integrates the step on its
+    /// own segment of the profiles, so the end is the profiles' left limit at t_end; the
+    /// next step starts from their value there (right-continuous, MODEL.md §2). The two
+    /// differ only where t_end is a breakpoint: a kink's slope or a load step's value
+    /// taken at the end of the step before it would make the whole run first order in h.
+    /// From the lines when both times lie inside their span, which is nearly always.
     #[inline(always)]
-    pub fn step<M: MulAdd>(&mut self, m: M, t_mid: f64, t_end: f64) -> [(f64, f64, f64, f64); 2] {
+    pub fn step<M: MulAdd>(&mut self, m: M, t_mid: f64, t_end: f64) -> [(f64, f64, f64, f64); 3] {
         let l = &self.lines;
         if t_mid >= l.from && t_end < l.until {
-            [l.at(m, t_mid), l.at(m, t_end)]
+            let end = l.at(m, t_end);
+            [l.at(m, t_mid), end, end]
         } else {
-            self.step_by_cursors(t_mid, t_end)
+            self.step_by_cursors(m, t_mid, t_end)
         }
     }
 
-    /// [`InputSchedule::step`] from the cursors, which then also give the next lines.
+    /// [`InputSchedule::step`] from the cursors, which also give the lines of the span
+    /// the step's middle lies in.
     #[inline(never)]
-    fn step_by_cursors(&mut self, t_mid: f64, t_end: f64) -> [(f64, f64, f64, f64); 2] {
-        let (n2_mid, n2_end) = self.n2.eval_pair(t_mid, t_end);
-        let ((kw_mid, _), (kw_end, kw_slope)) = self.load.eval_pair(t_mid, t_end);
+    fn step_by_cursors<M: MulAdd>(
+        &mut self,
+        m: M,
+        t_mid: f64,
+        t_end: f64,
+    ) -> [(f64, f64, f64, f64); 3] {
+        let n2_mid = self.n2.eval(t_mid);
+        let (kw_mid, kw_slope) = self.load.eval(t_mid);
         let mid = self.converted(n2_mid, kw_mid);
-        let end = self.converted(n2_end, kw_end);
         let (n2_from, n2_until) = self.n2.span();
         let (load_from, load_until) = self.load.span();
-        let (n2, omega_in, alpha_in, power) = end;
+        let (n2, omega_in, alpha_in, power) = mid;
+        let breakpoint = n2_until.min(load_until);
         self.lines = InputLines {
             from: n2_from.max(load_from),
-            until: n2_until.min(load_until),
-            origin: t_end,
-            n2: (n2, n2_end.1),
+            // The lines serve a step only if it ends clear of the breakpoint.
+            until: breakpoint - self.slack,
+            origin: t_mid,
+            n2: (n2, n2_mid.1),
             omega_in: (omega_in, alpha_in),
             power: (power, kw_slope * 1e3),
         };
-        [mid, end]
+        let l = self.lines;
+        if t_end < l.until {
+            let end = l.at(m, t_end);
+            [mid, end, end]
+        } else if t_end <= breakpoint + self.slack {
+            // The step ends on a breakpoint: its own segment up to it, the next from it.
+            [mid, l.at(m, t_end), self.at(t_end.max(breakpoint))]
+        } else {
+            // A breakpoint inside the step, which then has a kink RK4 sees at its end.
+            let end = self.at(t_end);
+            [mid, end, end]
+        }
     }
 }

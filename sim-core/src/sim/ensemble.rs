@@ -241,9 +241,12 @@ struct Lanes<const L: usize> {
     plants: PlantLanes<L>,
     y: StateLanes<L>,
     inputs: [InputLanes<L>; 3],
-    /// N2 at the step's start and end, rpm.
+    /// The inputs the next step starts from: the end's, but at a breakpoint the
+    /// profiles' value there, where the end has their left limit.
+    next: InputLanes<L>,
+    /// N2 at the step's start and the next's, rpm.
     n2: F64s<L>,
-    n2_end: F64s<L>,
+    n2_next: F64s<L>,
     lines: LineLanes<L>,
     t: F64s<L>,
     steps_done: F64s<L>,
@@ -261,8 +264,9 @@ impl<const L: usize> Lanes<L> {
             plants: PlantLanes::default(),
             y: StateLanes::ZERO,
             inputs: [InputLanes::ZERO; 3],
+            next: InputLanes::ZERO,
             n2: F64s::ZERO,
-            n2_end: F64s::ZERO,
+            n2_next: F64s::ZERO,
             lines: LineLanes::none(),
             t: F64s::ZERO,
             steps_done: F64s::ZERO,
@@ -299,15 +303,16 @@ impl<const L: usize> Lanes<L> {
         }
     }
 
-    /// The inputs at the middle and the end of every lane's next step: from the lines
-    /// where both times lie in the lane's span, which is nearly always, and elsewhere
-    /// from the lane's cursors, which also give its next lines.
+    /// The inputs at the middle and the end of every lane's next step, and those the step
+    /// after starts from (`InputSchedule::step`): from the lines where both times lie
+    /// inside the lane's span, which is nearly always, and elsewhere from the lane's
+    /// cursors, which also give its next lines.
     #[inline(always)]
     fn inputs<M: MulAdd>(&mut self, m: M, members: &mut [Option<Member>; L]) {
         let h = self.plants.h();
         let t_mid = self.t + h * 0.5;
         let t_end = (self.steps_done + 1.0) * h;
-        let [n2_mid, omega_in_mid, alpha_in_mid, power_mid] = self.lines.at(m, t_mid);
+        let [_, omega_in_mid, alpha_in_mid, power_mid] = self.lines.at(m, t_mid);
         let [n2_end, omega_in_end, alpha_in_end, power_end] = self.lines.at(m, t_end);
         self.inputs[1] = InputLanes {
             omega_in: omega_in_mid,
@@ -319,21 +324,23 @@ impl<const L: usize> Lanes<L> {
             alpha_in: alpha_in_end,
             power: power_end,
         };
-        self.n2_end = n2_end;
-        let _ = n2_mid;
+        self.next = self.inputs[2];
+        self.n2_next = n2_end;
         let covered = self.lines.cover(t_mid, t_end).or(self.idle);
         if !covered.all() {
             for (i, slot) in members.iter_mut().enumerate() {
                 if let Some(member) = slot
                     && !covered.0[i]
                 {
-                    let [mid, end] = member.profiles.step(m, t_mid.0[i], t_end.0[i]);
+                    let [mid, end, next] = member.profiles.step(m, t_mid.0[i], t_end.0[i]);
                     self.lines.set(i, member.profiles.lines());
                     let (_, omega_in, alpha_in, power) = mid;
                     self.inputs[1].set(i, omega_in, alpha_in, power);
-                    let (n2, omega_in, alpha_in, power) = end;
+                    let (_, omega_in, alpha_in, power) = end;
                     self.inputs[2].set(i, omega_in, alpha_in, power);
-                    self.n2_end.0[i] = n2;
+                    let (n2, omega_in, alpha_in, power) = next;
+                    self.next.set(i, omega_in, alpha_in, power);
+                    self.n2_next.0[i] = n2;
                 }
             }
         }
@@ -348,8 +355,8 @@ impl<const L: usize> Lanes<L> {
             .plants
             .rk4_step(m, ripple, &mut self.y, self.x_cmd, [start, mid, end]);
         self.stats.add_energy(&flows);
-        self.inputs[0] = self.inputs[2];
-        self.n2 = self.n2_end;
+        self.inputs[0] = self.next;
+        self.n2 = self.n2_next;
         self.steps_done = self.steps_done + 1.0;
         self.t = self.steps_done * self.plants.h();
         self.plants.stable(&self.y).or(self.idle)

@@ -187,7 +187,7 @@ fn run_with<M: MulAdd>(
         // cheaper than converting a u64.
         steps_done += 1.0;
         let t_end = steps_done * h;
-        let [mid, end] = profiles.step(m, t + 0.5 * h, t_end);
+        let [mid, end, next] = profiles.step(m, t + 0.5 * h, t_end);
         let inputs_at = |(_, omega_in, alpha_in, power): (f64, f64, f64, f64)| Inputs {
             omega_in,
             alpha_in,
@@ -196,7 +196,7 @@ fn run_with<M: MulAdd>(
         };
         let powers = plant.rk4_step(m, &mut y, &step, &inputs, &inputs_at(mid), &inputs_at(end));
         stats.add_energy(&powers);
-        start = end;
+        start = next;
         t = t_end;
 
         check_stable(&y, plant, t_end)?;

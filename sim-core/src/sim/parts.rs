@@ -37,7 +37,7 @@ impl Prepared {
     }
 
     pub fn profile_inputs(&self) -> InputSchedule<'_> {
-        InputSchedule::new(&self.n2, &self.load, self.plant.gearbox_ratio)
+        InputSchedule::new(&self.n2, &self.load, self.plant.gearbox_ratio, self.steps.h)
     }
 }
 
