@@ -106,7 +106,8 @@ impl<'de> Visitor<'de> for Unique {
 }
 
 /// Deserialises `value`, naming the path of the first field serde rejects.
-pub fn from_value<T: DeserializeOwned>(value: serde_json::Value) -> Result<T, FieldError> {
+pub fn from_value<T: DeserializeOwned>(mut value: serde_json::Value) -> Result<T, FieldError> {
+    integral_as_integer(&mut value);
     serde_path_to_error::deserialize(value).map_err(|error| {
         let path = error.path().to_string();
         FieldError {
@@ -115,6 +116,29 @@ pub fn from_value<T: DeserializeOwned>(value: serde_json::Value) -> Result<T, Fi
             message: error.into_inner().to_string(),
         }
     })
+}
+
+/// Largest integer an f64 holds exactly, 2^53.
+const EXACT_INTEGER_F64: f64 = 9_007_199_254_740_992.0;
+
+/// A JSON number is one value however it is written: `774.0` is the integer 774, as JSON
+/// Schema's `integer` has it, so that an integer field takes it (a float field takes
+/// either). `-0.0` stays as written.
+fn integral_as_integer(value: &mut Value) {
+    match value {
+        Value::Number(number) if number.is_f64() => {
+            if let Some(float) = number.as_f64()
+                && float.fract() == 0.0
+                && float.abs() < EXACT_INTEGER_F64
+                && !(float == 0.0 && float.is_sign_negative())
+            {
+                *value = Value::from(float as i64);
+            }
+        }
+        Value::Array(items) => items.iter_mut().for_each(integral_as_integer),
+        Value::Object(fields) => fields.values_mut().for_each(integral_as_integer),
+        _ => {}
+    }
 }
 
 /// A validated scenario as it is stored: its resolved document, JSON text.
@@ -224,6 +248,23 @@ mod tests {
         // The same key in sibling objects is no duplicate.
         assert!(parse_json(br#"[{"a": 1}, {"a": 1}]"#).is_ok());
         assert!(parse_json(br#"{"a": 1} x"#).is_err());
+    }
+
+    #[test]
+    fn an_integral_number_is_an_integer_however_it_is_written() {
+        let value = parse_json(br#"{"days": 774.0, "nested": [3.0, -2.0]}"#).unwrap();
+        let parsed: std::collections::BTreeMap<String, Value> = from_value(value).unwrap();
+        assert_eq!(from_value::<u32>(parsed["days"].clone()), Ok(774));
+        assert_eq!(
+            from_value::<Vec<i64>>(parsed["nested"].clone()),
+            Ok(vec![3, -2])
+        );
+        assert!(from_value::<u32>(serde_json::json!(774.5)).is_err());
+        assert!(from_value::<u32>(serde_json::json!(1e300)).is_err());
+        // A float field takes either, and -0.0 keeps its sign.
+        assert_eq!(from_value::<f64>(serde_json::json!(2.0)), Ok(2.0));
+        let negative_zero = from_value::<f64>(serde_json::json!(-0.0)).unwrap();
+        assert!(negative_zero == 0.0 && negative_zero.is_sign_negative());
     }
 }
 

@@ -89,7 +89,7 @@ fn parse_tags(text: &str) -> Vec<String> {
 pub struct ScenarioBody {
     /// 1 to 200 characters, unique in the archive ignoring case, Unicode form (NFKC) and
     /// look-alike letters; no word may mix scripts (Latin with Cyrillic, say).
-    #[schema(min_length = 1, max_length = 200)]
+    #[schema(value_type = String, required = true, min_length = 1, max_length = 200)]
     pub name: Option<String>,
     /// Up to 10 000 characters; default empty.
     #[schema(max_length = 10000)]
@@ -281,10 +281,13 @@ pub struct ListQuery {
     /// Only scenarios with this tag (ignoring case).
     tag: Option<String>,
     /// `scenario` (the default) or `study`: saved study definitions.
+    #[param(pattern = r"^\s*(scenario|study)?\s*$")]
     kind: Option<String>,
     /// Page size, 1 to 100 (default 20).
+    #[param(value_type = Option<i64>, minimum = 1, maximum = 100)]
     limit: Option<String>,
     /// The `next_cursor` of the previous page.
+    #[param(pattern = r"^-?[0-9]{1,18}$")]
     cursor: Option<String>,
 }
 
@@ -410,8 +413,10 @@ impl Access {
 #[into_params(parameter_in = Query)]
 pub struct JobsDiffQuery {
     /// The first job's id: the `a` values.
+    #[param(required = true)]
     a_job: Option<String>,
     /// The second job's id: the `b` values.
+    #[param(required = true)]
     b_job: Option<String>,
 }
 

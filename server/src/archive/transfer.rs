@@ -49,13 +49,17 @@ pub struct ExportedVersion {
 #[serde(deny_unknown_fields)]
 pub struct ExportFile {
     /// Always "csdlab-scenario-export".
+    #[schema(value_type = String, required = true, pattern = "^csdlab-scenario-export$")]
     pub format: Option<String>,
     /// Always 1.
+    #[schema(value_type = i64, required = true, minimum = 1, maximum = 1)]
     pub format_version: Option<i64>,
     /// `study` for a saved study; absent for a scenario.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub kind: Option<Kind>,
+    #[schema(value_type = ExportedScenario, required = true)]
     pub scenario: Option<ExportedScenario>,
+    #[schema(value_type = Vec<ExportedVersion>, required = true, min_items = 1)]
     pub versions: Option<Vec<ExportedVersion>>,
 }
 

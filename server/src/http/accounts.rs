@@ -1,7 +1,7 @@
 //! Signing in and out, `/me`, API tokens, users and the audit log.
 
 use axum::Json;
-use axum::extract::{FromRequest, Path, Query, Request, State};
+use axum::extract::{FromRequest, Path, Request, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde::{Deserialize, Serialize};
@@ -98,10 +98,11 @@ struct OnceQuery {
 /// Sign in with a one-time login link, then go to the page.
 #[utoipa::path(get, path = "/login", tag = "access", params(OnceQuery),
     responses((status = 303, description = "Signed in; to `/`", headers(("Set-Cookie" = String))),
-              (status = 401, description = "Used, expired or unknown", body = Problem)))]
+              (status = 401, description = "Used, expired or unknown", body = Problem),
+              (status = 422, description = "No `once`", body = Problem)))]
 async fn login_link(
     State(state): State<AppState>,
-    Query(query): Query<OnceQuery>,
+    ApiQuery(query): ApiQuery<OnceQuery>,
     request: Request,
 ) -> Result<Response, AppError> {
     let address = client_address(&request);

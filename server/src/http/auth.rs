@@ -45,6 +45,15 @@ pub fn session_secret(headers: &HeaderMap) -> Option<&str> {
         .filter(|secret| !secret.is_empty())
 }
 
+/// Whether a request of `method` to `path` must be a principal's (`path` may be a route's
+/// template: `/api/v1/jobs/{id}`).
+pub fn needs_principal(method: &Method, path: &str) -> bool {
+    path.starts_with("/api/v1")
+        && !OPEN_ROUTES
+            .iter()
+            .any(|(open_method, open)| *open_method == method && *open == path)
+}
+
 fn is_state_change(method: &Method) -> bool {
     !matches!(*method, Method::GET | Method::HEAD | Method::OPTIONS)
 }
@@ -63,13 +72,10 @@ pub async fn admit(State(state): State<AppState>, mut request: Request, next: Ne
         return AppError::MisdirectedRequest.into_response();
     };
     let path = request.uri().path();
-    let open = OPEN_ROUTES
-        .iter()
-        .any(|(method, open)| *method == request.method() && *open == path);
     if !path.starts_with("/api/v1") {
         return next.run(request).await;
     }
-    if open {
+    if !needs_principal(request.method(), path) {
         // Signing in from another site's page would sign the browser in as someone else.
         if let Some(origin) = request.headers().get(header::ORIGIN)
             && origin.to_str().ok() != Some(gate.origin(&host).as_str())

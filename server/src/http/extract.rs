@@ -10,7 +10,7 @@ use super::BODY_LIMIT_BYTES;
 use super::error::AppError;
 use crate::app::state::AppState;
 
-/// A JSON body: another content type 415, bad syntax or a duplicate key 400, a field serde
+/// A JSON object body: another content type 415, bad syntax or a duplicate key 400, a field serde
 /// rejects (unknown, wrong type) 422 with its path, a body over [`BODY_LIMIT_BYTES`] 413.
 pub struct ApiJson<T>(pub T);
 
@@ -54,6 +54,10 @@ async fn json_body<T: DeserializeOwned>(
     let value = crate::input::parse_json(&bytes)
         .map_err(|error| AppError::MalformedJson(error.to_string()))?;
     drop(bytes);
+    // serde would take a struct from an array of its fields, too; "" is the document root.
+    if !value.is_object() {
+        return Err(AppError::invalid("", "must be a JSON object"));
+    }
     crate::input::from_value(value).map_err(|error| AppError::Invalid(vec![error]))
 }
 

@@ -4,6 +4,7 @@
 
 pub mod accounts;
 pub mod auth;
+mod document;
 pub mod error;
 pub mod extract;
 pub mod jobs;
@@ -27,56 +28,14 @@ use tower_http::trace::TraceLayer;
 use utoipa::OpenApi;
 use utoipa_axum::router::OpenApiRouter;
 
-use self::error::{AppError, FieldErrorBody, Problem};
+use self::document::ApiDoc;
+use self::error::AppError;
 use self::static_files::StaticFiles;
 use crate::app::state::AppState;
 use crate::telemetry::panic_message;
 
 /// Largest accepted request body.
 pub const BODY_LIMIT_BYTES: usize = 1 << 20;
-
-#[derive(OpenApi)]
-#[openapi(
-    info(
-        title = "csdlab",
-        description = "Aircraft constant-speed-drive simulation jobs and the team-shared \
-                       scenario archive. Every /api/v1 route but login and this document \
-                       needs a principal: `Authorization: Bearer csdlab_…` or the session \
-                       cookie of `POST /api/v1/login` (whose state changes carry \
-                       `X-CSRF-Token`)."
-    ),
-    components(schemas(Problem, FieldErrorBody, crate::jobs::events::JobEvent)),
-    modifiers(&Credentials),
-    security(("bearer" = []), ("session" = []))
-)]
-struct ApiDoc;
-
-/// The two ways to be a principal: an API token, or the session cookie of a sign-in.
-struct Credentials;
-
-impl utoipa::Modify for Credentials {
-    fn modify(&self, openapi: &mut utoipa::openapi::OpenApi) {
-        use utoipa::openapi::security::{
-            ApiKey, ApiKeyValue, HttpAuthScheme, HttpBuilder, SecurityScheme,
-        };
-        let components = openapi.components.get_or_insert_with(Default::default);
-        components.add_security_scheme(
-            "bearer",
-            SecurityScheme::Http(
-                HttpBuilder::new()
-                    .scheme(HttpAuthScheme::Bearer)
-                    .bearer_format("csdlab_…")
-                    .build(),
-            ),
-        );
-        components.add_security_scheme(
-            "session",
-            SecurityScheme::ApiKey(ApiKey::Cookie(ApiKeyValue::new(
-                crate::gate::SESSION_COOKIE,
-            ))),
-        );
-    }
-}
 
 /// Every documented route, each resource's own, with the document they make up.
 fn documented() -> OpenApiRouter<AppState> {
@@ -92,10 +51,9 @@ fn documented() -> OpenApiRouter<AppState> {
 /// The OpenAPI document, built once per process and kept as its text.
 pub fn openapi_json() -> &'static str {
     static DOCUMENT: LazyLock<String> = LazyLock::new(|| {
-        documented()
-            .into_openapi()
-            .to_json()
-            .expect("the OpenAPI document serialises")
+        let mut openapi = documented().into_openapi();
+        document::complete(&mut openapi);
+        openapi.to_json().expect("the OpenAPI document serialises")
     });
     DOCUMENT.as_str()
 }

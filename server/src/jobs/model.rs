@@ -430,10 +430,13 @@ impl SubmitJob {
 #[into_params(parameter_in = Query)]
 pub struct ListQuery {
     /// Only jobs in this status: queued, running, succeeded, failed or cancelled.
+    #[param(value_type = Option<JobStatus>)]
     status: Option<String>,
     /// Page size, 1 to 500 (default 50).
+    #[param(value_type = Option<i64>, minimum = 1, maximum = 500)]
     limit: Option<String>,
     /// The `next_cursor` of the previous page.
+    #[param(pattern = r"^-?[0-9]{1,18}$")]
     cursor: Option<String>,
 }
 

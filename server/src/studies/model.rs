@@ -5,6 +5,8 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};
 use sim_core::{Checker, FieldError, METRIC_NAMES, VERDICT_NAMES};
+use utoipa::openapi::RefOr;
+use utoipa::openapi::schema::{ObjectBuilder, Schema, Type};
 use utoipa::{IntoParams, ToSchema};
 
 use super::boundary::CurvePoint;
@@ -168,14 +170,53 @@ pub struct MemberPage {
 pub struct MembersQuery {
     /// A metric (`peak_pressure_mpa`, `energy.input_kj`) or `<verdict>_margin`; prefix `-`
     /// for descending. By index if absent.
+    #[param(value_type = Option<MemberSort>, inline)]
     sort: Option<String>,
     /// Only members in this status.
+    #[param(value_type = Option<crate::jobs::model::JobStatus>)]
     status: Option<String>,
     /// `<verdict>` (passed) or `!<verdict>` (failed): only members that ran and so judged.
+    #[param(value_type = Option<VerdictFilter>, inline)]
     verdict: Option<String>,
     /// Page size, 1 to 1000 (default 100).
+    #[param(value_type = Option<i64>, minimum = 1, maximum = 1000)]
     limit: Option<String>,
+    /// The `next_cursor` of the previous page.
+    #[param(pattern = r"^-?[0-9]{1,18}$")]
     cursor: Option<String>,
+}
+
+/// A string schema of exactly `values`.
+fn one_of_strings(values: impl IntoIterator<Item = String>) -> RefOr<Schema> {
+    ObjectBuilder::new()
+        .schema_type(Type::String)
+        .enum_values(Some(values))
+        .into()
+}
+
+/// `sort`: `index`, a metric or `<verdict>_margin`, each also with `-` before it.
+struct MemberSort;
+
+impl utoipa::PartialSchema for MemberSort {
+    fn schema() -> RefOr<Schema> {
+        let ascending: Vec<String> = std::iter::once("index".to_string())
+            .chain(METRIC_NAMES.iter().map(|name| name.to_string()))
+            .chain(VERDICT_NAMES.iter().map(|name| format!("{name}_margin")))
+            .collect();
+        let descending: Vec<String> = ascending.iter().map(|name| format!("-{name}")).collect();
+        one_of_strings(ascending.into_iter().chain(descending))
+    }
+}
+
+/// `verdict`: a verdict, or `!` and a verdict.
+struct VerdictFilter;
+
+impl utoipa::PartialSchema for VerdictFilter {
+    fn schema() -> RefOr<Schema> {
+        let passed = VERDICT_NAMES.iter().map(|name| name.to_string());
+        let failed = VERDICT_NAMES.iter().map(|name| format!("!{name}"));
+        one_of_strings(passed.chain(failed))
+    }
 }
 
 impl MembersQuery {
@@ -247,8 +288,10 @@ impl MembersQuery {
 #[into_params(parameter_in = Query)]
 pub struct StudyListQuery {
     /// Page size, 1 to 500 (default 50).
+    #[param(value_type = Option<i64>, minimum = 1, maximum = 500)]
     limit: Option<String>,
     /// The `next_cursor` of the previous page.
+    #[param(pattern = r"^-?[0-9]{1,18}$")]
     cursor: Option<String>,
 }
 

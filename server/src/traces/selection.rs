@@ -3,6 +3,8 @@
 use serde::Deserialize;
 use sim_core::{CHANNEL_COUNT, CHANNELS, Checker, FieldError};
 use utoipa::IntoParams;
+use utoipa::openapi::RefOr;
+use utoipa::openapi::schema::{ArrayBuilder, ObjectBuilder, Schema, Type};
 
 /// Which channels and which time range.
 #[derive(Debug, Clone)]
@@ -33,13 +35,34 @@ impl Selection {
 #[into_params(parameter_in = Query)]
 pub struct TraceQuery {
     /// Comma-separated channel names; `time_s` is always included. Default: all.
+    #[param(value_type = Option<ChannelNames>, inline, style = Form, explode = false)]
     channels: Option<String>,
-    /// Only samples at or after this time, s.
+    /// Only samples at or after this time, s (not after `to_s`).
+    #[param(value_type = Option<f64>)]
     from_s: Option<String>,
     /// Only samples at or before this time, s.
+    #[param(value_type = Option<f64>)]
     to_s: Option<String>,
     /// Reduce to at most this many points per channel (min/max per bucket, peaks kept).
+    #[param(value_type = Option<u64>, minimum = 2)]
     max_points: Option<String>,
+}
+
+/// `channels` as the document gives it: channel names, comma-separated (form style, not
+/// exploded).
+struct ChannelNames;
+
+impl utoipa::PartialSchema for ChannelNames {
+    fn schema() -> RefOr<Schema> {
+        let names = CHANNELS.iter().map(|channel| channel.name);
+        ArrayBuilder::new()
+            .items(
+                ObjectBuilder::new()
+                    .schema_type(Type::String)
+                    .enum_values(Some(names)),
+            )
+            .into()
+    }
 }
 
 /// A trace query, checked.
