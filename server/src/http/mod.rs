@@ -64,6 +64,7 @@ pub fn router(state: AppState) -> Router {
     let static_files = StaticFiles::new(&state.config.static_dir);
     routes
         .route("/api/v1", any(not_found))
+        .route("/api/v1/", any(not_found))
         .route("/api/v1/{*rest}", any(not_found))
         .fallback(move |request: Request| static_files.clone().serve(request))
         .method_not_allowed_fallback(method_not_allowed)
