@@ -18,6 +18,7 @@ mod errors;
 mod jobs;
 mod lifecycle;
 mod odd_input;
+mod openapi;
 mod ops;
 mod receipts;
 mod reliability;
