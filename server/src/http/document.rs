@@ -4,7 +4,8 @@
 //! error as `application/problem+json`.
 
 use utoipa::OpenApi;
-use utoipa::openapi::path::Operation;
+use utoipa::openapi::link::LinkBuilder;
+use utoipa::openapi::path::{Operation, PathItem};
 use utoipa::openapi::schema::Ref;
 use utoipa::openapi::security::{ApiKey, ApiKeyValue, HttpAuthScheme, HttpBuilder, SecurityScheme};
 use utoipa::openapi::{Content, RefOr, Response};
@@ -57,21 +58,97 @@ impl utoipa::Modify for Credentials {
     }
 }
 
+/// The operations that create a resource, the path parameter naming it, and where its
+/// value is in their answer: each answer links to every operation on the resource.
+const CREATORS: [(&str, &str, &str, &str); 6] = [
+    ("/api/v1/jobs", "/api/v1/jobs/{id}", "id", "/id"),
+    ("/api/v1/scenarios", "/api/v1/scenarios/{id}", "id", "/id"),
+    (
+        "/api/v1/scenarios/import",
+        "/api/v1/scenarios/{id}",
+        "id",
+        "/id",
+    ),
+    ("/api/v1/studies", "/api/v1/studies/{id}", "id", "/id"),
+    ("/api/v1/tokens", "/api/v1/tokens/{id}", "id", "/id"),
+    ("/api/v1/users", "/api/v1/users/{name}", "name", "/name"),
+];
+
 /// Completes the merged document of every route: the answers of the layers, each
-/// operation's security as [`needs_principal`] decides it, errors as problem+json.
+/// operation's security as [`needs_principal`] decides it, errors as problem+json, the
+/// links from a created resource to its operations.
 pub fn complete(openapi: &mut utoipa::openapi::OpenApi) {
+    complete_operations(openapi);
+    for (creator, resource, parameter, pointer) in CREATORS {
+        link_created(openapi, creator, resource, parameter, pointer);
+    }
+}
+
+/// Every operation slot of a path item, with its method.
+fn operations_mut(item: &mut PathItem) -> [(&'static str, &mut Option<Operation>); 8] {
+    [
+        ("GET", &mut item.get),
+        ("PUT", &mut item.put),
+        ("POST", &mut item.post),
+        ("DELETE", &mut item.delete),
+        ("OPTIONS", &mut item.options),
+        ("HEAD", &mut item.head),
+        ("PATCH", &mut item.patch),
+        ("TRACE", &mut item.trace),
+    ]
+}
+
+/// Links the success answer of `POST creator` to every operation under `resource`, its
+/// `parameter` taken from the answer's body at `pointer`.
+fn link_created(
+    openapi: &mut utoipa::openapi::OpenApi,
+    creator: &str,
+    resource: &str,
+    parameter: &str,
+    pointer: &str,
+) {
+    let mut targets = Vec::new();
     for (path, item) in openapi.paths.paths.iter_mut() {
-        let operations = [
-            ("GET", &mut item.get),
-            ("PUT", &mut item.put),
-            ("POST", &mut item.post),
-            ("DELETE", &mut item.delete),
-            ("OPTIONS", &mut item.options),
-            ("HEAD", &mut item.head),
-            ("PATCH", &mut item.patch),
-            ("TRACE", &mut item.trace),
-        ];
-        for (method, operation) in operations {
+        if path != resource && !path.starts_with(&format!("{resource}/")) {
+            continue;
+        }
+        // Only the operations the created resource's id alone identifies.
+        if path.matches('{').count() > 1 {
+            continue;
+        }
+        for (_, operation) in operations_mut(item) {
+            if let Some(id) = operation.as_ref().and_then(|o| o.operation_id.clone()) {
+                targets.push(id);
+            }
+        }
+    }
+    let Some(post) = openapi
+        .paths
+        .paths
+        .get_mut(creator)
+        .and_then(|item| item.post.as_mut())
+    else {
+        panic!("no POST {creator} to link from");
+    };
+    let created = post
+        .responses
+        .responses
+        .iter_mut()
+        .find(|(status, _)| status.starts_with('2'));
+    if let Some((_, RefOr::T(response))) = created {
+        for target in targets {
+            let link = LinkBuilder::new()
+                .operation_id(&target)
+                .parameter(parameter, format!("$response.body#{pointer}"))
+                .build();
+            response.links.insert(target, RefOr::T(link));
+        }
+    }
+}
+
+fn complete_operations(openapi: &mut utoipa::openapi::OpenApi) {
+    for (path, item) in openapi.paths.paths.iter_mut() {
+        for (method, operation) in operations_mut(item) {
             if let Some(operation) = operation {
                 complete_operation(method, path, operation);
             }
@@ -162,4 +239,54 @@ fn as_problem(response: &mut Response, error: bool) {
             Content::new(Some(Ref::from_schema_name("Problem"))),
         );
     }
+}
+
+/// The document as JSON text, with what utoipa 5.5 cannot write:
+/// - a link's `operationId` (its `Link` writes `operation_id`, which no client reads);
+/// - an event stream's schema, which is one event's: its name, and its `data` as JSON of
+///   the schema the handler names (`contentSchema` is JSON Schema's, not utoipa's).
+pub fn to_json(openapi: &utoipa::openapi::OpenApi) -> String {
+    let mut document = serde_json::to_value(openapi).expect("the OpenAPI document serialises");
+    let operations = document["paths"]
+        .as_object_mut()
+        .into_iter()
+        .flat_map(|paths| paths.values_mut())
+        .filter_map(|item| item.as_object_mut())
+        .flat_map(|item| item.values_mut());
+    for operation in operations {
+        let links = operation
+            .get_mut("responses")
+            .and_then(|responses| responses.as_object_mut())
+            .into_iter()
+            .flat_map(|responses| responses.values_mut())
+            .filter_map(|response| response.get_mut("links")?.as_object_mut())
+            .flat_map(|links| links.values_mut())
+            .filter_map(|link| link.as_object_mut());
+        for link in links {
+            if let Some(id) = link.remove("operation_id") {
+                link.insert("operationId".to_string(), id);
+            }
+        }
+        let streams = operation
+            .get_mut("responses")
+            .and_then(|responses| responses.as_object_mut())
+            .into_iter()
+            .flat_map(|responses| responses.values_mut())
+            .filter_map(|response| response.pointer_mut("/content/text~1event-stream/schema"));
+        for schema in streams {
+            *schema = serde_json::json!({
+                "type": "object",
+                "required": ["event", "data"],
+                "properties": {
+                    "event": {"type": "string", "enum": ["progress", "status"]},
+                    "data": {
+                        "type": "string",
+                        "contentMediaType": "application/json",
+                        "contentSchema": schema.clone(),
+                    },
+                },
+            });
+        }
+    }
+    serde_json::to_string(&document).expect("JSON serialises")
 }

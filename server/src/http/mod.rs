@@ -53,7 +53,7 @@ pub fn openapi_json() -> &'static str {
     static DOCUMENT: LazyLock<String> = LazyLock::new(|| {
         let mut openapi = documented().into_openapi();
         document::complete(&mut openapi);
-        openapi.to_json().expect("the OpenAPI document serialises")
+        document::to_json(&openapi)
     });
     DOCUMENT.as_str()
 }
