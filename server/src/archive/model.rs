@@ -86,6 +86,12 @@ fn parse_tags(text: &str) -> Vec<String> {
 /// serde so that every missing or bad field is reported at once, by name.
 #[derive(Debug, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
+#[schema(example = json!({
+    "name": "Worn pump, half load",
+    "description": "Leakage doubled; the generator at half its rated load.",
+    "tags": ["wear"],
+    "scenario": {"duration_s": 0.5, "hydraulics": {"leakage_coefficient": 8e-12}}
+}))]
 pub struct ScenarioBody {
     /// 1 to 200 characters, unique in the archive ignoring case, Unicode form (NFKC) and
     /// look-alike letters; no word may mix scripts (Latin with Cyrillic, say).

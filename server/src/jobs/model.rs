@@ -344,6 +344,10 @@ impl From<JobSummaryRow> for JobSummary {
 /// `POST /api/v1/jobs`, as sent.
 #[derive(Debug, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
+#[schema(example = json!({
+    "scenario": {"duration_s": 0.5, "hydraulics": {"leakage_coefficient": 8e-12}},
+    "label": "worn pump"
+}))]
 pub struct SubmitJob {
     /// A (partial) scenario document; defaults fill the rest.
     #[schema(value_type = Option<Object>)]

@@ -16,6 +16,15 @@ pub const MAX_VALUES: usize = 10_000;
 /// A study definition, as sent.
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
+#[schema(example = json!({
+    "name": "leakage × gain",
+    "base": {"scenario": {"duration_s": 0.5}},
+    "parameters": [
+        {"path": "hydraulics.leakage_coefficient", "range": [2e-12, 8e-12], "steps": 2},
+        {"path": "controller.pid.kp", "values": [1e-6, 2e-6]}
+    ],
+    "design": {"kind": "grid"}
+}))]
 pub struct StudyDefinition {
     /// A name for lists, up to 200 characters.
     pub name: String,
