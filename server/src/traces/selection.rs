@@ -44,7 +44,7 @@ pub struct TraceQuery {
     #[param(value_type = Option<f64>)]
     to_s: Option<String>,
     /// Reduce to at most this many points per channel (min/max per bucket, peaks kept).
-    #[param(value_type = Option<u64>, minimum = 2)]
+    #[param(value_type = Option<i64>, minimum = 2)]
     max_points: Option<String>,
 }
 
@@ -93,9 +93,10 @@ impl TraceQuery {
         };
         let from_s = seconds(&mut c, "from_s", self.from_s.as_deref(), f64::MIN);
         let to_s = seconds(&mut c, "to_s", self.to_s.as_deref(), f64::MAX);
-        let max_points = match self.max_points.as_deref().map(str::parse::<usize>) {
+        // An int64, as the document says: more points than that is no reduction anyway.
+        let max_points = match self.max_points.as_deref().map(str::parse::<i64>) {
             None => None,
-            Some(Ok(n)) if n >= 2 => Some(n),
+            Some(Ok(n)) if n >= 2 => Some(usize::try_from(n).unwrap_or(usize::MAX)),
             Some(_) => {
                 c.push("max_points", "must be a whole number of at least 2");
                 None
