@@ -184,8 +184,29 @@ async fn every_error_is_documented_as_a_problem_and_the_open_routes_need_no_prin
     let ok = |path: &str| document["paths"][path]["get"]["responses"]["200"]["content"].clone();
     assert!(ok("/api/v1/jobs/{id}/trace.csv")["text/csv"].is_object());
     assert!(ok("/api/v1/studies/{id}/members.csv")["text/csv"].is_object());
-    assert!(ok("/api/v1/jobs/{id}/events")["text/event-stream"].is_object());
-    assert!(ok("/api/v1/studies/{id}/events")["text/event-stream"].is_object());
+    for (path, event) in [
+        ("/api/v1/jobs/{id}/events", "JobEvent"),
+        ("/api/v1/studies/{id}/events", "StudyEvent"),
+    ] {
+        // One event: its name, and its data as JSON of the event's schema.
+        let event_schema = &ok(path)["text/event-stream"]["schema"];
+        let data = &event_schema["properties"]["data"];
+        assert_eq!(
+            data["contentMediaType"], "application/json",
+            "{event_schema}"
+        );
+        let reference = format!("#/components/schemas/{event}");
+        assert_eq!(data["contentSchema"]["$ref"], reference, "{event_schema}");
+    }
+    // A created resource links to its operations, for clients and the stateful phase.
+    let links = &document["paths"]["/api/v1/jobs"]["post"]["responses"]["202"]["links"];
+    assert_eq!(links["jobs_read"]["operationId"], "jobs_read", "{links}");
+    assert_eq!(links["jobs_read"]["parameters"]["id"], "$response.body#/id");
+    // The main bodies carry an example (which the examples phase sends).
+    for schema in ["SubmitJob", "ScenarioBody", "StudyDefinition"] {
+        let example = &document["components"]["schemas"][schema]["example"];
+        assert!(example.is_object(), "{schema} has no example");
+    }
     // Operation ids are unique, as generated clients need.
     let mut ids: Vec<String> = operations(&document)
         .iter()
@@ -238,6 +259,12 @@ async fn what_schemathesis_found_is_fixed() {
         problem["errors"][0]["field"], "expires_in_days",
         "{problem}"
     );
+    // max_points is an int64, as the document says (the query is read before the job).
+    let problem = app
+        .get("/api/v1/jobs/1/trace?max_points=9223372036854775808")
+        .await
+        .expect_problem(422);
+    assert_eq!(problem["errors"][0]["field"], "max_points", "{problem}");
 }
 
 /// The id of the admin's token named `name`.
