@@ -344,6 +344,10 @@ impl From<JobSummaryRow> for JobSummary {
 /// `POST /api/v1/jobs`, as sent.
 #[derive(Debug, Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
+#[schema(example = json!({
+    "scenario": {"duration_s": 0.5, "hydraulics": {"leakage_coefficient": 8e-12}},
+    "label": "worn pump"
+}))]
 pub struct SubmitJob {
     /// A (partial) scenario document; defaults fill the rest.
     #[schema(value_type = Option<Object>)]
@@ -430,10 +434,13 @@ impl SubmitJob {
 #[into_params(parameter_in = Query)]
 pub struct ListQuery {
     /// Only jobs in this status: queued, running, succeeded, failed or cancelled.
+    #[param(value_type = Option<JobStatus>)]
     status: Option<String>,
     /// Page size, 1 to 500 (default 50).
+    #[param(value_type = Option<i64>, minimum = 1, maximum = 500)]
     limit: Option<String>,
     /// The `next_cursor` of the previous page.
+    #[param(pattern = r"^-?[0-9]{1,18}$")]
     cursor: Option<String>,
 }
 
