@@ -279,8 +279,28 @@ async fn token_id(app: &TestApp, name: &str) -> String {
     token["id"].as_str().unwrap().to_string()
 }
 
+/// Whether schemathesis is installed: without it the test says so and is skipped, as the
+/// browser tests are without Chromium, except under `CI=true` (`.ci/run` installs it).
+fn schemathesis_installed() -> bool {
+    let found = Command::new("schemathesis")
+        .arg("--version")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !found {
+        assert!(
+            std::env::var("CI").as_deref() != Ok("true"),
+            "CI=true but schemathesis is missing: .ci/run must pip install schemathesis"
+        );
+        eprintln!("skipped: schemathesis not installed (python3 -m pip install schemathesis)");
+    }
+    found
+}
+
 #[tokio::test]
 async fn schemathesis_finds_nothing_wrong_with_the_document() {
+    if !schemathesis_installed() {
+        return;
+    }
     let app = app().await;
     // The principal's spare user and token, for the operations that would otherwise
     // demote or revoke the principal itself (tests/e2e/openapi/schemathesis.toml).
