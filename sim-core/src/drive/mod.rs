@@ -537,9 +537,22 @@ mod tests {
         (plant, y, [at(0.0), at(0.5 * h), at(h)])
     }
 
-    /// The ensemble step on L lanes of cases against [`reference_step`] lane by lane, to
-    /// the tolerances of [`assert_step_matches`].
-    fn assert_ensemble_matches<const L: usize>(m: impl MulAdd, cases: &[Case], steps: &[f64]) {
+    /// One case's plant, state, inputs and step length.
+    type LaneCase = ((Plant, State, [Inputs; 3]), f64);
+
+    /// The ensemble step on L lanes of cases (cycled), their steps cycled through `steps`,
+    /// the first case's ripple series for all: each lane's case, the lanes' plant, their
+    /// state after the step, and the power flows' RK4 sums.
+    fn ensemble_step<const L: usize>(
+        m: impl MulAdd,
+        cases: &[Case],
+        steps: &[f64],
+    ) -> (
+        Vec<LaneCase>,
+        ensemble::PlantLanes<L>,
+        ensemble::StateLanes<L>,
+        ensemble::FlowLanes<L>,
+    ) {
         use crate::numerics::f64s::F64s;
         use ensemble::{InputLanes, PlantLanes, StateLanes};
         let (pistons, ripple) = (cases[0].pistons, cases[0].ripple);
@@ -564,14 +577,21 @@ mod tests {
             }
             x_cmd.0[i] = u[0].x_cmd;
         }
-        let ripple_series = lanes[0].0.0.ripple;
+        let series = lanes[0].0.0.ripple;
         let flows = plants.rk4_step(
             m,
-            &ripple_series,
+            &series,
             &mut y,
             x_cmd,
             [&inputs[0], &inputs[1], &inputs[2]],
         );
+        (lanes, plants, y, flows)
+    }
+
+    /// The ensemble step on L lanes of cases against [`reference_step`] lane by lane, to
+    /// the tolerances of [`assert_step_matches`].
+    fn assert_ensemble_matches<const L: usize>(m: impl MulAdd, cases: &[Case], steps: &[f64]) {
+        let (lanes, plants, y, flows) = ensemble_step::<L>(m, cases, steps);
         for (i, ((plant, y0, u), h)) in lanes.iter().enumerate() {
             let (expected, expected_powers) = reference_step(plant, y0, *h, [&u[0], &u[1], &u[2]]);
             let name = format!("lane {i} of {L}, h = {h}: {:?}", cases[i % cases.len()]);
@@ -615,38 +635,7 @@ mod tests {
         cases: &[Case],
         steps: &[f64],
     ) {
-        use crate::numerics::f64s::F64s;
-        use ensemble::{InputLanes, PlantLanes, StateLanes};
-        let (pistons, ripple) = (cases[0].pistons, cases[0].ripple);
-        let lanes: Vec<_> = (0..L)
-            .map(|i| {
-                let h = steps[i % steps.len()];
-                (case_step(&cases[i % cases.len()], pistons, ripple, h), h)
-            })
-            .collect();
-        let mut plants = PlantLanes::<L>::default();
-        let mut y = StateLanes::<L>::ZERO;
-        let mut inputs = [InputLanes::<L>::ZERO; 3];
-        let mut x_cmd = F64s::<L>::ZERO;
-        for (i, ((plant, y0, u), h)) in lanes.iter().enumerate() {
-            plants.set(i, plant, *h);
-            y.set(i, y0);
-            for (lanes, u) in inputs.iter_mut().zip(u) {
-                let Load::Power(watts) = u.load else {
-                    unreachable!("power loads only")
-                };
-                lanes.set(i, u.omega_in, u.alpha_in, watts);
-            }
-            x_cmd.0[i] = u[0].x_cmd;
-        }
-        let series = lanes[0].0.0.ripple;
-        let flows = plants.rk4_step(
-            m,
-            &series,
-            &mut y,
-            x_cmd,
-            [&inputs[0], &inputs[1], &inputs[2]],
-        );
+        let (lanes, _, y, flows) = ensemble_step::<L>(m, cases, steps);
         for (i, ((plant, y0, u), h)) in lanes.iter().enumerate() {
             let mut single = *y0;
             let powers = plant.rk4_step(m, &mut single, &plant.step_size(*h), &u[0], &u[1], &u[2]);
