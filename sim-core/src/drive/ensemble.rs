@@ -9,10 +9,9 @@
 //! R1–R4, names the equations), so that a lane's results are the single run's to the
 //! bit: where the single step branches (the actuator's free lag or walk, the ripple's
 //! reduction, the angles' wrap, the relief valve, the low-speed load limit), the lanes
-//! take both ways where they differ and select. The tests
-//! `ensemble_step_is_the_single_step_to_the_bit` and
-//! `ensemble_step_is_rk4_on_the_derivative` hold it to `rk4.rs` and to the plain RK4 on
-//! `derivative`.
+//! take both ways where they differ and select. The test
+//! `ensemble_step_is_the_single_step_and_rk4_on_the_derivative` holds it to `rk4.rs` to
+//! the bit and to the plain RK4 on `derivative` to 1e-12.
 
 use super::{OMEGA_M, P, PowerFlows};
 use super::{Plant, State, THETA_M, THETA_OUT, THETA_P, X};

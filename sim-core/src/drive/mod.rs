@@ -657,43 +657,26 @@ mod tests {
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(300))]
 
-        /// Lane by lane, the ensemble step is the single fast step to the bit, for lanes
-        /// that differ in every constant, state, input and step length (and share the
-        /// ripple series), on 2, 4 and 8 lanes with either rounding; the cases reach every
-        /// rare branch (relief, slow output, actuator at its limit or a stop, angles out
-        /// of range).
+        /// Lane by lane, the ensemble step is the single fast step to the bit, and RK4 on
+        /// `derivative` to 1e-12, for lanes that differ in every constant, state, input and
+        /// step length (and share the ripple series), on 2, 4 and 8 lanes with either
+        /// rounding; the cases reach every rare branch (relief, slow output, actuator at
+        /// its limit or a stop, angles out of range).
         #[test]
-        fn ensemble_step_is_the_single_step_to_the_bit(
+        fn ensemble_step_is_the_single_step_and_rk4_on_the_derivative(
             cases in proptest::collection::vec(cases(), 8),
             steps in proptest::collection::vec(1e-6f64..4e-5, 1..4),
         ) {
-            assert_ensemble_is_the_single_step::<2>(Separate, &cases, &steps);
-            assert_ensemble_is_the_single_step::<4>(Separate, &cases, &steps);
-            assert_ensemble_is_the_single_step::<8>(Separate, &cases, &steps);
-            if let Some(fused) = Fused::detect() {
-                assert_ensemble_is_the_single_step::<4>(fused, &cases, &steps);
-                assert_ensemble_is_the_single_step::<8>(fused, &cases, &steps);
+            fn both<const L: usize>(m: impl MulAdd, cases: &[Case], steps: &[f64]) {
+                assert_ensemble_is_the_single_step::<L>(m, cases, steps);
+                assert_ensemble_matches::<L>(m, cases, steps);
             }
-        }
-    }
-
-    proptest! {
-        #![proptest_config(ProptestConfig::with_cases(200))]
-
-        /// The ensemble step is RK4 on `derivative` in every lane, for lanes that differ in
-        /// every constant, state, input and step length (and share the ripple series), on
-        /// 2, 4 and 8 lanes with either rounding.
-        #[test]
-        fn ensemble_step_is_rk4_on_the_derivative(
-            cases in proptest::collection::vec(cases(), 8),
-            steps in proptest::collection::vec(1e-6f64..4e-5, 1..4),
-        ) {
-            assert_ensemble_matches::<2>(Separate, &cases, &steps);
-            assert_ensemble_matches::<4>(Separate, &cases, &steps);
-            assert_ensemble_matches::<8>(Separate, &cases, &steps);
+            both::<2>(Separate, &cases, &steps);
+            both::<4>(Separate, &cases, &steps);
+            both::<8>(Separate, &cases, &steps);
             if let Some(fused) = Fused::detect() {
-                assert_ensemble_matches::<4>(fused, &cases, &steps);
-                assert_ensemble_matches::<8>(fused, &cases, &steps);
+                both::<4>(fused, &cases, &steps);
+                both::<8>(fused, &cases, &steps);
             }
         }
     }
