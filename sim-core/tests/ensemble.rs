@@ -290,9 +290,11 @@ fn bits(result: &Result<Outcome, SimError>, trace: &Probe) -> (String, Vec<u64>)
 #[test]
 fn a_scenarios_results_do_not_depend_on_its_batch() {
     // One member alone, then in lane 1 of a batch whose other lanes hit the actuator's
-    // rate limit and stops (which the free lag's closed form does not cover), then last
-    // of a longer batch: the same outcome and trace, to the bit, on every kernel. So a
-    // study's member gives the same results however the members are grouped.
+    // stops (there the lanes take RK4's walk, and the member keeps the free lag's closed
+    // form), then last of a longer batch: the same outcome and trace, to the bit, on every
+    // kernel. So a study's member gives the same results however the members are grouped.
+    // (The walk and the closed form agree below an ulp on most steps, so this checks the
+    // select loosely; that every lane is its single run, above, is the strict check.)
     // The member's actuator moves (a load step), inside its rate limit.
     let mut target = member(short(0.2), 1.2, 0.9);
     target.load.power_kw = vec![[0.0, 20.0], [0.04, 20.0], [0.045, 50.0]];

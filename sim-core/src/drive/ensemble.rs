@@ -616,16 +616,6 @@ impl<const L: usize> FlowLanes<L> {
         self.windage.0[i] = flows.windage;
     }
 
-    #[cfg(test)]
-    pub(crate) fn with_input(self, input: F64s<L>) -> FlowLanes<L> {
-        FlowLanes { input, ..self }
-    }
-
-    #[cfg(test)]
-    pub(crate) fn with_output(self, output: F64s<L>) -> FlowLanes<L> {
-        FlowLanes { output, ..self }
-    }
-
     /// Lane i's six.
     #[inline(always)]
     pub fn get(&self, i: usize) -> PowerFlows {

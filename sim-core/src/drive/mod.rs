@@ -472,32 +472,9 @@ mod tests {
         /// over random valid states, commands and loads, on every kernel this CPU has.
         #[test]
         fn fast_step_is_rk4_on_the_derivative_everywhere(case in cases()) {
-            let mut s = Scenario::default();
-            s.hydraulics.pistons = case.pistons;
-            s.hydraulics.ripple = case.ripple;
-            s.hydraulics.leakage_coefficient *= case.leakage_scale;
-            let plant = Plant::new(&s);
-            let omega_in = plant.input_omega(case.n2_rpm);
-            let on = plant.on_speed(omega_in, Load::Power(30e3));
-            let mut y = plant.initial_state(&on);
-            y[P] = on.pressure_pa.abs().max(1e5) * case.p_scale;
-            y[OMEGA_M] = (case.w_out_scale * plant.omega_ref - plant.carrier_ratio * omega_in)
-                / plant.ring_ratio;
-            y[THETA_P] = case.theta.0 % plant.ripple.period();
-            y[THETA_M] = case.theta.1 % plant.ripple.period();
-            y[X] = case.x * plant.servo.stroke;
-            // The load ramps within the step, as a load profile's segment does.
-            let at = |dt: f64| Inputs {
-                omega_in: omega_in + case.alpha_in * dt,
-                alpha_in: case.alpha_in,
-                load: match case.load {
-                    Load::Power(watts) => Load::Power(watts + case.load_slope * 1e3 * dt),
-                    Load::Torque(torque) => Load::Torque(torque + case.load_slope * dt),
-                },
-                x_cmd: case.x_cmd * plant.servo.stroke,
-            };
             let h = 1e-5;
-            let u = [&at(0.0), &at(0.5 * h), &at(h)];
+            let (plant, y, u) = case_step(&case, case.pistons, case.ripple, h);
+            let u = [&u[0], &u[1], &u[2]];
             let name = format!("{case:?}");
             assert_step_matches(Separate, &plant, &y, h, u, &name);
             if let Some(fused) = Fused::detect() {
@@ -506,9 +483,9 @@ mod tests {
         }
     }
 
-    /// A case's plant, state, step and inputs at the step's start, middle and end (the
-    /// engine and a power load ramping within it); the case's piston count and ripple
-    /// replaced by the given ones.
+    /// A case's plant, state and inputs at the start, middle and end of a step of length h
+    /// (the engine and the load ramping within it, as a profile's segment does); the
+    /// case's piston count and ripple replaced by the given ones.
     fn case_step(case: &Case, pistons: u32, ripple: bool, h: f64) -> (Plant, State, [Inputs; 3]) {
         let mut s = Scenario::default();
         s.hydraulics.pistons = pistons;
@@ -524,17 +501,31 @@ mod tests {
         y[THETA_P] = case.theta.0 % plant.ripple.period();
         y[THETA_M] = case.theta.1 % plant.ripple.period();
         y[X] = case.x * plant.servo.stroke;
-        let watts = match case.load {
-            Load::Power(watts) => watts,
-            Load::Torque(torque) => torque * 1e3,
-        };
         let at = |dt: f64| Inputs {
             omega_in: omega_in + case.alpha_in * dt,
             alpha_in: case.alpha_in,
-            load: Load::Power(watts + case.load_slope * 1e3 * dt),
+            load: match case.load {
+                Load::Power(watts) => Load::Power(watts + case.load_slope * 1e3 * dt),
+                Load::Torque(torque) => Load::Torque(torque + case.load_slope * dt),
+            },
             x_cmd: case.x_cmd * plant.servo.stroke,
         };
         (plant, y, [at(0.0), at(0.5 * h), at(h)])
+    }
+
+    impl Case {
+        /// The case with a torque load read as a power load of a thousand times its
+        /// number (W), its slope then in kW/s: the ensemble's lanes carry power loads
+        /// only.
+        fn as_power(&self) -> Case {
+            match self.load {
+                Load::Power(_) => self.clone(),
+                Load::Torque(torque) => Case {
+                    load: Load::Power(torque * 1e3),
+                    ..self.clone()
+                },
+            }
+        }
     }
 
     /// One case's plant, state, inputs and step length.
@@ -559,7 +550,10 @@ mod tests {
         let lanes: Vec<_> = (0..L)
             .map(|i| {
                 let h = steps[i % steps.len()];
-                (case_step(&cases[i % cases.len()], pistons, ripple, h), h)
+                (
+                    case_step(&cases[i % cases.len()].as_power(), pistons, ripple, h),
+                    h,
+                )
             })
             .collect();
         let mut plants = PlantLanes::<L>::default();

@@ -2,6 +2,7 @@
 //! before the run.
 
 use super::DisturbanceKind;
+use crate::profile::STEP_SLACK;
 
 /// Where the run's disturbances and PID cut-outs lie, in whole steps.
 #[derive(Debug, Clone)]
@@ -28,7 +29,7 @@ impl Schedule {
         // A disturbance applies from the first step at or after it (MODEL.md §8 judges
         // each instant against the most recent disturbance before it), with a millionth
         // of a step of slack for times that are on the grid but do not divide exactly.
-        let first_step_at = |t: f64| ((t / step_s) - 1e-6).ceil().max(0.0) as u64;
+        let first_step_at = |t: f64| ((t / step_s) - STEP_SLACK).ceil().max(0.0) as u64;
         events.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         let mut disturbances: Vec<(u64, f64, Vec<DisturbanceKind>)> = Vec::new();
         for (t, kind) in events {

@@ -185,7 +185,11 @@ mod tests {
             for (f, p, x, power) in &rows {
                 let e = F64s(*f) - 400.0;
                 lanes.observe(F64s(*f), e, F64s(*p), F64s(*x));
-                let flows = FlowLanes::splat(0.0).with_input(F64s(*power)).with_output(F64s(*p) * 1e-3);
+                let flows = FlowLanes {
+                    input: F64s(*power),
+                    output: F64s(*p) * 1e-3,
+                    ..FlowLanes::splat(0.0)
+                };
                 lanes.add_energy(&flows);
                 for (i, stats) in each.iter_mut().enumerate() {
                     stats.observe(f[i], e.0[i], p[i], x[i]);

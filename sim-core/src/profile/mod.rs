@@ -3,7 +3,7 @@
 
 mod schedule;
 
-pub use schedule::{InputLines, InputSchedule, LineLanes};
+pub use schedule::{InputLines, InputSchedule, LineLanes, STEP_SLACK};
 
 /// A validated breakpoint list with its segment slopes precomputed.
 #[derive(Debug, Clone)]

@@ -2,6 +2,11 @@
 //! span check a step between breakpoints, for one run and for the lanes of an ensemble.
 
 use super::{Cursor, Profile};
+
+/// A time within this fraction of a step of a step point is on it: the run's clock counts
+/// n·h in floating point, which lands a rounding error off a profile's breakpoint or a
+/// disturbance's time that is a whole number of steps.
+pub const STEP_SLACK: f64 = 1e-6;
 use crate::drive::RPM_PER_RAD_S;
 use crate::numerics::f64s::{F64s, Mask};
 use crate::numerics::lanes::MulAdd;
@@ -16,8 +21,7 @@ pub struct InputSchedule<'a> {
     load: Cursor<'a>,
     /// The accessory gearbox's ratio: ω_in = ratio·N2 (rpm → rad/s).
     gearbox_ratio: f64,
-    /// A millionth of the step: a step's end this close to a breakpoint is on it (the
-    /// clock counts n·h in floating point, which lands a rounding error off).
+    /// [`STEP_SLACK`] of the step: a step's end this close to a breakpoint is on it.
     slack: f64,
     /// Both profiles are linear on [from, until), so there every input is a line in t.
     lines: InputLines,
@@ -139,7 +143,7 @@ impl<'a> InputSchedule<'a> {
             n2: n2.cursor(),
             load: load.cursor(),
             gearbox_ratio,
-            slack: 1e-6 * step_s,
+            slack: STEP_SLACK * step_s,
             lines: InputLines::NONE,
         }
     }
