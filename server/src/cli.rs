@@ -8,7 +8,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
 use sim_core::{Analysis, FieldError, Flow, ValidScenario};
 
-use crate::config::{RunArgs, StudyArgs};
+use crate::config::{RecordingArgs, RunArgs, StudyArgs};
 use crate::run::{self, Results};
 use crate::studies::definition::StudyDefinition;
 use crate::studies::local::{self, LocalStudy};
@@ -91,7 +91,9 @@ fn resolve(args: &RunArgs) -> Result<(ValidScenario, Analysis), Vec<FieldError>>
             )
         })?;
         let analysis = args.analysis.map_or(preset.analysis, Analysis::from);
-        return Ok((preset.scenario.validate()?, analysis));
+        let mut value = serde_json::to_value(&preset.scenario).expect("a preset serialises");
+        with_recordings(&mut value, &args.recordings)?;
+        return Ok((crate::input::scenario(value)?, analysis));
     }
     let path = args
         .scenario
@@ -99,10 +101,49 @@ fn resolve(args: &RunArgs) -> Result<(ValidScenario, Analysis), Vec<FieldError>>
         .expect("clap requires a scenario or --preset");
     let name = path.display().to_string();
     let text = std::fs::read(path).map_err(|e| problem(&name, e.to_string()))?;
-    let value = crate::input::parse_json(&text)
+    let mut value = crate::input::parse_json(&text)
         .map_err(|e| problem(&name, format!("malformed JSON: {e}")))?;
+    if !value.is_object() {
+        return Err(problem(&name, "must be a scenario object".into()));
+    }
+    with_recordings(&mut value, &args.recordings)?;
     let analysis = args.analysis.map_or(Analysis::Transient, Analysis::from);
     Ok((crate::input::scenario(value)?, analysis))
+}
+
+/// `--n2-csv` and `--load-csv` put into `document` (a scenario object): each file's text
+/// and name into the recording at its profile, options the document gives there kept.
+fn with_recordings(
+    document: &mut serde_json::Value,
+    args: &RecordingArgs,
+) -> Result<(), Vec<FieldError>> {
+    let files = [
+        ("engine", "n2_rpm", &args.n2_csv, "--n2-csv"),
+        ("load", "power_kw", &args.load_csv, "--load-csv"),
+    ];
+    for (section, field, file, flag) in files {
+        let Some(path) = file else { continue };
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| vec![FieldError::new(flag, format!("{}: {e}", path.display()))])?;
+        let name = path.file_name().map_or_else(
+            || path.display().to_string(),
+            |n| n.to_string_lossy().into_owned(),
+        );
+        let object = document.as_object_mut().expect("a scenario object");
+        let section = object
+            .entry(section)
+            .or_insert_with(|| json!({}))
+            .as_object_mut()
+            .ok_or_else(|| vec![FieldError::new(section, "must be an object")])?;
+        let spec = section.entry(field).or_insert_with(|| json!({}));
+        if !spec.is_object() {
+            *spec = json!({});
+        }
+        let spec = spec.as_object_mut().expect("an object");
+        spec.insert("csv".into(), json!(text));
+        spec.insert("name".into(), json!(name));
+    }
+    Ok(())
 }
 
 pub fn study(args: StudyArgs) -> ExitCode {
@@ -112,6 +153,21 @@ pub fn study(args: StudyArgs) -> ExitCode {
         .and_then(|text| {
             crate::input::parse_json(&text)
                 .map_err(|e| vec![FieldError::new(&name, format!("malformed JSON: {e}"))])
+        })
+        .and_then(|mut value| {
+            if args.recordings.n2_csv.is_some() || args.recordings.load_csv.is_some() {
+                let base = value
+                    .pointer_mut("/base/scenario")
+                    .filter(|base| base.is_object())
+                    .ok_or_else(|| {
+                        vec![FieldError::new(
+                            "base.scenario",
+                            "--n2-csv and --load-csv need a base scenario document",
+                        )]
+                    })?;
+                with_recordings(base, &args.recordings)?;
+            }
+            Ok(value)
         })
         .and_then(|value| {
             crate::input::from_value::<StudyDefinition>(value).map_err(|error| vec![error])

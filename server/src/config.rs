@@ -55,6 +55,9 @@ pub struct StudyArgs {
     /// Most members the study may have.
     #[arg(long, default_value_t = 10_000)]
     pub max_study_members: u32,
+    /// Recordings for the study's base document (`base.scenario`).
+    #[command(flatten)]
+    pub recordings: RecordingArgs,
 }
 
 #[derive(Debug, Args)]
@@ -209,7 +212,7 @@ pub struct ServeConfig {
     #[arg(long, env = "CSDLAB_RATE_LIMIT_PER_S", default_value_t = 50)]
     pub rate_limit_per_s: u32,
     /// Largest accepted import file (`POST /api/v1/scenarios/import`), bytes [default: 256
-    /// MiB]; every other request body is limited to 1 MiB.
+    /// MiB]; every other request body is limited to 8 MiB.
     #[arg(long, env = "CSDLAB_IMPORT_LIMIT_BYTES", default_value_t = 256 << 20, hide_default_value = true)]
     pub import_limit_bytes: usize,
     /// Seconds a client has to send a whole request head, from when the server starts
@@ -268,6 +271,21 @@ pub struct RunArgs {
     /// What to compute [default: transient, or the preset's own analysis].
     #[arg(long)]
     pub analysis: Option<AnalysisArg>,
+    #[command(flatten)]
+    pub recordings: RecordingArgs,
+}
+
+/// Recorded profiles for a scenario document: each file's text becomes the `csv` (its
+/// name the `name`) of the recording at `engine.n2_rpm` / `load.power_kw`, keeping the
+/// options the document gives there.
+#[derive(Debug, Clone, Args)]
+pub struct RecordingArgs {
+    /// A CSV of time and N2, read as the scenario's `engine.n2_rpm`.
+    #[arg(long, value_name = "FILE")]
+    pub n2_csv: Option<PathBuf>,
+    /// A CSV of time and electrical load, read as the scenario's `load.power_kw`.
+    #[arg(long, value_name = "FILE")]
+    pub load_csv: Option<PathBuf>,
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]

@@ -5,8 +5,11 @@ use std::collections::HashSet;
 use std::fmt;
 
 use serde::de::{self, DeserializeOwned, DeserializeSeed, MapAccess, SeqAccess, Visitor};
+use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};
-use sim_core::{FieldError, Scenario, ValidScenario};
+use sim_core::recording::{self, Quantity, RecordingSpec};
+use sim_core::{Checker, FieldError, Scenario, ValidScenario};
+use utoipa::ToSchema;
 
 /// JSON text as a value, refusing a key that appears twice in one object (at any depth):
 /// `serde_json::Value` would silently keep the last, so `{"kp": 1, "kp": 9}` would mean
@@ -152,8 +155,9 @@ pub fn stored_json(text: &str) -> serde_json::Value {
     serde_json::from_str(text).unwrap_or(serde_json::Value::Null)
 }
 
-/// A partial scenario document, defaults filled in and validated.
-pub fn scenario(value: serde_json::Value) -> Result<ValidScenario, Vec<FieldError>> {
+/// A partial scenario document, defaults filled in, recordings read, and validated.
+pub fn scenario(mut value: serde_json::Value) -> Result<ValidScenario, Vec<FieldError>> {
+    read_recordings(&mut value)?;
     let mut positional = Vec::new();
     arrays_for_objects(&value, default_shape(), "", &mut positional);
     if !positional.is_empty() {
@@ -161,6 +165,102 @@ pub fn scenario(value: serde_json::Value) -> Result<ValidScenario, Vec<FieldErro
     }
     let scenario: Scenario = from_value(value).map_err(|error| vec![error])?;
     scenario.validate()
+}
+
+/// The profiles a document may give as a recording: the section, the profile's field, what
+/// it is, and the field that keeps where it came from.
+const RECORDED_PROFILES: [(&str, &str, Quantity, &str); 2] = [
+    ("engine", "n2_rpm", Quantity::N2, "n2_source"),
+    ("load", "power_kw", Quantity::Load, "power_source"),
+];
+
+/// Every recording a document gives in place of a profile, read into its breakpoints, its
+/// [`recording::Source`] beside them: the scenario as the simulator and the archive see
+/// it. A recording with any problem is every problem, at its dotted path.
+pub fn read_recordings(document: &mut Value) -> Result<(), Vec<FieldError>> {
+    let rated = document
+        .pointer("/engine/n2_rated_rpm")
+        .and_then(Value::as_f64)
+        .unwrap_or(recording::CFM56_3_RATED_N2_RPM);
+    let mut c = Checker::new();
+    for (section, field, quantity, source) in RECORDED_PROFILES {
+        let Some(section_fields) = document.get_mut(section).and_then(Value::as_object_mut) else {
+            continue;
+        };
+        if !section_fields.get(field).is_some_and(Value::is_object) {
+            continue;
+        }
+        let spec = section_fields.remove(field).expect("present");
+        let mut at = c.at(section);
+        let mut at = at.at(field);
+        let read = from_value::<RecordingSpec>(spec)
+            .map_err(|error| vec![error])
+            .and_then(|spec| recording::read(&spec, quantity, rated));
+        match read {
+            Ok(recorded) => {
+                section_fields.insert(field.into(), serde_json::json!(recorded.breakpoints));
+                section_fields.insert(
+                    source.into(),
+                    serde_json::to_value(&recorded.source).expect("a source serialises"),
+                );
+            }
+            Err(errors) => at.extend(errors),
+        }
+    }
+    c.into_result(())
+}
+
+/// A recording previewed: its breakpoints, where they came from, and its samples thinned
+/// for a plot (at most [`PREVIEW_SAMPLES`]).
+#[derive(Debug, Serialize, ToSchema)]
+pub struct RecordingPreview {
+    /// `[[t_s, value], ...]` in rpm (N2) or kW (load).
+    pub breakpoints: Vec<[f64; 2]>,
+    /// What the scenario keeps as `engine.n2_source` / `load.power_source`.
+    #[schema(value_type = Object)]
+    pub source: recording::Source,
+    /// The cleaned recording in the profile's unit, each bucket's lowest and highest.
+    pub samples: Vec<[f64; 2]>,
+}
+
+/// The most samples a preview plots.
+pub const PREVIEW_SAMPLES: usize = 4000;
+
+/// `POST /api/v1/recordings/preview`, as sent.
+#[derive(Debug, Deserialize, ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct PreviewRecording {
+    /// Which profile the recording is for.
+    #[schema(value_type = String, example = "n2")]
+    pub quantity: Quantity,
+    /// The recording spec, as a scenario document gives it at `engine.n2_rpm` or
+    /// `load.power_kw`.
+    #[schema(value_type = Object)]
+    pub recording: Value,
+    /// The 100 % N2 speed for a recording in %, rpm; the scenario's default if absent.
+    pub n2_rated_rpm: Option<f64>,
+}
+
+/// A recording read as a scenario would read it, for a preview; problems at `recording.…`.
+pub fn preview_recording(request: PreviewRecording) -> Result<RecordingPreview, Vec<FieldError>> {
+    let rated = request
+        .n2_rated_rpm
+        .unwrap_or(recording::CFM56_3_RATED_N2_RPM);
+    let mut c = Checker::new();
+    let read = from_value::<RecordingSpec>(request.recording)
+        .map_err(|error| vec![error])
+        .and_then(|spec| recording::read(&spec, request.quantity, rated));
+    match read {
+        Ok(recorded) => Ok(RecordingPreview {
+            samples: recording::thin(&recorded.samples, PREVIEW_SAMPLES),
+            breakpoints: recorded.breakpoints,
+            source: recorded.source,
+        }),
+        Err(errors) => {
+            c.at("recording").extend(errors);
+            Err(c.into_result(()).unwrap_err())
+        }
+    }
 }
 
 /// The default scenario as JSON: where it has an object, a document must too.

@@ -21,7 +21,10 @@ pub(crate) mod metrics;
 pub(crate) mod numerics;
 pub mod presets;
 pub mod profile;
+pub mod recording;
 pub mod scenario;
+#[cfg(feature = "openapi")]
+pub mod schema;
 pub mod sim;
 pub mod trace;
 pub mod validate;

@@ -6,14 +6,18 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::recording::Source;
+
 /// A breakpoint list `[[t_s, value], ...]`: linear between points, held outside them.
 pub type Breakpoints = Vec<[f64; 2]>;
 
 /// A whole simulation scenario. Units are in the field names; defaults are MODEL.md §2.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct Scenario {
     /// Simulated time, s. Default 20.
+    #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0, maximum = 3600.0))]
     pub duration_s: f64,
     pub solver: Solver,
     pub engine: Engine,
@@ -45,11 +49,14 @@ impl Default for Scenario {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct Solver {
     /// Fixed RK4 step h, s. Default 1e-5 (the paper's Ts).
+    #[cfg_attr(feature = "openapi", schema(minimum = 1e-7, maximum = 1e-3))]
     pub step_s: f64,
     /// Trace sample interval, s; a whole multiple of `step_s`. Default 1e-3.
+    #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0))]
     pub output_interval_s: f64,
 }
 
@@ -63,12 +70,22 @@ impl Default for Solver {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct Engine {
     /// CSD input speed per N2 speed (paper eq. 11). Default 0.562.
+    #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0))]
     pub gearbox_ratio: f64,
-    /// Engine high-pressure rotor speed profile, rpm. Default `[[0, 11000]]`.
+    /// Engine high-pressure rotor speed profile, rpm. Default `[[0, 11000]]`. A document
+    /// may give a recording here instead ([`crate::recording`]).
+    #[cfg_attr(feature = "openapi", schema(schema_with = crate::schema::n2_profile))]
     pub n2_rpm: Breakpoints,
+    /// The 100 % N2 speed a recording in % is read with, rpm. Default 14,460 (CFM56-3).
+    #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0))]
+    pub n2_rated_rpm: f64,
+    /// The recording `n2_rpm` was read from, if it was.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub n2_source: Option<Source>,
 }
 
 impl Default for Engine {
@@ -76,33 +93,45 @@ impl Default for Engine {
         Engine {
             gearbox_ratio: 0.562,
             n2_rpm: vec![[0.0, 11000.0]],
+            n2_rated_rpm: crate::recording::CFM56_3_RATED_N2_RPM,
+            n2_source: None,
         }
     }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct Load {
     /// Electrical load as shaft power at the generator, kW (≥ 0). Default `[[0, 30]]`.
+    #[cfg_attr(feature = "openapi", schema(schema_with = crate::schema::load_profile))]
     pub power_kw: Breakpoints,
+    /// The recording `power_kw` was read from, if it was.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub power_source: Option<Source>,
 }
 
 impl Default for Load {
     fn default() -> Self {
         Load {
             power_kw: vec![[0.0, 30.0]],
+            power_source: None,
         }
     }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct Drive {
     /// Output speed per input speed at γ = 0, k_c. Default 0.9375; 0 is a direct drive.
+    #[cfg_attr(feature = "openapi", schema(minimum = 0.0))]
     pub carrier_ratio: f64,
     /// Output speed per motor speed, k_r. Default 1.0.
+    #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0))]
     pub ring_ratio: f64,
     /// Pump shaft speed per input speed, k_p. Default 1.0.
+    #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0))]
     pub pump_ratio: f64,
 }
 
@@ -117,29 +146,44 @@ impl Default for Drive {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct Hydraulics {
     /// Pistons per unit, N (both units identical). Default 9.
+    #[cfg_attr(feature = "openapi", schema(minimum = 3))]
     pub pistons: u32,
     /// Piston area S, m². Default 1.071e-4 (paper Fig. 7).
+    #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0))]
     pub piston_area_m2: f64,
     /// Piston pitch radius R, m. Default 0.058 (MODEL.md §2 note 1).
+    #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0))]
     pub pitch_radius_m: f64,
     /// Fixed swash angle of the motor γ_m, degrees. Default 10.75.
+    #[cfg_attr(
+        feature = "openapi",
+        schema(exclusive_minimum = 0.0, exclusive_maximum = 45.0)
+    )]
     pub motor_angle_deg: f64,
     /// Laminar leakage K, m³/(s·Pa) (paper eq. 5). Default 2e-12.
+    #[cfg_attr(feature = "openapi", schema(minimum = 0.0))]
     pub leakage_coefficient: f64,
     /// Effective bulk modulus β of the oil, Pa. Default 1.2e9.
+    #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0))]
     pub bulk_modulus_pa: f64,
     /// Oil volume under compression V, m³. Default 1e-4.
+    #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0))]
     pub loop_volume_m3: f64,
     /// Cross-port relief setting, Pa. Default 35e6.
+    #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0))]
     pub relief_pressure_pa: f64,
     /// Relief flow per Pa above the setting, m³/(s·Pa). Default 1e-9.
+    #[cfg_attr(feature = "openapi", schema(minimum = 0.0))]
     pub relief_coefficient: f64,
     /// Pump viscous loss B_p, N·m·s/rad. Default 1e-3.
+    #[cfg_attr(feature = "openapi", schema(minimum = 0.0))]
     pub pump_viscous_nms: f64,
     /// Motor viscous loss B_m, N·m·s/rad. Default 1e-3.
+    #[cfg_attr(feature = "openapi", schema(minimum = 0.0))]
     pub motor_viscous_nms: f64,
     /// Model the N-piston flow and torque pulsation (eq. 8). Default true.
     pub ripple: bool,
@@ -165,17 +209,23 @@ impl Default for Hydraulics {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct Generator {
     /// Pole count P (even, > 0). Default 8.
+    #[cfg_attr(feature = "openapi", schema(minimum = 2, multiple_of = 2))]
     pub poles: u32,
     /// Regulated frequency f_ref, Hz. Default 400.
+    #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0))]
     pub frequency_hz: f64,
     /// Generator rotor and output gearing J_g, kg·m². Default 0.04.
+    #[cfg_attr(feature = "openapi", schema(minimum = 0.0))]
     pub inertia_kgm2: f64,
     /// Motor rotor and ring gear J_m, kg·m². Default 0.002.
+    #[cfg_attr(feature = "openapi", schema(minimum = 0.0))]
     pub motor_inertia_kgm2: f64,
     /// Windage and friction B_g, N·m·s/rad. Default 2e-3.
+    #[cfg_attr(feature = "openapi", schema(minimum = 0.0))]
     pub windage_nms: f64,
 }
 
@@ -192,15 +242,20 @@ impl Default for Generator {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct Actuator {
     /// Lever arm of the swash plate, m; γ = asin(x/arm). Default 0.032.
+    #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0))]
     pub arm_m: f64,
     /// Travel limit: x ∈ [−stroke, +stroke], m. Default 0.008.
+    #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0))]
     pub stroke_m: f64,
     /// Servo lag τ_a, s. Default 0.02.
+    #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0))]
     pub time_constant_s: f64,
     /// Servo rate limit v_a, m/s. Default 0.05.
+    #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0))]
     pub max_rate_m_s: f64,
 }
 
@@ -216,14 +271,18 @@ impl Default for Actuator {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct Controller {
     /// GCU period T_c, s; a whole multiple of `solver.step_s`. Default 1e-4.
+    #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0))]
     pub sample_s: f64,
     pub pid: Pid,
     /// Swash-plate feedforward on input speed. Default `"auto"`.
+    #[cfg_attr(feature = "openapi", schema(schema_with = crate::schema::feedforward))]
     pub feedforward: Feedforward,
     /// Windows `[[t0, t1], ...]`, s, in which the PID is cut out (paper Fig. 8). Default none.
+    #[cfg_attr(feature = "openapi", schema(schema_with = crate::schema::windows))]
     pub pid_disconnected: Vec<[f64; 2]>,
 }
 
@@ -239,6 +298,7 @@ impl Default for Controller {
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct Pid {
     /// Proportional gain, m/Hz (frequency error in Hz → actuator metres). Default 2e-6.
@@ -248,6 +308,7 @@ pub struct Pid {
     /// Derivative gain, m·s/Hz. Default 0.
     pub kd: f64,
     /// Derivative filter time constant T_f, s. Default 1e-3.
+    #[cfg_attr(feature = "openapi", schema(minimum = 0.0))]
     pub derivative_filter_s: f64,
 }
 
@@ -283,15 +344,20 @@ pub struct FeedforwardTable {
 
 /// Settings of the `characteristic` analysis (MODEL.md §9).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct CharacteristicSpec {
     /// CSD input speeds, rpm. Default the Table 1 speeds and the eq. (11) minimum.
+    #[cfg_attr(feature = "openapi", schema(schema_with = crate::schema::input_speeds))]
     pub input_rpm: Vec<f64>,
     /// Constant load torques applied at the generator shaft, N·m. Default 0 to 80 step 10.
+    #[cfg_attr(feature = "openapi", schema(schema_with = crate::schema::load_torques))]
     pub load_torque_nm: Vec<f64>,
     /// Length of each constant-torque run, s. Default 2.
+    #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0))]
     pub run_s: f64,
     /// The output speed is averaged over this last part of each run, s. Default 0.5.
+    #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0))]
     pub average_s: f64,
 }
 

@@ -341,6 +341,7 @@ impl Scenario {
         }
 
         c.positive("engine.gearbox_ratio", s.engine.gearbox_ratio);
+        c.positive("engine.n2_rated_rpm", s.engine.n2_rated_rpm);
         let engine_ok = check_profile(&mut c, "engine.n2_rpm", &s.engine.n2_rpm, false);
         if engine_ok {
             let mut n2 = c.at("engine.n2_rpm");

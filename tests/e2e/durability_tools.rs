@@ -12,14 +12,14 @@ use sqlx::Connection;
 use crate::fixtures::{id_of, short_scenario};
 use crate::harness::{TestApp, TestServer, csdlab};
 
-/// Versions in the long history: more than any body under the 1 MiB API limit holds.
+/// Versions in the long history: more than any body under the 8 MiB API limit holds.
 const LONG_HISTORY: usize = 2_000;
 
 /// An export file, as a server writes it, of a scenario with `versions` versions (each a
-/// different leakage coefficient, all with a 40-point N2 profile).
+/// different leakage coefficient, all with a 320-point N2 profile).
 fn export_file(name: &str, versions: usize) -> Value {
-    let n2_rpm: Vec<[f64; 2]> = (0..40)
-        .map(|i| [f64::from(i) * 0.05, 11000.0 + f64::from(i % 4) * 250.0])
+    let n2_rpm: Vec<[f64; 2]> = (0..320)
+        .map(|i| [f64::from(i) * 0.00625, 11000.0 + f64::from(i % 4) * 250.0])
         .collect();
     let versions: Vec<Value> = (1..=versions)
         .map(|v| {
@@ -67,8 +67,8 @@ async fn a_two_thousand_version_history_imports_exports_and_imports_again() {
     let file = export_file("long history", LONG_HISTORY);
     let file_bytes = file.to_string().len();
     assert!(
-        file_bytes > 1 << 20,
-        "over the API's 1 MiB: {file_bytes} bytes"
+        file_bytes > 8 << 20,
+        "over the API's 8 MiB: {file_bytes} bytes"
     );
 
     let started = Instant::now();
@@ -134,15 +134,15 @@ async fn the_import_limit_is_its_own_and_every_other_body_keeps_1_mib() {
             .contains(&format!("{limit} bytes")),
         "the import's own limit: {problem}"
     );
-    // A scenario body of 1.5 MiB is refused at 1 MiB, whatever the import limit.
-    let description = "x".repeat(3 << 19);
+    // A scenario body of 9 MiB is refused at 8 MiB, whatever the import limit.
+    let description = "x".repeat(9 << 20);
     let body = json!({ "name": "big", "description": description });
     let problem = app.archive().create(&body).await.expect_problem(413);
     assert!(
         problem["detail"]
             .as_str()
             .unwrap()
-            .contains(&format!("{} bytes", 1 << 20)),
+            .contains(&format!("{} bytes", 8 << 20)),
         "{problem}"
     );
 }

@@ -321,7 +321,7 @@ async fn the_event_stream_reports_progress_and_ends_with_the_final_status() {
     assert_eq!(again[0].1["status"], "succeeded");
 }
 
-/// A scenario whose N2 table makes its body just under the 1 MiB limit.
+/// A scenario whose N2 table makes its body about 1 MB (under the 8 MiB limit).
 fn scenario_near_the_body_limit() -> Value {
     // `[t,11000.5]` with whole seconds: about 16 bytes a point.
     let n2_rpm: Vec<[f64; 2]> = (0..58_000).map(|i| [f64::from(i), 11000.5]).collect();
@@ -329,7 +329,7 @@ fn scenario_near_the_body_limit() -> Value {
     let bytes = body.to_string().len();
     assert!(
         (900_000..1 << 20).contains(&bytes),
-        "the body is near the 1 MiB limit: {bytes} bytes"
+        "the body is about 1 MB: {bytes} bytes"
     );
     body
 }

@@ -21,6 +21,7 @@ mod odd_input;
 mod openapi;
 mod ops;
 mod receipts;
+mod recordings;
 mod reliability;
 mod scenarios;
 mod storage;

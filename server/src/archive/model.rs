@@ -104,7 +104,7 @@ pub struct ScenarioBody {
     #[schema(max_items = 20)]
     pub tags: Option<Vec<String>>,
     /// A (partial) scenario document; it is validated and stored resolved.
-    #[schema(value_type = Option<Object>)]
+    #[schema(value_type = Option<sim_core::Scenario>)]
     pub scenario: Option<serde_json::Value>,
     /// Instead of `scenario`: a study definition as `POST /api/v1/studies` takes it, less
     /// its `name` (the archive's names it). It is checked as a study is, members included,
@@ -498,7 +498,7 @@ pub struct ScenarioVersion {
     /// The resolved scenario document (validated, every default filled in); absent for a
     /// saved study.
     #[serde(skip_serializing_if = "Option::is_none")]
-    #[schema(value_type = Option<Object>)]
+    #[schema(value_type = Option<sim_core::Scenario>)]
     pub scenario: Option<serde_json::Value>,
     /// A saved study's definition, as checked (its `name` is the archive's).
     #[serde(skip_serializing_if = "Option::is_none")]

@@ -35,7 +35,7 @@ pub struct ExportedVersion {
     pub name: Option<String>,
     pub description: Option<String>,
     pub tags: Option<Vec<String>>,
-    #[schema(value_type = Option<Object>)]
+    #[schema(value_type = Option<sim_core::Scenario>)]
     pub scenario: Option<serde_json::Value>,
     /// A saved study's definition, in place of `scenario`.
     #[serde(default, skip_serializing_if = "Option::is_none")]

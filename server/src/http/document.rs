@@ -28,7 +28,12 @@ pub const PROBLEM_JSON: &str = "application/problem+json";
                        `application/problem+json` (RFC 9457), invalid fields each by its \
                        dotted path in `errors`."
     ),
-    components(schemas(Problem, FieldErrorBody, crate::jobs::events::JobEvent)),
+    components(schemas(
+        Problem,
+        FieldErrorBody,
+        crate::jobs::events::JobEvent,
+        sim_core::recording::RecordingSpec
+    )),
     modifiers(&Credentials),
     security(("bearer" = []), ("session" = []))
 )]
@@ -289,4 +294,145 @@ pub fn to_json(openapi: &utoipa::openapi::OpenApi) -> String {
         }
     }
     serde_json::to_string(&document).expect("JSON serialises")
+}
+
+#[cfg(test)]
+mod tests {
+    use serde_json::{Value, json};
+
+    /// `schema`, or what its `$ref` names in the document's components.
+    fn resolve<'a>(document: &'a Value, schema: &'a Value) -> &'a Value {
+        match schema.get("$ref").and_then(Value::as_str) {
+            Some(reference) => {
+                let name = reference.rsplit('/').next().expect("a named reference");
+                let found = &document["components"]["schemas"][name];
+                assert!(found.is_object(), "{reference} is in the components");
+                found
+            }
+            None => schema,
+        }
+    }
+
+    const BOUNDS: [&str; 5] = [
+        "minimum",
+        "maximum",
+        "exclusiveMinimum",
+        "exclusiveMaximum",
+        "multipleOf",
+    ];
+
+    /// Every property below `schema` that states a numeric bound, by dotted path. A
+    /// section is a `$ref` (wrapped in a one-item `oneOf` beside its default); a profile's
+    /// `oneOf` of breakpoints or a recording is a leaf.
+    fn bounded(document: &Value, schema: &Value, path: &str, out: &mut Vec<(String, Value)>) {
+        let schema = resolve(document, schema);
+        if let Some([only]) = schema
+            .get("oneOf")
+            .and_then(Value::as_array)
+            .map(Vec::as_slice)
+        {
+            return bounded(document, only, path, out);
+        }
+        if let Some(properties) = schema.get("properties").and_then(Value::as_object) {
+            for (name, property) in properties {
+                let path = if path.is_empty() {
+                    name.clone()
+                } else {
+                    format!("{path}.{name}")
+                };
+                bounded(document, property, &path, out);
+            }
+        } else if BOUNDS.iter().any(|bound| schema.get(bound).is_some()) {
+            out.push((path.to_string(), schema.clone()));
+        }
+    }
+
+    /// The default scenario with `value` at dotted `path`, as a document.
+    fn with(path: &str, value: Value) -> Value {
+        let mut document = serde_json::to_value(sim_core::Scenario::default()).unwrap();
+        let pointer = format!("/{}", path.replace('.', "/"));
+        *document.pointer_mut(&pointer).expect("a scenario field") = value;
+        document
+    }
+
+    fn errors_at(path: &str, value: &Value) -> Vec<String> {
+        match crate::input::scenario(with(path, value.clone())) {
+            Ok(_) => Vec::new(),
+            Err(errors) => errors
+                .into_iter()
+                .filter(|e| e.field == path)
+                .map(|e| e.message)
+                .collect(),
+        }
+    }
+
+    /// The document's scenario schema and sim-core's validation agree at every bound the
+    /// schema states: a value just beyond it is refused at that field, and an inclusive
+    /// bound itself is accepted there (other fields may then object, as the duration to a
+    /// step that does not divide it: only the field's own errors are read).
+    #[test]
+    fn every_bound_of_the_scenario_schema_is_one_validation_enforces() {
+        let document: Value = serde_json::from_str(super::super::openapi_json()).unwrap();
+        let scenario = &document["components"]["schemas"]["Scenario"];
+        let mut fields = Vec::new();
+        bounded(&document, scenario, "", &mut fields);
+        let paths: Vec<&str> = fields.iter().map(|(p, _)| p.as_str()).collect();
+        assert_eq!(fields.len(), 32, "bounded fields: {paths:?}");
+        for must in [
+            "duration_s",
+            "solver.step_s",
+            "hydraulics.pistons",
+            "generator.poles",
+        ] {
+            assert!(paths.contains(&must), "{must} in {paths:?}");
+        }
+        for (path, schema) in &fields {
+            let integer = schema["type"] == "integer";
+            let number = |key: &str| schema.get(key).and_then(Value::as_f64);
+            let beyond = |bound: f64, sign: f64| {
+                if integer {
+                    json!(bound as i64 + sign as i64)
+                } else {
+                    json!(bound + sign * (bound.abs() * 1e-6).max(1e-12))
+                }
+            };
+            let mut refused = Vec::new();
+            let mut accepted = Vec::new();
+            if let Some(min) = number("minimum") {
+                refused.push(beyond(min, -1.0));
+                accepted.push(if integer {
+                    json!(min as i64)
+                } else {
+                    json!(min)
+                });
+            }
+            if let Some(max) = number("maximum") {
+                refused.push(beyond(max, 1.0));
+                accepted.push(json!(max));
+            }
+            if let Some(min) = number("exclusiveMinimum") {
+                refused.push(json!(min));
+            }
+            if let Some(max) = number("exclusiveMaximum") {
+                refused.push(json!(max));
+            }
+            if let Some(step) = number("multipleOf") {
+                let low = number("minimum").unwrap_or(0.0);
+                refused.push(json!((low + step / 2.0) as i64));
+            }
+            for value in refused {
+                assert!(
+                    !errors_at(path, &value).is_empty(),
+                    "{path} = {value} is beyond the schema's {schema} but validation accepts it"
+                );
+            }
+            for value in accepted {
+                let errors = errors_at(path, &value);
+                assert!(
+                    errors.is_empty(),
+                    "{path} = {value} is within the schema's {schema} but refused: {errors:?}"
+                );
+            }
+        }
+    }
 }

@@ -68,7 +68,7 @@ fn idempotency_key(headers: &HeaderMap) -> Result<Option<&str>, AppError> {
         (status = 202, description = "Queued; stored before this answer", body = JobResource,
          headers(("Location" = String, description = "The job's URL"))),
         (status = 400, description = "Malformed JSON", body = Problem),
-        (status = 413, description = "Body over 1 MiB", body = Problem),
+        (status = 413, description = "Body over 8 MiB", body = Problem),
         (status = 422, description = "Invalid scenario: every bad field", body = Problem),
         (status = 429, description = "Queue full; see Retry-After", body = Problem),
     ))]

@@ -9,6 +9,7 @@ pub mod error;
 pub mod extract;
 pub mod jobs;
 pub mod ops;
+pub mod recordings;
 pub mod scenarios;
 mod static_files;
 pub mod studies;
@@ -34,8 +35,9 @@ use self::static_files::StaticFiles;
 use crate::app::state::AppState;
 use crate::telemetry::panic_message;
 
-/// Largest accepted request body.
-pub const BODY_LIMIT_BYTES: usize = 1 << 20;
+/// Largest accepted request body: 8 MiB, room for a scenario carrying a two-hour 16 Hz
+/// recording with ISO-8601 timestamps (115,200 rows of about 40 bytes).
+pub const BODY_LIMIT_BYTES: usize = 8 << 20;
 
 /// Every documented route, each resource's own, with the document they make up.
 fn documented() -> OpenApiRouter<AppState> {
@@ -45,6 +47,7 @@ fn documented() -> OpenApiRouter<AppState> {
         .merge(traces::router())
         .merge(scenarios::router())
         .merge(studies::router())
+        .merge(recordings::router())
         .merge(ops::router())
 }
 

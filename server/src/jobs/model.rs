@@ -350,7 +350,7 @@ impl From<JobSummaryRow> for JobSummary {
 }))]
 pub struct SubmitJob {
     /// A (partial) scenario document; defaults fill the rest.
-    #[schema(value_type = Option<Object>)]
+    #[schema(value_type = Option<sim_core::Scenario>)]
     pub scenario: Option<serde_json::Value>,
     /// An archived scenario instead of a document.
     pub scenario_id: Option<String>,

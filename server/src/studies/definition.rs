@@ -46,7 +46,7 @@ pub struct StudyDefinition {
 pub struct BaseSpec {
     /// A scenario document (partial: defaults fill the rest).
     #[serde(skip_serializing_if = "Option::is_none")]
-    #[schema(value_type = Option<Object>)]
+    #[schema(value_type = Option<sim_core::Scenario>)]
     pub scenario: Option<Value>,
     /// An archived scenario.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -296,6 +296,22 @@ impl StudyDefinition {
     }
 }
 
+/// A definition's base document with its recordings read into breakpoints and their
+/// sources, so that what is stored holds no recording's text (a no-op without one).
+pub fn read_base_recordings(definition: &mut Value) -> Result<(), Vec<FieldError>> {
+    let Some(base) = definition
+        .pointer_mut("/base/scenario")
+        .filter(|base| base.is_object())
+    else {
+        return Ok(());
+    };
+    crate::input::read_recordings(base).map_err(|errors| {
+        let mut c = Checker::new();
+        c.at("base.scenario").extend(errors);
+        c.into_result(()).unwrap_err()
+    })
+}
+
 fn check_base(c: &mut Checker, base: BaseSpec) -> Option<Base> {
     let given = [
         base.scenario.is_some(),
@@ -313,9 +329,15 @@ fn check_base(c: &mut Checker, base: BaseSpec) -> Option<Base> {
         c.push("base.version", "only with scenario_id");
         return None;
     }
-    if let Some(document) = base.scenario {
+    if let Some(mut document) = base.scenario {
         if !document.is_object() {
             c.push("base.scenario", "must be a scenario object");
+            return None;
+        }
+        // A recording in the base is read once, not once per member: the members (and
+        // the stored study) start from its breakpoints and their source.
+        if let Err(errors) = crate::input::read_recordings(&mut document) {
+            c.at("base.scenario").extend(errors);
             return None;
         }
         return Some(Base::Document(document));

@@ -133,6 +133,8 @@ impl StudyService {
             Some(_) => self.saved_definition(principal, body).await?,
             None => (body, None),
         };
+        let mut definition = definition;
+        super::definition::read_base_recordings(&mut definition)?;
         let text = definition.to_string();
         let checked = self.check(principal, definition).await?;
         let id = uuid::Uuid::now_v7().to_string();
