@@ -61,7 +61,8 @@ async fn bad_requests_get_400_413_422_and_404_as_problem_json() {
     let no_scenario = app.jobs().submit(&json!({})).await.expect_problem(422);
     assert_eq!(error_fields(&no_scenario), ["scenario"]);
 
-    let huge = json!({ "scenario": {}, "label": "x".repeat(1_200_000) });
+    // Over the 8 MiB body limit.
+    let huge = json!({ "scenario": {}, "label": "x".repeat(9 << 20) });
     app.jobs().submit(&huge).await.expect_problem(413);
 
     let missing = "01a272a1-0000-7000-8000-000000000000";

@@ -15,41 +15,10 @@ const RATED_RPM: f64 = 14_460.0;
 /// The decimation tolerance the tests ask for, % of the rated N2.
 const TOLERANCE_PERCENT: f64 = 0.1;
 
-/// Rows of a two-hour flight's N2 in % at 16 Hz: idle, take-off, climb, cruise, descent,
-/// with the throttle's slow ±1.5 % swing (a 90 s period) and ±0.04 % of noise from a
-/// fixed-seed LCG. `(time_s, percent)`.
-fn flight_rows() -> Vec<(f64, f64)> {
-    let legs = [
-        (0.0, 60.0),
-        (600.0, 60.0),
-        (615.0, 101.0),
-        (735.0, 101.0),
-        (800.0, 96.0),
-        (2000.0, 92.0),
-        (6600.0, 72.0),
-        (7200.0, 60.0),
-    ];
-    let mut state: u64 = 7;
-    (0..7200 * 16)
-        .map(|i| {
-            let t = f64::from(i) / 16.0;
-            let leg = legs
-                .iter()
-                .rposition(|&(t0, _)| t0 <= t)
-                .unwrap()
-                .min(legs.len() - 2);
-            let ((t0, v0), (t1, v1)) = (legs[leg], legs[leg + 1]);
-            let swing = 1.5 * (std::f64::consts::TAU * t / 90.0).sin();
-            let shape = v0 + (v1 - v0) * ((t - t0) / (t1 - t0)).min(1.0) + swing;
-            state = state
-                .wrapping_mul(6_364_136_223_846_793_005)
-                .wrapping_add(1);
-            let noise = ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 0.08;
-            // Three decimals, as a logger writes them: the test reads back what it wrote.
-            (t, ((shape + noise) * 1000.0).round() / 1000.0)
-        })
-        .collect()
-}
+#[path = "../../sim-core/benches/support/flight.rs"]
+mod flight;
+
+use flight::flight_n2_percent;
 
 fn csv_of(rows: &[String]) -> String {
     let mut csv = String::from("time,N2\n");
@@ -89,7 +58,7 @@ fn line_at(points: &[Value], t: f64) -> f64 {
 #[tokio::test]
 async fn a_two_hour_recording_is_refused_by_its_bad_rows_and_runs_when_cleaned() {
     let app = TestApp::spawn(&["--workers", "1"]).await;
-    let rows = flight_rows();
+    let rows = flight_n2_percent(16);
     let mut lines: Vec<String> = rows.iter().map(|(t, v)| format!("{t},{v}")).collect();
     // Five bad rows, each at a known line of the file (data row i is line i + 2).
     let bad = [
