@@ -417,8 +417,8 @@ impl Options {
                     problems.push(
                         row.line,
                         format!(
-                            "row {}: time {given} s is before row {}'s {before_t} s",
-                            row.line, before.line
+                            "row {}, column {}: time {given} s is before row {}'s {before_t} s",
+                            row.line, table.time_label, before.line
                         ),
                     );
                 } else if given == before_t {
@@ -441,10 +441,10 @@ impl Options {
                             None => problems.push(
                                 row.line,
                                 format!(
-                                    "row {}: N2 jumps from {} to {} {symbol} at {given} s (two \
-                                 rows at one time), and a shaft speed cannot jump: give \
-                                 ramp_s to ramp it",
-                                    row.line, before.value, row.value
+                                    "row {}, column {}: N2 jumps from {} to {} {symbol} at \
+                                     {given} s (two rows at one time), and a shaft speed cannot \
+                                     jump: give ramp_s to ramp it",
+                                    row.line, table.value_label, before.value, row.value
                                 ),
                             ),
                         }
@@ -453,9 +453,10 @@ impl Options {
                     problems.push(
                         row.line,
                         format!(
-                            "row {}: a gap of {} s after row {} (at {before_t} s) is longer than \
-                         max_gap_s = {} s",
+                            "row {}, column {}: a gap of {} s after row {} (at {before_t} s) \
+                             is longer than max_gap_s = {} s",
                             row.line,
+                            table.time_label,
                             given - before_t,
                             before.line,
                             self.max_gap_s
@@ -469,9 +470,9 @@ impl Options {
                     problems.push(
                         row.line,
                         format!(
-                            "row {}: at {given} s it comes before the end of the ramp of an \
-                         earlier jump ({last} s); give a shorter ramp_s",
-                            row.line
+                            "row {}, column {}: at {given} s it comes before the end of the \
+                             ramp of an earlier jump ({last} s); give a shorter ramp_s",
+                            row.line, table.time_label
                         ),
                     );
                 }

@@ -22,7 +22,8 @@ pub(super) struct Table {
     /// The columns, by header name where the file has a header.
     pub time_column: Column,
     pub value_column: Column,
-    /// How problems name the value column: `"N2"`, or its 1-based number.
+    /// How problems name the columns: `"N2"`, or the column's 1-based number.
+    pub time_label: String,
     pub value_label: String,
 }
 
@@ -157,9 +158,10 @@ impl Table {
             data_rows: 0,
             time_column: name_of(time_at),
             value_column: name_of(value_at),
+            time_label: label(time_at),
             value_label: label(value_at),
         };
-        let time_label = label(time_at);
+        let time_label = table.time_label.clone();
         let mut origin: Option<i128> = None;
         let data = (!has_header)
             .then_some(Ok(first))

@@ -113,11 +113,11 @@ fn every_bad_row_is_reported_with_its_row_and_column_and_nothing_is_read() {
             r#"csv: row 3, column "N2": blank cell"#,
             r#"csv: row 4, column "N2": NaN is not a value"#,
             r#"csv: row 5, column "N2": "abc" is not a number"#,
-            "csv: row 7: time 1.9 s is before row 6's 2 s",
+            r#"csv: row 7, column "time": time 1.9 s is before row 6's 2 s"#,
             r#"csv: row 8, column "N2": 25000 rpm is out of the model's range (0, 21690] rpm"#,
             r#"csv: row 9, column "N2": 25000 rpm is out of the model's range (0, 21690] rpm"#,
             "csv: row 9: repeats row 8 (time 2.1 s, value 25000 rpm)",
-            "csv: row 10: a gap of 27.9 s after row 9 (at 2.1 s) is longer than max_gap_s = 10 s",
+            r#"csv: row 10, column "time": a gap of 27.9 s after row 9 (at 2.1 s) is longer than max_gap_s = 10 s"#,
             r#"csv: row 11: has 1 cells, so no column "N2""#,
         ]
     );
@@ -130,8 +130,8 @@ fn an_n2_jump_is_reported_or_ramped_and_a_load_step_is_kept() {
     assert_eq!(
         messages(&errors),
         [
-            "csv: row 3: N2 jumps from 9000 to 11000 rpm at 1 s (two rows at one time), and a \
-          shaft speed cannot jump: give ramp_s to ramp it"
+            "csv: row 3, column 2: N2 jumps from 9000 to 11000 rpm at 1 s (two rows at one time), \
+             and a shaft speed cannot jump: give ramp_s to ramp it"
         ]
     );
     let ramped = RecordingSpec {
@@ -156,8 +156,8 @@ fn an_n2_jump_is_reported_or_ramped_and_a_load_step_is_kept() {
     assert_eq!(
         messages(&errors),
         [
-            "csv: row 4: at 2 s it comes before the end of the ramp of an earlier jump (2.5 s); \
-          give a shorter ramp_s"
+            "csv: row 4, column 1: at 2 s it comes before the end of the ramp of an earlier jump \
+             (2.5 s); give a shorter ramp_s"
         ]
     );
     let load = read(&n2("0,10\n5,10\n5,45\n8,45\n"), Quantity::Load, 14460.0).unwrap();
