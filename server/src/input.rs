@@ -217,7 +217,7 @@ pub struct RecordingPreview {
     /// `[[t_s, value], ...]` in rpm (N2) or kW (load).
     pub breakpoints: Vec<[f64; 2]>,
     /// What the scenario keeps as `engine.n2_source` / `load.power_source`.
-    #[schema(value_type = Object)]
+    #[schema(value_type = recording::Source)]
     pub source: recording::Source,
     /// The cleaned recording in the profile's unit, each bucket's lowest and highest.
     pub samples: Vec<[f64; 2]>,
@@ -235,7 +235,7 @@ pub struct PreviewRecording {
     pub quantity: Quantity,
     /// The recording spec, as a scenario document gives it at `engine.n2_rpm` or
     /// `load.power_kw`.
-    #[schema(value_type = Object)]
+    #[schema(value_type = RecordingSpec)]
     pub recording: Value,
     /// The 100 % N2 speed for a recording in %, rpm; the scenario's default if absent.
     pub n2_rated_rpm: Option<f64>,

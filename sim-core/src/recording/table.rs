@@ -105,14 +105,16 @@ impl Table {
     /// The rows of `spec.csv`; bad cells go to `problems`, a file that cannot be read as
     /// a table at all (no rows, a column that does not exist) is an error at its field.
     pub fn read(spec: &RecordingSpec, problems: &mut Problems) -> Result<Table, Vec<FieldError>> {
-        let delimiter = delimiter(&spec.csv);
+        // A spreadsheet's export may start with a byte-order mark: not part of the header.
+        let text = spec.csv.strip_prefix('\u{feff}').unwrap_or(&spec.csv);
+        let delimiter = delimiter(text);
         let decimal_comma = delimiter != b',';
         let mut reader = csv::ReaderBuilder::new()
             .has_headers(false)
             .flexible(true)
             .trim(csv::Trim::All)
             .delimiter(delimiter)
-            .from_reader(spec.csv.as_bytes());
+            .from_reader(text.as_bytes());
         let mut records = reader.records().filter(|r| {
             // Blank lines are not rows.
             !matches!(r, Ok(record) if record.iter().all(str::is_empty))

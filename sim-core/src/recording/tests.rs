@@ -78,6 +78,18 @@ fn units_convert_to_rpm_and_kw() {
 }
 
 #[test]
+fn a_spreadsheet_export_with_a_byte_order_mark_and_crlf_reads_its_header() {
+    let spec = RecordingSpec {
+        value_column: Column::Name("N2".into()),
+        time_column: Column::Name("time".into()),
+        ..n2("\u{feff}time,N2\r\n0,9000\r\n1,9100\r\n")
+    };
+    let r = read(&spec, Quantity::N2, 14460.0).unwrap();
+    assert_eq!(r.breakpoints, vec![[0.0, 9000.0], [1.0, 9100.0]]);
+    assert_eq!(r.source.time_column, Column::Name("time".into()));
+}
+
+#[test]
 fn iso_timestamps_are_made_relative_to_the_first_row() {
     // UTC, an offset, and no zone (read as UTC).
     let csv = "when,N2\n2026-03-01T10:15:00Z,9000\n2026-03-01T10:15:00.5Z,9100\n\
