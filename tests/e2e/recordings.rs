@@ -267,6 +267,28 @@ async fn the_archive_and_a_study_keep_where_a_profile_came_from() {
         .await
         .expect(202);
     let study_id = id_of(&study);
+
+    // A base whose N2 was read from % cannot vary the rated speed it was read at.
+    let n2 = json!({"csv": "0,60\n10,90\n", "unit": "%"});
+    let problem = app
+        .post_json(
+            "/api/v1/studies",
+            &json!({
+                "name": "rated speed",
+                "base": {"scenario": {"duration_s": 0.5, "engine": {"n2_rpm": n2}}},
+                "parameters": [{"path": "engine.n2_rated_rpm", "values": [14000, 15000]}],
+                "design": {"kind": "grid"},
+            }),
+        )
+        .await
+        .expect_problem(422);
+    let fields: Vec<&str> = problem["errors"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["field"].as_str().unwrap())
+        .collect();
+    assert_eq!(fields, ["parameters[0].path"], "{problem}");
     let done = app.studies().wait_succeeded(&study_id, 2).await;
     let base = &done["definition"]["base"]["scenario"];
     assert_eq!(&base["load"]["power_source"], source, "{done}");

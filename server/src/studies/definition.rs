@@ -277,6 +277,9 @@ impl StudyDefinition {
                 ),
             );
         }
+        if let Some(Base::Document(document)) = &base {
+            check_against_recordings(&mut c, document, &self.parameters);
+        }
         let parameters: Vec<Parameter> = self
             .parameters
             .into_iter()
@@ -293,6 +296,34 @@ impl StudyDefinition {
         });
         c.into_result(plan)
             .map(|plan| plan.expect("a plan when nothing was reported"))
+    }
+}
+
+/// A parameter the base's recordings make meaningless: the base's N2 recording in % was
+/// read at the rated speed it had when the study was defined, so varying
+/// `engine.n2_rated_rpm` would change nothing; and a recording's source is a record of
+/// where its breakpoints came from, not an input.
+fn check_against_recordings(c: &mut Checker, base: &Value, parameters: &[ParameterSpec]) {
+    let n2_in_percent = base.pointer("/engine/n2_source/unit") == Some(&Value::from("%"));
+    for (i, spec) in parameters.iter().enumerate() {
+        let field = format!("parameters[{i}].path");
+        if n2_in_percent && spec.path == "engine.n2_rated_rpm" {
+            c.push(
+                &field,
+                "the base's N2 recording in % was read into rpm once, when the study was \
+                 defined: a different engine.n2_rated_rpm would not change it; vary \
+                 engine.n2_rpm over recordings read at each speed instead",
+            );
+        }
+        if ["engine.n2_source", "load.power_source"]
+            .iter()
+            .any(|source| spec.path == *source || spec.path.starts_with(&format!("{source}.")))
+        {
+            c.push(
+                &field,
+                "a recording's source records where a profile came from; it is not an input",
+            );
+        }
     }
 }
 
