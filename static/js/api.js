@@ -171,6 +171,13 @@ export const scenarioExportUrl = (id) => `${BASE}/scenarios/${encodeURIComponent
 export const setScenarioAccess = (id, access) => request("PUT", `/scenarios/${encodeURIComponent(id)}/access`, access);
 export const importScenario = (file, rename) => request("POST", "/scenarios/import" + query({ rename }), file);
 
+/**
+ * A recording read and decimated as a job would read it, for the editor to plot:
+ * `{quantity: "n2"|"load", recording: spec, n2_rated_rpm?}` → `{breakpoints, source, samples}`;
+ * a 422 lists each problem of the file by row and column.
+ */
+export const previewRecording = (body) => request("POST", "/recordings/preview", body);
+
 export const isTerminal = (status) => status === "succeeded" || status === "failed" || status === "cancelled";
 
 /** A study definition (API.md "Studies") → its summary; 422 names every bad field, members by index. */

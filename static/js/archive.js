@@ -7,6 +7,7 @@ import { picked } from "./archive-widgets.js";
 import { formatTime, h, nextId, problemList, routedView } from "./dom.js";
 import { openInEditor } from "./editor.js";
 import { run } from "./jobs.js";
+import { provenanceCard } from "./recordings.js";
 import * as routes from "./routes.js";
 import * as session from "./session.js";
 import { openShareDialog, visibilityText } from "./share.js";
@@ -159,6 +160,14 @@ async function renderScenario(container, id, life) {
   ];
   const accessLine = h("p", { class: "hint access-line", id: "scenario-access" }, ...accessParts());
   const diffOut = h("div", { class: "diff", "aria-live": "polite" });
+  const versionOut = h("div", { class: "version-detail", id: "version-detail", "aria-live": "polite" });
+  /** Where version `doc`'s profiles came from (a saved study has no profiles of its own). */
+  const showVersion = (doc) => {
+    if (!doc.scenario) return;
+    versionOut.replaceChildren(
+      provenanceCard(doc.scenario, `v${doc.version}: recorded profiles`) ?? h("p", { class: "hint" }, `v${doc.version}: no recorded profile (its profiles are typed breakpoints).`),
+    );
+  };
   const versions = history.items;
   const radio = (group, n, checked) => h("input", { type: "radio", name: `diff-${group}`, value: String(n), checked, "aria-label": `diff ${group.toUpperCase()}: version ${n}` });
 
@@ -199,6 +208,8 @@ async function renderScenario(container, id, life) {
         "td",
         {},
         act("Load into editor", async () => openInEditor(picked(await api.scenarioVersion(id, v.version)))),
+        " ",
+        act("Show", async () => showVersion(await api.scenarioVersion(id, v.version))),
         " ",
         act("Run", () => run({ scenario_id: id, version: v.version, label: `${v.name} v${v.version}` }), runRefusal),
       ),
@@ -269,6 +280,8 @@ async function renderScenario(container, id, life) {
       ),
       versions.length > 1 ? act("Show the diff of A and B", showDiff) : null,
       diffOut,
+      versionOut,
     ),
   );
+  showVersion(latest);
 }

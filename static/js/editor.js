@@ -1,6 +1,7 @@
 // The scenario editor: start from a preset (or an archived scenario), edit the fields users
 // change most in a form or the whole document as JSON, submit, and show the API's
-// validation errors beside the fields they name.
+// validation errors beside the fields they name. A profile may also come from a recording
+// (recordings.js): the scenario then holds the recording's spec until the server resolves it.
 
 import * as api from "./api.js";
 import { mountArchivePicker } from "./archive-widgets.js";
@@ -8,10 +9,14 @@ import { breakpointTable } from "./breakpoints.js";
 import { clearFieldErrors, h, nextId, problemList, routedView, showFieldErrors } from "./dom.js";
 import { run } from "./jobs.js";
 import { createPlot, destroyPlots, widthOf } from "./plots.js";
+import { QUANTITIES, RECORDING_PLOTS, cachedPreview, isRecordingSpec, previewOf, provenanceLine, recordingPanel } from "./recordings.js";
 import * as routes from "./routes.js";
 import * as session from "./session.js";
 
-const PREVIEWS = ["preview-n2", "preview-load"];
+const PREVIEWS = ["preview-n2", "preview-load", ...RECORDING_PLOTS];
+
+/** The breakpoints (and provenance) a recording replaced, by profile path, for "Remove recording". */
+const replaced = new Map();
 
 /** What the editor holds between visits: the scenario being edited and how it is shown. */
 const state = {
@@ -34,6 +39,7 @@ function loadIntoEditor({ scenario, analysis, label, source, archived }) {
   state.label = label || "";
   state.source = source || "";
   state.archived = archived ? { ...archived, document: JSON.stringify(scenario) } : null;
+  replaced.clear();
 }
 
 /** Open the editor on `{scenario, analysis, label, source, archived}` (e.g. "edit as new run" from a job). */
@@ -52,6 +58,12 @@ function set(obj, path, value) {
   let o = obj;
   for (const k of keys) o = o[k] ??= {};
   o[last] = value;
+}
+function unset(obj, path) {
+  const keys = path.split(".");
+  const last = keys.pop();
+  const parent = get(obj, keys.join("."));
+  if (parent && typeof parent === "object") delete parent[last];
 }
 
 /** `#/new`: the editor; a submitted job opens in its own view. */
@@ -272,41 +284,127 @@ export const render = routedView(async (container, _params, life) => {
     }
     return [xs, ys];
   }
+  /** A profile's breakpoints: its own, or those its recording was previewed as (none yet otherwise). */
+  function profilePoints(path) {
+    const value = get(state.scenario, path);
+    if (isRecordingSpec(value)) return cachedPreview(value)?.breakpoints || [];
+    return Array.isArray(value) ? value : [];
+  }
   function updatePreviews() {
-    previews.n2?.setData(previewData(get(state.scenario, "engine.n2_rpm") || []));
-    previews.load?.setData(previewData(get(state.scenario, "load.power_kw") || []));
+    previews.n2?.setData(previewData(profilePoints("engine.n2_rpm")));
+    previews.load?.setData(previewData(profilePoints("load.power_kw")));
   }
 
-  function profileCard(key, path, title, valueLabel) {
-    const plotTarget = h("div", { class: "preview", "aria-hidden": "true" });
+  const ratedRpm = () => get(state.scenario, "engine.n2_rated_rpm");
+
+  /** The previewed recording `spec` goes into the scenario at the profile's path. */
+  function useRecording(key, { spec, ratedRpm: rated }) {
+    const { path, sourcePath } = QUANTITIES[key];
+    const current = get(state.scenario, path);
+    if (Array.isArray(current)) replaced.set(path, { rows: current, source: get(state.scenario, sourcePath) });
+    set(state.scenario, path, spec);
+    // The server records the new provenance when it resolves the spec.
+    unset(state.scenario, sourcePath);
+    if (key === "n2" && spec.unit === "%") set(state.scenario, "engine.n2_rated_rpm", rated);
+    renderBody();
+  }
+
+  /** The card's body while the profile holds a recording spec: what it is, and the ways back. */
+  function recordedBody(key, spec) {
+    const { path, sourcePath } = QUANTITIES[key];
+    const count = h("span", { class: "rec-held-count" }, "… breakpoints");
+    const slot = h("p", { class: "field-error", role: "alert" });
+    const asBreakpoints = async () => {
+      slot.textContent = "";
+      try {
+        const answer = await previewOf(key, spec, ratedRpm());
+        set(state.scenario, path, answer.breakpoints.map((p) => [...p]));
+        set(state.scenario, sourcePath, answer.source);
+        renderBody();
+      } catch (e) {
+        slot.textContent = `Could not read the recording: ${e.errors?.[0]?.message || e.message}`;
+      }
+    };
+    const remove = () => {
+      const before = replaced.get(path);
+      const first = cachedPreview(spec)?.breakpoints?.[0];
+      set(state.scenario, path, before ? before.rows : first ? [[0, first[1]]] : []);
+      if (before?.source) set(state.scenario, sourcePath, before.source);
+      replaced.delete(path);
+      renderBody();
+    };
+    previewOf(key, spec, ratedRpm()).then(
+      (answer) => {
+        count.textContent = `${answer.breakpoints.length} breakpoints`;
+        if (count.isConnected) updatePreviews();
+      },
+      (e) => {
+        count.textContent = "breakpoints not known";
+        slot.textContent = `The server refuses this recording: ${e.errors?.[0]?.message || e.message}`;
+      },
+    );
+    return h(
+      "div",
+      { class: "recorded", dataset: { field: path } },
+      h("p", { class: "rec-held" }, `from recording ${spec.name || "(pasted)"}: `, count),
+      h(
+        "div",
+        { class: "actions" },
+        h("button", { type: "button", class: "small rec-edit", onclick: asBreakpoints }, "Edit as breakpoints"),
+        h("button", { type: "button", class: "small danger rec-remove", onclick: remove }, "Remove recording"),
+      ),
+      slot,
+    );
+  }
+
+  /** The card's body while the profile holds breakpoints: the table, and the recording they came from if any. */
+  function tableBody(key, title, valueLabel) {
+    const { path, sourcePath } = QUANTITIES[key];
+    const source = get(state.scenario, sourcePath);
+    const origin = source && typeof source === "object" ? h("p", { class: "hint rec-origin" }, provenanceLine(source)) : null;
     const table = breakpointTable({
       field: path,
       caption: title,
       columns: ["t (s)", valueLabel],
       rowName: "breakpoint",
       minRows: 1,
-      rows: get(state.scenario, path) || [],
+      rows: profilePoints(path),
       newRow: (rows) => {
         const last = rows[rows.length - 1] || [0, 0];
         return [last[0] + 1, last[1]];
       },
       onChange: (rows) => {
         set(state.scenario, path, rows);
+        // Edited by hand, the breakpoints are no longer the recording's.
+        if (get(state.scenario, sourcePath)) {
+          unset(state.scenario, sourcePath);
+          origin?.replaceChildren("Edited by hand: no longer the recording's breakpoints.");
+        }
         updatePreviews();
       },
     });
+    return h("div", { class: "profile-table" }, origin, table.element);
+  }
+
+  function profileCard(key, title, valueLabel) {
+    const { path } = QUANTITIES[key];
+    const plotTarget = h("div", { class: "preview", "aria-hidden": "true" });
+    const value = get(state.scenario, path);
+    const spec = isRecordingSpec(value) ? value : null;
+    const panel = recordingPanel({ quantity: key, initial: spec, ratedRpm: ratedRpm(), onUse: (previewed) => useRecording(key, previewed) });
     const card = h(
       "fieldset",
-      { class: "card profile" },
+      { class: "card profile", dataset: { profile: path } },
       h("legend", {}, title),
-      h("div", { class: "profile-grid" }, table.element, plotTarget),
+      h("div", { class: "profile-grid" }, spec ? recordedBody(key, spec) : tableBody(key, title, valueLabel), plotTarget),
+      panel.element,
     );
     return { card, plotTarget, key, valueLabel };
   }
 
   function renderForm() {
-    const n2 = profileCard("n2", "engine.n2_rpm", "Engine N2 profile", "N2 (rpm)");
-    const load = profileCard("load", "load.power_kw", "Load profile", "load (kW)");
+    const n2 = profileCard("n2", "Engine N2 profile", "N2 (rpm)");
+    const load = profileCard("load", "Load profile", "load (kW)");
     const windows = breakpointTable({
       field: "controller.pid_disconnected",
       caption: "PID-disconnect windows",

@@ -9,6 +9,7 @@ import { openInEditor } from "./editor.js";
 import { cancel, onJobChange, remove, track } from "./jobs.js";
 import { metricRows, verdictList } from "./metrics.js";
 import { createPlot, cssVar, destroyPlots, formatNumber, registry, widthOf } from "./plots.js";
+import { provenanceCard } from "./recordings.js";
 import * as routes from "./routes.js";
 import * as session from "./session.js";
 
@@ -124,7 +125,7 @@ function renderBody(body, job, life) {
       ),
     );
   } else if (job.status === "failed") {
-    body.replaceChildren(h("div", { class: "card problems" }, h("h3", {}, "The run failed"), h("p", {}, job.error || "No reason given.")));
+    body.replaceChildren(h("div", { class: "card problems" }, h("h3", {}, "The run failed"), h("p", {}, job.error || "No reason given.")), ...[provenanceCard(job.scenario)].filter(Boolean));
   } else if (job.status === "cancelled") {
     body.replaceChildren(h("div", { class: "card" }, h("p", {}, "This job was cancelled before it finished.")));
   } else if (job.analysis === "characteristic") {
@@ -180,6 +181,7 @@ function renderTransient(body, job, life) {
     verdictList(job.verdicts || [], (t) => load(Math.max(0, t - 1), Math.min(duration, t + 1))),
     metricRows(job.metrics || {}),
     disturbanceTable(job.disturbances || []),
+    provenanceCard(job.scenario),
   );
   body.replaceChildren(h("div", { class: "transient" }, h("div", { class: "plots-col" }, controls, plotsCol), side));
 

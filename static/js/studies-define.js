@@ -9,6 +9,7 @@ import { mountArchivePicker } from "./archive-widgets.js";
 import { clearFieldErrors, h, nextId, problemList, showFieldErrors } from "./dom.js";
 import { editorScenario } from "./editor.js";
 import { formatNumber } from "./plots.js";
+import { QUANTITIES, isRecordingSpec } from "./recordings.js";
 import * as routes from "./routes.js";
 import * as session from "./session.js";
 
@@ -49,10 +50,17 @@ export const withUnit = (path) => (unitOf(path) ? `${path} (${unitOf(path)})` : 
 
 const isProfile = (v) => Array.isArray(v) && v.length > 0 && v.every((p) => Array.isArray(p) && p.length === 2 && p.every(Number.isFinite));
 
-/** The scenario's numeric fields `[{path, value}]` and its profiles `[{path, value}]`. */
+/** Where recorded profiles came from: a record, not a parameter to vary. */
+const SOURCE_PATHS = new Set(Object.values(QUANTITIES).map((q) => q.sourcePath));
+
+/**
+ * The scenario's numeric fields `[{path, value}]` and its profiles `[{path, value}]`. A
+ * recording spec's options and a profile's provenance are not model parameters, and are left out.
+ */
 function fieldsOf(scenario, prefix = "", out = { numbers: [], profiles: [] }) {
   for (const [key, value] of Object.entries(scenario || {})) {
     const path = prefix ? `${prefix}.${key}` : key;
+    if (SOURCE_PATHS.has(path) || isRecordingSpec(value)) continue;
     if (typeof value === "number") out.numbers.push({ path, value });
     else if (isProfile(value)) out.profiles.push({ path, value });
     else if (value && typeof value === "object" && !Array.isArray(value)) fieldsOf(value, path, out);

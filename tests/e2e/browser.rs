@@ -144,7 +144,7 @@ pub(crate) fn console_errors(
         .collect()
 }
 
-async fn open_editor(session: &Session, server: &TestServer) {
+pub(crate) async fn open_editor(session: &Session, server: &TestServer) {
     session.goto(&server.url("/#/new")).await;
     session
         .wait_for(
@@ -170,7 +170,7 @@ async fn choose_preset(session: &Session, name: &str) {
         .await;
 }
 
-async fn set_field(session: &Session, field: &str, text: &str) {
+pub(crate) async fn set_field(session: &Session, field: &str, text: &str) {
     let input = session
         .find(&format!("[data-field=\"{field}\"] input"))
         .await;
@@ -178,7 +178,7 @@ async fn set_field(session: &Session, field: &str, text: &str) {
 }
 
 /// Clicks "Run simulation" and waits for the page to show the new job; returns its id.
-async fn submit(session: &Session) -> String {
+pub(crate) async fn submit(session: &Session) -> String {
     let old = session.execute("return location.hash", vec![]).await;
     session
         .click(&session.find("form.editor button[type=submit]").await)
