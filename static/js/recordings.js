@@ -59,8 +59,7 @@ export function recordingPanel({ quantity, initial, ratedRpm, onUse }) {
   const draft = initial ? { ...initial, rated_rpm: ratedRpm } : drafts.get(q.path) || {};
   const ids = {};
   const id = (key) => (ids[key] ??= nextId(`rec-${quantity}-${key}`));
-  const field = (key, label, control, hint) =>
-    h("div", { class: "field", dataset: { field: `recording.${key}` } }, h("label", { for: id(key) }, label), control, hint ? h("span", { class: "hint" }, hint) : null, h("p", { class: "field-error", role: "alert" }));
+  const field = (key, label, control) => h("div", { class: "field", dataset: { field: `recording.${key}` } }, h("label", { for: id(key) }, label), control, h("p", { class: "field-error", role: "alert" }));
   const text = (key, placeholder) => h("input", { type: "text", id: id(key), class: `rec-${key}`, autocomplete: "off", placeholder, value: draft[key] === undefined ? "" : String(draft[key]) });
   const number = (key, placeholder, value = draft[key]) =>
     h("input", { type: "number", step: "any", inputmode: "decimal", id: id(key), class: `rec-${key}`, placeholder, value: value === undefined || value === null ? "" : String(value) });
@@ -80,8 +79,8 @@ export function recordingPanel({ quantity, initial, ratedRpm, onUse }) {
   const tolerance = number("tolerance", "default for the unit");
   const ramp = number("ramp_s", "none: a jump is a problem");
 
-  const ratedField = field("rated_rpm", "100 % N2 (rpm)", rated, "engine.n2_rated_rpm");
-  const powerFactorField = field("power_factor", "Power factor", powerFactor, "kW = kVA × power factor");
+  const ratedField = field("rated_rpm", "100 % N2 (rpm, engine.n2_rated_rpm)", rated);
+  const powerFactorField = field("power_factor", "Power factor (kW = kVA × it)", powerFactor);
   const previewButton = h("button", { type: "button", class: "small rec-preview" }, "Preview");
   const useButton = h("button", { type: "button", class: "small primary rec-use", disabled: true }, "Use this recording");
   const status = h("p", { class: "hint rec-status", role: "status" });
@@ -92,7 +91,8 @@ export function recordingPanel({ quantity, initial, ratedRpm, onUse }) {
 
   const element = h(
     "details",
-    { class: "recording", open: Boolean(initial) || Boolean(draft.csv) },
+    // Open while a draft is being worked on; a profile that holds a recording shows it on the card.
+    { class: "recording", open: !initial && Boolean(draft.csv) },
     h("summary", {}, "From a recording"),
     h(
       "div",
@@ -101,11 +101,20 @@ export function recordingPanel({ quantity, initial, ratedRpm, onUse }) {
         "div",
         { class: "recording-form" },
         h("div", { class: "field", dataset: { field: "recording.csv" } }, h("label", { for: id("csv") }, "CSV text (paste it, or pick a file)"), csv, h("p", { class: "field-error", role: "alert" })),
-        h("div", { class: "rec-inline" }, h("div", { class: "field" }, h("label", { for: id("file") }, "File"), file), field("name", "Name", name)),
-        h("div", { class: "rec-inline" }, field("time_column", "Time column", timeColumn, "name or 0-based index"), field("value_column", "Value column", valueColumn, "name or 0-based index")),
-        h("div", { class: "rec-inline" }, field("time_unit", "Time unit", timeUnit), field("unit", `${q.title} unit`, unit), quantity === "n2" ? ratedField : powerFactorField),
-        h("div", { class: "rec-inline" }, h("div", { class: "field", dataset: { field: "recording.window_s" } }, h("label", { for: id("window_from") }, "Window from / to (s)"), h("div", { class: "rec-pair" }, windowFrom, windowTo), h("p", { class: "field-error", role: "alert" })), field("tolerance", "Tolerance (recording's unit)", tolerance)),
-        quantity === "n2" ? h("div", { class: "rec-inline" }, field("ramp_s", "Ramp a jump over (s)", ramp)) : null,
+        h(
+          "div",
+          { class: "rec-options" },
+          h("div", { class: "field" }, h("label", { for: id("file") }, "File"), file),
+          field("name", "Name", name),
+          field("time_column", "Time column (name or index)", timeColumn),
+          field("value_column", "Value column (name or index)", valueColumn),
+          field("time_unit", "Time unit", timeUnit),
+          field("unit", `${q.title} unit`, unit),
+          quantity === "n2" ? ratedField : powerFactorField,
+          h("div", { class: "field", dataset: { field: "recording.window_s" } }, h("label", { for: id("window_from") }, "Window from / to (s)"), h("div", { class: "rec-pair" }, windowFrom, windowTo), h("p", { class: "field-error", role: "alert" })),
+          field("tolerance", "Tolerance (recording's unit)", tolerance),
+          quantity === "n2" ? field("ramp_s", "Ramp a jump over (s)", ramp) : null,
+        ),
         h("div", { class: "actions" }, previewButton, useButton, status),
       ),
       h("div", { class: "recording-result" }, summary, plotTarget, problems),
@@ -216,7 +225,10 @@ export function recordingPanel({ quantity, initial, ratedRpm, onUse }) {
     const unplaced = showFieldErrors(element, e.errors.filter((x) => x.field !== "recording.csv"));
     const listed = [...inFile.map((x) => ({ message: x.message })), ...unplaced];
     const title = inFile.length ? `The recording was refused: ${inFile.length} problem${inFile.length > 1 ? "s" : ""} in the file.` : e.status === 422 ? "The recording was refused." : `${e.title}: ${e.message}`;
-    if (listed.length || !e.errors.length) problems.replaceChildren(problemList(title, listed));
+    if (listed.length || !e.errors.length) {
+      problems.replaceChildren(problemList(title, listed));
+      problems.scrollIntoView({ block: "nearest" });
+    }
   }
 
   useButton.addEventListener("click", () => {
