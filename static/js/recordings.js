@@ -273,13 +273,16 @@ function formatBytes(n) {
 /** A SHA-256 in its short form (the full one on hover). */
 const shortHash = (hex) => h("code", { title: hex }, String(hex || "").slice(0, 12));
 
-const column = (c) => (typeof c === "number" ? `#${c}` : String(c));
+/** A column as the file names it: its header in quotes, or its 0-based index. */
+const column = (c) => (typeof c === "number" ? `index ${c}` : `“${c}”`);
+const TIME_UNITS = { s: "s", ms: "ms", iso8601: "ISO-8601 timestamps" };
 
 /** Where one profile came from, as a two-column table. */
 export function provenanceTable(source) {
   const rows = [
     ["file", source.file ?? "(pasted)"],
-    ["columns", `time ${column(source.time_column)} (${source.time_unit}), value ${column(source.value_column)}`],
+    ["time column", `${column(source.time_column)}, in ${TIME_UNITS[source.time_unit] ?? source.time_unit}`],
+    ["value column", column(source.value_column)],
     ["unit", [source.unit, source.rated_rpm != null ? ` (100 % = ${formatNumber(source.rated_rpm)} rpm)` : "", source.power_factor != null ? ` (power factor ${formatNumber(source.power_factor)})` : ""].join("")],
     ["window", Array.isArray(source.window_s) ? `${formatNumber(source.window_s[0])}–${formatNumber(source.window_s[1])} s` : "whole file"],
     ["tolerance", `${formatNumber(source.tolerance)} ${source.unit}`],

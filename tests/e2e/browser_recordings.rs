@@ -17,8 +17,8 @@ use sha2::{Digest as _, Sha256};
 
 use crate::browser::webdriver::Session;
 use crate::browser::{
-    HANG_GUARD, browser, console_errors, open_editor, save_screenshot, set_field,
-    sign_in_as_admin, submit,
+    HANG_GUARD, browser, console_errors, open_editor, save_screenshot, set_field, sign_in_as_admin,
+    submit,
 };
 use crate::fixtures::id_of;
 use crate::harness::TestServer;
@@ -125,7 +125,10 @@ async fn a_recording_pasted_on_the_page_previews_runs_and_holds_the_apis_breakpo
         )
         .await
         .expect(200);
-    let breakpoints = preview["breakpoints"].as_array().expect("breakpoints").len();
+    let breakpoints = preview["breakpoints"]
+        .as_array()
+        .expect("breakpoints")
+        .len();
     let samples = preview["samples"].as_array().expect("samples").len();
     let deviation = preview["source"]["max_deviation"]
         .as_f64()
@@ -303,8 +306,7 @@ async fn a_recording_pasted_on_the_page_previews_runs_and_holds_the_apis_breakpo
 }
 
 #[tokio::test]
-async fn a_recording_with_bad_rows_shows_each_rows_problem_in_the_panel_and_nothing_is_submitted()
-{
+async fn a_recording_with_bad_rows_shows_each_rows_problem_in_the_panel_and_nothing_is_submitted() {
     let Some(browser) = browser().await else {
         return;
     };
@@ -368,7 +370,10 @@ async fn a_recording_with_bad_rows_shows_each_rows_problem_in_the_panel_and_noth
         .iter()
         .filter_map(Value::as_str)
         .collect();
-    assert_eq!(listed, messages, "every problem of the file, as the API words it");
+    assert_eq!(
+        listed, messages,
+        "every problem of the file, as the API words it"
+    );
     save_screenshot(session, "recording-problems.png").await;
 
     let state = session
@@ -385,8 +390,14 @@ async fn a_recording_with_bad_rows_shows_each_rows_problem_in_the_panel_and_noth
             vec![],
         )
         .await;
-    assert_eq!(state["use"], true, "a refused recording cannot be used: {state}");
-    assert_eq!(state["held"], false, "the profile keeps its breakpoints: {state}");
+    assert_eq!(
+        state["use"], true,
+        "a refused recording cannot be used: {state}"
+    );
+    assert_eq!(
+        state["held"], false,
+        "the profile keeps its breakpoints: {state}"
+    );
     assert!(state["table"].as_u64() > Some(0), "{state}");
     assert_eq!(state["plot"], false, "no preview is drawn: {state}");
     let jobs = server.jobs().list("").await.expect(200);
