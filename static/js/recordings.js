@@ -141,8 +141,7 @@ export function recordingPanel({ quantity, initial, ratedRpm, onUse }) {
       ramp_s: quantity === "n2" ? numberOf(ramp) : undefined,
     };
     const [from, to] = [numberOf(windowFrom), numberOf(windowTo)];
-    // One end alone goes as null: the server names the option as it names every bad one.
-    if (from !== undefined || to !== undefined) optional.window_s = [from ?? null, to ?? null];
+    if (from !== undefined && to !== undefined) optional.window_s = [from, to];
     for (const [key, value] of Object.entries(optional)) if (value !== undefined) out[key] = value;
     return out;
   }
@@ -194,6 +193,10 @@ export function recordingPanel({ quantity, initial, ratedRpm, onUse }) {
     useButton.disabled = true;
     if (!csv.value.trim()) {
       problems.replaceChildren(problemList("Paste a recording or pick a file first.", []));
+      return;
+    }
+    if ((numberOf(windowFrom) === undefined) !== (numberOf(windowTo) === undefined)) {
+      showFieldErrors(element, [{ field: "recording.window_s", message: "give both ends of the window, or neither (the whole file)" }]);
       return;
     }
     const asked = spec();
