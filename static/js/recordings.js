@@ -78,6 +78,7 @@ export function recordingPanel({ quantity, initial, ratedRpm, onUse }) {
   const windowTo = number("window_to", "end", draft.window_s?.[1]);
   const tolerance = number("tolerance", "default for the unit");
   const ramp = number("ramp_s", "none: a jump is a problem");
+  const maxGap = number("max_gap_s", "10");
 
   const ratedField = field("rated_rpm", "100 % N2 (rpm, engine.n2_rated_rpm)", rated);
   const powerFactorField = field("power_factor", "Power factor (kW = kVA × it)", powerFactor);
@@ -114,6 +115,7 @@ export function recordingPanel({ quantity, initial, ratedRpm, onUse }) {
           h("div", { class: "field", dataset: { field: "recording.window_s" } }, h("label", { for: id("window_from") }, "Window from / to (s)"), h("div", { class: "rec-pair" }, windowFrom, windowTo), h("p", { class: "field-error", role: "alert" })),
           field("tolerance", "Tolerance (recording's unit)", tolerance),
           quantity === "n2" ? field("ramp_s", "Ramp a jump over (s)", ramp) : null,
+          field("max_gap_s", "Longest gap between rows (s)", maxGap),
         ),
         h("div", { class: "actions" }, previewButton, useButton, status),
       ),
@@ -139,6 +141,7 @@ export function recordingPanel({ quantity, initial, ratedRpm, onUse }) {
       power_factor: unit.value === "kVA" ? numberOf(powerFactor) : undefined,
       tolerance: numberOf(tolerance),
       ramp_s: quantity === "n2" ? numberOf(ramp) : undefined,
+      max_gap_s: numberOf(maxGap),
     };
     const [from, to] = [numberOf(windowFrom), numberOf(windowTo)];
     if (from !== undefined && to !== undefined) optional.window_s = [from, to];

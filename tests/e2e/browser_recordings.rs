@@ -107,6 +107,16 @@ async fn fill_options(session: &Session) {
         .await;
 }
 
+/// Scrolls the element `css` to the top of its scrolling box, for a screenshot to show it.
+async fn scroll_to(session: &Session, css: &str) {
+    session
+        .execute(
+            "document.querySelector(arguments[0]).scrollIntoView({ block: 'start' })",
+            vec![json!(css)],
+        )
+        .await;
+}
+
 #[tokio::test]
 async fn a_recording_pasted_on_the_page_previews_runs_and_holds_the_apis_breakpoints_and_the_files_hash()
  {
@@ -193,6 +203,7 @@ async fn a_recording_pasted_on_the_page_previews_runs_and_holds_the_apis_breakpo
         "the plot holds the recording and the decimated line: {shown}"
     );
     assert_eq!(shown["canvas"], true, "the plot is drawn");
+    scroll_to(session, &card(".rec-summary")).await;
     save_screenshot(session, "recording-preview.png").await;
 
     session.click(&session.find(&card(".rec-use")).await).await;
@@ -254,6 +265,7 @@ async fn a_recording_pasted_on_the_page_previews_runs_and_holds_the_apis_breakpo
         json!({ "file": "flight-042.csv", "sha": short, "breakpoints": breakpoints.to_string(),
                 "rows": preview["source"]["rows"].to_string() }),
     );
+    scroll_to(session, ".provenance-card").await;
     save_screenshot(session, "recording-job.png").await;
 
     // Archived, the resolved scenario (breakpoints and provenance) shows its provenance, and
