@@ -22,7 +22,8 @@ pub(super) struct Table {
     /// The columns, by header name where the file has a header.
     pub time_column: Column,
     pub value_column: Column,
-    /// How problems name the value column: `"N2"`, or its 1-based number.
+    /// How problems name the columns: `"N2"`, or the column's 1-based number.
+    pub time_label: String,
     pub value_label: String,
 }
 
@@ -104,14 +105,16 @@ impl Table {
     /// The rows of `spec.csv`; bad cells go to `problems`, a file that cannot be read as
     /// a table at all (no rows, a column that does not exist) is an error at its field.
     pub fn read(spec: &RecordingSpec, problems: &mut Problems) -> Result<Table, Vec<FieldError>> {
-        let delimiter = delimiter(&spec.csv);
+        // A spreadsheet's export may start with a byte-order mark: not part of the header.
+        let text = spec.csv.strip_prefix('\u{feff}').unwrap_or(&spec.csv);
+        let delimiter = delimiter(text);
         let decimal_comma = delimiter != b',';
         let mut reader = csv::ReaderBuilder::new()
             .has_headers(false)
             .flexible(true)
             .trim(csv::Trim::All)
             .delimiter(delimiter)
-            .from_reader(spec.csv.as_bytes());
+            .from_reader(text.as_bytes());
         let mut records = reader.records().filter(|r| {
             // Blank lines are not rows.
             !matches!(r, Ok(record) if record.iter().all(str::is_empty))
@@ -157,9 +160,10 @@ impl Table {
             data_rows: 0,
             time_column: name_of(time_at),
             value_column: name_of(value_at),
+            time_label: label(time_at),
             value_label: label(value_at),
         };
-        let time_label = label(time_at);
+        let time_label = table.time_label.clone();
         let mut origin: Option<i128> = None;
         let data = (!has_header)
             .then_some(Ok(first))
