@@ -117,7 +117,7 @@ async fn a_two_thousand_version_history_imports_exports_and_imports_again() {
 }
 
 #[tokio::test]
-async fn the_import_limit_is_its_own_and_every_other_body_keeps_1_mib() {
+async fn the_import_limit_is_its_own_and_every_other_body_keeps_8_mib() {
     let fits = export_file("fits", LONG_HISTORY);
     let limit_bytes = fits.to_string().len() + 1000;
     let limit = limit_bytes.to_string();

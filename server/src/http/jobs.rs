@@ -85,9 +85,16 @@ async fn submit(
         key,
         body_sha256: &body_sha256,
     });
-    let request = crate::input::from_value::<SubmitJob>(body)
-        .map_err(|error| AppError::Invalid(vec![error]))?
-        .parse()?;
+    // Reading the scenario is CPU work that grows with it (a two-hour recording is tens of
+    // milliseconds): off the async threads, as the recording preview is.
+    let request = tokio::task::spawn_blocking(move || {
+        crate::input::from_value::<SubmitJob>(body)
+            .map_err(|error| AppError::Invalid(vec![error]))?
+            .parse()
+            .map_err(AppError::from)
+    })
+    .await
+    .map_err(|e| AppError::internal(format!("reading the submission panicked: {e}")))??;
     let submitted = state.jobs.submit(&principal, request, idempotency).await?;
     Ok(accepted(&submitted.job))
 }
