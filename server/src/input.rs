@@ -8,7 +8,8 @@ use serde::de::{self, DeserializeOwned, DeserializeSeed, MapAccess, SeqAccess, V
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};
 use sim_core::recording::{self, Quantity, RecordingSpec};
-use sim_core::{Checker, FieldError, Scenario, ValidScenario};
+use sim_core::validate::under;
+use sim_core::{FieldError, Scenario, ValidScenario};
 use utoipa::ToSchema;
 
 /// JSON text as a value, refusing a key that appears twice in one object (at any depth):
@@ -182,7 +183,7 @@ pub fn read_recordings(document: &mut Value) -> Result<(), Vec<FieldError>> {
         .pointer("/engine/n2_rated_rpm")
         .and_then(Value::as_f64)
         .unwrap_or(recording::CFM56_3_RATED_N2_RPM);
-    let mut c = Checker::new();
+    let mut errors = Vec::new();
     for (section, field, quantity, source) in RECORDED_PROFILES {
         let Some(section_fields) = document.get_mut(section).and_then(Value::as_object_mut) else {
             continue;
@@ -191,12 +192,7 @@ pub fn read_recordings(document: &mut Value) -> Result<(), Vec<FieldError>> {
             continue;
         }
         let spec = section_fields.remove(field).expect("present");
-        let mut at = c.at(section);
-        let mut at = at.at(field);
-        let read = from_value::<RecordingSpec>(spec)
-            .map_err(|error| vec![error])
-            .and_then(|spec| recording::read(&spec, quantity, rated));
-        match read {
+        match read_recording(spec, quantity, rated) {
             Ok(recorded) => {
                 section_fields.insert(field.into(), serde_json::json!(recorded.breakpoints));
                 section_fields.insert(
@@ -204,10 +200,24 @@ pub fn read_recordings(document: &mut Value) -> Result<(), Vec<FieldError>> {
                     serde_json::to_value(&recorded.source).expect("a source serialises"),
                 );
             }
-            Err(errors) => at.extend(errors),
+            Err(found) => errors.extend(under(&format!("{section}.{field}"), found)),
         }
     }
-    c.into_result(())
+    if errors.is_empty() {
+        Ok(())
+    } else {
+        Err(errors)
+    }
+}
+
+/// A recording spec as JSON, read as the profile of `quantity`; problems relative to it.
+fn read_recording(
+    spec: Value,
+    quantity: Quantity,
+    rated_rpm: f64,
+) -> Result<recording::Recorded, Vec<FieldError>> {
+    let spec: RecordingSpec = from_value(spec).map_err(|error| vec![error])?;
+    recording::read(&spec, quantity, rated_rpm)
 }
 
 /// A recording previewed: its breakpoints, where they came from, and its samples thinned
@@ -246,21 +256,13 @@ pub fn preview_recording(request: PreviewRecording) -> Result<RecordingPreview, 
     let rated = request
         .n2_rated_rpm
         .unwrap_or(recording::CFM56_3_RATED_N2_RPM);
-    let mut c = Checker::new();
-    let read = from_value::<RecordingSpec>(request.recording)
-        .map_err(|error| vec![error])
-        .and_then(|spec| recording::read(&spec, request.quantity, rated));
-    match read {
-        Ok(recorded) => Ok(RecordingPreview {
-            samples: recording::thin(&recorded.samples, PREVIEW_SAMPLES),
-            breakpoints: recorded.breakpoints,
-            source: recorded.source,
-        }),
-        Err(errors) => {
-            c.at("recording").extend(errors);
-            Err(c.into_result(()).unwrap_err())
-        }
-    }
+    let recorded = read_recording(request.recording, request.quantity, rated)
+        .map_err(|errors| under("recording", errors))?;
+    Ok(RecordingPreview {
+        samples: recording::thin(&recorded.samples, PREVIEW_SAMPLES),
+        breakpoints: recorded.breakpoints,
+        source: recorded.source,
+    })
 }
 
 /// The default scenario as JSON: where it has an object, a document must too.

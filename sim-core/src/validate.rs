@@ -26,6 +26,13 @@ impl FieldError {
     }
 }
 
+/// `errors`, each at its path below `path` (`recording` + `csv` = `recording.csv`).
+pub fn under(path: &str, errors: Vec<FieldError>) -> Vec<FieldError> {
+    let mut c = Checker::new();
+    c.at(path).extend(errors);
+    c.errors
+}
+
 impl std::fmt::Display for FieldError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(f, "{}: {}", self.field, self.message)

@@ -36,7 +36,7 @@ use crate::app::state::AppState;
 use crate::telemetry::panic_message;
 
 /// Largest accepted request body: 8 MiB, room for a scenario carrying a two-hour 16 Hz
-/// recording with ISO-8601 timestamps (115,200 rows of about 40 bytes).
+/// recording with ISO-8601 timestamps (115,200 rows of about 35 bytes: 4 MB).
 pub const BODY_LIMIT_BYTES: usize = 8 << 20;
 
 /// Every documented route, each resource's own, with the document they make up.

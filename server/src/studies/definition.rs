@@ -3,6 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};
+use sim_core::validate::under;
 use sim_core::{Checker, FieldError};
 use utoipa::ToSchema;
 
@@ -336,11 +337,7 @@ pub fn read_base_recordings(definition: &mut Value) -> Result<(), Vec<FieldError
     else {
         return Ok(());
     };
-    crate::input::read_recordings(base).map_err(|errors| {
-        let mut c = Checker::new();
-        c.at("base.scenario").extend(errors);
-        c.into_result(()).unwrap_err()
-    })
+    crate::input::read_recordings(base).map_err(|errors| under("base.scenario", errors))
 }
 
 fn check_base(c: &mut Checker, base: BaseSpec) -> Option<Base> {
