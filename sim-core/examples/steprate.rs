@@ -1,5 +1,6 @@
 //! Times the step loop on `b737-mission` with ripple on and off, best of five:
-//! `cargo run --release -p sim-core --example steprate`.
+//! `cargo run --release -p sim-core --example steprate` (`STEP=1e-4` before it: at that
+//! step instead of the preset's).
 
 use std::time::Instant;
 
@@ -9,6 +10,9 @@ fn main() {
     for ripple in [true, false] {
         let mut scenario = preset("b737-mission").expect("preset exists").scenario;
         scenario.hydraulics.ripple = ripple;
+        if let Ok(h) = std::env::var("STEP") {
+            scenario.solver.step_s = h.parse().unwrap();
+        }
         let scenario = scenario.validate().expect("valid");
         let best = (0..5)
             .map(|_| {

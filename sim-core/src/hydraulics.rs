@@ -131,6 +131,51 @@ impl Ripple {
         self.factors_centred(m, theta - f64x2::splat(self.half_period))
     }
 
+    /// When, within a step of length h, an angle θ ∈ [0, period) turning at ω + α·τ
+    /// reaches r's next cusp (θ = period going forward, θ = 0 going back), as the time τ
+    /// from the step's start; h when it does not within (ε·h, (1 − ε)·h), ε = 1e-6.
+    ///
+    /// r(θ) is one cosine arc per period, continuous, whose slope jumps at each end
+    /// (MODEL.md §3: a piston crossing into the pressure half). RK4 across such a kink
+    /// errs by O(h²) a step; a step split at it errs by O(h⁵) on each side, so the run
+    /// keeps RK4's fourth order (issue 19: a step of 1e-4 s is then accurate to about
+    /// 1e-6 Hz, where without the split it errs by 2e-2 Hz). τ solves
+    /// ω·τ + ½·α·τ² = d by Newton from τ = d/ω, twice: exact for the pump (ω_p is the
+    /// input's, linear in t on a segment), and for the motor (α = 0) the crossing of
+    /// its start speed, a location error of O(h²) that costs O(h³) per cusp.
+    #[inline(always)]
+    pub fn cusp_within(&self, theta: f64, omega: f64, alpha: f64, h: f64) -> f64 {
+        const EPSILON: f64 = 1e-6;
+        // Where the angle would be after 1.5 h at its start speed: in range, no cusp.
+        let reach = theta + 1.5 * h * omega;
+        if !self.enabled || (reach < self.period && reach >= 0.0) {
+            return h;
+        }
+        self.crossing(theta, omega, alpha, h, EPSILON)
+    }
+
+    #[inline(never)]
+    fn crossing(&self, theta: f64, omega: f64, alpha: f64, h: f64, epsilon: f64) -> f64 {
+        let distance = if omega > 0.0 {
+            self.period - theta
+        } else {
+            -theta
+        };
+        let mut tau = distance / omega;
+        for _ in 0..2 {
+            let rate = omega + alpha * tau;
+            if rate == 0.0 {
+                break;
+            }
+            tau -= (omega * tau + 0.5 * alpha * tau * tau - distance) / rate;
+        }
+        if tau > epsilon * h && tau < (1.0 - epsilon) * h {
+            tau
+        } else {
+            h
+        }
+    }
+
     /// Half the period, rad: [`Ripple::factors_centred`] takes θ − period/2.
     pub fn half_period(&self) -> f64 {
         self.half_period

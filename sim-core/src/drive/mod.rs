@@ -145,6 +145,25 @@ impl Plant {
         }
     }
 
+    /// The times from a step's start at which the pump's and the motor's angles reach a
+    /// cusp of the ripple within the step of length h, ascending, h where there is none
+    /// ([`Ripple::cusp_within`]); the inputs are the step's start's.
+    #[inline(always)]
+    pub fn cusps_within(&self, y: &State, omega_in: f64, alpha_in: f64, h: f64) -> [f64; 2] {
+        let pump = self.ripple.cusp_within(
+            y[THETA_P],
+            self.pump_ratio * omega_in,
+            self.pump_ratio * alpha_in,
+            h,
+        );
+        let motor = self.ripple.cusp_within(y[THETA_M], y[OMEGA_M], 0.0, h);
+        if motor < pump {
+            [motor, pump]
+        } else {
+            [pump, motor]
+        }
+    }
+
     /// CSD input speed for an engine N2, rpm (paper eq. (11)).
     pub fn input_rpm(&self, n2_rpm: f64) -> f64 {
         self.gearbox_ratio * n2_rpm

@@ -55,6 +55,15 @@ impl Stats {
             *energy += weight * sum;
         }
     }
+
+    /// [`Stats::add_energy`] for part of a step, of length `part_s`: its RK4 sums
+    /// weighted by part_s/6.
+    pub fn add_part_energy(&mut self, rk4_sums: &PowerPairs, part_s: f64) {
+        let weight = f64x2::splat(part_s / 6.0);
+        for (energy, sum) in self.energy.0.iter_mut().zip(rk4_sums.0) {
+            *energy += weight * sum;
+        }
+    }
 }
 
 /// [`Stats`] of the L scenarios of an ensemble, lane by lane: the same compares and sums
