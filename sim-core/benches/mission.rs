@@ -15,11 +15,13 @@ use members::b737_members;
 fn mission(ripple: bool) -> ValidScenario {
     let mut s = preset("b737-mission").expect("preset exists").scenario;
     s.hydraulics.ripple = ripple;
+    s.solver.step_s = Some(1e-5);
     s.validate().expect("valid")
 }
 
+/// The steps a run takes: its own and its accuracy companion's at half its step.
 fn steps(s: &ValidScenario) -> u64 {
-    (s.scenario().duration_s / s.scenario().solver.step_s).round() as u64
+    s.steps(sim_core::Analysis::Transient)
 }
 
 fn b737_mission(c: &mut Criterion) {

@@ -24,7 +24,7 @@ fn main() {
     {
         let run = |h: f64| -> Vec<(f64, f64)> {
             let mut s = p.scenario.clone();
-            s.solver.step_s = h;
+            s.solver.step_s = Some(h);
             s.solver.output_interval_s = 1e-3;
             if ripple_off {
                 s.hydraulics.ripple = false;

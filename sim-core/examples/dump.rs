@@ -36,12 +36,12 @@ fn extras() -> Vec<(&'static str, Scenario)> {
     hz380.duration_s = 15.0;
     let mut unstable = mission();
     unstable.controller.pid.kp *= 1e4;
-    unstable.solver.step_s = 1e-4;
+    unstable.solver.step_s = Some(1e-4);
     unstable.hydraulics.loop_volume_m3 = 1e-8;
     unstable.solver.output_interval_s = 1e-2;
     unstable.duration_s = 5.0;
     let mut coarse = mission();
-    coarse.solver.step_s = 2e-5;
+    coarse.solver.step_s = Some(2e-5);
     coarse.duration_s = 10.0;
     vec![
         ("ripple-off", ripple_off),

@@ -11,7 +11,7 @@ fn main() {
         let mut scenario = preset("b737-mission").expect("preset exists").scenario;
         scenario.hydraulics.ripple = ripple;
         if let Ok(h) = std::env::var("STEP") {
-            scenario.solver.step_s = h.parse().unwrap();
+            scenario.solver.step_s = Some(h.parse().expect("STEP is a number"));
         }
         let scenario = scenario.validate().expect("valid");
         let best = (0..5)
@@ -21,7 +21,7 @@ fn main() {
                 started.elapsed().as_secs_f64()
             })
             .fold(f64::INFINITY, f64::min);
-        let steps = scenario.scenario().duration_s / scenario.scenario().solver.step_s;
+        let steps = scenario.scenario().duration_s / scenario.step_s();
         println!(
             "ripple {ripple:<5}  best {best:.3} s  {:.0}x real time  {:.1} ns/step",
             scenario.scenario().duration_s / best,

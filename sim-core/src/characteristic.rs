@@ -42,7 +42,7 @@ pub fn characteristic(
     let s = scenario.scenario();
     let spec = &s.characteristic;
     let plant = Plant::new(s);
-    let h = s.solver.step_s;
+    let h = scenario.step_s();
     let step = plant.step_size(h);
     let whole = |v: f64| whole_steps(v, h).expect("validated as a whole multiple of step_s");
     let steps = whole(spec.run_s);

@@ -11,6 +11,7 @@
 //! assert!((outcome.metrics.frequency_mean_hz - 400.0).abs() < 0.5);
 //! ```
 
+pub mod accuracy;
 pub(crate) mod actuator;
 pub mod characteristic;
 pub(crate) mod drive;
@@ -41,8 +42,9 @@ pub use sim::{Outcome, SimError, kernel_name, run, run_many};
 /// The version of the specification this crate implements: `shared/model/MODEL.md` is
 /// "sim-core specification, version 1". Raise it with the model; receipts carry it.
 pub const MODEL_VERSION: u32 = 1;
+pub use accuracy::Accuracy;
 pub use trace::{CHANNEL_COUNT, CHANNELS, Channel, TraceRow};
-pub use validate::{Checker, FieldError, Scope, ValidScenario};
+pub use validate::{Checker, FieldError, Scope, Step, StepSource, ValidScenario};
 
 /// What an [`Observer`] tells the run after a progress report.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -63,6 +65,10 @@ pub trait Observer {
     fn progress(&mut self, _fraction_done: f64) -> Flow {
         Flow::Continue
     }
+    /// The run starts again at step `step_s` ([`run`]: a chosen step whose estimated
+    /// error exceeded the tolerance, halved): forget every row seen so far. An observer
+    /// that keeps rows must clear them here.
+    fn restart(&mut self, _step_s: f64) {}
 }
 
 /// An observer that keeps nothing and never stops the run.
@@ -79,5 +85,9 @@ pub struct TraceRecorder {
 impl Observer for TraceRecorder {
     fn sample(&mut self, row: &TraceRow) {
         self.rows.push(*row);
+    }
+
+    fn restart(&mut self, _step_s: f64) {
+        self.rows.clear();
     }
 }

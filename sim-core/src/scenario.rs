@@ -52,10 +52,19 @@ impl Default for Scenario {
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct Solver {
-    /// Fixed RK4 step h, s. Default 1e-5 (the paper's Ts).
+    /// Fixed RK4 step h, s. Absent (the default): the step is chosen from `tolerance_hz`,
+    /// the largest that divides `controller.sample_s`, `output_interval_s` and the run's
+    /// length and whose estimated frequency error is within the tolerance
+    /// ([`crate::accuracy`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
     #[cfg_attr(feature = "openapi", schema(minimum = 1e-7, maximum = 1e-3))]
-    pub step_s: f64,
-    /// Trace sample interval, s; a whole multiple of `step_s`. Default 1e-3.
+    pub step_s: Option<f64>,
+    /// The accuracy asked of the generator frequency, Hz: the step is chosen so that the
+    /// run's estimated error (every result reports it) is at most this. Default 0.01,
+    /// MODEL.md §6's convergence rule.
+    #[cfg_attr(feature = "openapi", schema(minimum = 1e-6, maximum = 1.0))]
+    pub tolerance_hz: f64,
+    /// Trace sample interval, s; a whole multiple of the step. Default 1e-3.
     #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0))]
     pub output_interval_s: f64,
 }
@@ -63,7 +72,8 @@ pub struct Solver {
 impl Default for Solver {
     fn default() -> Self {
         Solver {
-            step_s: 1e-5,
+            step_s: None,
+            tolerance_hz: crate::accuracy::DEFAULT_TOLERANCE_HZ,
             output_interval_s: 1e-3,
         }
     }
@@ -274,7 +284,7 @@ impl Default for Actuator {
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(default, deny_unknown_fields)]
 pub struct Controller {
-    /// GCU period T_c, s; a whole multiple of `solver.step_s`. Default 1e-4.
+    /// GCU period T_c, s; a whole multiple of the step. Default 1e-4.
     #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0))]
     pub sample_s: f64,
     pub pid: Pid,

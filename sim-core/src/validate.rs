@@ -5,6 +5,7 @@
 
 use serde::Serialize;
 
+use crate::accuracy;
 use crate::drive::{Load, Plant};
 use crate::gcu::FeedforwardMap;
 use crate::scenario::{Analysis, Breakpoints, Feedforward, Scenario};
@@ -43,7 +44,30 @@ impl std::fmt::Display for FieldError {
 #[derive(Debug, Clone, PartialEq)]
 pub struct ValidScenario {
     scenario: Scenario,
+    step: Step,
 }
+
+/// The step a run takes, and where it came from.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Step {
+    /// h, s.
+    pub step_s: f64,
+    pub source: StepSource,
+}
+
+/// Where a run's step came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StepSource {
+    /// `solver.step_s`.
+    Given,
+    /// Chosen from `solver.tolerance_hz` ([`crate::accuracy::choose_step`]).
+    Chosen,
+}
+
+/// The finest and the coarsest step `solver.step_s` may give, s.
+pub const MIN_STEP_S: f64 = 1e-7;
+pub const MAX_STEP_S: f64 = 1e-3;
 
 impl ValidScenario {
     /// The scenario as validated (defaults filled in).
@@ -55,14 +79,35 @@ impl ValidScenario {
         self.scenario
     }
 
-    /// Integration steps `analysis` takes: what running it costs.
+    /// The step the run takes, s: `solver.step_s`, or the one chosen from the tolerance.
+    pub fn step_s(&self) -> f64 {
+        self.step.step_s
+    }
+
+    /// The step and where it came from.
+    pub fn step(&self) -> Step {
+        self.step
+    }
+
+    /// This scenario at another step (the accuracy's companion run, or a finer try):
+    /// every length stays a whole multiple of it, since h/2^k divides what h divides.
+    pub(crate) fn at_step(&self, step: Step) -> ValidScenario {
+        ValidScenario {
+            scenario: self.scenario.clone(),
+            step,
+        }
+    }
+
+    /// Integration steps `analysis` takes: what running it costs. A transient run is
+    /// its steps at h and its accuracy companion's at h/2 ([`crate::accuracy`]): three
+    /// times its duration's steps.
     pub fn steps(&self, analysis: Analysis) -> u64 {
         let s = &self.scenario;
         let whole = |v: f64| {
-            whole_steps(v, s.solver.step_s).expect("validated as a whole multiple of step_s")
+            whole_steps(v, self.step.step_s).expect("validated as a whole multiple of the step")
         };
         match analysis {
-            Analysis::Transient => whole(s.duration_s),
+            Analysis::Transient => whole(s.duration_s).saturating_mul(accuracy::COST_FACTOR),
             Analysis::Characteristic => self
                 .characteristic_runs()
                 .saturating_mul(whole(s.characteristic.run_s)),
@@ -309,12 +354,38 @@ impl Scenario {
                 ),
             );
         }
-        let step_ok = s.solver.step_s.is_finite() && (1e-7..=1e-3).contains(&s.solver.step_s);
-        c.within("solver.step_s", s.solver.step_s, 1e-7, 1e-3, "s");
         c.positive("solver.output_interval_s", s.solver.output_interval_s);
         c.positive("controller.sample_s", s.controller.sample_s);
-        if step_ok {
-            let h = s.solver.step_s;
+        c.within(
+            "solver.tolerance_hz",
+            s.solver.tolerance_hz,
+            accuracy::MIN_TOLERANCE_HZ,
+            accuracy::MAX_TOLERANCE_HZ,
+            "Hz",
+        );
+        let step = match s.solver.step_s {
+            Some(h) => {
+                c.within("solver.step_s", h, MIN_STEP_S, MAX_STEP_S, "s");
+                (h.is_finite() && (MIN_STEP_S..=MAX_STEP_S).contains(&h)).then_some(Step {
+                    step_s: h,
+                    source: StepSource::Given,
+                })
+            }
+            // The choice needs the lengths it divides; each is reported above if bad.
+            None if c.is_clean() => match accuracy::choose_step(s) {
+                Ok(h) => Some(Step {
+                    step_s: h,
+                    source: StepSource::Chosen,
+                }),
+                Err(message) => {
+                    c.push("solver.step_s", message);
+                    None
+                }
+            },
+            None => None,
+        };
+        if let Some(step) = step {
+            let h = step.step_s;
             let multiples = [
                 ("duration_s", s.duration_s),
                 ("solver.output_interval_s", s.solver.output_interval_s),
@@ -330,20 +401,20 @@ impl Scenario {
                     );
                 }
             }
-            let interval = s.solver.output_interval_s;
-            if s.duration_s.is_finite() && interval.is_finite() && interval > 0.0 {
-                let samples = (s.duration_s / interval).floor() + 1.0;
-                if samples > MAX_TRACE_SAMPLES {
-                    c.push(
-                        "solver.output_interval_s",
-                        format!(
-                            "gives {samples} trace samples over {} s; at most {MAX_TRACE_SAMPLES} \
-                             are kept, so use an interval of at least {} s",
-                            s.duration_s,
-                            s.duration_s / (MAX_TRACE_SAMPLES - 1.0)
-                        ),
-                    );
-                }
+        }
+        let interval = s.solver.output_interval_s;
+        if s.duration_s.is_finite() && interval.is_finite() && interval > 0.0 {
+            let samples = (s.duration_s / interval).floor() + 1.0;
+            if samples > MAX_TRACE_SAMPLES {
+                c.push(
+                    "solver.output_interval_s",
+                    format!(
+                        "gives {samples} trace samples over {} s; at most {MAX_TRACE_SAMPLES} \
+                         are kept, so use an interval of at least {} s",
+                        s.duration_s,
+                        s.duration_s / (MAX_TRACE_SAMPLES - 1.0)
+                    ),
+                );
             }
         }
 
@@ -538,7 +609,10 @@ impl Scenario {
             check_initial_state(&mut c, s);
         }
         c.into_result(())?;
-        Ok(ValidScenario { scenario: self })
+        Ok(ValidScenario {
+            step: step.expect("a clean check has a step"),
+            scenario: self,
+        })
     }
 }
 
@@ -637,13 +711,15 @@ mod tests {
         scenario.solver.output_interval_s = 0.01;
         scenario.characteristic.run_s = 1.5;
         let valid = scenario.validate().unwrap();
-        // At the default step of 10 µs one hour is 3.6e8 steps (and 360,001 samples at
-        // 10 ms); the default characteristic is 6 speeds × 9 torques × 1.5 s = 81 s, 8.1e6 steps.
-        assert_eq!(valid.steps(Analysis::Transient), 360_000_000);
+        // At the chosen step of 0.1 ms one hour is 3.6e7 steps, and its companion's at
+        // 0.05 ms 7.2e7 (and 360,001 samples at 10 ms); the default characteristic is 6
+        // speeds × 9 torques × 1.5 s = 81 s, 8.1e5 steps.
+        assert_eq!(valid.step_s(), 1e-4);
+        assert_eq!(valid.steps(Analysis::Transient), 108_000_000);
         assert_eq!(valid.trace_samples(Analysis::Transient), 360_001);
         assert_eq!(valid.characteristic_runs(), 54);
         assert_eq!(valid.characteristic_s(), 81.0);
-        assert_eq!(valid.steps(Analysis::Characteristic), 8_100_000);
+        assert_eq!(valid.steps(Analysis::Characteristic), 810_000);
         assert_eq!(valid.trace_samples(Analysis::Characteristic), 0);
     }
 

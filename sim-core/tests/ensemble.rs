@@ -120,7 +120,7 @@ fn lanes_refill_and_keep_their_own_clocks_and_ends() {
     {
         let mut s = member(short(duration), 1.0 + 0.1 * k as f64, 1.0 - 0.05 * k as f64);
         match k {
-            1 => s.solver.step_s = 2e-5,
+            1 => s.solver.step_s = Some(2e-5),
             2 => s.solver.output_interval_s = 5e-4,
             3 => s.controller.pid_disconnected = vec![[0.05, 0.12]],
             4 => s.engine.n2_rpm = vec![[0.0, 9000.0], [0.1, 9000.0], [0.25, 11_500.0]],
@@ -135,12 +135,13 @@ fn lanes_refill_and_keep_their_own_clocks_and_ends() {
     // outside RK4's stability region.
     let mut unstable = short(0.3);
     unstable.hydraulics.loop_volume_m3 = 1e-8;
-    unstable.solver.step_s = 5e-4;
+    unstable.solver.step_s = Some(5e-4);
     unstable.solver.output_interval_s = 5e-4;
     unstable.controller.sample_s = 5e-4;
     batch.push(("unstable".to_owned(), valid(unstable), None));
     let mut instant = short(0.0);
-    instant.solver.output_interval_s = instant.solver.step_s;
+    instant.solver.step_s = Some(1e-5);
+    instant.solver.output_interval_s = 1e-5;
     if let Ok(instant) = instant.validate() {
         batch.push(("zero duration".to_owned(), instant, None));
     }
@@ -209,7 +210,7 @@ fn members() -> impl Strategy<Value = Scenario> {
                     [ramp_at, 10_000.0],
                     [ramp_at + 0.2, n2_end],
                 ];
-                s.solver.step_s = step_s;
+                s.solver.step_s = Some(step_s);
                 s.solver.output_interval_s = step_s * f64::from(every);
                 s
             },

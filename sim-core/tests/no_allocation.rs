@@ -1,5 +1,7 @@
 //! Nothing is allocated inside the step loop: an observer called from inside the loop
-//! reads a counting global allocator. The count is per thread, so what the test harness's
+//! reads a counting global allocator. A transient run is two loops, the accuracy's
+//! companion at h/2 and the run at h (`sim_core::accuracy`); what the second one sets up
+//! between them is the one change of the count allowed. The count is per thread, so what the test harness's
 //! own threads allocate meanwhile does not count against the run.
 
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -36,16 +38,21 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
-/// Records the allocation count at the first and the latest callback.
+/// Records the allocation count at the first and the latest callback, and how many times
+/// it changed from one callback to the next.
 struct Watch {
     first: Option<usize>,
     latest: usize,
     callbacks: usize,
+    changes: usize,
 }
 
 impl Watch {
     fn mark(&mut self) {
         let now = ALLOCATIONS.with(Cell::get);
+        if self.first.is_some() && now != self.latest {
+            self.changes += 1;
+        }
         self.first.get_or_insert(now);
         self.latest = now;
         self.callbacks += 1;
@@ -72,7 +79,10 @@ fn the_step_loop_does_not_allocate() {
             first: None,
             latest: 0,
             callbacks: 0,
+            changes: 0,
         };
+        // The companion's loop, then the run's: one change between them.
+        let mut loops = 2;
         match p.analysis {
             sim_core::Analysis::Transient => {
                 sim_core::run(&scenario, &mut watch).unwrap();
@@ -82,8 +92,11 @@ fn the_step_loop_does_not_allocate() {
                 let mut one = scenario.into_scenario();
                 one.characteristic.input_rpm = vec![4300.0];
                 one.characteristic.load_torque_nm = vec![0.0, 80.0];
+                // Steps of 10 µs: enough progress reports inside one run to watch.
+                one.solver.step_s = Some(1e-5);
                 let one = one.validate().unwrap();
                 sim_core::characteristic(&one, &mut watch).unwrap();
+                loops = 1;
             }
         }
         assert!(
@@ -92,9 +105,11 @@ fn the_step_loop_does_not_allocate() {
             watch.callbacks
         );
         assert_eq!(
-            watch.latest,
+            watch.changes,
+            loops - 1,
+            "{name}: allocations inside the step loop ({} to {})",
             watch.first.unwrap(),
-            "{name}: allocations inside the step loop"
+            watch.latest
         );
     }
 }

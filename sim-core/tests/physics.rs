@@ -114,12 +114,15 @@ fn ripple_puts_the_pressure_spectrum_peak_at_2n_times_shaft_speed() {
         s.drive.carrier_ratio = carrier_ratio;
         s.drive.pump_ratio = pump_ratio;
         s.engine.n2_rpm = vec![[0.0, input_rpm / s.engine.gearbox_ratio]];
-        s.solver.output_interval_s = s.solver.step_s;
+        // A sample every step of 1e-5 s: the ripple's 2N lines lie near 2 kHz.
+        let h = 1e-5;
+        s.solver.step_s = Some(h);
+        s.solver.output_interval_s = h;
         let rows = trace(&valid(s.clone()));
         // Skip the first 0.2 s: ripple on, the start excites the hydraulic mode.
         let settled = &rows[20_000..];
         let pressure = column(settled, "pressure_mpa");
-        let (peak_hz, bin_hz) = spectral_peak(&pressure, s.solver.step_s, 50.0);
+        let (peak_hz, bin_hz) = spectral_peak(&pressure, h, 50.0);
         let pump_hz = pump_ratio * input_rpm / 60.0;
         let motor_rpm = column(settled, "motor_rpm");
         let motor_hz = (motor_rpm.iter().sum::<f64>() / motor_rpm.len() as f64).abs() / 60.0;
@@ -131,32 +134,43 @@ fn ripple_puts_the_pressure_spectrum_peak_at_2n_times_shaft_speed() {
     }
 }
 
+/// MODEL.md §6's convergence rule as a test of the tolerance (issue 19): every preset's
+/// default run, at the step chosen from its `solver.tolerance_hz`, is within that
+/// tolerance of a run at a step ten times finer, over every trace sample (transient) or
+/// every curve point (characteristic, as a frequency).
 #[test]
-fn halving_the_step_changes_no_preset_by_a_hundredth_of_a_hertz() {
+fn every_presets_default_run_is_within_its_tolerance_of_a_run_ten_times_finer() {
     for p in presets() {
+        let default = valid(p.scenario.clone());
+        let tolerance = p.scenario.solver.tolerance_hz;
         let mut fine = p.scenario.clone();
-        fine.solver.step_s /= 2.0;
+        fine.solver.step_s = Some(default.step_s() / 10.0);
+        let fine = valid(fine);
         match p.analysis {
             Analysis::Transient => {
-                let a = column(&trace(&valid(p.scenario.clone())), "frequency_hz");
-                let b = column(&trace(&valid(fine)), "frequency_hz");
+                let a = column(&trace(&default), "frequency_hz");
+                let b = column(&trace(&fine), "frequency_hz");
                 assert_eq!(a.len(), b.len());
                 let worst = a
                     .iter()
                     .zip(&b)
                     .map(|(x, y)| (x - y).abs())
                     .fold(0.0, f64::max);
-                // MODEL.md §6: < 0.01 Hz (about 0.0004 Hz at the defaults).
-                assert!(worst < 0.01, "{}: {worst} Hz", p.name);
+                assert!(
+                    worst <= tolerance,
+                    "{}: {worst} Hz at {} s against {tolerance} Hz",
+                    p.name,
+                    default.step_s()
+                );
             }
             Analysis::Characteristic => {
-                let a = sim_core::characteristic(&valid(p.scenario.clone()), &mut NullObserver);
-                let b = sim_core::characteristic(&valid(fine), &mut NullObserver);
+                let a = sim_core::characteristic(&default, &mut NullObserver);
+                let b = sim_core::characteristic(&fine, &mut NullObserver);
                 let pole_pairs = f64::from(p.scenario.generator.poles) / 2.0;
                 for (ca, cb) in a.unwrap().curves.iter().zip(&b.unwrap().curves) {
                     for (pa, pb) in ca.points.iter().zip(&cb.points) {
                         let df = (pa[1] - pb[1]).abs() / 60.0 * pole_pairs;
-                        assert!(df < 0.01, "{}: {df} Hz at {:?}", p.name, pa);
+                        assert!(df <= tolerance, "{}: {df} Hz at {:?}", p.name, pa);
                     }
                 }
             }
@@ -313,7 +327,7 @@ fn an_unstable_run_is_an_error_naming_time_and_cause() {
     // A stiff loop (10 cm³ of oil: the hydraulic mode near 900 Hz) with a 1 ms step is
     // outside RK4's stability region.
     s.hydraulics.loop_volume_m3 = 1e-8;
-    s.solver.step_s = 1e-3;
+    s.solver.step_s = Some(1e-3);
     s.solver.output_interval_s = 1e-3;
     s.controller.sample_s = 1e-3;
     let err = sim_core::run(&valid(s), &mut NullObserver).unwrap_err();
@@ -483,7 +497,7 @@ fn the_fused_and_the_portable_kernel_agree() {
         .filter(|p| p.analysis == Analysis::Transient)
     {
         let scenario = valid(p.scenario);
-        let step = scenario.scenario().solver.step_s;
+        let step = scenario.step_s();
         let mut traces = [TraceRecorder::default(), TraceRecorder::default()];
         let [portable, fast] = [Kernel::Separate, Kernel::Fused(fused)].map(|kernel| {
             let i = usize::from(matches!(kernel, Kernel::Fused(_)));

@@ -109,7 +109,7 @@ fn empty_profiles() {
 fn step_outside_its_range() {
     for step in [5e-8, 2e-3] {
         rejects(
-            with(|s| s.solver.step_s = step),
+            with(|s| s.solver.step_s = Some(step)),
             "solver.step_s",
             "must be between 0.0000001 and 0.001 s",
         );
@@ -145,21 +145,77 @@ fn too_many_trace_samples() {
 
 #[test]
 fn intervals_that_are_not_whole_steps() {
+    let given = |s: &mut Scenario| s.solver.step_s = Some(1e-5);
     rejects(
-        with(|s| s.solver.output_interval_s = 1.5e-5),
+        with(|s| {
+            given(s);
+            s.solver.output_interval_s = 1.5e-5;
+        }),
         "solver.output_interval_s",
         "whole multiple of solver.step_s",
     );
     rejects(
-        with(|s| s.controller.sample_s = 2.5e-5),
+        with(|s| {
+            given(s);
+            s.controller.sample_s = 2.5e-5;
+        }),
         "controller.sample_s",
         "whole multiple of solver.step_s",
     );
     rejects(
-        with(|s| s.duration_s = 1.000005),
+        with(|s| {
+            given(s);
+            s.duration_s = 1.000005;
+        }),
         "duration_s",
         "whole multiple of solver.step_s",
     );
+}
+
+#[test]
+fn a_chosen_step_divides_the_gcu_period_the_output_interval_and_the_run() {
+    // The largest step at most 1e-4 s dividing T_c = 3e-4 s, 2.5e-4 s and 1 s: 5e-5 s
+    // (T_c/6); the tolerance's model step at 0.01 Hz is above 1e-4 s.
+    let s = with(|s| {
+        s.controller.sample_s = 3e-4;
+        s.solver.output_interval_s = 2.5e-4;
+        s.duration_s = 1.0;
+    })
+    .validate()
+    .unwrap();
+    assert!((s.step_s() - 5e-5).abs() < 1e-18, "{}", s.step_s());
+    assert_eq!(s.step().source, sim_core::StepSource::Chosen);
+    // At the defaults: the GCU period itself.
+    assert_eq!(with(|_| {}).validate().unwrap().step_s(), 1e-4);
+    // A finer tolerance: the model's step, 1e-4·(1e-5/2.5e-4)^¼ = 4.5e-5 s, rounded
+    // down to a divisor of T_c: 1e-4/3.
+    let fine = with(|s| s.solver.tolerance_hz = 1e-5).validate().unwrap();
+    assert!(
+        (fine.step_s() - 1e-4 / 3.0).abs() < 1e-18,
+        "{}",
+        fine.step_s()
+    );
+}
+
+#[test]
+fn lengths_without_a_common_step_are_refused_at_the_step() {
+    // 1e-4 s and 0.7 µs·√2 have no common divisor of at least 1e-7 s.
+    rejects(
+        with(|s| s.solver.output_interval_s = 7e-7 * std::f64::consts::SQRT_2),
+        "solver.step_s",
+        "no step between",
+    );
+}
+
+#[test]
+fn tolerances_the_model_cannot_meet_are_refused() {
+    for tolerance in [1e-7, 0.0, -0.01, 2.0, f64::NAN] {
+        rejects(
+            with(|s| s.solver.tolerance_hz = tolerance),
+            "solver.tolerance_hz",
+            "",
+        );
+    }
 }
 
 #[test]
@@ -227,7 +283,7 @@ fn every_problem_is_reported_at_once() {
         s.hydraulics.leakage_coefficient = -1.0;
         s.generator.poles = 3;
         s.engine.n2_rpm.clear();
-        s.solver.step_s = 1.0;
+        s.solver.step_s = Some(1.0);
     }));
     let fields: Vec<&str> = errs.iter().map(|e| e.field.as_str()).collect();
     for f in [

@@ -17,7 +17,7 @@ use super::{
 use crate::actuator::Servo;
 use crate::limits::limits;
 use crate::scenario::{Actuator, Scenario};
-use crate::{NullObserver, presets, run};
+use crate::{NullObserver, presets};
 
 /// Instants closer than this are one: t_n = n·h and t_d + 6 s are computed in floating
 /// point, and "6 s after the disturbance" must not miss its step by a rounding.
@@ -88,7 +88,7 @@ impl Setting {
     fn of(s: &Scenario) -> Setting {
         let pole_pairs = f64::from(s.generator.poles) / 2.0;
         Setting {
-            step_s: s.solver.step_s,
+            step_s: s.clone().validate().expect("a valid scenario").step_s(),
             f_ref: s.generator.frequency_hz,
             omega_ref: 2.0 * std::f64::consts::PI * s.generator.frequency_hz / pole_pairs,
             stroke_m: s.actuator.stroke_m,
@@ -419,7 +419,9 @@ fn disagreements(
 fn run_recorded(scenario: &Scenario) -> Result<(crate::Outcome, Series), crate::SimError> {
     let valid = scenario.clone().validate().expect("a valid scenario");
     TAP.with_borrow_mut(|tap| *tap = Some(Series::default()));
-    let outcome = run(&valid, &mut NullObserver);
+    // One run at its step, without the accuracy's companion, whose steps the tap would
+    // see too.
+    let outcome = crate::sim::run_fixed_on(crate::sim::Kernel::detect(), &valid, &mut NullObserver);
     let series = TAP.with_borrow_mut(|tap| tap.take()).expect("recording");
     outcome.map(|outcome| (outcome, series))
 }
@@ -496,7 +498,7 @@ fn the_monitor_agrees_with_the_reference_judge_on_every_preset() {
         }
         let s = &preset.scenario;
         let (outcome, series) = run_recorded(s).expect("the preset runs");
-        let total = (s.duration_s / s.solver.step_s).round() as usize;
+        let total = (s.duration_s / Setting::of(s).step_s).round() as usize;
         assert_eq!(
             series.steps.len(),
             total + 1,

@@ -173,6 +173,33 @@ impl<'a> InputSchedule<'a> {
         self.converted(n2, kw)
     }
 
+    /// The time from t to the first breakpoint of either profile inside the step from t
+    /// to t_end (more than [`STEP_SLACK`] of a step from either end), or h when there is
+    /// none: a profile's kink (or a load step) inside a step makes the step, and with it
+    /// the run, first order in h, so the run splits the step there
+    /// (`sim::split_step`). One compare while the step lies in the lines' span.
+    #[inline(always)]
+    pub fn breakpoint_within(&mut self, t: f64, t_end: f64, h: f64) -> f64 {
+        let l = &self.lines;
+        if t >= l.from && t_end < l.until {
+            h
+        } else {
+            self.breakpoint_by_cursors(t, t_end, h)
+        }
+    }
+
+    #[inline(never)]
+    fn breakpoint_by_cursors(&mut self, t: f64, t_end: f64, h: f64) -> f64 {
+        self.n2.eval(t);
+        self.load.eval(t);
+        let breakpoint = self.n2.span().1.min(self.load.span().1);
+        if breakpoint > t + self.slack && breakpoint < t_end - self.slack {
+            breakpoint - t
+        } else {
+            h
+        }
+    }
+
     /// The inputs over a step from t to t_end: at its middle, at its end, and at the next
     /// step's start, each (N2 rpm, ω_in, α_in, P_L in W). RK4 integrates the step on its
     /// own segment of the profiles, so the end is the profiles' left limit at t_end; the

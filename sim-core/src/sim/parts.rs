@@ -196,6 +196,7 @@ pub(super) fn finish(
         metrics,
         verdicts,
         disturbances,
+        accuracy: None,
     })
 }
 
@@ -227,7 +228,7 @@ pub(super) struct Steps {
 impl Steps {
     pub fn new(scenario: &ValidScenario) -> Steps {
         let s = scenario.scenario();
-        let h = s.solver.step_s;
+        let h = scenario.step_s();
         let whole = |v: f64| whole_steps(v, h).expect("validated as a whole multiple of step_s");
         Steps {
             h,

@@ -47,7 +47,9 @@ pub fn numbers(
 /// Two outcomes of one scenario that may differ by rounding only (another kernel, or a
 /// lane of the ensemble): the same verdicts and disturbances, every metric within 1e-9
 /// relative (1e-9 absolute near 0), and a time, which the run measures in whole steps,
-/// within two steps (a band crossing may move by a step).
+/// within two steps (a band crossing may move by a step); the accuracy's frequency
+/// differences, which are the difference of two runs' frequencies, within a microhertz,
+/// as the traces are ([`assert_frequencies_agree`]).
 pub fn assert_outcomes_agree(a: &Outcome, b: &Outcome, step_s: f64, name: &str) {
     let (a, b) = (
         serde_json::to_value(a).unwrap(),
@@ -58,6 +60,8 @@ pub fn assert_outcomes_agree(a: &Outcome, b: &Outcome, step_s: f64, name: &str) 
     for (path, a, b) in pairs {
         let tolerance = if path.ends_with("_s") {
             2.0 * step_s + 1e-12
+        } else if path.contains(".accuracy.") && path.ends_with("_hz") {
+            1e-6
         } else {
             1e-9 * a.abs().max(1.0)
         };
