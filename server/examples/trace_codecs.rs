@@ -132,7 +132,7 @@ fn main() {
                     .collect()
             })
             .collect();
-        let step_s = scenario.scenario().solver.step_s;
+        let step_s = scenario.step_s();
         // A block whose time the store keeps as the run's clock (codec.rs's check).
         let uniform: Vec<bool> = blocks
             .iter()

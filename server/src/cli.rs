@@ -67,6 +67,7 @@ pub fn run(args: RunArgs) -> ExitCode {
                 "metrics": outcome.metrics,
                 "verdicts": outcome.verdicts,
                 "disturbances": outcome.disturbances,
+                "accuracy": outcome.accuracy,
             })
         }
         Results::Characteristic(characteristic) => json!({

@@ -45,6 +45,11 @@ impl<F: FnMut(f64) -> Flow> Observer for Recorder<F> {
         self.hash.push(row);
     }
 
+    fn restart(&mut self, step_s: f64) {
+        self.trace = BlockWriter::with_step(step_s);
+        self.hash = TraceHasher::default();
+    }
+
     fn progress(&mut self, fraction_done: f64) -> Flow {
         (self.on_progress)(fraction_done)
     }
@@ -57,7 +62,7 @@ pub fn execute(
     on_progress: impl FnMut(f64) -> Flow,
 ) -> Result<Results, SimError> {
     let mut recorder = Recorder {
-        trace: BlockWriter::with_step(scenario.scenario().solver.step_s),
+        trace: BlockWriter::with_step(scenario.step_s()),
         hash: TraceHasher::default(),
         on_progress,
     };

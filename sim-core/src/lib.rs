@@ -40,8 +40,11 @@ pub use scenario::{Analysis, Feedforward, FeedforwardTable, Scenario};
 pub use sim::{Outcome, SimError, kernel_name, run, run_many};
 
 /// The version of the specification this crate implements: `shared/model/MODEL.md` is
-/// "sim-core specification, version 1". Raise it with the model; receipts carry it.
-pub const MODEL_VERSION: u32 = 1;
+/// "sim-core specification, version 1"; version 2 is it with issue 19's numerics (a step
+/// is split at the ripple's cusps and the profiles' breakpoints within it, and the step
+/// is chosen from `solver.tolerance_hz` when not given), which change every trace's
+/// bits. Raise it with the model; receipts carry it.
+pub const MODEL_VERSION: u32 = 2;
 pub use accuracy::Accuracy;
 pub use trace::{CHANNEL_COUNT, CHANNELS, Channel, TraceRow};
 pub use validate::{Checker, FieldError, Scope, Step, StepSource, ValidScenario};

@@ -37,7 +37,7 @@ fn assert_well_formed(receipt: &Value) {
         ["fused", "portable"].contains(&receipt["kernel"].as_str().unwrap_or("")),
         "{receipt}"
     );
-    assert_eq!(receipt["model_version"], 1, "{receipt}");
+    assert_eq!(receipt["model_version"], 2, "{receipt}");
     assert!(is_sha256(&receipt["scenario_sha256"]), "{receipt}");
     assert!(is_sha256(&receipt["trace_sha256"]), "{receipt}");
 }

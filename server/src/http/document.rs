@@ -350,8 +350,18 @@ mod tests {
     /// The default scenario with `value` at dotted `path`, as a document.
     fn with(path: &str, value: Value) -> Value {
         let mut document = serde_json::to_value(sim_core::Scenario::default()).unwrap();
-        let pointer = format!("/{}", path.replace('.', "/"));
-        *document.pointer_mut(&pointer).expect("a scenario field") = value;
+        // An optional field the default leaves out (`solver.step_s`) goes into its parent.
+        let (parent, name) = path.rsplit_once('.').unwrap_or(("", path));
+        let pointer = if parent.is_empty() {
+            String::new()
+        } else {
+            format!("/{}", parent.replace('.', "/"))
+        };
+        document
+            .pointer_mut(&pointer)
+            .and_then(Value::as_object_mut)
+            .expect("a scenario field's parent")
+            .insert(name.to_string(), value);
         document
     }
 
@@ -377,10 +387,11 @@ mod tests {
         let mut fields = Vec::new();
         bounded(&document, scenario, "", &mut fields);
         let paths: Vec<&str> = fields.iter().map(|(p, _)| p.as_str()).collect();
-        assert_eq!(fields.len(), 32, "bounded fields: {paths:?}");
+        assert_eq!(fields.len(), 33, "bounded fields: {paths:?}");
         for must in [
             "duration_s",
             "solver.step_s",
+            "solver.tolerance_hz",
             "hydraulics.pistons",
             "generator.poles",
         ] {

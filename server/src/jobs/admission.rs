@@ -1,7 +1,8 @@
 //! Admission by cost: what one run may take, so that no accepted job holds a worker for
 //! the time cap, and what the queue may hold.
 
-use sim_core::{Analysis, Checker, FieldError, Scenario, ValidScenario};
+use sim_core::accuracy::LARGEST_CHOSEN_STEP_S;
+use sim_core::{Analysis, Checker, FieldError, StepSource, ValidScenario};
 
 use super::store::QueueCaps;
 
@@ -26,8 +27,10 @@ impl Limits {
         analysis: Analysis,
     ) -> Result<u64, Vec<FieldError>> {
         let s = scenario.scenario();
-        let h = s.solver.step_s;
+        let h = scenario.step_s();
         let steps = scenario.steps(analysis);
+        // A transient run's steps are its own and its accuracy companion's at h/2.
+        let per_simulated_step = steps as f64 / (s.duration_s / h).round().max(1.0);
         let mut c = Checker::new();
         let mut steps_field = "duration_s";
         let mut simulated_s = s.duration_s;
@@ -51,20 +54,36 @@ impl Limits {
                 );
             }
         }
-        // A step finer than the default is the likelier cause; else the run is too long.
-        if h < Scenario::default().solver.step_s {
-            steps_field = "solver.step_s";
-        }
+        // A step finer than the coarsest the tolerance allows is the likelier cause:
+        // given, or chosen for a fine tolerance; else the run is too long.
+        let (steps_field, ask) = match scenario.step().source {
+            StepSource::Given if h < LARGEST_CHOSEN_STEP_S => {
+                ("solver.step_s", "a step of at least")
+            }
+            StepSource::Chosen if h < LARGEST_CHOSEN_STEP_S => (
+                "solver.tolerance_hz",
+                "a looser tolerance, for a step of at least",
+            ),
+            _ => (steps_field, "a step of at least"),
+        };
         if steps > self.max_steps_per_run && c.is_clean() {
+            let (companion, factor) = if analysis == Analysis::Transient {
+                (
+                    " (the run and its accuracy companion at half the step)",
+                    per_simulated_step,
+                )
+            } else {
+                ("", 1.0)
+            };
             c.push(
                 steps_field,
                 format!(
-                    "{simulated_s} s at a step of {h} s is {steps} steps; this server runs at \
-                     most {} steps per run, so use a step of at least {} s or at most {} s of \
-                     simulation",
+                    "{simulated_s} s at a step of {h} s is {steps} steps{companion}; this \
+                     server runs at most {} steps per run, so use {ask} {} s or at most {} s \
+                     of simulation",
                     self.max_steps_per_run,
-                    simulated_s / self.max_steps_per_run as f64,
-                    self.max_steps_per_run as f64 * h
+                    simulated_s * factor / self.max_steps_per_run as f64,
+                    self.max_steps_per_run as f64 * h / factor
                 ),
             );
         }
@@ -124,7 +143,8 @@ mod tests {
         let hour = json!({ "duration_s": 3600, "solver": { "output_interval_s": 0.01 } });
         assert_eq!(
             LIMITS.admit(&scenario(hour), Analysis::Transient),
-            Ok(360_000_000)
+            // 3.6e7 steps at the chosen 0.1 ms, and 7.2e7 of its companion at 0.05 ms.
+            Ok(108_000_000)
         );
     }
 
@@ -136,7 +156,7 @@ mod tests {
         assert_eq!(errors.len(), 1, "{errors:?}");
         assert_eq!(errors[0].field, "solver.step_s");
         assert!(
-            errors[0].message.contains("36000000000 steps"),
+            errors[0].message.contains("108000000000 steps"),
             "{errors:?}"
         );
         assert!(
@@ -145,7 +165,7 @@ mod tests {
         );
 
         let few = Limits {
-            max_steps_per_run: 1_000_000,
+            max_steps_per_run: 100_000,
             max_trace_samples: 1001,
             ..LIMITS
         };
@@ -154,7 +174,15 @@ mod tests {
             .unwrap_err();
         let fields: Vec<&str> = errors.iter().map(|e| e.field.as_str()).collect();
         assert_eq!(fields, ["duration_s", "solver.output_interval_s"]);
-        assert!(errors[0].message.contains("2000000 steps"), "{errors:?}");
+        assert!(errors[0].message.contains("600000 steps"), "{errors:?}");
+        assert!(
+            errors[0].message.contains("accuracy companion"),
+            "{errors:?}"
+        );
+        // A fine tolerance, not the run's length, is what to change.
+        let fine = json!({ "duration_s": 20, "solver": { "tolerance_hz": 1e-6 } });
+        let errors = few.admit(&scenario(fine), Analysis::Transient).unwrap_err();
+        assert_eq!(errors[0].field, "solver.tolerance_hz", "{errors:?}");
         assert!(
             errors[1].message.contains("20001 trace samples"),
             "{errors:?}"

@@ -107,6 +107,7 @@ pub struct JobRow {
     pub metrics: Option<String>,
     pub verdicts: Option<String>,
     pub disturbances: Option<String>,
+    pub accuracy: Option<String>,
     /// The submitter; `None` for a job from before accounts (admins manage it).
     pub owner: Option<String>,
     pub idempotency_sha256: Option<String>,
@@ -128,7 +129,7 @@ macro_rules! job_columns {
     () => {
         "seq, id, status, analysis, label, scenario, scenario_id, scenario_version, progress, \
          attempts, created_at, started_at, finished_at, duration_s, error, metrics, verdicts, \
-         disturbances, owner, idempotency_sha256, pinned, trace_dropped_at, receipt, \
+         disturbances, accuracy, owner, idempotency_sha256, pinned, trace_dropped_at, receipt, \
          rerun_of_study, rerun_of_member"
     };
 }
@@ -163,6 +164,10 @@ pub struct JobResource {
     pub metrics: Option<serde_json::Value>,
     pub verdicts: Option<serde_json::Value>,
     pub disturbances: Option<serde_json::Value>,
+    /// Transient jobs that succeeded: how accurate the result is and why it ran at its
+    /// step (issue 19). Null for a characteristic and for jobs from before.
+    #[schema(value_type = Option<Accuracy>)]
+    pub accuracy: Option<serde_json::Value>,
     /// A pinned job keeps its trace whatever `--trace-retention-days` says.
     pub pinned: bool,
     /// True once retention dropped the trace: its metrics and verdicts are still here,
@@ -206,6 +211,7 @@ impl From<&JobRow> for JobResource {
             metrics: row.metrics.as_deref().map(stored_json),
             verdicts: row.verdicts.as_deref().map(stored_json),
             disturbances: row.disturbances.as_deref().map(stored_json),
+            accuracy: row.accuracy.as_deref().map(stored_json),
             pinned: row.pinned,
             trace_dropped: row.trace_dropped_at.is_some(),
             receipt: row.receipt.as_deref().map(stored_json),
@@ -241,6 +247,7 @@ pub struct JobSummaryRow {
     pub simulated_s: Option<f64>,
     pub metrics: Option<String>,
     pub verdicts: Option<String>,
+    pub accuracy: Option<String>,
     pub pinned: bool,
     pub trace_dropped_at: Option<String>,
 }
@@ -250,10 +257,49 @@ macro_rules! job_summary_columns {
     () => {
         "seq, id, owner, status, progress, analysis, label, created_at, started_at, \
          finished_at, duration_s, attempts, error, scenario_id, scenario_version, simulated_s, \
-         metrics, verdicts, pinned, trace_dropped_at"
+         metrics, verdicts, accuracy, pinned, trace_dropped_at"
     };
 }
 pub(crate) use job_summary_columns;
+
+/// How accurate a job's result is (sim-core's `Accuracy`), as the API describes it.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct Accuracy {
+    /// The step the result was computed at, s.
+    pub step_s: f64,
+    /// `given` (`solver.step_s`) or `chosen` (from `solver.tolerance_hz`).
+    pub step_source: String,
+    /// Why this step, in a sentence.
+    pub why: String,
+    /// `solver.tolerance_hz`, Hz.
+    pub tolerance_hz: f64,
+    /// The estimated largest error of the frequency trace: 2·d plus a rounding floor of
+    /// 2e-8 Hz, d being the largest |f_h − f_h/2| against the companion run, Hz.
+    pub estimated_error_hz: f64,
+    pub within_tolerance: bool,
+    /// The companion run's step, h/2, s.
+    pub companion_step_s: f64,
+    /// d, Hz.
+    pub companion_difference_hz: f64,
+    /// The chosen steps tried first, whose estimates exceeded the tolerance.
+    pub rejected: Vec<RejectedStep>,
+}
+
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct RejectedStep {
+    pub step_s: f64,
+    pub estimated_error_hz: f64,
+}
+
+/// What a job list shows of a result's accuracy.
+#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
+pub struct AccuracySummary {
+    pub step_s: f64,
+    pub step_source: String,
+    pub tolerance_hz: f64,
+    pub estimated_error_hz: f64,
+    pub within_tolerance: bool,
+}
 
 /// The metrics a job list shows, out of MODEL.md §8's.
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
@@ -304,6 +350,8 @@ pub struct JobSummary {
     /// Transient jobs that succeeded.
     pub headline_metrics: Option<HeadlineMetrics>,
     pub verdict_outcomes: Option<Vec<VerdictOutcome>>,
+    /// Transient jobs that succeeded: the step and the estimated frequency error.
+    pub accuracy: Option<AccuracySummary>,
     /// A pinned job keeps its trace whatever `--trace-retention-days` says.
     pub pinned: bool,
     /// The trace retention dropped this job's trace (its metrics stay).
@@ -320,6 +368,7 @@ impl From<JobSummaryRow> for JobSummary {
         JobSummary {
             headline_metrics: parsed(row.metrics.as_deref()),
             verdict_outcomes: parsed(row.verdicts.as_deref()),
+            accuracy: parsed(row.accuracy.as_deref()),
             id: row.id,
             owner: row.owner,
             status: row.status,

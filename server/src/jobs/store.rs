@@ -113,10 +113,10 @@ pub async fn insert_member_job(
     sqlx::query(
         "INSERT INTO jobs (id, status, analysis, label, scenario, simulated_s, owner, progress, \
          attempts, started_at, finished_at, duration_s, metrics, verdicts, disturbances, \
-         study_id, study_member, receipt) \
+         accuracy, study_id, study_member, receipt) \
          VALUES (?, 'succeeded', 'transient', ?, ?, ?, ?, 1, 1, \
          strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), \
-         ?, ?, ?, ?, ?, ?, ?)",
+         ?, ?, ?, ?, ?, ?, ?, ?)",
     )
     .bind(job.id)
     .bind(job.label)
@@ -127,6 +127,7 @@ pub async fn insert_member_job(
     .bind(to_json(&job.outcome.metrics))
     .bind(to_json(&job.outcome.verdicts))
     .bind(to_json(&job.outcome.disturbances))
+    .bind(job.outcome.accuracy.as_ref().map(to_json))
     .bind(job.study_id)
     .bind(job.member)
     .bind(job.receipt)
@@ -313,6 +314,10 @@ impl JobStore {
             ),
             Err(error) => (JobStatus::Failed, None, None, None, None, Some(error)),
         };
+        let accuracy = match ended {
+            Ok(Results::Transient { outcome, .. }) => outcome.accuracy.as_ref().map(to_json),
+            _ => None,
+        };
         let trace_bytes: u64 = match ended {
             Ok(Results::Transient { trace, .. }) => {
                 trace.iter().map(|block| block.data.len() as u64).sum()
@@ -325,7 +330,7 @@ impl JobStore {
         let mut tx = self.writer.begin_with("BEGIN IMMEDIATE").await?;
         let updated = sqlx::query(
             "UPDATE jobs SET status = ?1, metrics = ?2, verdicts = ?3, disturbances = ?4, \
-             characteristic = ?5, error = ?6, duration_s = ?7, receipt = ?10, \
+             characteristic = ?5, error = ?6, duration_s = ?7, receipt = ?10, accuracy = ?11, \
              progress = CASE WHEN ?1 = 'succeeded' THEN 1 ELSE progress END, \
              finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), \
              lease_owner = NULL, lease_expires_ms = NULL \
@@ -341,6 +346,7 @@ impl JobStore {
         .bind(id)
         .bind(owner)
         .bind(receipt)
+        .bind(accuracy)
         .execute(&mut *tx)
         .await?;
         if updated.rows_affected() != 1 {

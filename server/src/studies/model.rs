@@ -4,7 +4,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};
-use sim_core::{Checker, FieldError, METRIC_NAMES, VERDICT_NAMES};
+use sim_core::{Checker, FieldError, VERDICT_NAMES};
 use utoipa::openapi::RefOr;
 use utoipa::openapi::schema::{ObjectBuilder, Schema, Type};
 use utoipa::{IntoParams, ToSchema};
@@ -200,7 +200,7 @@ struct MemberSort;
 impl utoipa::PartialSchema for MemberSort {
     fn schema() -> RefOr<Schema> {
         let ascending: Vec<String> = std::iter::once("index".to_string())
-            .chain(METRIC_NAMES.iter().map(|name| name.to_string()))
+            .chain(super::results::metric_names().map(str::to_string))
             .chain(VERDICT_NAMES.iter().map(|name| format!("{name}_margin")))
             .collect();
         let descending: Vec<String> = ascending.iter().map(|name| format!("-{name}")).collect();
@@ -234,7 +234,7 @@ impl MembersQuery {
                 Some(name) => (true, name),
                 None => (false, sort),
             };
-            let known = METRIC_NAMES.contains(&name)
+            let known = super::results::metric_names().any(|m| m == name)
                 || VERDICT_NAMES
                     .iter()
                     .any(|v| name.strip_suffix("_margin") == Some(v));
@@ -243,7 +243,9 @@ impl MembersQuery {
                     "sort",
                     format!(
                         "unknown {name:?}: sort by index, a metric ({}) or <verdict>_margin",
-                        METRIC_NAMES.join(", ")
+                        super::results::metric_names()
+                            .collect::<Vec<_>>()
+                            .join(", ")
                     ),
                 );
             }

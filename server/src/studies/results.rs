@@ -40,7 +40,7 @@ impl MemberResult {
     pub fn of(result: &Result<Outcome, SimError>) -> MemberResult {
         match result {
             Ok(outcome) => MemberResult::Succeeded {
-                metrics: metric_values(&outcome.metrics),
+                metrics: member_metrics(outcome),
                 verdicts: outcome
                     .verdicts
                     .iter()
@@ -74,6 +74,22 @@ impl MemberResult {
     pub fn passed_all(&self) -> bool {
         matches!(self, MemberResult::Succeeded { verdicts, .. } if verdicts.iter().all(|v| v.passed))
     }
+}
+
+/// What a member reports of its accuracy (issue 19), beside its metrics and under these
+/// names: the step it ran at and its estimated frequency error. The study's extremes then
+/// give its least accurate member, and the table a column each.
+pub const ACCURACY_METRICS: [&str; 2] = ["accuracy.step_s", "accuracy.estimated_error_hz"];
+
+/// A member's metrics, and its accuracy's ([`ACCURACY_METRICS`]).
+fn member_metrics(outcome: &Outcome) -> BTreeMap<String, f64> {
+    let mut values = metric_values(&outcome.metrics);
+    if let Some(a) = &outcome.accuracy {
+        let [step, error] = ACCURACY_METRICS;
+        values.insert(step.to_string(), a.step_s);
+        values.insert(error.to_string(), a.estimated_error_hz);
+    }
+    values
 }
 
 fn metric_values(metrics: &Metrics) -> BTreeMap<String, f64> {
@@ -165,8 +181,9 @@ pub fn table_header(columns: &[String]) -> Vec<String> {
     header
 }
 
-fn metric_names() -> impl Iterator<Item = &'static str> {
-    sim_core::METRIC_NAMES.into_iter()
+/// Every metric a member has: sim-core's and its accuracy's.
+pub fn metric_names() -> impl Iterator<Item = &'static str> {
+    sim_core::METRIC_NAMES.into_iter().chain(ACCURACY_METRICS)
 }
 
 /// One member's row, matching [`table_header`]: numbers as the shortest text that reads
@@ -215,7 +232,9 @@ mod tests {
     fn the_table_has_a_column_for_every_parameter_metric_and_verdict() {
         let columns = vec!["hydraulics.leakage_coefficient".to_string()];
         let header = table_header(&columns);
-        assert_eq!(header.len(), 1 + 1 + 1 + 19 + 2 * VERDICT_NAMES.len());
+        // index, the parameter, status, 19 metrics and the 2 of the accuracy, 2 per verdict.
+        assert_eq!(header.len(), 1 + 1 + 1 + 19 + 2 + 2 * VERDICT_NAMES.len());
+        assert!(header.contains(&"accuracy.estimated_error_hz".to_string()));
         assert_eq!(header[1], "hydraulics.leakage_coefficient");
         assert!(header.contains(&"energy.efficiency".to_string()));
         assert!(header.contains(&"csd_acceptance_margin".to_string()));

@@ -84,6 +84,13 @@ impl Observer for MemberObserver {
             Flow::Continue
         }
     }
+
+    fn restart(&mut self, step_s: f64) {
+        if self.trace.is_some() {
+            self.trace = Some(BlockWriter::with_step(step_s));
+        }
+        self.hash = TraceHasher::default();
+    }
 }
 
 /// A member that has run (or failed without running), waiting to be recorded.
@@ -245,9 +252,7 @@ impl Members {
         let mut observers: Vec<MemberObserver> = scenarios
             .iter()
             .map(|scenario| MemberObserver {
-                trace: self
-                    .keep
-                    .then(|| BlockWriter::with_step(scenario.scenario().solver.step_s)),
+                trace: self.keep.then(|| BlockWriter::with_step(scenario.step_s())),
                 hash: TraceHasher::default(),
                 stop: Arc::clone(&self.stop),
             })
