@@ -181,9 +181,14 @@ pub struct ServeConfig {
         default_value_t = 36_000_000_000
     )]
     pub max_queued_steps: u64,
-    /// Simulation steps one run may take (its simulated time / solver.step_s)
-    /// [default: a one-hour mission at the default 10 µs step].
-    #[arg(long, env = "CSDLAB_MAX_STEPS_PER_RUN", default_value_t = 360_000_000)]
+    /// Simulation steps one run may take: its simulated time over its step, and its
+    /// accuracy companion's at half the step [default: a one-hour mission at a given
+    /// 10 µs step, 3.6e8 steps and 7.2e8 of its companion].
+    #[arg(
+        long,
+        env = "CSDLAB_MAX_STEPS_PER_RUN",
+        default_value_t = 1_080_000_000
+    )]
     pub max_steps_per_run: u64,
     /// Trace samples one transient run may keep, 2 to sim-core's bound of 2,000,000.
     #[arg(

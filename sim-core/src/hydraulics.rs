@@ -146,8 +146,9 @@ impl Ripple {
     #[inline(always)]
     pub fn cusp_within(&self, theta: f64, omega: f64, alpha: f64, h: f64) -> f64 {
         const EPSILON: f64 = 1e-6;
-        // Where the angle would be after 1.5 h at its start speed: in range, no cusp.
-        let reach = theta + 1.5 * h * omega;
+        // Where the angle is at the step's end: in range, no cusp (θ is quadratic in τ,
+        // so it leaves the range within the step only if it ends outside it).
+        let reach = theta + h * (omega + 0.5 * alpha * h);
         if !self.enabled || (reach < self.period && reach >= 0.0) {
             return h;
         }

@@ -52,7 +52,7 @@ async fn by_default_a_run_that_would_hold_a_worker_for_hours_is_refused_naming_i
     one_error_at(
         &errors,
         "solver.step_s",
-        &["36000000000 steps", "at most 360000000 steps"],
+        &["108000000000 steps", "at most 1080000000 steps"],
     );
 
     let long_characteristic = json!({
@@ -73,7 +73,7 @@ async fn each_cap_is_a_flag_and_its_422_names_the_field_the_limit_and_the_value(
         "--workers",
         "1",
         "--max-steps-per-run",
-        "1000000",
+        "300000",
         "--max-trace-samples",
         "1001",
         "--max-characteristic-s",
@@ -81,7 +81,8 @@ async fn each_cap_is_a_flag_and_its_422_names_the_field_the_limit_and_the_value(
     ])
     .await;
 
-    // 20 s at 10 µs: 2e6 steps and, at 1 ms, 20,001 samples.
+    // 20 s at the chosen 0.1 ms: 2e5 steps, 4e5 more of the accuracy's companion at
+    // 0.05 ms, and, at 1 ms, 20,001 samples.
     let errors = refused(&app, json!({ "scenario": short_scenario(20.0) })).await;
     let fields: Vec<&str> = errors.iter().map(|(field, _)| field.as_str()).collect();
     assert_eq!(
@@ -89,8 +90,8 @@ async fn each_cap_is_a_flag_and_its_422_names_the_field_the_limit_and_the_value(
         ["duration_s", "solver.output_interval_s"],
         "{errors:?}"
     );
-    assert!(errors[0].1.contains("2000000 steps"), "{errors:?}");
-    assert!(errors[0].1.contains("at most 1000000 steps"), "{errors:?}");
+    assert!(errors[0].1.contains("600000 steps"), "{errors:?}");
+    assert!(errors[0].1.contains("at most 300000 steps"), "{errors:?}");
     assert!(errors[1].1.contains("20001 trace samples"), "{errors:?}");
     assert!(errors[1].1.contains("at most 1001"), "{errors:?}");
 
@@ -102,7 +103,7 @@ async fn each_cap_is_a_flag_and_its_422_names_the_field_the_limit_and_the_value(
     .await;
     one_error_at(&errors, "characteristic.run_s", &["108 s", "at most 10 s"]);
 
-    // At the caps exactly: 1e6 steps, 1001 samples.
+    // At the caps exactly: 3e5 steps (1e5 and the companion's 2e5), 1001 samples.
     let at_the_caps = json!({ "scenario": { "duration_s": 10,
         "solver": { "output_interval_s": 0.01 } } });
     let id = id_of(&app.jobs().submit(&at_the_caps).await.expect(202));
@@ -131,25 +132,26 @@ async fn every_preset_and_a_one_hour_mission_are_admitted_by_default() {
 
 #[tokio::test]
 async fn the_queue_refuses_a_job_past_its_queued_steps_with_429_and_retry_after() {
-    let app = TestApp::spawn(&["--workers", "1", "--max-queued-steps", "15000000"]).await;
+    let app = TestApp::spawn(&["--workers", "1", "--max-queued-steps", "31000000"]).await;
     // The worker is busy with the hour (3.6e8 steps: an empty queue takes any job).
     let running = app.jobs().submit_scenario(one_hour_mission()).await;
     app.jobs()
         .wait_until(&running, "running", |job| job["status"] == "running")
         .await;
+    // 100 s at a given 10 µs: 1e7 steps, and 2e7 of the accuracy's companion.
     let hundred_s = json!({ "scenario": { "duration_s": 100,
-        "solver": { "output_interval_s": 0.01 } } });
+        "solver": { "step_s": 1e-5, "output_interval_s": 0.01 } } });
     let queued = id_of(&app.jobs().submit(&hundred_s).await.expect(202));
 
-    // 1e7 steps queued and 1e7 more would pass 1.5e7.
+    // 3e7 steps queued and 3e7 more would pass 3.1e7.
     let refused = app.jobs().submit(&hundred_s).await;
     let retry: u64 = refused.header("retry-after").parse().unwrap();
     assert!(retry >= 1);
     let problem = refused.expect_problem(429);
     let detail = problem["detail"].as_str().unwrap();
-    assert!(detail.contains("10000000 simulation steps"), "{detail}");
+    assert!(detail.contains("30000000 simulation steps"), "{detail}");
 
-    // Steps, not jobs: a short one still fits (1e7 + 1e4).
+    // Steps, not jobs: a short one still fits (3e7 + 3e3).
     let short = app.jobs().submit_scenario(short_scenario(0.1)).await;
     for id in [&running, &queued, &short] {
         discard(&app, id).await;

@@ -49,10 +49,12 @@ async fn a_submitted_job_succeeds_and_its_trace_agrees_with_csdlab_run() {
     assert_eq!(accepted["status"], "queued");
     assert_eq!(accepted["label"], "agree");
     assert_eq!(accepted["analysis"], "transient");
+    // Defaults filled in: the tolerance; the step is left to it (issue 19).
     assert_eq!(
-        accepted["scenario"]["solver"]["step_s"], 1e-5,
+        accepted["scenario"]["solver"]["tolerance_hz"], 0.01,
         "defaults are filled in"
     );
+    assert!(accepted["scenario"]["solver"].get("step_s").is_none());
 
     let job = app.jobs().wait_finished(&id).await;
     assert_eq!(job["status"], "succeeded", "{job}");
@@ -64,7 +66,7 @@ async fn a_submitted_job_succeeds_and_its_trace_agrees_with_csdlab_run() {
     let (cli, cli_csv) = csdlab_run(&scenario, &[]);
     assert_eq!(cli["scenario"], job["scenario"]);
     assert_eq!(cli["analysis"], "transient");
-    for key in ["metrics", "verdicts", "disturbances"] {
+    for key in ["metrics", "verdicts", "disturbances", "accuracy"] {
         assert_eq!(cli[key], job[key], "{key} differ");
     }
     assert!(!job["disturbances"].as_array().unwrap().is_empty());
@@ -96,6 +98,68 @@ async fn a_submitted_job_succeeds_and_its_trace_agrees_with_csdlab_run() {
             "channel {name}: JSON and CSV differ"
         );
     }
+}
+
+#[tokio::test]
+async fn a_job_reports_its_accuracy_and_a_tolerance_the_model_cannot_meet_is_refused() {
+    let app = TestApp::spawn(&[]).await;
+    // The default tolerance: the chosen step is the GCU period, 1e-4 s, and the estimate
+    // is within 0.01 Hz; the list shows it too.
+    let id = app.jobs().submit_scenario(short_scenario(0.5)).await;
+    let job = app.jobs().wait_finished(&id).await;
+    let accuracy = &job["accuracy"];
+    assert_eq!(accuracy["step_s"], 1e-4, "{job}");
+    assert_eq!(accuracy["step_source"], "chosen");
+    assert_eq!(accuracy["companion_step_s"], 5e-5);
+    assert_eq!(accuracy["tolerance_hz"], 0.01);
+    assert_eq!(accuracy["within_tolerance"], true);
+    let estimate = accuracy["estimated_error_hz"].as_f64().unwrap();
+    let d = accuracy["companion_difference_hz"].as_f64().unwrap();
+    assert!(estimate > 0.0 && estimate <= 0.01, "{accuracy}");
+    assert!((estimate - (2.0 * d + 2e-8)).abs() <= 1e-15, "{accuracy}");
+    assert!(accuracy["why"].as_str().unwrap().starts_with("chosen"));
+    let listed = app.get("/api/v1/jobs").await.expect(200);
+    let item = listed["items"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|j| j["id"] == id.as_str())
+        .unwrap();
+    assert_eq!(item["accuracy"]["estimated_error_hz"], estimate);
+    assert_eq!(item["accuracy"]["step_s"], 1e-4);
+
+    // A finer tolerance takes a finer step (the model's 4.5e-5 s, as T_c/3), and says so.
+    let fine = json!({ "duration_s": 0.3, "solver": { "tolerance_hz": 1e-5 } });
+    let id = app.jobs().submit_scenario(fine).await;
+    let job = app.jobs().wait_finished(&id).await;
+    assert_eq!(job["scenario"]["solver"]["tolerance_hz"], 1e-5);
+    let step = job["accuracy"]["step_s"].as_f64().unwrap();
+    assert!((step - 1e-4 / 3.0).abs() < 1e-18, "{job}");
+    assert!(job["accuracy"]["estimated_error_hz"].as_f64().unwrap() <= 1e-5);
+
+    // A given step is kept.
+    let given = json!({ "duration_s": 0.3, "solver": { "step_s": 2e-5 } });
+    let id = app.jobs().submit_scenario(given).await;
+    let job = app.jobs().wait_finished(&id).await;
+    assert_eq!(job["accuracy"]["step_s"], 2e-5);
+    assert_eq!(job["accuracy"]["step_source"], "given");
+
+    // Below the rounding floor's reach, or looser than a measurement: 422 at the field,
+    // nothing stored.
+    let before = app.get("/api/v1/jobs").await.expect(200)["items"]
+        .as_array()
+        .unwrap()
+        .len();
+    for tolerance in [1e-9, 0.0, 5.0] {
+        let body = json!({ "scenario": { "solver": { "tolerance_hz": tolerance } } });
+        let problem = app.jobs().submit(&body).await.expect_problem(422);
+        assert_eq!(error_fields(&problem), ["solver.tolerance_hz"], "{problem}");
+    }
+    let after = app.get("/api/v1/jobs").await.expect(200)["items"]
+        .as_array()
+        .unwrap()
+        .len();
+    assert_eq!(before, after);
 }
 
 /// The values of channel `name` in a trace answer.

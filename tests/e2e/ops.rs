@@ -59,10 +59,12 @@ async fn operations_endpoints_answer() {
     let b737 = &presets[0];
     assert!(b737["description"].is_string());
     assert_eq!(b737["scenario"]["duration_s"], 40.0);
+    // Defaults filled in: the tolerance; the step is left to it (issue 19).
     assert_eq!(
-        b737["scenario"]["solver"]["step_s"], 1e-5,
+        b737["scenario"]["solver"]["tolerance_hz"], 0.01,
         "complete, defaults filled in"
     );
+    assert!(b737["scenario"]["solver"].get("step_s").is_none());
 
     // The harness always serves the workspace's static/, whose index.html is tracked.
     let page = app.get("/").await;

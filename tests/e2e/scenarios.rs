@@ -65,10 +65,12 @@ async fn create_and_two_updates_give_three_readable_runnable_versions() {
         v1["author"], "tester",
         "the authenticated user is the author, not the X-Csdlab-User header"
     );
+    // Defaults filled in: the tolerance; the step is left to it (issue 19).
     assert_eq!(
-        v1["scenario"]["solver"]["step_s"], 1e-5,
+        v1["scenario"]["solver"]["tolerance_hz"], 0.01,
         "stored resolved: defaults filled in"
     );
+    assert!(v1["scenario"]["solver"].get("step_s").is_none());
 
     // A body cannot name the author.
     let v2_body = json!({

@@ -91,7 +91,12 @@ async fn a_grid_study_gives_each_member_the_results_of_its_single_job() {
         let single = app.jobs().wait_finished(&single).await;
         let metrics = &single["metrics"];
         for (name, value) in member["metrics"].as_object().unwrap() {
-            let expected = name.split('.').fold(metrics, |v, key| &v[key]);
+            // The member's accuracy is the job's (`accuracy.step_s`, …), its metrics the
+            // job's metrics.
+            let expected = match name.strip_prefix("accuracy.") {
+                Some(field) => &single["accuracy"][field],
+                None => name.split('.').fold(metrics, |v, key| &v[key]),
+            };
             assert_eq!(value, expected, "member {} {name}", member["index"]);
         }
         for verdict in member["verdicts"].as_array().unwrap() {
@@ -218,15 +223,16 @@ async fn an_invalid_definition_is_refused_whole_with_member_level_paths() {
         .await
         .expect_problem(422);
     assert!(too_many.to_string().contains("24 members"), "{too_many}");
-    // The study's whole cost is bounded: 12 members of 1 s at 1e-5 s are 1.2e6 steps.
-    let costly = TestApp::spawn(&["--max-queued-steps", "1000000"]).await;
+    // The study's whole cost is bounded: 12 members of 1 s at the chosen 1e-4 s, each
+    // with its accuracy companion at 5e-5 s, are 3.6e5 steps.
+    let costly = TestApp::spawn(&["--max-queued-steps", "300000"]).await;
     let problem = costly
         .post_json("/api/v1/studies", &grid())
         .await
         .expect_problem(422);
     assert_eq!(error_fields(&problem), ["design"], "{problem}");
     assert!(
-        problem.to_string().contains("1.200e6 simulation steps"),
+        problem.to_string().contains("3.600e5 simulation steps"),
         "{problem}"
     );
     let listed = app.get("/api/v1/studies").await.expect(200);

@@ -155,9 +155,10 @@ pub fn run_many_on<O: Observer>(
         .collect()
 }
 
-/// One fixed-step run at the scenario's step, without its accuracy: what
-/// [`accuracy`]'s tries are made of.
-pub(crate) fn run_fixed_on(
+/// One fixed-step run at the scenario's step, without its accuracy (`Outcome::accuracy`
+/// is `None`, and no companion runs): what [`accuracy`]'s tries are made of, and what a
+/// run cost before issue 19 (the benchmarks compare with it).
+pub fn run_fixed_on(
     kernel: Kernel,
     scenario: &ValidScenario,
     observer: &mut impl Observer,
