@@ -462,15 +462,16 @@ impl StudyRunner {
             tracing::info!(study = %id, "study finished");
             return Ok(());
         };
-        let finished: Vec<(Vec<Option<Value>>, MemberResult)> = self
-            .store
-            .finished(id)
-            .await?
+        // The last round before the members it is computed from: `add_round` adds the
+        // next only if neither has moved since.
+        let max_round = self.store.last_round(id).await?;
+        let rows = self.store.finished(id).await?;
+        let seen = rows.len();
+        let finished: Vec<(Vec<Option<Value>>, MemberResult)> = rows
             .into_iter()
             .filter_map(|m| Some((m.values(), serde_json::from_str(m.result.as_deref()?).ok()?)))
             .collect();
         let probes = study.probes.unwrap_or(1).max(1) as u32;
-        let max_round = self.store.last_round(id).await?;
         let round = boundary::next_round(&spec, probes, self.max_members, &finished);
         if round.members.is_empty() {
             let findings: Vec<_> = round.findings.into_iter().flatten().collect();
@@ -480,7 +481,11 @@ impl StudyRunner {
             return Ok(());
         }
         let members: Vec<String> = round.members.iter().map(|v| values_text(v)).collect();
-        if self.store.add_round(id, max_round + 1, &members).await? {
+        if self
+            .store
+            .add_round(id, max_round + 1, seen, &members)
+            .await?
+        {
             self.wake.wake();
         }
         Ok(())

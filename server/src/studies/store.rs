@@ -656,19 +656,29 @@ impl StudyStore {
         .await?)
     }
 
-    /// Adds boundary round `round` (members numbered from `first_idx`) unless it exists:
-    /// two workers that finish a round's last members at once add it once.
-    pub async fn add_round(&self, id: &str, round: i64, members: &[String]) -> StoreResult<bool> {
+    /// Adds boundary round `round` (members numbered after the last) if the study is still
+    /// as the round was computed from: `round` − 1 its last round, `finished` members
+    /// finished and none queued or running. Otherwise nothing, and false: two workers that
+    /// finish a round's last members at once add it once, and one that read the members
+    /// before the other added the round (and perhaps ran it) cannot add a stale copy of it.
+    pub async fn add_round(
+        &self,
+        id: &str,
+        round: i64,
+        finished: usize,
+        members: &[String],
+    ) -> StoreResult<bool> {
         let mut tx = self.writer.begin_with("BEGIN IMMEDIATE").await?;
-        let (exists, next_idx): (i64, i64) = sqlx::query_as(
-            "SELECT coalesce(sum(round = ?1), 0), coalesce(max(idx) + 1, 0) FROM study_members \
-             WHERE study_id = ?2",
+        let (last, done, open, next_idx): (i64, i64, i64, i64) = sqlx::query_as(
+            "SELECT coalesce(max(round), 0), \
+             coalesce(sum(status IN ('succeeded', 'failed')), 0), \
+             coalesce(sum(status IN ('queued', 'running')), 0), \
+             coalesce(max(idx) + 1, 0) FROM study_members WHERE study_id = ?",
         )
-        .bind(round)
         .bind(id)
         .fetch_one(&mut *tx)
         .await?;
-        if exists > 0 {
+        if last != round - 1 || done != finished as i64 || open > 0 {
             return Ok(false);
         }
         insert_members(&mut tx, id, round, next_idx, members).await?;
