@@ -3,7 +3,7 @@
 
 import * as api from "./api.js";
 import { h, jobTitle, routedView } from "./dom.js";
-import { flatten, metricLabel, metricValue, orderedMetrics, verdictBadge, verdictMargin } from "./metrics.js";
+import { accuracyMetrics, flatten, metricLabel, metricValue, orderedMetrics, verdictBadge, verdictMargin } from "./metrics.js";
 import { createPlot, destroyPlots, seriesColour, uPlot, widthOf } from "./plots.js";
 import * as routes from "./routes.js";
 
@@ -105,7 +105,7 @@ function jobHeader(jobs) {
 }
 
 function metricsTable(jobs) {
-  const perJob = jobs.map((j) => new Map(orderedMetrics(j.metrics)));
+  const perJob = jobs.map((j) => new Map(orderedMetrics({ ...j.metrics, ...accuracyMetrics(j.accuracy) })));
   const paths = unionOfKeys(perJob);
   const verdictNames = [...new Set(jobs.flatMap((j) => (j.verdicts || []).map((v) => v.name)))];
   return h(

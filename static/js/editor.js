@@ -237,7 +237,8 @@ export const render = routedView(async (container, _params, life) => {
     }
   }
 
-  function numberField(path, label, hint) {
+  /** A number at `path`; with `optional`, a blank field removes the key (the server's default applies). */
+  function numberField(path, label, hint, { optional = false } = {}) {
     const id = nextId("f");
     const errId = nextId("err");
     const input = h("input", {
@@ -249,8 +250,10 @@ export const render = routedView(async (container, _params, life) => {
       "aria-describedby": errId,
       oninput: () => {
         const v = input.valueAsNumber;
-        input.classList.toggle("invalid", !Number.isFinite(v));
-        if (Number.isFinite(v)) {
+        const blank = optional && input.value === "" && !input.validity.badInput;
+        input.classList.toggle("invalid", !blank && !Number.isFinite(v));
+        if (blank) unset(state.scenario, path);
+        else if (Number.isFinite(v)) {
           set(state.scenario, path, v);
           if (path === "duration_s") updatePreviews();
         }
@@ -431,6 +434,13 @@ export const render = routedView(async (container, _params, life) => {
             h("legend", {}, "Run and hydraulics"),
             numberField("duration_s", "Duration (s)"),
             numberField("hydraulics.leakage_coefficient", "Leakage coefficient K (m³/(s·Pa))", "default 2e-12; 3× for a worn pump"),
+          ),
+          h(
+            "fieldset",
+            { class: "card solver" },
+            h("legend", {}, "Solver"),
+            numberField("solver.tolerance_hz", "Frequency tolerance (Hz)", "default 0.01; the step is chosen to meet it", { optional: true }),
+            numberField("solver.step_s", "Fixed step (s)", "blank = chosen from the tolerance", { optional: true }),
           ),
           h(
             "fieldset",

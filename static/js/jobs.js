@@ -1,9 +1,11 @@
-// The job list in the sidebar: status, live progress (SSE), run time, cancel, delete and the
-// selection for comparison. This module owns every EventSource, so a job is watched once
-// however many views show it; other views hear about changes through `onJobChange`.
+// The job list in the sidebar: status, live progress (SSE), run time, the estimated error,
+// cancel, delete and the selection for comparison. This module owns every EventSource, so a
+// job is watched once however many views show it; other views hear about changes through
+// `onJobChange`.
 
 import * as api from "./api.js";
 import { formatDuration, h, jobTitle, runSeconds } from "./dom.js";
+import { formatError, formatSetting } from "./metrics.js";
 import * as routes from "./routes.js";
 import * as session from "./session.js";
 
@@ -216,6 +218,7 @@ function render(job) {
   box.setAttribute("aria-label", `select ${title} for comparison`);
   if (box.disabled && selected.delete(job.id)) box.checked = false;
   li.querySelector(".meta").textContent = meta(job);
+  showAccuracy(li.querySelector(".accuracy"), job.accuracy);
   const cancelButton = li.querySelector(".cancel");
   cancelButton.hidden = api.isTerminal(job.status);
   session.applyGuard(cancelButton, session.jobReason(job, "cancel"));
@@ -235,6 +238,15 @@ function meta(job) {
   const ran = runSeconds(job);
   if (ran !== null && ran !== undefined) parts.push(`ran ${formatDuration(ran)}`);
   return parts.join(" · ");
+}
+
+/** The estimated error, marked when outside the tolerance; blank for a job without accuracy. */
+function showAccuracy(slot, accuracy) {
+  slot.textContent = accuracy ? formatError(accuracy.estimated_error_hz) : "";
+  slot.classList.toggle("fail", accuracy?.within_tolerance === false);
+  slot.title = accuracy
+    ? `estimated frequency error: ${accuracy.within_tolerance ? "within" : "outside"} the tolerance ${formatSetting(accuracy.tolerance_hz)} Hz, step ${formatSetting(accuracy.step_s)} s (${accuracy.step_source})`
+    : "";
 }
 
 function insertSorted(li, job) {
@@ -261,7 +273,7 @@ function buildItem(job) {
   return h(
     "li",
     { dataset: { id } },
-    h("div", { class: "job-row" }, box, h("a", { class: "job-title", href: routes.job(id) })),
+    h("div", { class: "job-row" }, box, h("a", { class: "job-title", href: routes.job(id) }), h("span", { class: "accuracy" })),
     h("progress", { max: 1, value: 0 }),
     h(
       "div",

@@ -1,5 +1,5 @@
 // One job: its state while it runs, then the synchronised plots with bands and markers,
-// metrics, verdicts and disturbances; zooming refetches the window at higher resolution.
+// metrics, the result's accuracy, verdicts and disturbances; zooming refetches the window at higher resolution.
 
 import * as api from "./api.js";
 import { runAgainButton, scenarioLink } from "./archive-widgets.js";
@@ -7,7 +7,7 @@ import { CHARACTERISTIC_PLOTS, renderCharacteristic } from "./characteristic.js"
 import { copyText, formatDuration, formatTime, h, jobTitle, routedView, runSeconds, titledCard } from "./dom.js";
 import { openInEditor } from "./editor.js";
 import { cancel, onJobChange, remove, track } from "./jobs.js";
-import { metricRows, verdictList } from "./metrics.js";
+import { accuracyCard, metricRows, verdictList } from "./metrics.js";
 import { createPlot, cssVar, destroyPlots, formatNumber, registry, widthOf } from "./plots.js";
 import { provenanceCard } from "./recordings.js";
 import * as routes from "./routes.js";
@@ -180,6 +180,7 @@ function renderTransient(body, job, life) {
     { class: "results", "aria-label": "Metrics and verdicts" },
     verdictList(job.verdicts || [], (t) => load(Math.max(0, t - 1), Math.min(duration, t + 1))),
     metricRows(job.metrics || {}),
+    accuracyCard(job.accuracy),
     disturbanceTable(job.disturbances || []),
     provenanceCard(job.scenario),
   );

@@ -1,9 +1,10 @@
-// A study's member table: sortable by any column, filtered by text, status, verdict and the
-// plots' brushes, paged; the study's extremes highlighted; members selected for the compare
-// view; each row opens its member.
+// A study's member table: sortable by any column (the chosen metric, and each member's step
+// and estimated error), filtered by text, status, verdict and the plots' brushes, paged; the
+// study's extremes highlighted; members selected for the compare view; each row opens its
+// member.
 
 import { h } from "./dom.js";
-import { metricLabel, metricValue } from "./metrics.js";
+import { ACCURACY_METRICS, metricLabel, metricValue } from "./metrics.js";
 import { formatNumber } from "./plots.js";
 import { withUnit } from "./studies-define.js";
 import { passedOf, valueOf } from "./studies-plots.js";
@@ -59,6 +60,7 @@ export function memberTable(container, spec) {
     { key: "status", label: "status", value: (m) => m.status, show: (m) => h("span", { class: `badge status-${m.status}` }, m.status) },
     ...spec.verdicts.map((v) => ({ key: `${v}_margin`, label: v, value: (m) => valueOf(m, `${v}_margin`), show: (m) => verdictCell(m, v) })),
     { key: spec.metric, label: spec.metric.endsWith("_margin") ? `${spec.metric.replace(/_margin$/, "")} margin` : metricLabel(spec.metric), value: (m) => valueOf(m, spec.metric), show: (m) => (spec.metric.endsWith("_margin") ? shown(valueOf(m, spec.metric)) : metricValue(spec.metric, valueOf(m, spec.metric))) },
+    ...ACCURACY_METRICS.map((key) => ({ key, label: metricLabel(key), value: (m) => valueOf(m, key), show: (m) => metricValue(key, valueOf(m, key)) })),
     { key: "trace", label: "trace", value: (m) => (m.job_id ? 1 : 0), show: (m) => (m.job_id ? "kept" : "not kept") },
   ].filter((c, i, all) => all.findIndex((d) => d.key === c.key) === i);
 

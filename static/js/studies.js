@@ -7,7 +7,7 @@
 import * as api from "./api.js";
 import { formatTime, h, routedView, titledCard } from "./dom.js";
 import { onJobChange, track } from "./jobs.js";
-import { metricLabel, metricUnit } from "./metrics.js";
+import { formatError, metricLabel, metricUnit } from "./metrics.js";
 import { formatNumber } from "./plots.js";
 import * as routes from "./routes.js";
 import * as session from "./session.js";
@@ -172,7 +172,22 @@ async function renderStudy(container, params, life) {
         ` · ${c.cancelled} cancelled`,
       ),
       h("p", { class: "study-verdicts", id: "study-verdicts" }, ...Object.entries(study.verdicts || {}).flatMap(([name, pf]) => [h("span", { class: "verdict-count", dataset: { verdict: name, passed: pf.passed, failed: pf.failed } }, h("strong", {}, name), ` ${pf.passed} passed, ${pf.failed} failed`), " "])),
+      leastAccurate(),
       h("div", { class: "actions" }, running ? cancelButton : null, removeButton, refused),
+    );
+  }
+
+  /** The member with the largest estimated error, from the study's extremes (none before one has run). */
+  function leastAccurate() {
+    const worst = study.extremes?.["accuracy.estimated_error_hz"]?.max;
+    if (!worst) return null;
+    const member = members.find((m) => m.index === worst.member);
+    return h(
+      "p",
+      { class: "study-accuracy", id: "study-accuracy", dataset: { member: worst.member, value: worst.value } },
+      "Least accurate: ",
+      member ? h("button", { type: "button", class: "link", onclick: () => openMember(member) }, `member ${worst.member}`) : `member ${worst.member}`,
+      `, estimated error ${formatError(worst.value)}`,
     );
   }
 
