@@ -156,7 +156,7 @@ pub(crate) async fn open_editor(session: &Session, server: &TestServer) {
         .await;
 }
 
-async fn choose_preset(session: &Session, name: &str) {
+pub(crate) async fn choose_preset(session: &Session, name: &str) {
     let option = session
         .find(&format!("#preset option[value=\"{name}\"]"))
         .await;

@@ -9,6 +9,7 @@ mod harness;
 mod access;
 mod admission;
 mod browser;
+mod browser_accuracy;
 mod browser_recordings;
 mod browser_studies;
 mod cli;
