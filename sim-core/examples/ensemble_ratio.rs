@@ -1,8 +1,9 @@
 //! The ensemble kernel's throughput against one run after another, as a ratio measured in
 //! one process: `cargo run --release -p sim-core --example ensemble_ratio -- [SECONDS]
 //! [MEMBERS]` (defaults: the whole 40-s `b737-mission`, 64 members varying leakage and kp,
-//! ripple on). The criterion benchmark `ensemble` measures the same; this is the quick
-//! look, kernel by kernel.
+//! ripple on; `STEP=1e-4` before it: at that `solver.step_s` instead of the preset's). The
+//! criterion benchmark `ensemble` measures the same; this is the quick look, kernel by
+//! kernel, with the time a lane-step takes (a scenario's step, in lanes or alone).
 
 use std::time::Instant;
 
@@ -24,7 +25,19 @@ fn main() {
     args.retain(|a| !a.starts_with("--"));
     let seconds: f64 = args.first().map_or(40.0, |a| a.parse().expect("SECONDS"));
     let count: usize = args.get(1).map_or(64, |a| a.parse().expect("MEMBERS"));
-    let members = b737_members(seconds, count);
+    let mut members = b737_members(seconds, count);
+    let mut step_s = members[0].scenario().solver.step_s;
+    if let Ok(step) = std::env::var("STEP") {
+        step_s = step.parse().expect("STEP, s");
+        members = members
+            .iter()
+            .map(|member| {
+                let mut s = member.scenario().clone();
+                s.solver.step_s = step_s;
+                s.validate().expect("valid at STEP")
+            })
+            .collect();
+    }
     let refs: Vec<&ValidScenario> = members.iter().collect();
     let mut kernels = if fused_only {
         vec![]
@@ -54,13 +67,16 @@ fn main() {
             ensemble = ensemble.min(begin.elapsed().as_secs_f64());
         }
         let simulated = seconds * count as f64;
+        let ns_per_step = |s: f64| s * 1e9 / (simulated / step_s);
         println!(
-            "{} ×{}: one by one {one_by_one:.3} s ({:.0}× real time), ensemble {ensemble:.3} s \
-             ({:.0}× real time): {:.2}×",
+            "{} ×{}, step {step_s:e} s: one by one {one_by_one:.3} s ({:.0}× real time, {:.1} ns \
+             a step), ensemble {ensemble:.3} s ({:.0}× real time, {:.1} ns a lane-step): {:.2}×",
             kernel.name(),
             lanes_for(kernel),
             simulated / one_by_one,
+            ns_per_step(one_by_one),
             simulated / ensemble,
+            ns_per_step(ensemble),
             one_by_one / ensemble
         );
     }

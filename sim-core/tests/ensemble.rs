@@ -101,6 +101,45 @@ fn every_preset_in_a_lane_equals_its_single_run() {
     }
 }
 
+/// `b737-mission` at the 0.1-ms step, as a study's member: the leakage and kp scaled and
+/// its N2 profile scaled by `n2`, so that each member's pump turns at its own speed.
+fn b737_at_1e4(leakage: f64, kp: f64, n2: f64) -> Scenario {
+    let mut s = member(
+        preset("b737-mission").expect("preset exists").scenario,
+        leakage,
+        kp,
+    );
+    for point in &mut s.engine.n2_rpm {
+        point[1] *= n2;
+    }
+    s.solver.step_s = 1e-4;
+    s
+}
+
+#[test]
+fn lanes_that_split_their_steps_at_different_cusps_equal_their_single_runs() {
+    // At the 0.1-ms step about a quarter of a member's steps hold a cusp of the ripple,
+    // which the single run splits there; with their own leakage and N2 the members' pumps
+    // and motors reach their cusps at different steps, so in most steps some lanes split
+    // and the others do not (the unit test `lanes_split_apart_at_the_tenth_of_a_ms_step`
+    // counts them). The whole mission: its ramps, its load steps, the cusps at every
+    // speed from 8500 to 15183 rpm.
+    let batch: Vec<(String, ValidScenario, Option<f64>)> = (0..6)
+        .map(|k| {
+            let k = f64::from(k);
+            let (leakage, kp, n2) = (0.8 + 0.15 * k, 1.2 - 0.08 * k, 0.985 + 0.006 * k);
+            (
+                format!("b737-mission at 1e-4 s, leakage ×{leakage} kp ×{kp} N2 ×{n2}"),
+                valid(b737_at_1e4(leakage, kp, n2)),
+                None,
+            )
+        })
+        .collect();
+    for kernel in kernels() {
+        assert_batch_agrees(kernel, &batch);
+    }
+}
+
 /// A short test-stand run: 0.3 s of the `test-stand` preset's engine and load.
 fn short(duration_s: f64) -> Scenario {
     let mut s = preset("test-stand").expect("preset exists").scenario;
@@ -187,14 +226,15 @@ fn a_batch_of_different_ripple_series_is_grouped() {
 }
 
 /// A short scenario anywhere a study's member may be: leakage, gains, the load, the
-/// engine's ramp, the duration, the step and the output interval.
+/// engine's ramp, the duration, the step and the output interval. At every step some of
+/// its steps hold a cusp of the ripple (one in forty at 10 µs, one in four at 0.1 ms).
 fn members() -> impl Strategy<Value = Scenario> {
     (
         (0.5f64..2.5, 0.5f64..1.5, 0.0f64..2.0, 0.0f64..2.0),
         (0.0f64..80.0, 8_000.0f64..12_000.0, 0.0f64..0.1),
         (
             1u32..40,
-            prop_oneof![Just(1e-5), Just(2e-5), Just(5e-6)],
+            prop_oneof![Just(1e-5), Just(2e-5), Just(5e-6), Just(1e-4)],
             1u32..30,
         ),
     )

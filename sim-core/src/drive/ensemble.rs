@@ -531,6 +531,29 @@ impl<const L: usize> PlantLanes<L> {
         into_stop.select(zero, rate)
     }
 
+    /// Lane by lane, whether the step from y, with the inputs `start` at its start, may
+    /// hold a cusp of the ripple: whether the pump's or the motor's angle, turning 1.5 h at
+    /// its start speed, would leave [0, period). That is [`Ripple::cusp_within`]'s first
+    /// test by the same operations, so a lane it passes over has no cusp in its step;
+    /// [`Plant::cusps_within`] tells of the others (the test
+    /// `a_lane_passed_over_has_no_cusp` holds it to that).
+    #[inline(always)]
+    pub fn may_cross_cusps(
+        &self,
+        ripple: &Ripple,
+        y: &StateLanes<L>,
+        start: &InputLanes<L>,
+    ) -> Mask<L> {
+        // Twice half the period: the period, exactly.
+        let period = F64s::splat(2.0 * ripple.half_period());
+        let reach = F64s::splat(1.5) * self.h;
+        let stays = |theta: F64s<L>, omega: F64s<L>| {
+            let end = theta + reach * omega;
+            end.lt(period).and(end.ge(F64s::ZERO))
+        };
+        !stays(y.theta_p, self.pump_ratio * start.omega_in).and(stays(y.theta_m, y.omega_m))
+    }
+
     /// Lane by lane, whether the state is finite and |p| within ten relief settings
     /// ([`check_stable`](crate::sim)'s test, on p and ω_m for the same reasons).
     #[allow(clippy::eq_op)] // v − v is the finiteness test
@@ -627,5 +650,77 @@ impl<const L: usize> FlowLanes<L> {
             viscous: self.viscous.0[i],
             windage: self.windage.0[i],
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Scenario;
+
+    /// Every lane whose step `Plant::cusps_within` splits, `may_cross_cusps` flags, and it
+    /// passes over most of the others: angles all over the period (and near its ends),
+    /// turning forward and back, speeding up and slowing down, at steps from 1 µs to
+    /// 0.2 ms, 7 and 9 pistons.
+    #[test]
+    fn a_lane_passed_over_has_no_cusp() {
+        let (mut split, mut flagged, mut lanes_seen) = (0, 0, 0);
+        for pistons in [7, 9] {
+            let mut s = Scenario::default();
+            s.hydraulics.pistons = pistons;
+            s.drive.pump_ratio = 1.2;
+            let plant = Plant::new(&s);
+            let period = plant.ripple.period();
+            let mut plants = PlantLanes::<4>::default();
+            let steps = [1e-6, 1e-5, 1e-4, 2e-4];
+            for (i, h) in steps.into_iter().enumerate() {
+                plants.set(i, &plant, h);
+            }
+            for k in 1..400 {
+                // Angles spread over (0, period), more of them near its ends.
+                let u = f64::from(k) / 400.0;
+                let theta = period * (0.5 - 0.5 * (std::f64::consts::PI * u).cos());
+                for (omega_in, omega_m, alpha_in) in [
+                    (600.0, 300.0, 0.0),
+                    (900.0, -250.0, 4_000.0),
+                    (450.0, 0.0, -9_000.0),
+                    (1_200.0, 1_500.0, 0.0),
+                    // An input so fast to speed up that at the longer steps the pump
+                    // reaches a cusp its start speed alone would not.
+                    (450.0, 0.0, 3.0e6),
+                ] {
+                    let mut y = StateLanes::<4>::ZERO;
+                    let mut start = InputLanes::<4>::ZERO;
+                    let mut state = State::zeros();
+                    state[THETA_P] = theta;
+                    state[THETA_M] = period - theta;
+                    state[OMEGA_M] = omega_m;
+                    for i in 0..4 {
+                        y.set(i, &state);
+                        start.set(i, omega_in, alpha_in, 0.0);
+                    }
+                    let may = plants.may_cross_cusps(&plant.ripple, &y, &start);
+                    for (i, h) in steps.into_iter().enumerate() {
+                        let cusps = plant.cusps_within(&y.get(i), omega_in, alpha_in, h);
+                        lanes_seen += 1;
+                        flagged += usize::from(may.0[i]);
+                        if cusps[0] < h {
+                            split += 1;
+                            assert!(
+                                may.0[i],
+                                "{pistons} pistons, h = {h}, θ = {theta}, ω_in = {omega_in}, \
+                                 ω_m = {omega_m}: a cusp at {cusps:?} passed over"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+        // The sweep met cusps, and the test let through few lanes without one.
+        assert!(split > 100, "{split} split lanes");
+        assert!(
+            flagged < 2 * split,
+            "{flagged} flagged for {split} split of {lanes_seen}"
+        );
     }
 }

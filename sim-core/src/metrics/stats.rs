@@ -103,10 +103,14 @@ impl<const L: usize> StatsLanes<L> {
 
     /// Lane i as [`Stats::new`] leaves it, for a run of step `step_s`.
     pub fn reset(&mut self, i: usize, step_s: f64) {
-        let fresh = Stats::new(step_s);
-        let [max_f, max_neg_f] = fresh.extremes.to_array();
-        let [sum_f, sum_e2] = fresh.sums.to_array();
-        let [max_e, max_p] = fresh.peaks.to_array();
+        self.set(i, &Stats::new(step_s));
+    }
+
+    /// Puts `stats` in lane i: [`StatsLanes::lane`] undone.
+    pub fn set(&mut self, i: usize, stats: &Stats) {
+        let [max_f, max_neg_f] = stats.extremes.to_array();
+        let [sum_f, sum_e2] = stats.sums.to_array();
+        let [max_e, max_p] = stats.peaks.to_array();
         for (lanes, value) in [
             (&mut self.max_frequency, max_f),
             (&mut self.max_neg_frequency, max_neg_f),
@@ -114,12 +118,12 @@ impl<const L: usize> StatsLanes<L> {
             (&mut self.sum_error2, sum_e2),
             (&mut self.max_abs_error, max_e),
             (&mut self.max_abs_pressure, max_p),
-            (&mut self.max_abs_x, fresh.max_abs_x),
-            (&mut self.sixth_step_s, fresh.sixth_step_s),
+            (&mut self.max_abs_x, stats.max_abs_x),
+            (&mut self.sixth_step_s, stats.sixth_step_s),
         ] {
             lanes.0[i] = value;
         }
-        self.energy.set(i, &PowerPairs::default().to_flows());
+        self.energy.set(i, &stats.energy.to_flows());
     }
 
     /// [`Stats::observe`] in every lane.
@@ -175,7 +179,8 @@ mod tests {
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(64))]
 
-        /// Each lane of `StatsLanes` is, to the bit, the `Stats` fed that lane's values.
+        /// Each lane of `StatsLanes` is, to the bit, the `Stats` fed that lane's values,
+        /// and `set` puts a `Stats` in a lane as it is.
         #[test]
         fn stats_lanes_are_stats_lane_by_lane(
             rows in proptest::collection::vec(
@@ -219,6 +224,10 @@ mod tests {
                     v
                 };
                 prop_assert_eq!(bits(&lane), bits(stats), "lane {}", i);
+                // And a lane put back is the same lane.
+                let mut copy = StatsLanes::<4>::new();
+                copy.set(i, &lane);
+                prop_assert_eq!(bits(&copy.lane(i)), bits(stats), "lane {} put back", i);
             }
         }
     }

@@ -5,19 +5,25 @@
 //! step, duration and output interval.
 //!
 //! What every lane does at every step is vector code: the inputs from the profiles' lines,
-//! the statistics, the drive's step, the stability check. What a lane does at its own
-//! events (a GCU tick, a trace sample, a progress report, its end) is its scalar code;
+//! the statistics, the drive's step, the stability check. A step that holds a cusp of the
+//! ripple the single run splits there (`parts::split_step`); a lane whose step does is
+//! stepped by that same scalar code, from its state at the step's start, in place of the
+//! vector step (at the 10-µs step about one lane-step in forty). What a lane does at its
+//! own events (a GCU tick, a trace sample, a progress report, its end) is its scalar code;
 //! the loop steps all lanes in lockstep up to the nearest event of any lane, then serves
 //! the lanes whose event it is. The monitor's per-step judges, which nothing in the run
 //! reads back, see each lane's steps a record block at a time (`Member::replay`), in
 //! the order the single run shows them. A lane that ends, fails or is cancelled takes the
 //! next scenario of the batch.
 
-use super::parts::{Events, Gcu, Prepared, Start, finish, progress_every, report, unstable};
+use super::parts::{
+    Events, Gcu, Prepared, Start, at, finish, progress_every, report, split_step, unstable,
+};
 use super::{Kernel, Outcome, SimError};
 use crate::Observer;
 use crate::drive::ensemble::{InputLanes, PlantLanes, StateLanes};
 use crate::drive::{Load, State};
+use crate::hydraulics::Ripple;
 use crate::metrics::{Monitor, StatsLanes};
 use crate::numerics::f64s::{F64s, Mask};
 use crate::numerics::lanes::{MulAdd, Separate};
@@ -149,6 +155,11 @@ fn ensemble<M: MulAdd, O: Observer, const L: usize>(
         .map(|&i| Prepared::new(batch.scenarios[i]))
         .collect();
     let ripple = prepared[0].plant.ripple;
+    // Without ripple there are no cusps, and no step is split.
+    let ripple_on = batch.scenarios[batch.members[0]]
+        .scenario()
+        .hydraulics
+        .ripple;
     let mut queue = batch.members.iter().zip(&prepared);
     let idle = Idle::new();
 
@@ -206,8 +217,13 @@ fn ensemble<M: MulAdd, O: Observer, const L: usize>(
         let mut taken = 0;
         while taken < run {
             records.push(lanes.observe());
-            lanes.inputs(m, &mut members);
-            let stable = lanes.step(m, &ripple);
+            let splits = if ripple_on {
+                lanes.splits(&ripple, &members)
+            } else {
+                Splits::NONE
+            };
+            lanes.inputs(m, &mut members, splits.lanes);
+            let stable = lanes.step(m, &ripple, &mut members, &splits);
             taken += 1;
             if !stable.all() {
                 for (i, slot) in members.iter_mut().enumerate() {
@@ -232,6 +248,21 @@ fn ensemble<M: MulAdd, O: Observer, const L: usize>(
             records.clear();
         }
     }
+}
+
+/// The lanes whose next step holds a cusp of the ripple, and the cusps' times from the
+/// step's start ([`Plant::cusps_within`](crate::drive::Plant::cusps_within)): the single
+/// run splits such a step there, and so does the lane.
+struct Splits<const L: usize> {
+    lanes: Mask<L>,
+    cusps: [[f64; 2]; L],
+}
+
+impl<const L: usize> Splits<L> {
+    const NONE: Splits<L> = Splits {
+        lanes: Mask([false; L]),
+        cusps: [[0.0; 2]; L],
+    };
 }
 
 /// What every lane holds, as vectors: the drive, the state, the inputs at the step's
@@ -303,12 +334,43 @@ impl<const L: usize> Lanes<L> {
         }
     }
 
+    /// Which lanes' next steps hold a cusp of the ripple, and where: the vector test that
+    /// rules most lanes out, then the single run's own search in the lanes it leaves.
+    #[inline(always)]
+    fn splits(&self, ripple: &Ripple, members: &[Option<Member>; L]) -> Splits<L> {
+        let mut splits = Splits::NONE;
+        let start = &self.inputs[0];
+        let may = self
+            .plants
+            .may_cross_cusps(ripple, &self.y, start)
+            .and(!self.idle);
+        if may.any() {
+            for (i, slot) in members.iter().enumerate() {
+                if let Some(member) = slot
+                    && may.0[i]
+                {
+                    let h = self.plants.h().0[i];
+                    let cusps = member.prepared.plant.cusps_within(
+                        &self.y.get(i),
+                        start.omega_in.0[i],
+                        start.alpha_in.0[i],
+                        h,
+                    );
+                    splits.lanes.0[i] = cusps[0] < h;
+                    splits.cusps[i] = cusps;
+                }
+            }
+        }
+        splits
+    }
+
     /// The inputs at the middle and the end of every lane's next step, and those the step
     /// after starts from (`InputSchedule::step`): from the lines where both times lie
     /// inside the lane's span, which is nearly always, and elsewhere from the lane's
-    /// cursors, which also give its next lines.
+    /// cursors, which also give its next lines. Not for the lanes in `split`: their
+    /// parts take their own inputs from their cursors, as the single run's do.
     #[inline(always)]
-    fn inputs<M: MulAdd>(&mut self, m: M, members: &mut [Option<Member>; L]) {
+    fn inputs<M: MulAdd>(&mut self, m: M, members: &mut [Option<Member>; L], split: Mask<L>) {
         let h = self.plants.h();
         let t_mid = self.t + h * 0.5;
         let t_end = (self.steps_done + 1.0) * h;
@@ -326,7 +388,7 @@ impl<const L: usize> Lanes<L> {
         };
         self.next = self.inputs[2];
         self.n2_next = n2_end;
-        let covered = self.lines.cover(t_mid, t_end).or(self.idle);
+        let covered = self.lines.cover(t_mid, t_end).or(self.idle).or(split);
         if !covered.all() {
             for (i, slot) in members.iter_mut().enumerate() {
                 if let Some(member) = slot
@@ -347,19 +409,79 @@ impl<const L: usize> Lanes<L> {
     }
 
     /// Every lane's step, its energy, and the clock on to its end; whether each lane's
-    /// state stayed stable (MODEL.md §6).
+    /// state stayed stable (MODEL.md §6). The lanes in `splits` by the single run's split
+    /// step, the others by the vector step.
     #[inline(always)]
-    fn step<M: MulAdd>(&mut self, m: M, ripple: &crate::hydraulics::Ripple) -> Mask<L> {
+    fn step<M: MulAdd>(
+        &mut self,
+        m: M,
+        ripple: &Ripple,
+        members: &mut [Option<Member>; L],
+        splits: &Splits<L>,
+    ) -> Mask<L> {
+        #[cfg(test)]
+        tests::tap_splits(splits.lanes, self.idle);
+        // The lanes that split step from their state and statistics at the step's start.
+        let at_start = if splits.lanes.any() {
+            Some((self.y, self.stats))
+        } else {
+            None
+        };
         let [start, mid, end] = &self.inputs;
         let flows = self
             .plants
             .rk4_step(m, ripple, &mut self.y, self.x_cmd, [start, mid, end]);
         self.stats.add_energy(&flows);
+        if let Some((y, stats)) = at_start {
+            self.split(m, members, splits, &y, &stats);
+        }
         self.inputs[0] = self.next;
         self.n2 = self.n2_next;
         self.steps_done = self.steps_done + 1.0;
         self.t = self.steps_done * self.plants.h();
         self.plants.stable(&self.y).or(self.idle)
+    }
+
+    /// The lanes in `splits` stepped from `y` and `stats`, their state and statistics at
+    /// the step's start, as the single run steps them: split at their cusps
+    /// (`split_step`, on the lane's own plant and cursors). Their state, energy, next
+    /// inputs and lines replace the vector step's.
+    #[inline(always)]
+    fn split<M: MulAdd>(
+        &mut self,
+        m: M,
+        members: &mut [Option<Member>; L],
+        splits: &Splits<L>,
+        y_start: &StateLanes<L>,
+        stats_start: &StatsLanes<L>,
+    ) {
+        for (i, slot) in members.iter_mut().enumerate() {
+            let Some(member) = slot else { continue };
+            if !splits.lanes.0[i] {
+                continue;
+            }
+            let h = self.plants.h().0[i];
+            // The single run's clock: t_end = (n + 1)·h.
+            let t_end = (self.steps_done.0[i] + 1.0) * h;
+            let start = at(self.start(i), self.x_cmd.0[i]);
+            let mut y = y_start.get(i);
+            let mut stats = stats_start.lane(i);
+            let (n2, omega_in, alpha_in, power) = split_step(
+                m,
+                &member.prepared.plant,
+                &mut member.profiles,
+                &mut y,
+                &mut stats,
+                &start,
+                (self.t.0[i], t_end, h),
+                splits.cusps[i],
+            );
+            self.y.set(i, &y);
+            self.stats.set(i, &stats);
+            self.next.set(i, omega_in, alpha_in, power);
+            self.n2_next.0[i] = n2;
+            self.lines.set(i, member.profiles.lines());
+        }
     }
 }
 
@@ -593,5 +715,80 @@ fn observe<const L: usize>(monitor: &mut Monitor, records: &[Observed<L>], n0: u
             r.error.0[i],
             r.x.0[i],
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::cell::Cell;
+
+    use super::*;
+    use crate::numerics::lanes::Fused;
+    use crate::{NullObserver, Scenario, preset};
+
+    thread_local! {
+        /// (lane-steps, those split, steps in which some lanes split and some not), counted
+        /// on this thread (each test runs on its own).
+        static SPLITS: Cell<(u64, u64, u64)> = const { Cell::new((0, 0, 0)) };
+    }
+
+    /// The loop's test hook: which of the lanes with a scenario split this step.
+    pub(super) fn tap_splits<const L: usize>(split: Mask<L>, idle: Mask<L>) {
+        let running = idle.0.iter().filter(|idle| !**idle).count() as u64;
+        let split = split.0.iter().filter(|split| **split).count() as u64;
+        SPLITS.with(|counts| {
+            let (steps, splits, apart) = counts.get();
+            counts.set((
+                steps + running,
+                splits + split,
+                apart + u64::from(split > 0 && split < running),
+            ));
+        });
+    }
+
+    /// A second of `b737-mission` at the 0.1-ms step, leakage, kp and N2 scaled, as the
+    /// batch of `tests/ensemble.rs`'s
+    /// `lanes_that_split_their_steps_at_different_cusps_equal_their_single_runs`.
+    fn member(k: u32) -> ValidScenario {
+        let k = f64::from(k);
+        let mut s: Scenario = preset("b737-mission").expect("preset exists").scenario;
+        s.duration_s = 1.0;
+        s.solver.step_s = 1e-4;
+        s.hydraulics.leakage_coefficient *= 0.8 + 0.15 * k;
+        s.controller.pid.kp *= 1.2 - 0.08 * k;
+        for point in &mut s.engine.n2_rpm {
+            point[1] *= 0.985 + 0.006 * k;
+        }
+        s.validate().expect("valid")
+    }
+
+    #[test]
+    fn lanes_split_apart_at_the_tenth_of_a_ms_step() {
+        // That batch's lanes do split their steps (about a fifth of them in this first
+        // second, at 8500 rpm), and apart: in many steps some lanes split and the others
+        // take the vector step (a third of the steps in two lanes, over half in four).
+        let scenarios: Vec<ValidScenario> = (0..6).map(member).collect();
+        let refs: Vec<&ValidScenario> = scenarios.iter().collect();
+        let mut kernels = vec![Kernel::Separate];
+        if let Some(fused) = Fused::detect() {
+            kernels.push(Kernel::Fused(fused));
+        }
+        for kernel in kernels {
+            SPLITS.set((0, 0, 0));
+            let mut observers: Vec<NullObserver> = refs.iter().map(|_| NullObserver).collect();
+            for outcome in run_many_on(kernel, &refs, &mut observers) {
+                outcome.expect("runs");
+            }
+            let (lane_steps, split, apart) = SPLITS.get();
+            let name = kernel.name();
+            assert_eq!(lane_steps, 6 * 10_000, "{name}");
+            let fraction = split as f64 / lane_steps as f64;
+            assert!((0.1..0.3).contains(&fraction), "{name}: {fraction} split");
+            let vector_steps = lane_steps / lanes_for(kernel) as u64;
+            assert!(
+                apart as f64 > 0.2 * vector_steps as f64,
+                "{name}: {apart} of {vector_steps} steps split apart"
+            );
+        }
     }
 }
