@@ -120,10 +120,10 @@ fn b737_at_1e4(leakage: f64, kp: f64, n2: f64) -> Scenario {
 fn lanes_that_split_their_steps_at_different_cusps_equal_their_single_runs() {
     // At the 0.1-ms step about a quarter of a member's steps hold a cusp of the ripple,
     // which the single run splits there; with their own leakage and N2 the members' pumps
-    // and motors reach their cusps at different steps, so in most steps some lanes split
+    // and motors reach their cusps at different steps, so in many steps some lanes split
     // and the others do not (the unit test `lanes_split_apart_at_the_tenth_of_a_ms_step`
-    // counts them). The whole mission: its ramps, its load steps, the cusps at every
-    // speed from 8500 to 15183 rpm.
+    // counts them). The whole mission: its ramps, its load steps, and cusps at every
+    // speed it runs at.
     let batch: Vec<(String, ValidScenario, Option<f64>)> = (0..6)
         .map(|k| {
             let k = f64::from(k);

@@ -227,6 +227,24 @@ impl<const L: usize> PlantLanes<L> {
         self.h
     }
 
+    /// h/6, lane by lane.
+    #[inline(always)]
+    pub fn sixth(&self) -> F64s<L> {
+        self.sixth
+    }
+
+    /// Lane i's step instead: its length and what the step derives from it (a part of a
+    /// split step, then the whole step again).
+    #[inline(always)]
+    pub fn set_step(&mut self, i: usize, step: &super::StepSize) {
+        self.h.0[i] = step.h;
+        self.half.0[i] = step.half;
+        self.sixth.0[i] = step.sixth;
+        for (lanes, value) in self.lag.iter_mut().zip(step.lag.coefficients()) {
+            lanes.0[i] = value;
+        }
+    }
+
     /// Puts `plant`, stepping by h, in lane i.
     pub fn set(&mut self, i: usize, plant: &Plant, h: f64) {
         let step = plant.step_size(h);
@@ -588,6 +606,19 @@ impl<const L: usize> StateLanes<L> {
         ])
     }
 
+    /// `yes` in the lanes where `mask` holds, `no` elsewhere.
+    #[inline(always)]
+    pub fn select(mask: Mask<L>, yes: &StateLanes<L>, no: &StateLanes<L>) -> StateLanes<L> {
+        StateLanes {
+            p: mask.select(yes.p, no.p),
+            omega_m: mask.select(yes.omega_m, no.omega_m),
+            theta_p: mask.select(yes.theta_p, no.theta_p),
+            theta_m: mask.select(yes.theta_m, no.theta_m),
+            theta_out: mask.select(yes.theta_out, no.theta_out),
+            x: mask.select(yes.x, no.x),
+        }
+    }
+
     /// Puts `y` in lane i.
     pub fn set(&mut self, i: usize, y: &State) {
         self.p.0[i] = y[P];
@@ -605,6 +636,16 @@ impl<const L: usize> InputLanes<L> {
         alpha_in: F64s::ZERO,
         power: F64s::ZERO,
     };
+
+    /// `yes` in the lanes where `mask` holds, `no` elsewhere.
+    #[inline(always)]
+    pub fn select(mask: Mask<L>, yes: &InputLanes<L>, no: &InputLanes<L>) -> InputLanes<L> {
+        InputLanes {
+            omega_in: mask.select(yes.omega_in, no.omega_in),
+            alpha_in: mask.select(yes.alpha_in, no.alpha_in),
+            power: mask.select(yes.power, no.power),
+        }
+    }
 
     /// Puts (ω_in, α_in, P_L) in lane i.
     #[inline(always)]

@@ -3,7 +3,7 @@
 use crate::drive::PowerPairs;
 use crate::drive::ensemble::FlowLanes;
 use crate::numerics::compare::larger;
-use crate::numerics::f64s::F64s;
+use crate::numerics::f64s::{F64s, Mask};
 use crate::numerics::lanes::{f64x2, pair};
 
 /// The statistics every step adds to, whatever the phase, and the energies: the run
@@ -103,14 +103,10 @@ impl<const L: usize> StatsLanes<L> {
 
     /// Lane i as [`Stats::new`] leaves it, for a run of step `step_s`.
     pub fn reset(&mut self, i: usize, step_s: f64) {
-        self.set(i, &Stats::new(step_s));
-    }
-
-    /// Puts `stats` in lane i: [`StatsLanes::lane`] undone.
-    pub fn set(&mut self, i: usize, stats: &Stats) {
-        let [max_f, max_neg_f] = stats.extremes.to_array();
-        let [sum_f, sum_e2] = stats.sums.to_array();
-        let [max_e, max_p] = stats.peaks.to_array();
+        let fresh = Stats::new(step_s);
+        let [max_f, max_neg_f] = fresh.extremes.to_array();
+        let [sum_f, sum_e2] = fresh.sums.to_array();
+        let [max_e, max_p] = fresh.peaks.to_array();
         for (lanes, value) in [
             (&mut self.max_frequency, max_f),
             (&mut self.max_neg_frequency, max_neg_f),
@@ -118,12 +114,12 @@ impl<const L: usize> StatsLanes<L> {
             (&mut self.sum_error2, sum_e2),
             (&mut self.max_abs_error, max_e),
             (&mut self.max_abs_pressure, max_p),
-            (&mut self.max_abs_x, stats.max_abs_x),
-            (&mut self.sixth_step_s, stats.sixth_step_s),
+            (&mut self.max_abs_x, fresh.max_abs_x),
+            (&mut self.sixth_step_s, fresh.sixth_step_s),
         ] {
             lanes.0[i] = value;
         }
-        self.energy.set(i, &stats.energy.to_flows());
+        self.energy.set(i, &PowerPairs::default().to_flows());
     }
 
     /// [`Stats::observe`] in every lane.
@@ -150,6 +146,23 @@ impl<const L: usize> StatsLanes<L> {
         e.relief = e.relief + w * rk4_sums.relief;
         e.viscous = e.viscous + w * rk4_sums.viscous;
         e.windage = e.windage + w * rk4_sums.windage;
+    }
+
+    /// [`Stats::add_part_energy`] in the lanes `to` holds: `sixths` (each lane's part_s/6)
+    /// times the power flows' RK4 sums, a multiply and an add each as there; the other
+    /// lanes keep theirs. A whole step is a part whose sixth is h/6.
+    #[inline(always)]
+    pub fn add_part_energy(&mut self, rk4_sums: &FlowLanes<L>, sixths: F64s<L>, to: Mask<L>) {
+        let add = |energy: &mut F64s<L>, sum: F64s<L>| {
+            *energy = to.select(*energy + sixths * sum, *energy);
+        };
+        let e = &mut self.energy;
+        add(&mut e.input, rk4_sums.input);
+        add(&mut e.output, rk4_sums.output);
+        add(&mut e.leakage, rk4_sums.leakage);
+        add(&mut e.relief, rk4_sums.relief);
+        add(&mut e.viscous, rk4_sums.viscous);
+        add(&mut e.windage, rk4_sums.windage);
     }
 
     /// Lane i's statistics.
@@ -179,15 +192,17 @@ mod tests {
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(64))]
 
-        /// Each lane of `StatsLanes` is, to the bit, the `Stats` fed that lane's values,
-        /// and `set` puts a `Stats` in a lane as it is.
+        /// Each lane of `StatsLanes` is, to the bit, the `Stats` fed that lane's values:
+        /// a whole step's energy, or a split step's parts', as the ensemble adds them
+        /// (the first part in every lane, a whole step in those that do not split).
         #[test]
         fn stats_lanes_are_stats_lane_by_lane(
             rows in proptest::collection::vec(
                 (proptest::array::uniform4(380.0f64..420.0),
                  proptest::array::uniform4(-4e7f64..4e7),
                  proptest::array::uniform4(-0.01f64..0.01),
-                 proptest::array::uniform4(-1e5f64..1e5)),
+                 proptest::array::uniform4(-1e5f64..1e5),
+                 (proptest::array::uniform4(any::<bool>()), 0.01f64..0.99)),
                 1..50),
         ) {
             let steps = [1e-5, 2e-5, 5e-6, 1e-4];
@@ -196,7 +211,7 @@ mod tests {
             for (i, &h) in steps.iter().enumerate() {
                 lanes.reset(i, h);
             }
-            for (f, p, x, power) in &rows {
+            for (f, p, x, power, (split, at)) in &rows {
                 let e = F64s(*f) - 400.0;
                 lanes.observe(F64s(*f), e, F64s(*p), F64s(*x));
                 let flows = FlowLanes {
@@ -204,10 +219,31 @@ mod tests {
                     output: F64s(*p) * 1e-3,
                     ..FlowLanes::splat(0.0)
                 };
-                lanes.add_energy(&flows);
+                // A split lane's second part: half the first's sums.
+                let second = FlowLanes {
+                    input: flows.input * 0.5,
+                    output: flows.output * 0.5,
+                    ..FlowLanes::splat(0.0)
+                };
+                // Split lanes' parts end at `at` of their step; the others' first part is
+                // the whole step.
+                let part_s = |i: usize| if split[i] { steps[i] * at } else { steps[i] };
+                let sixths = F64s(std::array::from_fn(|i| part_s(i) / 6.0));
+                let second_sixths = F64s(std::array::from_fn(|i| (steps[i] - part_s(i)) / 6.0));
+                if split.iter().any(|&s| s) {
+                    lanes.add_part_energy(&flows, sixths, Mask([true; 4]));
+                    lanes.add_part_energy(&second, second_sixths, Mask(*split));
+                } else {
+                    lanes.add_energy(&flows);
+                }
                 for (i, stats) in each.iter_mut().enumerate() {
                     stats.observe(f[i], e.0[i], p[i], x[i]);
-                    stats.add_energy(&flows.get(i).into());
+                    if split[i] {
+                        stats.add_part_energy(&flows.get(i).into(), part_s(i));
+                        stats.add_part_energy(&second.get(i).into(), steps[i] - part_s(i));
+                    } else {
+                        stats.add_energy(&flows.get(i).into());
+                    }
                 }
             }
             for (i, stats) in each.iter().enumerate() {
@@ -224,10 +260,6 @@ mod tests {
                     v
                 };
                 prop_assert_eq!(bits(&lane), bits(stats), "lane {}", i);
-                // And a lane put back is the same lane.
-                let mut copy = StatsLanes::<4>::new();
-                copy.set(i, &lane);
-                prop_assert_eq!(bits(&copy.lane(i)), bits(stats), "lane {} put back", i);
             }
         }
     }

@@ -6,10 +6,12 @@
 //!
 //! What every lane does at every step is vector code: the inputs from the profiles' lines,
 //! the statistics, the drive's step, the stability check. A step that holds a cusp of the
-//! ripple the single run splits there (`parts::split_step`); a lane whose step does is
-//! stepped by that same scalar code, from its state at the step's start, in place of the
-//! vector step (at the 10-µs step about one lane-step in forty). What a lane does at its
-//! own events (a GCU tick, a trace sample, a progress report, its end) is its scalar code;
+//! ripple the single run splits there, an RK4 step a part (`parts::step_parts`); when a
+//! lane's step does, the lanes step a part at a time, a vector step each, the lanes that
+//! split taking their parts and the others their whole step in the first
+//! (`Lanes::step_in_parts`; of b737-mission's steps about 2 % split at 10 µs, 23 % at
+//! 0.1 ms). What a lane does at its own events (a GCU tick, a trace sample, a progress
+//! report, its end) is its scalar code;
 //! the loop steps all lanes in lockstep up to the nearest event of any lane, then serves
 //! the lanes whose event it is. The monitor's per-step judges, which nothing in the run
 //! reads back, see each lane's steps a record block at a time (`Member::replay`), in
@@ -17,7 +19,7 @@
 //! next scenario of the batch.
 
 use super::parts::{
-    Events, Gcu, Prepared, Start, at, finish, progress_every, report, split_step, unstable,
+    Events, Gcu, Prepared, Start, finish, progress_every, report, step_parts, unstable,
 };
 use super::{Kernel, Outcome, SimError};
 use crate::Observer;
@@ -222,7 +224,6 @@ fn ensemble<M: MulAdd, O: Observer, const L: usize>(
             } else {
                 Splits::NONE
             };
-            lanes.inputs(m, &mut members, splits.lanes);
             let stable = lanes.step(m, &ripple, &mut members, &splits);
             taken += 1;
             if !stable.all() {
@@ -367,13 +368,18 @@ impl<const L: usize> Lanes<L> {
     /// The inputs at the middle and the end of every lane's next step, and those the step
     /// after starts from (`InputSchedule::step`): from the lines where both times lie
     /// inside the lane's span, which is nearly always, and elsewhere from the lane's
-    /// cursors, which also give its next lines. Not for the lanes in `split`: their
-    /// parts take their own inputs from their cursors, as the single run's do.
+    /// cursors, which also give its next lines; t_mid and t_end are the step's, or a
+    /// part's. In the lanes `skip` holds, which take no part now, from the lines alone:
+    /// nothing reads those, and their cursors stay where they are.
     #[inline(always)]
-    fn inputs<M: MulAdd>(&mut self, m: M, members: &mut [Option<Member>; L], split: Mask<L>) {
-        let h = self.plants.h();
-        let t_mid = self.t + h * 0.5;
-        let t_end = (self.steps_done + 1.0) * h;
+    fn inputs<M: MulAdd>(
+        &mut self,
+        m: M,
+        members: &mut [Option<Member>; L],
+        t_mid: F64s<L>,
+        t_end: F64s<L>,
+        skip: Mask<L>,
+    ) {
         let [_, omega_in_mid, alpha_in_mid, power_mid] = self.lines.at(m, t_mid);
         let [n2_end, omega_in_end, alpha_in_end, power_end] = self.lines.at(m, t_end);
         self.inputs[1] = InputLanes {
@@ -388,7 +394,7 @@ impl<const L: usize> Lanes<L> {
         };
         self.next = self.inputs[2];
         self.n2_next = n2_end;
-        let covered = self.lines.cover(t_mid, t_end).or(self.idle).or(split);
+        let covered = self.lines.cover(t_mid, t_end).or(self.idle).or(skip);
         if !covered.all() {
             for (i, slot) in members.iter_mut().enumerate() {
                 if let Some(member) = slot
@@ -409,8 +415,8 @@ impl<const L: usize> Lanes<L> {
     }
 
     /// Every lane's step, its energy, and the clock on to its end; whether each lane's
-    /// state stayed stable (MODEL.md §6). The lanes in `splits` by the single run's split
-    /// step, the others by the vector step.
+    /// state stayed stable (MODEL.md §6). By parts when some lane's step holds a cusp of
+    /// the ripple (`splits`).
     #[inline(always)]
     fn step<M: MulAdd>(
         &mut self,
@@ -421,19 +427,17 @@ impl<const L: usize> Lanes<L> {
     ) -> Mask<L> {
         #[cfg(test)]
         tests::tap_splits(splits.lanes, self.idle);
-        // The lanes that split step from their state and statistics at the step's start.
-        let at_start = if splits.lanes.any() {
-            Some((self.y, self.stats))
+        if splits.lanes.any() {
+            self.step_in_parts(m, ripple, members, splits);
         } else {
-            None
-        };
-        let [start, mid, end] = &self.inputs;
-        let flows = self
-            .plants
-            .rk4_step(m, ripple, &mut self.y, self.x_cmd, [start, mid, end]);
-        self.stats.add_energy(&flows);
-        if let Some((y, stats)) = at_start {
-            self.split(m, members, splits, &y, &stats);
+            let h = self.plants.h();
+            let t_end = (self.steps_done + 1.0) * h;
+            self.inputs(m, members, self.t + h * 0.5, t_end, Mask([false; L]));
+            let [start, mid, end] = &self.inputs;
+            let flows = self
+                .plants
+                .rk4_step(m, ripple, &mut self.y, self.x_cmd, [start, mid, end]);
+            self.stats.add_energy(&flows);
         }
         self.inputs[0] = self.next;
         self.n2 = self.n2_next;
@@ -442,46 +446,73 @@ impl<const L: usize> Lanes<L> {
         self.plants.stable(&self.y).or(self.idle)
     }
 
-    /// The lanes in `splits` stepped from `y` and `stats`, their state and statistics at
-    /// the step's start, as the single run steps them: split at their cusps
-    /// (`split_step`, on the lane's own plant and cursors). Their state, energy, next
-    /// inputs and lines replace the vector step's.
+    /// The step when some lanes split theirs at the ripple's cusps: a vector step a part,
+    /// up to three. A lane that splits takes its parts ([`step_parts`]) as the single
+    /// run's `split_step` does: each part's length, its inputs at its own middle and end,
+    /// its energy h_part/6 times its sums, the next part from its end's inputs. A lane
+    /// that does not takes the whole step as the first part (the same operations as a
+    /// whole step: h/6 is its sixth) and keeps it through the others.
     #[inline(always)]
-    fn split<M: MulAdd>(
+    fn step_in_parts<M: MulAdd>(
         &mut self,
         m: M,
+        ripple: &Ripple,
         members: &mut [Option<Member>; L],
         splits: &Splits<L>,
-        y_start: &StateLanes<L>,
-        stats_start: &StatsLanes<L>,
     ) {
-        for (i, slot) in members.iter_mut().enumerate() {
-            let Some(member) = slot else { continue };
-            if !splits.lanes.0[i] {
-                continue;
+        let h = self.plants.h();
+        let t_end = (self.steps_done + 1.0) * h;
+        // Part k of each lane from from[k] to until[k] (times from t), ending at clock
+        // time until_t[k]; none where from[k] = until[k].
+        let mut from = [F64s::ZERO; 3];
+        let mut until = [h, F64s::ZERO, F64s::ZERO];
+        let mut until_t = [t_end, F64s::ZERO, F64s::ZERO];
+        // (Only lanes with a scenario split.)
+        let split_lanes = || (0..L).filter(|&i| splits.lanes.0[i]);
+        for i in split_lanes() {
+            let (parts, count) = step_parts(splits.cusps[i], (self.t.0[i], t_end.0[i], h.0[i]));
+            for (k, &(start, end, end_t)) in parts[..count].iter().enumerate() {
+                (from[k].0[i], until[k].0[i], until_t[k].0[i]) = (start, end, end_t);
             }
-            let h = self.plants.h().0[i];
-            // The single run's clock: t_end = (n + 1)·h.
-            let t_end = (self.steps_done.0[i] + 1.0) * h;
-            let start = at(self.start(i), self.x_cmd.0[i]);
-            let mut y = y_start.get(i);
-            let mut stats = stats_start.lane(i);
-            let (n2, omega_in, alpha_in, power) = split_step(
-                m,
-                &member.prepared.plant,
-                &mut member.profiles,
-                &mut y,
-                &mut stats,
-                &start,
-                (self.t.0[i], t_end, h),
-                splits.cusps[i],
-            );
-            self.y.set(i, &y);
-            self.stats.set(i, &stats);
-            self.next.set(i, omega_in, alpha_in, power);
-            self.n2_next.0[i] = n2;
-            self.lines.set(i, member.profiles.lines());
         }
+        for k in 0..3 {
+            let part = until[k].gt(from[k]);
+            if !part.any() {
+                break;
+            }
+            for i in split_lanes().filter(|&i| part.0[i]) {
+                let plant = &members[i]
+                    .as_ref()
+                    .expect("a lane that splits")
+                    .prepared
+                    .plant;
+                let length = until[k].0[i] - from[k].0[i];
+                self.plants.set_step(i, &plant.step_size(length));
+            }
+            let t_mid = self.t + F64s::splat(0.5) * (from[k] + until[k]);
+            self.inputs(m, members, t_mid, until_t[k], !part);
+            let y_start = self.y;
+            let [start, mid, end] = &self.inputs;
+            let flows = self
+                .plants
+                .rk4_step(m, ripple, &mut self.y, self.x_cmd, [start, mid, end]);
+            self.stats
+                .add_part_energy(&flows, self.plants.sixth(), part);
+            self.y = StateLanes::select(part, &self.y, &y_start);
+            self.inputs[0] = InputLanes::select(part, &self.next, &self.inputs[0]);
+            self.n2 = part.select(self.n2_next, self.n2);
+        }
+        for i in split_lanes() {
+            let plant = &members[i]
+                .as_ref()
+                .expect("a lane that splits")
+                .prepared
+                .plant;
+            self.plants.set_step(i, &plant.step_size(h.0[i]));
+        }
+        // The step's end: what the last part of each lane left.
+        self.next = self.inputs[0];
+        self.n2_next = self.n2;
     }
 }
 
@@ -766,7 +797,7 @@ mod tests {
     fn lanes_split_apart_at_the_tenth_of_a_ms_step() {
         // That batch's lanes do split their steps (about a fifth of them in this first
         // second, at 8500 rpm), and apart: in many steps some lanes split and the others
-        // take the vector step (a third of the steps in two lanes, over half in four).
+        // take their whole step (a third of the steps in two lanes, over half in four).
         let scenarios: Vec<ValidScenario> = (0..6).map(member).collect();
         let refs: Vec<&ValidScenario> = scenarios.iter().collect();
         let mut kernels = vec![Kernel::Separate];

@@ -6,10 +6,12 @@
 use serde::Serialize;
 
 use crate::Observer;
-use crate::drive::{self, Inputs, Load};
+use crate::drive::{self, Inputs, Load, Plant, State};
+use crate::metrics::Stats;
 use crate::metrics::{Disturbance, Metrics, Verdict};
 pub use crate::numerics::kernel::{Kernel, kernel_name};
 use crate::numerics::lanes::{Fused, MulAdd, Separate};
+use crate::profile::InputSchedule;
 use crate::validate::ValidScenario;
 
 mod ensemble;
@@ -17,7 +19,7 @@ mod parts;
 
 pub use ensemble::{lanes_for, run_many_on};
 pub(crate) use parts::check_stable;
-use parts::{Events, Prepared, Start, Steps, at, finish, progress_every, report, split_step};
+use parts::{Events, Prepared, Start, Steps, finish, progress_every, report, step_parts};
 
 /// What a transient run computed.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -212,4 +214,50 @@ fn run_with<M: MulAdd>(
     }
     observer.progress(1.0);
     finish(monitor, &stats, plant, &y, start.1, t)
+}
+
+/// The step's inputs at one instant from the schedule's (N2, ω_in, α_in, P_L), with the
+/// held command.
+#[inline(always)]
+fn at((_, omega_in, alpha_in, power): (f64, f64, f64, f64), x_cmd: f64) -> Inputs {
+    Inputs {
+        omega_in,
+        alpha_in,
+        load: Load::Power(power),
+        x_cmd,
+    }
+}
+
+/// The step of length h from t to t_end split at the ripple cusps within it (`cusps`, the times from
+/// t, ascending, h where there is none; [`Plant::cusps_within`]): an RK4 step on each
+/// side, so that none straddles r(θ)'s kink (MODEL.md §6). Each part's inputs are the
+/// schedule's at its own middle and end, as a whole step's are; its energy is h_part/6
+/// times its power sums. Returns the inputs at t_end, the next step's start. Inline: out
+/// of line it would not be compiled for the run's FMA, and every multiply-add would be a
+/// call.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn split_step<M: MulAdd>(
+    m: M,
+    plant: &Plant,
+    profiles: &mut InputSchedule,
+    y: &mut State,
+    stats: &mut Stats,
+    start: &Inputs,
+    (t, t_end, h): (f64, f64, f64),
+    cusps: [f64; 2],
+) -> (f64, f64, f64, f64) {
+    let x_cmd = start.x_cmd;
+    let mut part_start = *start;
+    let mut next = (0.0, 0.0, 0.0, 0.0);
+    let (parts, count) = step_parts(cusps, (t, t_end, h));
+    for &(from, until, until_t) in &parts[..count] {
+        let part = plant.step_size(until - from);
+        let [mid, end, after] = profiles.step(m, t + 0.5 * (from + until), until_t);
+        let powers = plant.rk4_step(m, y, &part, &part_start, &at(mid, x_cmd), &at(end, x_cmd));
+        stats.add_part_energy(&powers, part.h);
+        part_start = at(after, x_cmd);
+        next = after;
+    }
+    next
 }

@@ -1,6 +1,6 @@
 //! The pieces a transient run is made of, apart from the drive's step and its input
-//! schedule (`profile::InputSchedule`): its clock, its start, the step split at the
-//! ripple's cusps, the GCU's tick, the trace rows and the end. The single run's loop
+//! schedule (`profile::InputSchedule`): its clock, its start, the parts of a step split at
+//! the ripple's cusps, the GCU's tick, the trace rows and the end. The single run's loop
 //! (`mod.rs`) and the ensemble's (`ensemble.rs`) are both built of them.
 
 use std::f64::consts::PI;
@@ -9,7 +9,6 @@ use super::{Outcome, PROGRESS_STEPS, SimError};
 use crate::drive::{self, Inputs, Load, Plant, RPM_PER_RAD_S, State};
 use crate::gcu::{FeedforwardLookup, FeedforwardMap, Pid};
 use crate::metrics::{DisturbanceKind, Monitor, Schedule, Stats};
-use crate::numerics::lanes::MulAdd;
 use crate::profile::{InputSchedule, Profile};
 use crate::trace::{CHANNELS, TraceRow, idx};
 use crate::validate::{ValidScenario, whole_steps};
@@ -104,43 +103,20 @@ impl<'a> Start<'a> {
     }
 }
 
-/// The step's inputs at one instant from the schedule's (N2, ω_in, α_in, P_L), with the
-/// held command.
+/// The parts of the step of length h from t to t_end split at the ripple cusps within it
+/// (`cusps`, the times from t, ascending, h where there is none;
+/// [`Plant::cusps_within`]): the first `count` of three, each as (its start, its end) in
+/// time from t and its end's clock time. The last ends on the clock's t_end, whatever h's
+/// rounding. The single run's split step and the ensemble's parts are these.
 #[inline(always)]
-pub(super) fn at((_, omega_in, alpha_in, power): (f64, f64, f64, f64), x_cmd: f64) -> Inputs {
-    Inputs {
-        omega_in,
-        alpha_in,
-        load: Load::Power(power),
-        x_cmd,
-    }
-}
-
-/// The step of length h from t to t_end split at the ripple cusps within it (`cusps`, the
-/// times from t, ascending, h where there is none; [`Plant::cusps_within`]): an RK4 step on
-/// each side, so that none straddles r(θ)'s kink (MODEL.md §6). Each part's inputs are the
-/// schedule's at its own middle and end, as a whole step's are; its energy is h_part/6
-/// times its power sums. Returns the inputs at t_end, the next step's start. The single
-/// run and a lane of the ensemble split a step by this same code. Inline: out of line it
-/// would not be compiled for the run's FMA, and every multiply-add would be a call.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-pub(super) fn split_step<M: MulAdd>(
-    m: M,
-    plant: &Plant,
-    profiles: &mut InputSchedule,
-    y: &mut State,
-    stats: &mut Stats,
-    start: &Inputs,
-    (t, t_end, h): (f64, f64, f64),
+pub(super) fn step_parts(
     cusps: [f64; 2],
-) -> (f64, f64, f64, f64) {
-    let x_cmd = start.x_cmd;
+    (t, t_end, h): (f64, f64, f64),
+) -> ([(f64, f64, f64); 3], usize) {
+    let mut parts = [(0.0, 0.0, 0.0); 3];
+    let mut count = 0;
     let mut from = 0.0;
-    let mut part_start = *start;
-    let mut next = (0.0, 0.0, 0.0, 0.0);
     for until in [cusps[0], cusps[1], f64::INFINITY] {
-        // The last part ends on the clock's t_end, whatever h's rounding.
         let (until, until_t) = if until < h {
             (until, t + until)
         } else {
@@ -149,18 +125,14 @@ pub(super) fn split_step<M: MulAdd>(
         if until <= from {
             continue;
         }
-        let part = plant.step_size(until - from);
-        let [mid, end, after] = profiles.step(m, t + 0.5 * (from + until), until_t);
-        let powers = plant.rk4_step(m, y, &part, &part_start, &at(mid, x_cmd), &at(end, x_cmd));
-        stats.add_part_energy(&powers, part.h);
-        part_start = at(after, x_cmd);
-        next = after;
+        parts[count] = (from, until, until_t);
+        count += 1;
         from = until;
         if until_t == t_end {
             break;
         }
     }
-    next
+    (parts, count)
 }
 
 /// The GCU between its ticks: the PID, the feedforward, the cut-outs and the held
