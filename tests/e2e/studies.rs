@@ -165,6 +165,51 @@ async fn a_grid_study_gives_each_member_the_results_of_its_single_job() {
 }
 
 #[tokio::test]
+async fn a_studys_tolerance_reaches_every_member_and_each_reports_its_accuracy() {
+    let app = TestApp::spawn(&["--workers", "2"]).await;
+    // A base asking for 1e-5 Hz: every member runs at the step it chooses (1e-4/3 s),
+    // within it, and the study's extremes name the least accurate member.
+    let definition = json!({
+        "name": "fine tolerance",
+        "base": {"scenario": {"duration_s": 0.5, "solver": {"tolerance_hz": 1e-5}}},
+        "parameters": [
+            {"path": "hydraulics.leakage_coefficient", "values": [2e-12, 6e-12]},
+            {"path": "controller.pid.kp", "values": [1e-6, 3e-6]},
+        ],
+        "design": {"kind": "grid"},
+        "keep_traces": "all",
+    });
+    let id = create(&app, &definition).await;
+    let study = app.studies().wait_finished(&id).await;
+    assert_eq!(study["counts"]["succeeded"], 4, "{study}");
+    let members = all_members(&app, &id, "").await;
+    let mut worst = (0.0, -1);
+    for member in &members {
+        let metrics = &member["metrics"];
+        let step = metrics["accuracy.step_s"].as_f64().unwrap();
+        let estimate = metrics["accuracy.estimated_error_hz"].as_f64().unwrap();
+        assert!((step - 1e-4 / 3.0).abs() < 1e-18, "{member}");
+        assert!(estimate > 0.0 && estimate <= 1e-5, "{member}");
+        if estimate > worst.0 {
+            worst = (estimate, member["index"].as_i64().unwrap());
+        }
+        // The member's kept job ran its scenario with the base's tolerance.
+        let job = app
+            .get(&format!(
+                "/api/v1/jobs/{}",
+                member["job_id"].as_str().unwrap()
+            ))
+            .await
+            .expect(200);
+        assert_eq!(job["scenario"]["solver"]["tolerance_hz"], 1e-5, "{job}");
+        assert_eq!(job["accuracy"]["estimated_error_hz"], estimate);
+    }
+    let extreme = &study["extremes"]["accuracy.estimated_error_hz"]["max"];
+    assert_eq!(extreme["value"], worst.0, "{study}");
+    assert_eq!(extreme["member"], worst.1, "{study}");
+}
+
+#[tokio::test]
 async fn an_invalid_definition_is_refused_whole_with_member_level_paths() {
     let app = TestApp::spawn(&["--max-study-members", "20"]).await;
     let with = |change: &dyn Fn(&mut Value)| {

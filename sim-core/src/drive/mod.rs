@@ -411,14 +411,13 @@ mod tests {
             };
             assert!(diff <= 1e-12 * scale, "{name}: state {i}: {a} against {b}");
         }
-        for (i, (a, b)) in powers
-            .to_array()
-            .iter()
-            .zip(expected_powers.to_array().iter())
-            .enumerate()
-        {
+        // Each power flow within 1e-12 of the step's largest: the input power is a sum of
+        // terms that cancel (at 67 kW of load it can be 56 W), whose rounding is the terms'.
+        let expected_powers = expected_powers.to_array();
+        let scale = expected_powers.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+        for (i, (a, b)) in powers.to_array().iter().zip(&expected_powers).enumerate() {
             assert!(
-                (a - b).abs() <= 1e-12 * b.abs().max(1.0),
+                (a - b).abs() <= 1e-12 * scale,
                 "{name}: power {i}: {a} against {b}"
             );
         }

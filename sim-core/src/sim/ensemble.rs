@@ -5,19 +5,27 @@
 //! step, duration and output interval.
 //!
 //! What every lane does at every step is vector code: the inputs from the profiles' lines,
-//! the statistics, the drive's step, the stability check. What a lane does at its own
-//! events (a GCU tick, a trace sample, a progress report, its end) is its scalar code;
+//! the statistics, the drive's step, the stability check. A step that holds a cusp of the
+//! ripple the single run splits there, an RK4 step a part (`parts::step_parts`); when a
+//! lane's step does, the lanes step a part at a time, a vector step each, the lanes that
+//! split taking their parts and the others their whole step in the first
+//! (`Lanes::step_in_parts`; of b737-mission's steps about 2 % split at 10 µs, 23 % at
+//! 0.1 ms). What a lane does at its own events (a GCU tick, a trace sample, a progress
+//! report, its end) is its scalar code;
 //! the loop steps all lanes in lockstep up to the nearest event of any lane, then serves
 //! the lanes whose event it is. The monitor's per-step judges, which nothing in the run
 //! reads back, see each lane's steps a record block at a time (`Member::replay`), in
 //! the order the single run shows them. A lane that ends, fails or is cancelled takes the
 //! next scenario of the batch.
 
-use super::parts::{Events, Gcu, Prepared, Start, finish, progress_every, report, unstable};
+use super::parts::{
+    Events, Gcu, Prepared, Start, finish, progress_every, report, step_parts, unstable,
+};
 use super::{Kernel, Outcome, SimError};
 use crate::Observer;
 use crate::drive::ensemble::{InputLanes, PlantLanes, StateLanes};
 use crate::drive::{Load, State};
+use crate::hydraulics::Ripple;
 use crate::metrics::{Monitor, StatsLanes};
 use crate::numerics::f64s::{F64s, Mask};
 use crate::numerics::lanes::{MulAdd, Separate};
@@ -149,6 +157,11 @@ fn ensemble<M: MulAdd, O: Observer, const L: usize>(
         .map(|&i| Prepared::new(batch.scenarios[i]))
         .collect();
     let ripple = prepared[0].plant.ripple;
+    // Without ripple there are no cusps, and no step is split.
+    let ripple_on = batch.scenarios[batch.members[0]]
+        .scenario()
+        .hydraulics
+        .ripple;
     let mut queue = batch.members.iter().zip(&prepared);
     let idle = Idle::new();
 
@@ -206,8 +219,8 @@ fn ensemble<M: MulAdd, O: Observer, const L: usize>(
         let mut taken = 0;
         while taken < run {
             records.push(lanes.observe());
-            lanes.inputs(m, &mut members);
-            let stable = lanes.step(m, &ripple);
+            let splits = lanes.splits(&ripple, ripple_on, &mut members);
+            let stable = lanes.step(m, &ripple, &mut members, &splits);
             taken += 1;
             if !stable.all() {
                 for (i, slot) in members.iter_mut().enumerate() {
@@ -232,6 +245,23 @@ fn ensemble<M: MulAdd, O: Observer, const L: usize>(
             records.clear();
         }
     }
+}
+
+/// The lanes whose next step holds a cusp of the ripple or a profile breakpoint, and the
+/// times from the step's start at which it is cut (`sim::cuts_within`, from
+/// [`Plant::cusps_within`](crate::drive::Plant::cusps_within) and
+/// `InputSchedule::breakpoint_within`): the single run splits such a step there, and so
+/// does the lane.
+struct Splits<const L: usize> {
+    lanes: Mask<L>,
+    cuts: [[f64; 3]; L],
+}
+
+impl<const L: usize> Splits<L> {
+    const NONE: Splits<L> = Splits {
+        lanes: Mask([false; L]),
+        cuts: [[0.0; 3]; L],
+    };
 }
 
 /// What every lane holds, as vectors: the drive, the state, the inputs at the step's
@@ -303,15 +333,72 @@ impl<const L: usize> Lanes<L> {
         }
     }
 
+    /// Which lanes' next steps hold a cusp of the ripple or a profile breakpoint, and
+    /// where: for the cusps, the vector test that rules most lanes out, then the single
+    /// run's own search in the lanes it leaves; for a breakpoint, the lines' span, then
+    /// the lane's own schedule (`InputSchedule::breakpoint_within`, as the single run
+    /// asks it) in the lanes whose step leaves the span.
+    #[inline(always)]
+    fn splits(
+        &self,
+        ripple: &Ripple,
+        ripple_on: bool,
+        members: &mut [Option<Member>; L],
+    ) -> Splits<L> {
+        let mut splits = Splits::NONE;
+        let start = &self.inputs[0];
+        let may = if ripple_on {
+            self.plants
+                .may_cross_cusps(ripple, &self.y, start)
+                .and(!self.idle)
+        } else {
+            Mask([false; L])
+        };
+        let h = self.plants.h();
+        let t_end = (self.steps_done + 1.0) * h;
+        let inside = self.lines.cover(self.t, t_end).or(self.idle);
+        if may.any() || !inside.all() {
+            for (i, slot) in members.iter_mut().enumerate() {
+                if let Some(member) = slot
+                    && (may.0[i] || !inside.0[i])
+                {
+                    let h = h.0[i];
+                    let cusps = if may.0[i] {
+                        member.prepared.plant.cusps_within(
+                            &self.y.get(i),
+                            start.omega_in.0[i],
+                            start.alpha_in.0[i],
+                            h,
+                        )
+                    } else {
+                        [h, h]
+                    };
+                    let breakpoint = member
+                        .profiles
+                        .breakpoint_within(self.t.0[i], t_end.0[i], h);
+                    splits.lanes.0[i] = cusps[0] < h || breakpoint < h;
+                    splits.cuts[i] = super::cuts_within(cusps, breakpoint);
+                }
+            }
+        }
+        splits
+    }
+
     /// The inputs at the middle and the end of every lane's next step, and those the step
     /// after starts from (`InputSchedule::step`): from the lines where both times lie
     /// inside the lane's span, which is nearly always, and elsewhere from the lane's
-    /// cursors, which also give its next lines.
+    /// cursors, which also give its next lines; t_mid and t_end are the step's, or a
+    /// part's. In the lanes `skip` holds, which take no part now, from the lines alone:
+    /// nothing reads those, and their cursors stay where they are.
     #[inline(always)]
-    fn inputs<M: MulAdd>(&mut self, m: M, members: &mut [Option<Member>; L]) {
-        let h = self.plants.h();
-        let t_mid = self.t + h * 0.5;
-        let t_end = (self.steps_done + 1.0) * h;
+    fn inputs<M: MulAdd>(
+        &mut self,
+        m: M,
+        members: &mut [Option<Member>; L],
+        t_mid: F64s<L>,
+        t_end: F64s<L>,
+        skip: Mask<L>,
+    ) {
         let [_, omega_in_mid, alpha_in_mid, power_mid] = self.lines.at(m, t_mid);
         let [n2_end, omega_in_end, alpha_in_end, power_end] = self.lines.at(m, t_end);
         self.inputs[1] = InputLanes {
@@ -326,7 +413,7 @@ impl<const L: usize> Lanes<L> {
         };
         self.next = self.inputs[2];
         self.n2_next = n2_end;
-        let covered = self.lines.cover(t_mid, t_end).or(self.idle);
+        let covered = self.lines.cover(t_mid, t_end).or(self.idle).or(skip);
         if !covered.all() {
             for (i, slot) in members.iter_mut().enumerate() {
                 if let Some(member) = slot
@@ -347,19 +434,104 @@ impl<const L: usize> Lanes<L> {
     }
 
     /// Every lane's step, its energy, and the clock on to its end; whether each lane's
-    /// state stayed stable (MODEL.md §6).
+    /// state stayed stable (MODEL.md §6). By parts when some lane's step holds a cusp of
+    /// the ripple (`splits`).
     #[inline(always)]
-    fn step<M: MulAdd>(&mut self, m: M, ripple: &crate::hydraulics::Ripple) -> Mask<L> {
-        let [start, mid, end] = &self.inputs;
-        let flows = self
-            .plants
-            .rk4_step(m, ripple, &mut self.y, self.x_cmd, [start, mid, end]);
-        self.stats.add_energy(&flows);
+    fn step<M: MulAdd>(
+        &mut self,
+        m: M,
+        ripple: &Ripple,
+        members: &mut [Option<Member>; L],
+        splits: &Splits<L>,
+    ) -> Mask<L> {
+        #[cfg(test)]
+        tests::tap_splits(splits.lanes, self.idle);
+        if splits.lanes.any() {
+            self.step_in_parts(m, ripple, members, splits);
+        } else {
+            let h = self.plants.h();
+            let t_end = (self.steps_done + 1.0) * h;
+            self.inputs(m, members, self.t + h * 0.5, t_end, Mask([false; L]));
+            let [start, mid, end] = &self.inputs;
+            let flows = self
+                .plants
+                .rk4_step(m, ripple, &mut self.y, self.x_cmd, [start, mid, end]);
+            self.stats.add_energy(&flows);
+        }
         self.inputs[0] = self.next;
         self.n2 = self.n2_next;
         self.steps_done = self.steps_done + 1.0;
         self.t = self.steps_done * self.plants.h();
         self.plants.stable(&self.y).or(self.idle)
+    }
+
+    /// The step when some lanes split theirs at the ripple's cusps or a breakpoint: a
+    /// vector step a part, up to four. A lane that splits takes its parts ([`step_parts`]) as the single
+    /// run's `split_step` does: each part's length, its inputs at its own middle and end,
+    /// its energy h_part/6 times its sums, the next part from its end's inputs. A lane
+    /// that does not takes the whole step as the first part (the same operations as a
+    /// whole step: h/6 is its sixth) and keeps it through the others.
+    #[inline(always)]
+    fn step_in_parts<M: MulAdd>(
+        &mut self,
+        m: M,
+        ripple: &Ripple,
+        members: &mut [Option<Member>; L],
+        splits: &Splits<L>,
+    ) {
+        let h = self.plants.h();
+        let t_end = (self.steps_done + 1.0) * h;
+        // Part k of each lane from from[k] to until[k] (times from t), ending at clock
+        // time until_t[k]; none where from[k] = until[k].
+        let mut from = [F64s::ZERO; 4];
+        let mut until = [h, F64s::ZERO, F64s::ZERO, F64s::ZERO];
+        let mut until_t = [t_end, F64s::ZERO, F64s::ZERO, F64s::ZERO];
+        // (Only lanes with a scenario split.)
+        let split_lanes = || (0..L).filter(|&i| splits.lanes.0[i]);
+        for i in split_lanes() {
+            let (parts, count) = step_parts(splits.cuts[i], (self.t.0[i], t_end.0[i], h.0[i]));
+            for (k, &(start, end, end_t)) in parts[..count].iter().enumerate() {
+                (from[k].0[i], until[k].0[i], until_t[k].0[i]) = (start, end, end_t);
+            }
+        }
+        for k in 0..4 {
+            let part = until[k].gt(from[k]);
+            if !part.any() {
+                break;
+            }
+            for i in split_lanes().filter(|&i| part.0[i]) {
+                let plant = &members[i]
+                    .as_ref()
+                    .expect("a lane that splits")
+                    .prepared
+                    .plant;
+                let length = until[k].0[i] - from[k].0[i];
+                self.plants.set_step(i, &plant.step_size(length));
+            }
+            let t_mid = self.t + F64s::splat(0.5) * (from[k] + until[k]);
+            self.inputs(m, members, t_mid, until_t[k], !part);
+            let y_start = self.y;
+            let [start, mid, end] = &self.inputs;
+            let flows = self
+                .plants
+                .rk4_step(m, ripple, &mut self.y, self.x_cmd, [start, mid, end]);
+            self.stats
+                .add_part_energy(&flows, self.plants.sixth(), part);
+            self.y = StateLanes::select(part, &self.y, &y_start);
+            self.inputs[0] = InputLanes::select(part, &self.next, &self.inputs[0]);
+            self.n2 = part.select(self.n2_next, self.n2);
+        }
+        for i in split_lanes() {
+            let plant = &members[i]
+                .as_ref()
+                .expect("a lane that splits")
+                .prepared
+                .plant;
+            self.plants.set_step(i, &plant.step_size(h.0[i]));
+        }
+        // The step's end: what the last part of each lane left.
+        self.next = self.inputs[0];
+        self.n2_next = self.n2;
     }
 }
 
@@ -593,5 +765,80 @@ fn observe<const L: usize>(monitor: &mut Monitor, records: &[Observed<L>], n0: u
             r.error.0[i],
             r.x.0[i],
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::cell::Cell;
+
+    use super::*;
+    use crate::numerics::lanes::Fused;
+    use crate::{NullObserver, Scenario, preset};
+
+    thread_local! {
+        /// (lane-steps, those split, steps in which some lanes split and some not), counted
+        /// on this thread (each test runs on its own).
+        static SPLITS: Cell<(u64, u64, u64)> = const { Cell::new((0, 0, 0)) };
+    }
+
+    /// The loop's test hook: which of the lanes with a scenario split this step.
+    pub(super) fn tap_splits<const L: usize>(split: Mask<L>, idle: Mask<L>) {
+        let running = idle.0.iter().filter(|idle| !**idle).count() as u64;
+        let split = split.0.iter().filter(|split| **split).count() as u64;
+        SPLITS.with(|counts| {
+            let (steps, splits, apart) = counts.get();
+            counts.set((
+                steps + running,
+                splits + split,
+                apart + u64::from(split > 0 && split < running),
+            ));
+        });
+    }
+
+    /// A second of `b737-mission` at the 0.1-ms step, leakage, kp and N2 scaled, as the
+    /// batch of `tests/ensemble.rs`'s
+    /// `lanes_that_split_their_steps_at_different_cusps_equal_their_single_runs`.
+    fn member(k: u32) -> ValidScenario {
+        let k = f64::from(k);
+        let mut s: Scenario = preset("b737-mission").expect("preset exists").scenario;
+        s.duration_s = 1.0;
+        s.solver.step_s = Some(1e-4);
+        s.hydraulics.leakage_coefficient *= 0.8 + 0.15 * k;
+        s.controller.pid.kp *= 1.2 - 0.08 * k;
+        for point in &mut s.engine.n2_rpm {
+            point[1] *= 0.985 + 0.006 * k;
+        }
+        s.validate().expect("valid")
+    }
+
+    #[test]
+    fn lanes_split_apart_at_the_tenth_of_a_ms_step() {
+        // That batch's lanes do split their steps (about a fifth of them in this first
+        // second, at 8500 rpm), and apart: in many steps some lanes split and the others
+        // take their whole step (a third of the steps in two lanes, over half in four).
+        let scenarios: Vec<ValidScenario> = (0..6).map(member).collect();
+        let refs: Vec<&ValidScenario> = scenarios.iter().collect();
+        let mut kernels = vec![Kernel::Separate];
+        if let Some(fused) = Fused::detect() {
+            kernels.push(Kernel::Fused(fused));
+        }
+        for kernel in kernels {
+            SPLITS.set((0, 0, 0));
+            let mut observers: Vec<NullObserver> = refs.iter().map(|_| NullObserver).collect();
+            for outcome in run_many_on(kernel, &refs, &mut observers) {
+                outcome.expect("runs");
+            }
+            let (lane_steps, split, apart) = SPLITS.get();
+            let name = kernel.name();
+            assert_eq!(lane_steps, 6 * 10_000, "{name}");
+            let fraction = split as f64 / lane_steps as f64;
+            assert!((0.1..0.3).contains(&fraction), "{name}: {fraction} split");
+            let vector_steps = lane_steps / lanes_for(kernel) as u64;
+            assert!(
+                apart as f64 > 0.2 * vector_steps as f64,
+                "{name}: {apart} of {vector_steps} steps split apart"
+            );
+        }
     }
 }

@@ -21,7 +21,7 @@ mod parts;
 pub use ensemble::lanes_for;
 use ensemble::run_many_on as run_many_fixed_on;
 pub(crate) use parts::check_stable;
-use parts::{Events, Prepared, Start, Steps, finish, progress_every, report};
+use parts::{Events, Prepared, Start, Steps, finish, progress_every, report, step_parts};
 
 /// What a transient run computed.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -352,29 +352,16 @@ pub(crate) fn split_step<M: MulAdd>(
     cuts: [f64; 3],
 ) -> (f64, f64, f64, f64) {
     let x_cmd = start.x_cmd;
-    let mut from = 0.0;
     let mut part_start = *start;
     let mut next = (0.0, 0.0, 0.0, 0.0);
-    for until in [cuts[0], cuts[1], cuts[2], f64::INFINITY] {
-        // The last part ends on the clock's t_end, whatever h's rounding.
-        let (until, until_t) = if until < h {
-            (until, t + until)
-        } else {
-            (h, t_end)
-        };
-        if until <= from {
-            continue;
-        }
+    let (parts, count) = step_parts(cuts, (t, t_end, h));
+    for &(from, until, until_t) in &parts[..count] {
         let part = plant.step_size(until - from);
         let [mid, end, after] = profiles.step(m, t + 0.5 * (from + until), until_t);
         let powers = plant.rk4_step(m, y, &part, &part_start, &at(mid, x_cmd), &at(end, x_cmd));
         stats.add_part_energy(&powers, part.h);
         part_start = at(after, x_cmd);
         next = after;
-        from = until;
-        if until_t == t_end {
-            break;
-        }
     }
     next
 }

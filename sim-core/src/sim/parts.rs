@@ -1,7 +1,7 @@
 //! The pieces a transient run is made of, apart from the drive's step and its input
-//! schedule (`profile::InputSchedule`): its clock, its start, the GCU's tick, the trace
-//! rows and the end. The single run's loop
-//! (`single.rs`) and the ensemble's (`ensemble.rs`) are both built of them.
+//! schedule (`profile::InputSchedule`): its clock, its start, the parts of a step split at
+//! the ripple's cusps, the GCU's tick, the trace rows and the end. The single run's loop
+//! (`mod.rs`) and the ensemble's (`ensemble.rs`) are both built of them.
 
 use std::f64::consts::PI;
 
@@ -101,6 +101,38 @@ impl<'a> Start<'a> {
             inputs: profiles.at(0.0),
         }
     }
+}
+
+/// The parts of the step of length h from t to t_end split at the kinks within it
+/// (`cuts`, the times from t, ascending, h where there is none: the ripple's cusps and a
+/// profile breakpoint, `sim::cuts_within`): the first `count` of four, each as (its
+/// start, its end) in time from t and its end's clock time. The last ends on the clock's t_end, whatever h's
+/// rounding. The single run's split step and the ensemble's parts are these.
+#[inline(always)]
+pub(super) fn step_parts(
+    cuts: [f64; 3],
+    (t, t_end, h): (f64, f64, f64),
+) -> ([(f64, f64, f64); 4], usize) {
+    let mut parts = [(0.0, 0.0, 0.0); 4];
+    let mut count = 0;
+    let mut from = 0.0;
+    for until in [cuts[0], cuts[1], cuts[2], f64::INFINITY] {
+        let (until, until_t) = if until < h {
+            (until, t + until)
+        } else {
+            (h, t_end)
+        };
+        if until <= from {
+            continue;
+        }
+        parts[count] = (from, until, until_t);
+        count += 1;
+        from = until;
+        if until_t == t_end {
+            break;
+        }
+    }
+    (parts, count)
 }
 
 /// The GCU between its ticks: the PID, the feedforward, the cut-outs and the held
