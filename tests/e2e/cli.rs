@@ -160,7 +160,11 @@ fn a_study_grid_gives_every_member_the_results_of_its_own_run() {
                     "row {i} {name}"
                 );
             } else {
-                let metric = name.split('.').fold(&run["metrics"], |v, key| &v[key]);
+                // `accuracy.step_s` and `accuracy.estimated_error_hz` are the run's accuracy.
+                let metric = match name.strip_prefix("accuracy.") {
+                    Some(field) => &run["accuracy"][field],
+                    None => name.split('.').fold(&run["metrics"], |v, key| &v[key]),
+                };
                 assert_eq!(
                     row[column].parse::<f64>().unwrap(),
                     metric.as_f64().unwrap(),

@@ -141,7 +141,8 @@ async fn a_grid_study_gives_each_member_the_results_of_its_single_job() {
             "status"
         ]
     );
-    assert_eq!(header.len(), 4 + 19 + 2 * 3);
+    // The 19 metrics, the accuracy's step and estimate, and 2 columns a verdict.
+    assert_eq!(header.len(), 4 + 19 + 2 + 2 * 3);
     let rows: Vec<csv::StringRecord> = reader.records().map(Result::unwrap).collect();
     assert_eq!(rows.len(), 12);
     for (row, member) in rows.iter().zip(&members) {
@@ -446,7 +447,9 @@ async fn a_study_killed_mid_run_finishes_every_member_exactly_once() {
     let mut server = crate::harness::TestServer::start(&["--workers", "2"]).await;
     let definition = json!({
         "name": "interrupted",
-        "base": {"scenario": {"duration_s": 1.0}},
+        // 4 s at the chosen 1e-4 s with the accuracy's companion: 1.2e5 steps a member,
+        // long enough for the kill to come mid-study.
+        "base": {"scenario": {"duration_s": 4.0}},
         "parameters": [{"path": "controller.pid.kp", "range": [1e-6, 4e-6], "steps": 24}],
         "design": {"kind": "grid"},
         "keep_traces": "all",
