@@ -1,11 +1,13 @@
-//! `cargo bench -p sim-core`: the step loop on `b737-mission` (40 s at step 1e-5) with
-//! ripple on and off, ripple on again on the portable kernel; the cost per step against
-//! the number of profile breakpoints and the run's length; and a batch of 64 members of
-//! the mission through `run_many`'s ensemble lanes against the same members one after
-//! another, on each kernel. Results and machine are recorded in BENCHMARKS.md.
+//! `cargo bench -p sim-core`: the step loop on `b737-mission` (40 s at step 1e-5, one
+//! fixed-step run, no accuracy companion: what every run was before issue 19) with ripple
+//! on and off, ripple on again on the portable kernel, and the mission as `run` runs it
+//! now, at its default tolerance (the chosen step and its companion); the cost per step
+//! against the number of profile breakpoints and the run's length; and a batch of 64
+//! members of the mission through `run_many`'s ensemble lanes against the same members
+//! one after another, on each kernel. Results and machine are recorded in BENCHMARKS.md.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use sim_core::sim::{Kernel, lanes_for, run_many_on, run_on};
+use sim_core::sim::{Kernel, lanes_for, run_fixed_on, run_many_on, run_on};
 use sim_core::{NullObserver, Scenario, ValidScenario, preset};
 
 #[path = "support/members.rs"]
@@ -19,8 +21,13 @@ fn mission(ripple: bool) -> ValidScenario {
     s.validate().expect("valid")
 }
 
-/// The steps a run takes: its own and its accuracy companion's at half its step.
+/// The steps one fixed-step run takes.
 fn steps(s: &ValidScenario) -> u64 {
+    (s.scenario().duration_s / s.step_s()).round() as u64
+}
+
+/// The steps `run` takes: its own and its accuracy companion's at half its step.
+fn steps_with_companion(s: &ValidScenario) -> u64 {
     s.steps(sim_core::Analysis::Transient)
 }
 
@@ -32,7 +39,7 @@ fn b737_mission(c: &mut Criterion) {
         group.throughput(Throughput::Elements(steps(&s)));
         let name = if ripple { "ripple-on" } else { "ripple-off" };
         group.bench_function(name, |b| {
-            b.iter(|| sim_core::run(&s, &mut NullObserver).expect("runs"))
+            b.iter(|| run_fixed_on(Kernel::detect(), &s, &mut NullObserver).expect("runs"))
         });
     }
     // The portable kernel, which CPUs without FMA take (`run` takes the fused one here
@@ -40,7 +47,18 @@ fn b737_mission(c: &mut Criterion) {
     let s = mission(true);
     group.throughput(Throughput::Elements(steps(&s)));
     group.bench_function("ripple-on-portable", |b| {
-        b.iter(|| run_on(Kernel::Separate, &s, &mut NullObserver).expect("runs"))
+        b.iter(|| run_fixed_on(Kernel::Separate, &s, &mut NullObserver).expect("runs"))
+    });
+    // As `run` runs it now: the step chosen for the default tolerance (1e-4 s) and the
+    // accuracy's companion at 5e-5 s.
+    let default = preset("b737-mission")
+        .expect("preset exists")
+        .scenario
+        .validate()
+        .expect("valid");
+    group.throughput(Throughput::Elements(steps_with_companion(&default)));
+    group.bench_function("default-tolerance", |b| {
+        b.iter(|| sim_core::run(&default, &mut NullObserver).expect("runs"))
     });
     group.finish();
 }
@@ -51,6 +69,7 @@ fn with_breakpoints(points: usize) -> ValidScenario {
         duration_s: 4.0,
         ..Scenario::default()
     };
+    s.solver.step_s = Some(1e-5);
     s.engine.n2_rpm = (0..points)
         .map(|i| {
             let t = 4.0 * i as f64 / points as f64;
@@ -67,19 +86,19 @@ fn step_cost_scaling(c: &mut Criterion) {
         let s = with_breakpoints(points);
         group.throughput(Throughput::Elements(steps(&s)));
         group.bench_with_input(BenchmarkId::new("breakpoints", points), &s, |b, s| {
-            b.iter(|| sim_core::run(s, &mut NullObserver).expect("runs"))
+            b.iter(|| run_fixed_on(Kernel::detect(), s, &mut NullObserver).expect("runs"))
         });
     }
     for duration_s in [2.0, 20.0] {
-        let s = Scenario {
+        let mut s = Scenario {
             duration_s,
             ..Scenario::default()
-        }
-        .validate()
-        .expect("valid");
+        };
+        s.solver.step_s = Some(1e-5);
+        let s = s.validate().expect("valid");
         group.throughput(Throughput::Elements(steps(&s)));
         group.bench_with_input(BenchmarkId::new("duration_s", duration_s), &s, |b, s| {
-            b.iter(|| sim_core::run(s, &mut NullObserver).expect("runs"))
+            b.iter(|| run_fixed_on(Kernel::detect(), s, &mut NullObserver).expect("runs"))
         });
     }
     group.finish();
@@ -93,7 +112,9 @@ fn ensemble(c: &mut Criterion) {
     let refs: Vec<&ValidScenario> = members.iter().collect();
     let mut group = c.benchmark_group("ensemble-64-b737");
     group.sample_size(10);
-    group.throughput(Throughput::Elements(refs.iter().map(|s| steps(s)).sum()));
+    group.throughput(Throughput::Elements(
+        refs.iter().map(|s| steps_with_companion(s)).sum(),
+    ));
     let mut kernels = vec![Kernel::Separate];
     if let Kernel::Fused(fused) = Kernel::detect() {
         kernels.push(Kernel::Fused(fused));

@@ -108,6 +108,7 @@ impl Servo {
     }
 
     /// The closed form's coefficients for steps of length h (see [`Servo::stages`]).
+    #[inline(always)]
     pub fn free_lag(&self, h: f64) -> FreeLag {
         let q = h * self.inv_time_constant;
         let b2 = 0.5 * q;

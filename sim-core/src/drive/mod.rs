@@ -135,7 +135,9 @@ impl Plant {
         }
     }
 
-    /// The step of length h for [`Plant::rk4_step`].
+    /// The step of length h for [`Plant::rk4_step`]. Inline: a split step makes one a
+    /// part.
+    #[inline(always)]
     pub fn step_size(&self, h: f64) -> StepSize {
         StepSize {
             h,
