@@ -103,6 +103,7 @@ pub(crate) fn choose_step(s: &Scenario) -> Result<f64, String> {
 
 /// How accurate a transient result is, and why it was computed at its step.
 #[derive(Debug, Clone, PartialEq, Serialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Accuracy {
     /// The step the result was computed at, s.
     pub step_s: f64,
@@ -112,7 +113,7 @@ pub struct Accuracy {
     pub why: String,
     /// `solver.tolerance_hz`.
     pub tolerance_hz: f64,
-    /// E = 2·d + floor: the estimated largest error of the frequency trace, Hz.
+    /// E = 2·d + floor (2e-8 Hz): the estimated largest error of the frequency trace, Hz.
     pub estimated_error_hz: f64,
     /// Whether E is within the tolerance.
     pub within_tolerance: bool,
@@ -126,6 +127,7 @@ pub struct Accuracy {
 
 /// A step tried and its estimate.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 pub struct Trial {
     pub step_s: f64,
     pub estimated_error_hz: f64,

@@ -57,6 +57,7 @@ pub struct Step {
 
 /// Where a run's step came from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum StepSource {
     /// `solver.step_s`.

@@ -166,7 +166,7 @@ pub struct JobResource {
     pub disturbances: Option<serde_json::Value>,
     /// Transient jobs that succeeded: how accurate the result is and why it ran at its
     /// step (issue 19). Null for a characteristic and for jobs from before.
-    #[schema(value_type = Option<Accuracy>)]
+    #[schema(value_type = Option<sim_core::Accuracy>)]
     pub accuracy: Option<serde_json::Value>,
     /// A pinned job keeps its trace whatever `--trace-retention-days` says.
     pub pinned: bool,
@@ -261,35 +261,6 @@ macro_rules! job_summary_columns {
     };
 }
 pub(crate) use job_summary_columns;
-
-/// How accurate a job's result is (sim-core's `Accuracy`), as the API describes it.
-#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
-pub struct Accuracy {
-    /// The step the result was computed at, s.
-    pub step_s: f64,
-    /// `given` (`solver.step_s`) or `chosen` (from `solver.tolerance_hz`).
-    pub step_source: String,
-    /// Why this step, in a sentence.
-    pub why: String,
-    /// `solver.tolerance_hz`, Hz.
-    pub tolerance_hz: f64,
-    /// The estimated largest error of the frequency trace: 2·d plus a rounding floor of
-    /// 2e-8 Hz, d being the largest |f_h − f_h/2| against the companion run, Hz.
-    pub estimated_error_hz: f64,
-    pub within_tolerance: bool,
-    /// The companion run's step, h/2, s.
-    pub companion_step_s: f64,
-    /// d, Hz.
-    pub companion_difference_hz: f64,
-    /// The chosen steps tried first, whose estimates exceeded the tolerance.
-    pub rejected: Vec<RejectedStep>,
-}
-
-#[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
-pub struct RejectedStep {
-    pub step_s: f64,
-    pub estimated_error_hz: f64,
-}
 
 /// What a job list shows of a result's accuracy.
 #[derive(Debug, Clone, Serialize, Deserialize, ToSchema)]
