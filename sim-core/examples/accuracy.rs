@@ -1,10 +1,12 @@
 //! How the frequency trace's error depends on the step, preset by preset: each transient
 //! preset at a reference step and at coarser ones, the largest |Δf| against the reference
-//! at the common trace samples, and what step doubling (Richardson) would estimate.
+//! at the common trace samples (each a fixed-step run, `sim::run_fixed_on`), and what step
+//! doubling (Richardson) would estimate.
 //! `cargo run --release -p sim-core --example accuracy -- [REFERENCE_STEP] [--ripple-off]`
 //! (default 1e-6).
 //! The study of issue 19 (a tolerance-chosen step) starts from these numbers.
 
+use sim_core::sim::{Kernel, run_fixed_on};
 use sim_core::trace::channel_index;
 use sim_core::{Analysis, TraceRecorder, presets};
 
@@ -31,7 +33,7 @@ fn main() {
             }
             let s = s.validate().expect("valid");
             let mut trace = TraceRecorder::default();
-            sim_core::run(&s, &mut trace).expect("runs");
+            run_fixed_on(Kernel::detect(), &s, &mut trace).expect("runs");
             trace.rows.iter().map(|r| (r[0], r[f])).collect()
         };
         let fine = run(reference);

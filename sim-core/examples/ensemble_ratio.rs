@@ -3,12 +3,13 @@
 //! [MEMBERS]` (defaults: the whole 40-s `b737-mission`, 64 members varying leakage and kp,
 //! ripple on; `STEP=1e-4` before it: at that `solver.step_s` instead of the preset's). The
 //! criterion benchmark `ensemble` measures the same; this is the quick look, kernel by
-//! kernel, with the time a lane-step takes (a scenario's step, in lanes or alone).
+//! kernel, with the time a lane-step takes (a scenario's step, in lanes or alone; the
+//! accuracy's companion runs' steps, at half the step, counted too).
 
 use std::time::Instant;
 
 use sim_core::sim::{Kernel, lanes_for, run_many_on, run_on};
-use sim_core::{NullObserver, ValidScenario};
+use sim_core::{Analysis, NullObserver, ValidScenario};
 
 #[path = "../benches/support/members.rs"]
 mod members;
@@ -67,7 +68,9 @@ fn main() {
             ensemble = ensemble.min(begin.elapsed().as_secs_f64());
         }
         let simulated = seconds * count as f64;
-        let ns_per_step = |s: f64| s * 1e9 / (simulated / step_s);
+        // Every member's steps and its companion's (`ValidScenario::steps`).
+        let steps: u64 = refs.iter().map(|s| s.steps(Analysis::Transient)).sum();
+        let ns_per_step = |s: f64| s * 1e9 / steps as f64;
         println!(
             "{} ×{}, step {step_s:e} s: one by one {one_by_one:.3} s ({:.0}× real time, {:.1} ns \
              a step), ensemble {ensemble:.3} s ({:.0}× real time, {:.1} ns a lane-step): {:.2}×",

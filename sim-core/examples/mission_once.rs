@@ -1,11 +1,12 @@
-//! Runs the first SECONDS (default 0.5) of `b737-mission` once, for instruction counts:
+//! Runs the first SECONDS (default 0.5) of `b737-mission` once at a fixed 1e-5 s (one
+//! run, without the accuracy's companion: `sim::run_fixed_on`), for instruction counts:
 //! `valgrind --tool=callgrind target/release/examples/mission_once 0.5 --separate`
 //! (`cargo build --release -p sim-core --example mission_once` first). `--separate`
 //! takes the portable kernel; without it the run takes the CPU's fastest, and valgrind
 //! 3.19 stops on one of the fused kernel's AVX instructions (a register-to-register
 //! `vmovq` it does not decode), though the CPU runs it.
 
-use sim_core::sim::{Kernel, run_on};
+use sim_core::sim::{Kernel, run_fixed_on};
 use sim_core::{NullObserver, preset};
 
 fn main() {
@@ -21,6 +22,7 @@ fn main() {
     };
     let mut scenario = preset("b737-mission").expect("preset exists").scenario;
     scenario.duration_s = seconds;
+    scenario.solver.step_s = Some(1e-5);
     let scenario = scenario.validate().expect("valid");
-    run_on(kernel, &scenario, &mut NullObserver).expect("runs");
+    run_fixed_on(kernel, &scenario, &mut NullObserver).expect("runs");
 }

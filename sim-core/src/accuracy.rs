@@ -72,10 +72,16 @@ pub fn model_step(tolerance_hz: f64) -> f64 {
     CALIBRATION_STEP_S * (tolerance_hz / CALIBRATION_ERROR_HZ).powf(0.25)
 }
 
+/// The largest step the choice may take for a tolerance, s: the largest measured, and
+/// the model's.
+fn step_cap(tolerance_hz: f64) -> f64 {
+    LARGEST_CHOSEN_STEP_S.min(model_step(tolerance_hz))
+}
+
 /// The chosen step for a scenario without `solver.step_s` (see the module's doc), or a
 /// sentence saying why there is none. The lengths it divides must be positive and finite.
 pub(crate) fn choose_step(s: &Scenario) -> Result<f64, String> {
-    let cap = LARGEST_CHOSEN_STEP_S.min(model_step(s.solver.tolerance_hz));
+    let cap = step_cap(s.solver.tolerance_hz);
     let period = s.controller.sample_s;
     let lengths = [
         s.duration_s,
@@ -234,7 +240,7 @@ pub(crate) fn judge(
     let why = match step.source {
         StepSource::Given => "given as solver.step_s".to_owned(),
         StepSource::Chosen => {
-            let cap = LARGEST_CHOSEN_STEP_S.min(model_step(tolerance));
+            let cap = step_cap(tolerance);
             let mut why = format!(
                 "chosen: the largest step dividing controller.sample_s ({} s), the output \
                  interval and the run, at most {cap:.3e} s (the largest measured step, 1e-4 s, \
@@ -288,7 +294,12 @@ pub(crate) fn try_step<O: Observer>(
     step: Step,
     observer: &mut O,
 ) -> Tried {
-    let at = scenario.at_step(step);
+    // The scenario itself at its own step (the first try); a copy only at another.
+    let at = if step == scenario.step() {
+        std::borrow::Cow::Borrowed(scenario)
+    } else {
+        std::borrow::Cow::Owned(scenario.at_step(step))
+    };
     let mut companion_observer = Companion::new(observer, crate::sim::sample_count(&at));
     crate::sim::run_fixed_on(kernel, &companion(scenario, step), &mut companion_observer)?;
     let frequencies = companion_observer.frequencies;

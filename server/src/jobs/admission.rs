@@ -1,7 +1,7 @@
 //! Admission by cost: what one run may take, so that no accepted job holds a worker for
 //! the time cap, and what the queue may hold.
 
-use sim_core::accuracy::LARGEST_CHOSEN_STEP_S;
+use sim_core::accuracy::{COST_FACTOR, LARGEST_CHOSEN_STEP_S};
 use sim_core::{Analysis, Checker, FieldError, StepSource, ValidScenario};
 
 use super::store::QueueCaps;
@@ -29,8 +29,6 @@ impl Limits {
         let s = scenario.scenario();
         let h = scenario.step_s();
         let steps = scenario.steps(analysis);
-        // A transient run's steps are its own and its accuracy companion's at h/2.
-        let per_simulated_step = steps as f64 / (s.duration_s / h).round().max(1.0);
         let mut c = Checker::new();
         let mut steps_field = "duration_s";
         let mut simulated_s = s.duration_s;
@@ -67,10 +65,11 @@ impl Limits {
             _ => (steps_field, "a step of at least"),
         };
         if steps > self.max_steps_per_run && c.is_clean() {
+            // A transient run's steps are its own and its accuracy companion's at h/2.
             let (companion, factor) = if analysis == Analysis::Transient {
                 (
                     " (the run and its accuracy companion at half the step)",
-                    per_simulated_step,
+                    COST_FACTOR as f64,
                 )
             } else {
                 ("", 1.0)

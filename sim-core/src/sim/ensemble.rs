@@ -43,20 +43,14 @@ pub fn lanes_for(kernel: Kernel) -> usize {
     }
 }
 
-/// [`run_many`](super::run_many) on the given kernel.
-///
-/// # Panics
-/// If `scenarios` and `observers` differ in length.
-pub fn run_many_on<O: Observer>(
+/// The batch's fixed-step runs at each scenario's step, in the lanes, without their
+/// accuracy: what [`run_many_on`](super::run_many_on) runs the companions and then the
+/// runs with (it checks that there is one observer per scenario).
+pub(super) fn run_many_fixed_on<O: Observer>(
     kernel: Kernel,
     scenarios: &[&ValidScenario],
     observers: &mut [O],
 ) -> Vec<Result<Outcome, SimError>> {
-    assert_eq!(
-        scenarios.len(),
-        observers.len(),
-        "one observer per scenario"
-    );
     let mut outcomes: Vec<Option<Result<Outcome, SimError>>> =
         scenarios.iter().map(|_| None).collect();
     for group in series_groups(scenarios) {
@@ -826,7 +820,7 @@ mod tests {
         for kernel in kernels {
             SPLITS.set((0, 0, 0));
             let mut observers: Vec<NullObserver> = refs.iter().map(|_| NullObserver).collect();
-            for outcome in run_many_on(kernel, &refs, &mut observers) {
+            for outcome in run_many_fixed_on(kernel, &refs, &mut observers) {
                 outcome.expect("runs");
             }
             let (lane_steps, split, apart) = SPLITS.get();

@@ -19,7 +19,7 @@ mod ensemble;
 mod parts;
 
 pub use ensemble::lanes_for;
-use ensemble::run_many_on as run_many_fixed_on;
+use ensemble::run_many_fixed_on;
 pub(crate) use parts::check_stable;
 use parts::{Events, Prepared, Start, Steps, finish, progress_every, report, step_parts};
 
