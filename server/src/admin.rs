@@ -10,7 +10,7 @@ use crate::accounts::store::AccountStore;
 use crate::accounts::{AccountError, AccountService, Principal, Role};
 use crate::audit::Audit;
 use crate::config::{BackupArgs, LoginLinkArgs, TokenCommand, UsersCommand};
-use crate::db::{Database, StoreError};
+use crate::db::{Connections, Database, Location, SqliteDatabase, StoreError};
 
 /// Exit status for a command that could not do what it was asked.
 const EXIT_FAILED: u8 = 1;
@@ -23,6 +23,11 @@ enum CommandError {
     Account(#[from] AccountError),
     #[error("cannot read the password from standard input: {0}")]
     Stdin(std::io::Error),
+    #[error(
+        "csdlab backup copies a SQLite file; back a PostgreSQL database up with pg_dump \
+         (see the README's deployment section)"
+    )]
+    BackupPostgres,
     #[error("{0} exists already; a backup writes a new file")]
     BackupExists(String),
     #[error("the backup path {0} is not UTF-8, which SQLite needs")]
@@ -48,12 +53,16 @@ fn describe(error: &AccountError) -> String {
 }
 
 /// Runs `command` on the database at `db` with an account service.
-fn with_accounts<F>(db: &std::path::Path, command: F) -> ExitCode
+fn with_accounts<F>(db: &Location, command: F) -> ExitCode
 where
     F: AsyncFnOnce(AccountService) -> Result<String, CommandError>,
 {
     run_command(async {
-        let database = Database::open(db, 1).await?;
+        let connections = Connections {
+            sqlite_readers: 1,
+            postgres_pool: 2,
+        };
+        let database = Database::open(db, connections).await?;
         let accounts = AccountService::new(AccountStore::new(&database), Audit::new(&database));
         let output = command(accounts).await;
         database.close().await;
@@ -175,7 +184,10 @@ pub fn backup(args: BackupArgs) -> ExitCode {
             }
             _ => {}
         }
-        let database = Database::open_existing(&args.db).await?;
+        let Location::File(db) = &args.db else {
+            return Err(CommandError::BackupPostgres);
+        };
+        let database = SqliteDatabase::open_existing(db).await?;
         let copied = database.vacuum_into(&partial).await;
         database.close().await;
         copied?;

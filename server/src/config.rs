@@ -6,6 +6,8 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 
+use crate::db::{Connections, Location};
+
 #[derive(Debug, Parser)]
 #[command(
     name = "csdlab",
@@ -62,9 +64,10 @@ pub struct StudyArgs {
 
 #[derive(Debug, Args)]
 pub struct BackupArgs {
-    /// The SQLite database file to copy (a running server's, or a stopped one's).
+    /// The SQLite database file to copy (a running server's, or a stopped one's); a
+    /// PostgreSQL database is backed up with `pg_dump`.
     #[arg(long, env = "CSDLAB_DB", default_value = "csdlab.db")]
-    pub db: PathBuf,
+    pub db: Location,
     /// The copy to write; it must not exist. `csdlab serve --db OUT` restores it.
     #[arg(long)]
     pub to: PathBuf,
@@ -73,9 +76,10 @@ pub struct BackupArgs {
 /// The database the account commands work on.
 #[derive(Debug, Clone, Args)]
 pub struct DbArg {
-    /// SQLite database file, created and migrated if needed.
+    /// SQLite database file (or `sqlite://FILE`), created and migrated if needed, or a
+    /// PostgreSQL URL (`postgres://user:password@host:port/database`), migrated if needed.
     #[arg(long, env = "CSDLAB_DB", default_value = "csdlab.db")]
-    pub db: PathBuf,
+    pub db: Location,
 }
 
 #[derive(Debug, Args)]
@@ -154,13 +158,20 @@ pub struct ServeConfig {
     /// Address to listen on; port 0 picks a free port.
     #[arg(long, env = "CSDLAB_LISTEN", default_value = "127.0.0.1:8080")]
     pub listen: SocketAddr,
-    /// SQLite database file, created and migrated on start.
+    /// SQLite database file (or `sqlite://FILE`), created and migrated on start, or a
+    /// PostgreSQL URL (`postgres://user:password@host:port/database`) that any number of
+    /// nodes share, migrated on start by the first.
     #[arg(long, env = "CSDLAB_DB", default_value = "csdlab.db")]
-    pub db: PathBuf,
-    /// Read-only connections to the database beside its one writer, so that reads never
-    /// wait for a write.
+    pub db: Location,
+    /// SQLite: read-only connections to the database beside its one writer, so that
+    /// reads never wait for a write.
     #[arg(long, env = "CSDLAB_READ_CONNECTIONS", default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..))]
     pub read_connections: u32,
+    /// PostgreSQL: connections of this node's pool, for requests and workers alike (each
+    /// node also holds one for LISTEN). N nodes need N × (this + 1) of the server's
+    /// `max_connections`.
+    #[arg(long, env = "CSDLAB_DB_POOL", default_value_t = 16, value_parser = clap::value_parser!(u32).range(2..))]
+    pub db_pool: u32,
     /// Simulations that run at the same time [default: the CPU count].
     #[arg(long, env = "CSDLAB_WORKERS")]
     pub workers: Option<usize>,
@@ -255,6 +266,14 @@ pub enum AuthMode {
 }
 
 impl ServeConfig {
+    /// The connections to open to the database.
+    pub fn connections(&self) -> Connections {
+        Connections {
+            sqlite_readers: self.read_connections,
+            postgres_pool: self.db_pool,
+        }
+    }
+
     pub fn worker_count(&self) -> usize {
         self.workers
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))

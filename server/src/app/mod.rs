@@ -155,7 +155,7 @@ impl Application {
         }
         let open_files = serve::raise_open_file_limit();
         let connection_limits = ConnectionLimits::new(&config, open_files);
-        let database = Database::open(&config.db, config.read_connections)
+        let database = Database::open(&config.db, config.connections())
             .await?
             .with_max_bytes(config.max_db_bytes);
         let clashes = ArchiveStore::new(&database)
@@ -239,7 +239,8 @@ impl Application {
         } = self;
         tracing::info!(
             workers = state.config.worker_count(),
-            db = %state.config.db.display(),
+            db = %state.config.db,
+            backend = state.database.backend_name(),
             max_connections = connection_limits.max_connections,
             "starting"
         );

@@ -1,16 +1,16 @@
 //! The audit log: who changed what, when, from where. Append-only: the table's triggers
 //! refuse every UPDATE and DELETE, and nothing here offers either.
 
-use serde::{Deserialize, Serialize};
-use sim_core::{Checker, FieldError};
-use sqlx::SqlitePool;
-use utoipa::{IntoParams, ToSchema};
-
 use crate::accounts::Principal;
+use crate::db::{Backend, on_backend};
 use crate::db::{Database, StoreResult};
 use crate::pagination::PageRequest;
+use serde::{Deserialize, Serialize};
+use sim_core::{Checker, FieldError};
+use utoipa::{IntoParams, ToSchema};
 
 const DEFAULT_PAGE: i64 = 50;
+
 const MAX_PAGE: i64 = 500;
 
 /// One entry.
@@ -63,20 +63,15 @@ impl AuditQuery {
     }
 }
 
+pub(crate) mod postgres;
+pub(crate) mod sqlite;
+
 #[derive(Debug, Clone)]
-pub struct Audit {
-    /// Writes, and reads inside a write transaction.
-    writer: SqlitePool,
-    /// Plain reads.
-    reader: SqlitePool,
-}
+pub struct Audit(Backend<sqlite::Audit, postgres::Audit>);
 
 impl Audit {
     pub fn new(database: &Database) -> Audit {
-        Audit {
-            writer: database.writer.clone(),
-            reader: database.reader.clone(),
-        }
+        Audit(database.map(sqlite::Audit::new, postgres::Audit::new))
     }
 
     /// Appends what `actor` did to `object`.
@@ -87,8 +82,7 @@ impl Audit {
         object: Option<&str>,
         detail: Option<&str>,
     ) -> StoreResult<()> {
-        self.record_as(&actor.user, &actor.address, action, object, detail)
-            .await
+        on_backend!(&self.0, store => store.record(actor, action, object, detail).await)
     }
 
     /// Appends an entry for a user who is not (yet) a principal: a failed login.
@@ -100,31 +94,11 @@ impl Audit {
         object: Option<&str>,
         detail: Option<&str>,
     ) -> StoreResult<()> {
-        sqlx::query(
-            "INSERT INTO audit (actor, action, object, address, detail) VALUES (?, ?, ?, ?, ?)",
-        )
-        .bind(actor)
-        .bind(action)
-        .bind(object)
-        .bind(address)
-        .bind(detail)
-        .execute(&self.writer)
-        .await?;
-        tracing::info!(actor, action, object, "audit");
-        Ok(())
+        on_backend!(&self.0, store => store.record_as(actor, address, action, object, detail).await)
     }
 
     /// A page of entries, newest first, and the next page's cursor.
     pub async fn list(&self, page: PageRequest) -> StoreResult<(Vec<AuditEntry>, Option<String>)> {
-        let mut rows: Vec<AuditEntry> = sqlx::query_as(
-            "SELECT seq, at, actor, action, object, address, detail FROM audit \
-             WHERE (?1 IS NULL OR seq < ?1) ORDER BY seq DESC LIMIT ?2",
-        )
-        .bind(page.cursor)
-        .bind(page.fetch())
-        .fetch_all(&self.reader)
-        .await?;
-        let next_cursor = page.next_cursor(&mut rows, |row| row.seq);
-        Ok((rows, next_cursor))
+        on_backend!(&self.0, store => store.list(page).await)
     }
 }

@@ -1,12 +1,10 @@
-//! The SQL of the archive. Every write is one `BEGIN IMMEDIATE` transaction that checks
-//! the name and writes the scenario row and its version rows together; version rows are
-//! only ever inserted.
+//! The SQLite implementation.
 
+use crate::db::{Room, SqliteDatabase, StoreResult};
+use crate::text::{name_key, name_skeleton};
 use sqlx::{Sqlite, SqlitePool, Transaction};
 
-use super::model::{Access, Grant, Kind, Metadata, NewVersion, ScenarioRow, VersionRow};
-use crate::db::{Database, Room, StoreResult};
-use crate::text::{name_key, name_skeleton};
+use super::*;
 
 #[derive(Debug, Clone)]
 pub struct ArchiveStore {
@@ -18,39 +16,8 @@ pub struct ArchiveStore {
     room: Room,
 }
 
-/// The columns of [`ScenarioRow`] and [`VersionRow`] (macros so that `concat!` can build
-/// static SQL from them).
-macro_rules! scenario_columns {
-    () => {
-        "id, name, description, tags, author, created_at, updated_at, latest_version, touched, \
-         owner, visibility, kind"
-    };
-}
-macro_rules! version_columns {
-    () => {
-        "scenario_id, version, name, description, tags, author, created_at, scenario, \
-         original_author, original_created_at"
-    };
-}
-
-pub enum Write {
-    Done {
-        latest: VersionRow,
-    },
-    /// Another scenario has this name, or one that looks like it, already.
-    NameTaken {
-        other: String,
-        other_name: String,
-    },
-    NotFound,
-    /// A `PUT` that changed nothing: no new version.
-    Unchanged {
-        latest: VersionRow,
-    },
-}
-
 impl ArchiveStore {
-    pub fn new(database: &Database) -> ArchiveStore {
+    pub fn new(database: &SqliteDatabase) -> ArchiveStore {
         ArchiveStore {
             writer: database.writer.clone(),
             reader: database.reader.clone(),
@@ -325,13 +292,6 @@ impl ArchiveStore {
     }
 }
 
-/// `%`, `_` and the escape character itself match literally.
-fn escape_like(text: &str) -> String {
-    text.replace('\\', "\\\\")
-        .replace('%', "\\%")
-        .replace('_', "\\_")
-}
-
 /// The id and name of another scenario whose name clashes with `name`, if there is one:
 /// the same [`name_key`] or [`name_skeleton`], or (a row whose keys are not filled in)
 /// the same name ignoring ASCII case.
@@ -382,52 +342,4 @@ async fn insert_version(
     .bind(&version.original_created_at)
     .fetch_one(&mut **tx)
     .await
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::db::Database;
-
-    #[tokio::test]
-    async fn names_archived_before_their_keys_get_them_unless_they_clash() {
-        let database = Database::in_memory().await.unwrap();
-        // As written before migration 0006: NOCASE (ASCII only) lets both "ÄBC"s in.
-        for (touched, (id, name)) in [("a", "ÄBC"), ("b", "äbc"), ("c", "Leaky")]
-            .into_iter()
-            .enumerate()
-        {
-            sqlx::query(
-                "INSERT INTO scenarios (id, name, description, tags, author, created_at, \
-                 updated_at, latest_version, touched) \
-                 VALUES (?, ?, '', '[]', 'x', ?, ?, 1, ?)",
-            )
-            .bind(id)
-            .bind(name)
-            .bind(format!("2025-01-0{touched}"))
-            .bind(format!("2025-01-0{touched}"))
-            .bind(touched as i64)
-            .execute(&database.writer)
-            .await
-            .unwrap();
-        }
-        let store = ArchiveStore::new(&database);
-        let clashes = store.fill_name_keys().await.unwrap();
-        assert_eq!(clashes, [("äbc".to_string(), "ÄBC".to_string())]);
-        let keys: Vec<(String, Option<String>)> =
-            sqlx::query_as("SELECT id, name_key FROM scenarios ORDER BY id")
-                .fetch_all(&database.writer)
-                .await
-                .unwrap();
-        let keys: Vec<_> = keys
-            .iter()
-            .map(|(id, k)| (id.as_str(), k.as_deref()))
-            .collect();
-        assert_eq!(
-            keys,
-            [("a", Some("äbc")), ("b", None), ("c", Some("leaky"))]
-        );
-        // Filling again changes nothing and reports the clash again.
-        assert_eq!(store.fill_name_keys().await.unwrap().len(), 1);
-    }
 }

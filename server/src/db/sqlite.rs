@@ -1,6 +1,8 @@
-//! What every store shares: the database (one writer, a pool of readers), and how its failures are told apart.
+//! SQLite: one writer, a pool of readers to the same WAL file, a quota, and how SQLite says busy and full.
 
 use std::time::Duration;
+
+use super::{Failure, OpenError, StoreError, StoreResult};
 
 use sqlx::SqlitePool;
 use sqlx::sqlite::{
@@ -19,65 +21,25 @@ const AUTO_VACUUM_INCREMENTAL: i64 = 2;
 /// A WAL file is cut back to this size when SQLite resets it after a checkpoint.
 const WAL_SIZE_LIMIT_BYTES: i64 = 16 << 20;
 
-/// A store's failure: the database is busy (worth a retry), or something is wrong.
-#[derive(Debug, thiserror::Error)]
-pub enum StoreError {
-    #[error("the database is busy: {0}")]
-    Busy(#[source] sqlx::Error),
-    #[error("database error: {0}")]
-    Database(#[source] sqlx::Error),
-    /// Over `--max-db-bytes`, or SQLite found the disk (or `max_page_count`) full.
-    #[error("storage full: {0}")]
-    Full(String),
-    /// Stored data that does not read back (only a database edited by hand holds it).
-    #[error("stored data is corrupt: {0}")]
-    Corrupt(String),
-}
-
-impl From<sqlx::Error> for StoreError {
-    fn from(error: sqlx::Error) -> Self {
-        if is_busy(&error) {
-            StoreError::Busy(error)
-        } else if primary_code(&error) == Some(SQLITE_FULL) {
-            StoreError::Full(format!("the database or disk is full ({error})"))
-        } else {
-            StoreError::Database(error)
-        }
+/// What SQLite's result code says of a failure: busy (another connection holds the lock),
+/// full, or neither. The extended code's low byte is the primary one.
+pub(super) fn failure(error: &dyn sqlx::error::DatabaseError) -> Failure {
+    match error
+        .code()
+        .and_then(|code| code.parse::<i64>().ok())
+        .map(|code| code & 0xff)
+    {
+        Some(SQLITE_BUSY | SQLITE_LOCKED) => Failure::Busy,
+        Some(SQLITE_FULL) => Failure::Full,
+        _ => Failure::Other,
     }
-}
-
-pub type StoreResult<T> = Result<T, StoreError>;
-
-/// Busy by SQLite's result code (the extended code's low byte is the primary one), or a
-/// pool with no free connection in time.
-fn is_busy(error: &sqlx::Error) -> bool {
-    matches!(error, sqlx::Error::PoolTimedOut)
-        || matches!(primary_code(error), Some(SQLITE_BUSY | SQLITE_LOCKED))
-}
-
-/// SQLite's primary result code of a database error (the extended code's low byte).
-fn primary_code(error: &sqlx::Error) -> Option<i64> {
-    match error {
-        sqlx::Error::Database(e) => e
-            .code()
-            .and_then(|code| code.parse::<i64>().ok())
-            .map(|code| code & 0xff),
-        _ => None,
-    }
-}
-
-/// Now as Unix milliseconds (lease expiry times).
-pub fn now_ms() -> i64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_millis() as i64)
 }
 
 /// The database every store works in: one writer, and beside it a pool of read-only
 /// connections to the same WAL file, which see every committed write and never wait for
 /// the writer (nor it for them).
 #[derive(Debug, Clone)]
-pub struct Database {
+pub struct SqliteDatabase {
     /// Every write, and every read inside a write transaction.
     pub writer: SqlitePool,
     /// Plain reads.
@@ -172,15 +134,7 @@ pub async fn checkpoint(writer: &SqlitePool) -> StoreResult<()> {
     }
 }
 
-#[derive(Debug, thiserror::Error)]
-pub enum OpenError {
-    #[error("cannot open the database {path}: {source}")]
-    Open { path: String, source: sqlx::Error },
-    #[error("cannot migrate the database: {0}")]
-    Migrate(#[from] sqlx::migrate::MigrateError),
-}
-
-impl Database {
+impl SqliteDatabase {
     /// Opens (creating it if needed) and migrates the database file: WAL, a busy timeout,
     /// and a full sync at commit so that an accepted job survives a crash, even of the
     /// machine; then `read_connections` read-only connections to it.
@@ -191,7 +145,7 @@ impl Database {
     pub async fn open(
         path: &std::path::Path,
         read_connections: u32,
-    ) -> Result<Database, OpenError> {
+    ) -> Result<SqliteDatabase, OpenError> {
         let options = SqliteConnectOptions::new()
             .filename(path)
             .create_if_missing(true)
@@ -204,7 +158,7 @@ impl Database {
             .auto_vacuum(SqliteAutoVacuum::Incremental)
             .pragma("journal_size_limit", WAL_SIZE_LIMIT_BYTES.to_string());
         let writer = connect(path, options, 1).await?;
-        sqlx::migrate!("../migrations").run(&writer).await?;
+        sqlx::migrate!("../migrations/sqlite").run(&writer).await?;
         incremental_auto_vacuum(&writer, path).await?;
         // Opened after the writer made the file and put it in WAL mode.
         let options = SqliteConnectOptions::new()
@@ -217,7 +171,7 @@ impl Database {
             wal: Some(wal_path(path)),
             max_bytes: None,
         };
-        Ok(Database {
+        Ok(SqliteDatabase {
             writer,
             reader,
             room,
@@ -225,19 +179,19 @@ impl Database {
     }
 
     /// The same database with a quota (`--max-db-bytes`); stores made from it keep it.
-    pub fn with_max_bytes(mut self, max_bytes: Option<u64>) -> Database {
+    pub fn with_max_bytes(mut self, max_bytes: Option<u64>) -> SqliteDatabase {
         self.room.max_bytes = max_bytes;
         self
     }
 
     /// Opens an existing database file as it is: not created, not migrated (a copy is
     /// taken of what is there), one connection for reads and writes.
-    pub async fn open_existing(path: &std::path::Path) -> Result<Database, OpenError> {
+    pub async fn open_existing(path: &std::path::Path) -> Result<SqliteDatabase, OpenError> {
         let options = SqliteConnectOptions::new()
             .filename(path)
             .busy_timeout(BUSY_TIMEOUT);
         let pool = connect(path, options, 1).await?;
-        Ok(Database {
+        Ok(SqliteDatabase {
             writer: pool.clone(),
             room: Room {
                 reader: pool.clone(),
@@ -261,7 +215,7 @@ impl Database {
 
     /// A private in-memory database, migrated (unit tests). Its one connection serves
     /// reads and writes: a memory database is private to its connection.
-    pub async fn in_memory() -> Result<Database, OpenError> {
+    pub async fn in_memory() -> Result<SqliteDatabase, OpenError> {
         let pool = SqlitePoolOptions::new()
             .max_connections(1)
             .connect("sqlite::memory:")
@@ -270,8 +224,8 @@ impl Database {
                 path: ":memory:".to_string(),
                 source,
             })?;
-        sqlx::migrate!("../migrations").run(&pool).await?;
-        Ok(Database {
+        sqlx::migrate!("../migrations/sqlite").run(&pool).await?;
+        Ok(SqliteDatabase {
             writer: pool.clone(),
             room: Room {
                 reader: pool.clone(),
@@ -383,7 +337,7 @@ mod tests {
         assert_eq!(mode, 0);
         old.close().await;
 
-        let database = Database::open(&path, 1).await.unwrap();
+        let database = SqliteDatabase::open(&path, 1).await.unwrap();
         let mode: i64 = sqlx::query_scalar("PRAGMA auto_vacuum")
             .fetch_one(&database.writer)
             .await
@@ -398,7 +352,7 @@ mod tests {
 
     #[tokio::test]
     async fn a_full_database_is_full_by_its_code() {
-        let database = Database::in_memory().await.unwrap();
+        let database = SqliteDatabase::in_memory().await.unwrap();
         sqlx::query("CREATE TABLE filler (v BLOB)")
             .execute(&database.writer)
             .await
@@ -427,7 +381,7 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("busy.db");
         let _ = std::fs::remove_file(&path);
-        let holder = Database::open(&path, 1).await.unwrap();
+        let holder = SqliteDatabase::open(&path, 1).await.unwrap();
         let mut tx = holder.writer.begin_with("BEGIN IMMEDIATE").await.unwrap();
         sqlx::query("SELECT 1").execute(&mut *tx).await.unwrap();
         let options = SqliteConnectOptions::new()

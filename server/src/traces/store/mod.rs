@@ -1,16 +1,9 @@
 //! The SQL of the `trace_blocks` table. Blocks are written with their job's result, in
 //! the job store's transaction ([`insert_blocks`]), and only ever read here afterwards.
 
-use sqlx::{SqliteConnection, SqlitePool};
-
 use super::codec::{Block, Encoding, TraceBlock};
+use crate::db::{Backend, on_backend};
 use crate::db::{Database, StoreError, StoreResult};
-
-#[derive(Debug, Clone)]
-pub struct TraceStore {
-    /// Only reads: the blocks are written in the job store's transaction.
-    reader: SqlitePool,
-}
 
 /// One stored block as read.
 #[derive(sqlx::FromRow)]
@@ -31,35 +24,15 @@ impl BlockRow {
     }
 }
 
-/// Writes job `job_id`'s trace in the caller's transaction.
-pub async fn insert_blocks(
-    connection: &mut SqliteConnection,
-    job_id: &str,
-    blocks: &[TraceBlock],
-) -> sqlx::Result<()> {
-    for (index, block) in blocks.iter().enumerate() {
-        sqlx::query(
-            "INSERT INTO trace_blocks (job_id, block, first_s, last_s, samples, encoding, data) \
-             VALUES (?, ?, ?, ?, ?, ?, ?)",
-        )
-        .bind(job_id)
-        .bind(index as i64)
-        .bind(block.first_s)
-        .bind(block.last_s)
-        .bind(block.samples as i64)
-        .bind(block.encoding as i64)
-        .bind(&block.data)
-        .execute(&mut *connection)
-        .await?;
-    }
-    Ok(())
-}
+pub(crate) mod postgres;
+pub(crate) mod sqlite;
+
+#[derive(Debug, Clone)]
+pub struct TraceStore(Backend<sqlite::TraceStore, postgres::TraceStore>);
 
 impl TraceStore {
     pub fn new(database: &Database) -> TraceStore {
-        TraceStore {
-            reader: database.reader.clone(),
-        }
+        TraceStore(database.map(sqlite::TraceStore::new, postgres::TraceStore::new))
     }
 
     /// The indices of job `job_id`'s blocks that overlap `[from_s, to_s]`, in order.
@@ -69,15 +42,7 @@ impl TraceStore {
         from_s: f64,
         to_s: f64,
     ) -> StoreResult<Vec<i64>> {
-        Ok(sqlx::query_scalar(
-            "SELECT block FROM trace_blocks WHERE job_id = ? AND last_s >= ? AND first_s <= ? \
-             ORDER BY block",
-        )
-        .bind(job_id)
-        .bind(from_s)
-        .bind(to_s)
-        .fetch_all(&self.reader)
-        .await?)
+        on_backend!(&self.0, store => store.block_indices(job_id, from_s, to_s).await)
     }
 
     /// The blocks that overlap `[from_s, to_s]`, in order, in one read.
@@ -87,33 +52,19 @@ impl TraceStore {
         from_s: f64,
         to_s: f64,
     ) -> StoreResult<Vec<Block>> {
-        let rows: Vec<BlockRow> = sqlx::query_as(
-            "SELECT block, samples, encoding, data FROM trace_blocks \
-             WHERE job_id = ? AND last_s >= ? AND first_s <= ? ORDER BY block",
-        )
-        .bind(job_id)
-        .bind(from_s)
-        .bind(to_s)
-        .fetch_all(&self.reader)
-        .await?;
-        rows.into_iter().map(|row| row.decode(job_id)).collect()
+        on_backend!(&self.0, store => store.blocks_within(job_id, from_s, to_s).await)
     }
 
     /// Block `index` of job `job_id`'s trace, `None` if it is gone (the job was deleted).
     pub async fn block(&self, job_id: &str, index: i64) -> StoreResult<Option<Block>> {
-        let row: Option<BlockRow> = sqlx::query_as(
-            "SELECT block, samples, encoding, data FROM trace_blocks WHERE job_id = ? AND block = ?",
-        )
-        .bind(job_id)
-        .bind(index)
-        .fetch_optional(&self.reader)
-        .await?;
-        row.map(|row| row.decode(job_id)).transpose()
+        on_backend!(&self.0, store => store.block(job_id, index).await)
     }
 }
 
 #[cfg(test)]
 mod tests {
+    use super::sqlite::insert_blocks;
+    use crate::db::SqliteDatabase;
     use sim_core::CHANNEL_COUNT;
 
     use super::*;
@@ -122,12 +73,16 @@ mod tests {
     #[tokio::test]
     async fn raw_blocks_of_an_older_database_read_beside_compressed_ones() {
         let dir = tempfile::tempdir().unwrap();
-        let database = Database::open(&dir.path().join("t.db"), 1).await.unwrap();
+        let database = Backend::Sqlite(
+            SqliteDatabase::open(&dir.path().join("t.db"), 1)
+                .await
+                .unwrap(),
+        );
         sqlx::query(
             "INSERT INTO jobs (id, status, analysis, scenario, owner) \
              VALUES ('j', 'succeeded', 'transient', '{}', 'tester')",
         )
-        .execute(&database.writer)
+        .execute(&database.sqlite().writer)
         .await
         .unwrap();
         let value = |k: usize, c: usize| (k as f64 * 1e-3).sin() * c as f64 + c as f64;
@@ -147,7 +102,7 @@ mod tests {
             })
             .collect();
         let raw = blocks.pop().unwrap();
-        let mut connection = database.writer.acquire().await.unwrap();
+        let mut connection = database.sqlite().writer.acquire().await.unwrap();
         insert_blocks(&mut connection, "j", &blocks).await.unwrap();
         sqlx::query(
             "INSERT INTO trace_blocks (job_id, block, first_s, last_s, samples, data) \
@@ -162,7 +117,7 @@ mod tests {
         drop(connection);
         let encodings: Vec<i64> =
             sqlx::query_scalar("SELECT encoding FROM trace_blocks ORDER BY block")
-                .fetch_all(&database.reader)
+                .fetch_all(&database.sqlite().reader)
                 .await
                 .unwrap();
         assert_eq!(encodings, [1, 0]);
@@ -181,7 +136,7 @@ mod tests {
         }
         // A block whose encoding this build does not know is corrupt, not a panic.
         sqlx::query("UPDATE trace_blocks SET encoding = 7 WHERE block = 1")
-            .execute(&database.writer)
+            .execute(&database.sqlite().writer)
             .await
             .unwrap();
         assert!(matches!(

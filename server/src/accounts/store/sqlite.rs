@@ -1,10 +1,9 @@
-//! The SQL of `users`, `sessions`, `tokens` and `login_links`. Secrets are looked up by
-//! their hash; a session, token or link past its expiry is as good as absent.
+//! The SQLite implementation.
 
+use crate::db::{SqliteDatabase, StoreResult, now_ms};
 use sqlx::SqlitePool;
 
-use super::model::{Role, Token, User};
-use crate::db::{Database, StoreResult, now_ms};
+use super::*;
 
 #[derive(Debug, Clone)]
 pub struct AccountStore {
@@ -14,53 +13,8 @@ pub struct AccountStore {
     reader: SqlitePool,
 }
 
-/// A user with what authenticates them.
-#[derive(Debug, Clone, sqlx::FromRow)]
-pub struct Credentials {
-    pub name: String,
-    pub role: Role,
-    pub password_hash: Option<String>,
-}
-
-/// How finely a token's last use is recorded, s: a token in steady use is written once
-/// in this time, not with every request.
-pub const TOKEN_USE_RESOLUTION_S: u32 = 60;
-
-/// A token's user, and whether its last use is worth recording.
-#[derive(Debug, Clone, sqlx::FromRow)]
-pub struct TokenUser {
-    pub token_id: String,
-    #[sqlx(flatten)]
-    pub credentials: Credentials,
-    pub use_stale: bool,
-}
-
-/// A session's user and the CSRF token its state changes must carry.
-#[derive(Debug, Clone, sqlx::FromRow)]
-pub struct SessionRow {
-    pub name: String,
-    pub role: Role,
-    pub csrf_token: String,
-}
-
-/// The columns of [`User`] and [`Token`] (macros so that `concat!` can build static SQL).
-macro_rules! user_columns {
-    () => {
-        "name, role, created_at, password_hash IS NOT NULL AS has_password"
-    };
-}
-macro_rules! token_columns {
-    () => {
-        "id, name, user_name AS user, created_at, \
-         CASE WHEN expires_ms IS NULL THEN NULL \
-              ELSE strftime('%Y-%m-%dT%H:%M:%fZ', expires_ms / 1000.0, 'unixepoch') END \
-              AS expires_at, \
-         last_used_at"
-    };
-}
-
 impl AccountStore {
-    pub fn new(database: &Database) -> AccountStore {
+    pub fn new(database: &SqliteDatabase) -> AccountStore {
         AccountStore {
             writer: database.writer.clone(),
             reader: database.reader.clone(),
