@@ -1,5 +1,8 @@
 # csdlab: the job service and its page. Build: docker build -t csdlab .
-# Run:   docker run -p 8080:8080 -v csdlab-data:/data csdlab
+# Run:   docker run -p 8080:8080 -v csdlab-data:/data csdlab        (SQLite in the volume)
+# Or on PostgreSQL, any number of nodes (README, "Many nodes on one PostgreSQL"):
+#        docker run -p 8080:8080 -e CSDLAB_DB=postgres://csd:PASSWORD@db/csdlab csdlab
+#        docker run -e CSDLAB_DB=postgres://csd:PASSWORD@db/csdlab -e CSDLAB_ROLE=worker csdlab
 
 FROM rust:1-bookworm AS build
 WORKDIR /src

@@ -6,6 +6,7 @@ use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 
+use crate::cluster::Role;
 use crate::db::{Connections, Location};
 
 #[derive(Debug, Parser)]
@@ -172,6 +173,11 @@ pub struct ServeConfig {
     /// `max_connections`.
     #[arg(long, env = "CSDLAB_DB_POOL", default_value_t = 16, value_parser = clap::value_parser!(u32).range(2..))]
     pub db_pool: u32,
+    /// What this node does: `api` serves the HTTP API without workers, `worker` runs
+    /// jobs (its HTTP serves only health, readiness and metrics), `all` both. Many nodes
+    /// share one PostgreSQL database; a SQLite file has one node.
+    #[arg(long, env = "CSDLAB_ROLE", value_enum, default_value_t = Role::All)]
+    pub role: Role,
     /// Simulations that run at the same time [default: the CPU count].
     #[arg(long, env = "CSDLAB_WORKERS")]
     pub workers: Option<usize>,
@@ -274,7 +280,18 @@ impl ServeConfig {
         }
     }
 
+    /// The workers this node runs: none on an `api` node.
     pub fn worker_count(&self) -> usize {
+        if self.role.runs_workers() {
+            self.parallelism()
+        } else {
+            0
+        }
+    }
+
+    /// `--workers`, else the CPU count: the runs a node does at once (what a study's
+    /// default probes are sized by, also on an `api` node).
+    pub fn parallelism(&self) -> usize {
         self.workers
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
             .max(1)

@@ -11,6 +11,7 @@ pub mod app;
 pub mod archive;
 pub mod audit;
 pub mod cli;
+pub mod cluster;
 pub mod config;
 pub mod db;
 pub mod gate;

@@ -17,6 +17,8 @@ use crate::accounts::store::AccountStore;
 use crate::archive::ArchiveService;
 use crate::archive::store::ArchiveStore;
 use crate::audit::Audit;
+use crate::cluster::store::NodeStore;
+use crate::cluster::{Cluster, Inbox, Node};
 use crate::config::{AuthMode, ServeConfig};
 use crate::db::{Database, OpenError, StoreError};
 use crate::gate::Gate;
@@ -32,6 +34,7 @@ use crate::studies::store::StudyStore;
 use crate::telemetry::Telemetry;
 use crate::traces::TraceService;
 use crate::traces::store::TraceStore;
+use crate::work::Relay;
 
 #[derive(Debug, thiserror::Error)]
 pub enum StartupError {
@@ -99,23 +102,44 @@ pub fn services(database: Database, config: ServeConfig) -> AppState {
         max_characteristic_s: config.max_characteristic_s,
     };
     let jobs = JobService::new(
-        job_store,
+        job_store.clone(),
         archive.clone(),
-        events,
+        events.clone(),
         workers.clone(),
         audit.clone(),
         limits,
     );
+    let cluster = Cluster::new(
+        NodeStore::new(&database),
+        job_store.clone(),
+        Node {
+            id: workers.node_id().to_string(),
+            role: config.role,
+            host: crate::cluster::host_name(),
+            workers: config.worker_count(),
+        },
+    );
+    let relay: Arc<dyn Relay> = Arc::new(cluster.clone());
+    events.relay_to(Arc::clone(&relay));
+    workers.wake_handle().relay_to(Arc::clone(&relay));
     let study_events = StudyEvents::default();
+    study_events.relay_to(relay);
     let study_runner = StudyRunner::new(
         StudyStore::new(&database),
         study_events.clone(),
         workers.wake_handle(),
         shutdown.clone(),
         config.max_study_members,
-        config.worker_count(),
+        config.parallelism(),
     );
     workers.run_also(Arc::new(study_runner.clone()));
+    cluster.deliver_to(Inbox {
+        events,
+        wake: workers.wake_handle(),
+        study_events,
+        jobs: job_store.clone(),
+        workers: workers.clone(),
+    });
     let studies = StudyService::new(
         study_runner,
         archive.clone(),
@@ -123,7 +147,7 @@ pub fn services(database: Database, config: ServeConfig) -> AppState {
         limits,
         StudyLimits {
             max_members: config.max_study_members,
-            default_probes: config.worker_count() as u32,
+            default_probes: config.parallelism() as u32,
         },
     );
     let gate = Gate::new(
@@ -139,6 +163,7 @@ pub fn services(database: Database, config: ServeConfig) -> AppState {
         archive,
         traces: TraceService::new(TraceStore::new(&database)),
         workers,
+        cluster,
         database,
         config: Arc::new(config),
         shutdown,
@@ -238,12 +263,21 @@ impl Application {
             ..
         } = self;
         tracing::info!(
+            node = %state.cluster.node().id,
+            role = state.config.role.as_str(),
             workers = state.config.worker_count(),
             db = %state.config.db,
             backend = state.database.backend_name(),
             max_connections = connection_limits.max_connections,
             "starting"
         );
+        let node_tasks = match state.cluster.start(state.shutdown.clone()).await {
+            Ok(tasks) => tasks,
+            Err(error) => {
+                tracing::error!(%error, "cannot register this node");
+                Vec::new()
+            }
+        };
         let workers = state.workers.start();
         if let Some(days) = state.config.trace_retention_days {
             tokio::spawn(drop_expired_traces(state.clone(), days));
@@ -251,6 +285,9 @@ impl Application {
         let router = crate::http::router(state.clone());
         serve::serve(listener, router, connection_limits, state.shutdown.clone()).await;
         workers.stopped().await;
+        for task in node_tasks {
+            let _ = task.await;
+        }
         state.database.close().await;
         tracing::info!("stopped");
         Ok(())

@@ -7,6 +7,7 @@ use tokio_util::sync::CancellationToken;
 use crate::accounts::AccountService;
 use crate::archive::ArchiveService;
 use crate::audit::Audit;
+use crate::cluster::Cluster;
 use crate::config::ServeConfig;
 use crate::db::Database;
 use crate::gate::Gate;
@@ -25,6 +26,8 @@ pub struct AppState {
     pub archive: ArchiveService,
     pub traces: TraceService,
     pub workers: Workers,
+    /// This node among those that share the database.
+    pub cluster: Cluster,
     pub database: Database,
     pub config: Arc<ServeConfig>,
     pub shutdown: CancellationToken,

@@ -63,7 +63,12 @@ pub fn openapi_json() -> &'static str {
 
 /// The whole service: the API, the operations endpoints, the page at `/`.
 pub fn router(state: AppState) -> Router {
-    let (routes, _) = documented().split_for_parts();
+    let routes = if state.config.role.serves_api() {
+        documented()
+    } else {
+        ops::probes()
+    };
+    let (routes, _) = routes.split_for_parts();
     let static_files = StaticFiles::new(&state.config.static_dir);
     routes
         .route("/api/v1", any(not_found))

@@ -10,17 +10,25 @@ use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
 use super::error::{AppError, Problem};
+use crate::accounts::{Principal, Role};
 use crate::app::state::AppState;
+use crate::cluster::NodeView;
 use crate::jobs::model::JobStatus;
 
 pub fn router() -> OpenApiRouter<AppState> {
+    probes()
+        .routes(routes!(nodes))
+        .routes(routes!(presets))
+        .routes(routes!(verdicts))
+        .routes(routes!(openapi))
+}
+
+/// What a `--role worker` node serves: health, readiness and metrics.
+pub fn probes() -> OpenApiRouter<AppState> {
     OpenApiRouter::new()
         .routes(routes!(healthz))
         .routes(routes!(readyz))
         .routes(routes!(metrics))
-        .routes(routes!(presets))
-        .routes(routes!(verdicts))
-        .routes(routes!(openapi))
 }
 
 /// The process is up.
@@ -30,7 +38,7 @@ async fn healthz() -> &'static str {
     "ok"
 }
 
-/// The database answers and the workers are running.
+/// The database answers and, unless this is an `api` node, the workers are running.
 #[utoipa::path(get, path = "/readyz", tag = "operations",
     responses((status = 200, description = "ready", body = String),
               (status = 503, description = "not ready", body = Problem)))]
@@ -39,10 +47,22 @@ async fn readyz(State(state): State<AppState>) -> Result<&'static str, AppError>
     if state.shutdown.is_cancelled() {
         return Err(AppError::NotReady("shutting down"));
     }
-    if state.workers.running() == 0 {
+    if state.config.role.runs_workers() && state.workers.running() == 0 {
         return Err(AppError::NotReady("no worker is running"));
     }
     Ok("ready")
+}
+
+/// The nodes that share this database, newest first: who they are, whether they live
+/// (a heartbeat within the node lease), and the jobs each runs (admins).
+#[utoipa::path(get, path = "/api/v1/nodes", tag = "operations",
+    responses((status = 200, body = Vec<NodeView>), (status = 403, body = Problem)))]
+async fn nodes(
+    State(state): State<AppState>,
+    principal: Principal,
+) -> Result<Json<Vec<NodeView>>, AppError> {
+    principal.require(Role::Admin, "listing the nodes")?;
+    Ok(Json(state.cluster.nodes().await?))
 }
 
 /// Prometheus text: queue depth, jobs by status, run seconds, HTTP requests.
@@ -81,6 +101,41 @@ async fn metrics(State(state): State<AppState>) -> Result<Response, AppError> {
         "# HELP csdlab_workers Workers running.\n# TYPE csdlab_workers gauge\ncsdlab_workers {}",
         state.workers.running()
     );
+    let node = state.cluster.node();
+    let _ = writeln!(
+        out,
+        "# HELP csdlab_node_info This node: its id, role, host and database backend.\n\
+         # TYPE csdlab_node_info gauge\n\
+         csdlab_node_info{{node=\"{}\",role=\"{}\",host=\"{}\",backend=\"{}\"}} 1",
+        node.id,
+        node.role.as_str(),
+        label_value(&node.host),
+        state.database.backend_name()
+    );
+    let nodes = state.cluster.nodes().await?;
+    let alive = nodes.iter().filter(|node| node.alive).count();
+    let _ = writeln!(
+        out,
+        "# HELP csdlab_nodes Nodes of this database by liveness (a heartbeat within the node \
+         lease).\n# TYPE csdlab_nodes gauge\n\
+         csdlab_nodes{{state=\"alive\"}} {alive}\ncsdlab_nodes{{state=\"gone\"}} {}",
+        nodes.len() - alive
+    );
+    let _ = writeln!(
+        out,
+        "# HELP csdlab_node_last_seen_seconds Seconds since each node's last heartbeat.\n\
+         # TYPE csdlab_node_last_seen_seconds gauge"
+    );
+    for node in &nodes {
+        let _ = writeln!(
+            out,
+            "csdlab_node_last_seen_seconds{{node=\"{}\",role=\"{}\",host=\"{}\"}} {}",
+            node.id,
+            node.role,
+            label_value(&node.host),
+            node.last_seen_s
+        );
+    }
     state.telemetry.render(&mut out);
     Ok((
         [(
@@ -90,6 +145,13 @@ async fn metrics(State(state): State<AppState>) -> Result<Response, AppError> {
         out,
     )
         .into_response())
+}
+
+/// `text` as a Prometheus label value: backslash, quote and newline escaped.
+fn label_value(text: &str) -> String {
+    text.replace('\\', "\\\\")
+        .replace('"', "\\\"")
+        .replace('\n', "\\n")
 }
 
 /// Every preset scenario (MODEL.md §10), all defaults filled in.

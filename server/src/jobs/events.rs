@@ -4,6 +4,7 @@ use serde::Serialize;
 use utoipa::ToSchema;
 
 use super::model::{JobRow, JobStatus};
+use crate::work::{Notice, Relay, RelaySlot};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum EventKind {
@@ -74,24 +75,50 @@ impl JobEvent {
 /// Events lagging subscribers may miss (they re-read the job then).
 const EVENT_BUFFER: usize = 1024;
 
-/// Where job events are published and subscribed to, in this process.
+/// Where job events are published and subscribed to, in this process; published ones
+/// are told to the other nodes too (their subscribers follow a job that runs here).
 #[derive(Debug, Clone)]
 pub struct Events {
     sender: tokio::sync::broadcast::Sender<JobEvent>,
+    relay: RelaySlot,
 }
 
 impl Default for Events {
     fn default() -> Self {
         Events {
             sender: tokio::sync::broadcast::channel(EVENT_BUFFER).0,
+            relay: RelaySlot::default(),
         }
     }
 }
 
 impl Events {
+    /// An event of this node: its subscribers get it, and the other nodes hear of it.
     pub fn publish(&self, event: JobEvent) {
+        self.relay.tell(|| match event.kind {
+            EventKind::Progress => Notice::JobProgress {
+                id: event.id.clone(),
+                progress: event.progress,
+            },
+            EventKind::Status => Notice::JobChanged {
+                id: event.id.clone(),
+            },
+            EventKind::Deleted => Notice::JobDeleted {
+                id: event.id.clone(),
+            },
+        });
+        self.deliver(event);
+    }
+
+    /// An event another node told of: this node's subscribers get it.
+    pub fn deliver(&self, event: JobEvent) {
         // No subscriber is not an error.
         let _ = self.sender.send(event);
+    }
+
+    /// Tells the other nodes of every published event.
+    pub fn relay_to(&self, relay: std::sync::Arc<dyn Relay>) {
+        self.relay.set(relay);
     }
 
     pub fn subscribe(&self) -> tokio::sync::broadcast::Receiver<JobEvent> {

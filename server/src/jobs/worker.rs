@@ -210,6 +210,11 @@ impl Workers {
         }
     }
 
+    /// This process's name in the lease column (`{id}/worker-{n}`): the node's id.
+    pub fn node_id(&self) -> &str {
+        &self.inner.instance_id
+    }
+
     /// The pool's size and per-run time cap, s.
     pub fn settings(&self) -> &WorkerSettings {
         &self.inner.settings

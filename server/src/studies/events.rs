@@ -4,6 +4,7 @@ use serde::Serialize;
 use utoipa::ToSchema;
 
 use super::results::Counts;
+use crate::work::{Notice, Relay, RelaySlot};
 
 /// Changes lagging subscribers may miss (they re-read the study anyway).
 const EVENT_BUFFER: usize = 1024;
@@ -13,20 +14,36 @@ const EVENT_BUFFER: usize = 1024;
 #[derive(Debug, Clone)]
 pub struct StudyEvents {
     sender: tokio::sync::broadcast::Sender<String>,
+    /// The other nodes, whose subscribers follow studies whose members run here.
+    relay: RelaySlot,
 }
 
 impl Default for StudyEvents {
     fn default() -> Self {
         StudyEvents {
             sender: tokio::sync::broadcast::channel(EVENT_BUFFER).0,
+            relay: RelaySlot::default(),
         }
     }
 }
 
 impl StudyEvents {
+    /// A change on this node: its subscribers and the other nodes hear of it.
     pub fn changed(&self, id: &str) {
+        self.relay
+            .tell(|| Notice::StudyChanged { id: id.to_string() });
+        self.changed_here(id);
+    }
+
+    /// A change another node told of.
+    pub fn changed_here(&self, id: &str) {
         // No subscriber is not an error.
         let _ = self.sender.send(id.to_string());
+    }
+
+    /// Tells the other nodes of every change.
+    pub fn relay_to(&self, relay: std::sync::Arc<dyn Relay>) {
+        self.relay.set(relay);
     }
 
     pub fn subscribe(&self) -> tokio::sync::broadcast::Receiver<String> {

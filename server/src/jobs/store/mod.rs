@@ -197,6 +197,11 @@ impl JobStore {
     pub async fn characteristic(&self, id: &str) -> StoreResult<Option<String>> {
         on_backend!(&self.0, store => store.characteristic(id).await)
     }
+
+    /// Every running job's lease owner and id (which node runs what).
+    pub async fn running_leases(&self) -> StoreResult<Vec<(String, String)>> {
+        on_backend!(&self.0, store => store.running_leases().await)
+    }
 }
 
 #[cfg(test)]

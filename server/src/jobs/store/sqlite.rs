@@ -412,4 +412,13 @@ impl JobStore {
                 .flatten(),
         )
     }
+
+    pub async fn running_leases(&self) -> StoreResult<Vec<(String, String)>> {
+        Ok(sqlx::query_as(
+            "SELECT lease_owner, id FROM jobs WHERE status = 'running' \
+             AND lease_owner IS NOT NULL ORDER BY seq",
+        )
+        .fetch_all(&self.reader)
+        .await?)
+    }
 }
