@@ -33,6 +33,7 @@ pub const COMMAND_LINE: &str = "command-line";
 )]
 #[serde(rename_all = "lowercase")]
 #[sqlx(rename_all = "lowercase")]
+#[sqlx(type_name = "text")]
 pub enum Role {
     /// Reads what they may see.
     Viewer,

@@ -47,6 +47,7 @@ pub struct ScenarioRow {
 )]
 #[serde(rename_all = "lowercase")]
 #[sqlx(rename_all = "lowercase")]
+#[sqlx(type_name = "text")]
 pub enum Kind {
     #[default]
     Scenario,
@@ -342,6 +343,7 @@ impl ListQuery {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, sqlx::Type, ToSchema)]
 #[serde(rename_all = "lowercase")]
 #[sqlx(rename_all = "lowercase")]
+#[sqlx(type_name = "text")]
 pub enum Visibility {
     /// Every user (the default).
     Team,
@@ -355,6 +357,7 @@ pub enum Visibility {
 )]
 #[serde(rename_all = "lowercase")]
 #[sqlx(rename_all = "lowercase")]
+#[sqlx(type_name = "text")]
 pub enum Level {
     Read,
     /// Write new versions.

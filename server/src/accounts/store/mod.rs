@@ -34,7 +34,8 @@ pub struct SessionRow {
     pub csrf_token: String,
 }
 
-/// The columns of [`User`] and [`Token`] (macros so that `concat!` can build static SQL).
+/// The columns of [`User`] and [`Token`] (macros so that `concat!` can build static SQL);
+/// a token's `expires_at` is each backend's SQL for `expires_ms` as ISO 8601 text.
 macro_rules! user_columns {
     () => {
         "name, role, created_at, password_hash IS NOT NULL AS has_password"
@@ -42,12 +43,12 @@ macro_rules! user_columns {
 }
 
 macro_rules! token_columns {
-    () => {
-        "id, name, user_name AS user, created_at, \
-         CASE WHEN expires_ms IS NULL THEN NULL \
-              ELSE strftime('%Y-%m-%dT%H:%M:%fZ', expires_ms / 1000.0, 'unixepoch') END \
-              AS expires_at, \
-         last_used_at"
+    ($expires_at:literal) => {
+        concat!(
+            "id, name, user_name AS user, created_at, ",
+            $expires_at,
+            " AS expires_at, last_used_at"
+        )
     };
 }
 

@@ -5,6 +5,16 @@ use sqlx::SqlitePool;
 
 use super::*;
 
+/// A token's `expires_ms` as the ISO 8601 text every time column holds.
+macro_rules! token_columns_sqlite {
+    () => {
+        token_columns!(
+            "CASE WHEN expires_ms IS NULL THEN NULL \
+             ELSE strftime('%Y-%m-%dT%H:%M:%fZ', expires_ms / 1000.0, 'unixepoch') END"
+        )
+    };
+}
+
 #[derive(Debug, Clone)]
 pub struct AccountStore {
     /// Writes, and reads inside a write transaction.
@@ -179,7 +189,7 @@ impl AccountStore {
     pub async fn token(&self, id: &str) -> StoreResult<Option<Token>> {
         Ok(sqlx::query_as(concat!(
             "SELECT ",
-            token_columns!(),
+            token_columns_sqlite!(),
             " FROM tokens WHERE id = ?"
         ))
         .bind(id)
@@ -220,7 +230,7 @@ impl AccountStore {
     pub async fn tokens_of(&self, user: &str) -> StoreResult<Vec<Token>> {
         Ok(sqlx::query_as(concat!(
             "SELECT ",
-            token_columns!(),
+            token_columns_sqlite!(),
             " FROM tokens WHERE user_name = ? ORDER BY created_at, id"
         ))
         .bind(user)
