@@ -102,3 +102,75 @@ impl Audit {
         on_backend!(&self.0, store => store.list(page).await)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::accounts::Role;
+    use crate::accounts::store::test_databases;
+
+    async fn execute(database: &Database, sql: &'static str) -> sqlx::Result<()> {
+        match database {
+            Backend::Sqlite(db) => sqlx::query(sql).execute(&db.writer).await.map(drop),
+            Backend::Postgres(db) => sqlx::query(sql).execute(&db.pool).await.map(drop),
+        }
+    }
+
+    #[tokio::test]
+    async fn entries_are_appended_for_good_and_paged_newest_first() {
+        for database in test_databases::each("audit").await {
+            let audit = Audit::new(&database);
+            let ada = Principal::system("ada", Role::Admin);
+            for i in 0..5 {
+                let object = format!("s{i}");
+                audit
+                    .record(&ada, "scenario.update", Some(&object), None)
+                    .await
+                    .unwrap();
+            }
+            audit
+                .record_as("eve", "10.0.0.9", "login.fail", None, Some("bad password"))
+                .await
+                .unwrap();
+
+            let first = PageRequest {
+                limit: 4,
+                cursor: None,
+            };
+            let (page, cursor) = audit.list(first).await.unwrap();
+            let last = &page[0];
+            assert_eq!(
+                (
+                    last.actor.as_str(),
+                    last.action.as_str(),
+                    last.object.as_deref()
+                ),
+                ("eve", "login.fail", None)
+            );
+            assert_eq!(
+                (last.address.as_deref(), last.detail.as_deref()),
+                (Some("10.0.0.9"), Some("bad password"))
+            );
+            assert!(last.at.ends_with('Z') && last.at.len() == "2026-01-01T00:00:00.000Z".len());
+            let objects: Vec<_> = page[1..].iter().map(|e| e.object.as_deref()).collect();
+            assert_eq!(objects, [Some("s4"), Some("s3"), Some("s2")]);
+            assert_eq!(page[1].address.as_deref(), Some(ada.address.as_str()));
+
+            let cursor = cursor.expect("a next page").parse().unwrap();
+            let next = PageRequest {
+                limit: 4,
+                cursor: Some(cursor),
+            };
+            let (rest, end) = audit.list(next).await.unwrap();
+            let objects: Vec<_> = rest.iter().map(|e| e.object.as_deref()).collect();
+            assert_eq!((objects, end), (vec![Some("s1"), Some("s0")], None));
+
+            assert!(
+                execute(&database, "UPDATE audit SET actor = 'x'")
+                    .await
+                    .is_err()
+            );
+            assert!(execute(&database, "DELETE FROM audit").await.is_err());
+        }
+    }
+}

@@ -172,3 +172,286 @@ impl AccountStore {
         on_backend!(&self.0, store => store.take_login_link(secret_sha256).await)
     }
 }
+
+/// Fresh databases of each backend for the stores' unit tests: SQLite in memory always,
+/// PostgreSQL when `CSDLAB_TEST_PG_URL` names a cluster (an admin URL) and the
+/// `postgres-stores` feature is on — each test its own new database on that cluster.
+#[cfg(test)]
+pub(crate) mod test_databases {
+    use crate::db::{Connections, Database, Location};
+    use sqlx::Connection;
+
+    const PG_URL: &str = "CSDLAB_TEST_PG_URL";
+
+    /// One database of each backend there is to test.
+    pub async fn each(test: &str) -> Vec<Database> {
+        let mut databases = vec![Database::in_memory().await.unwrap()];
+        databases.extend(postgres(test).await);
+        databases
+    }
+
+    /// A new PostgreSQL database, migrated; none (and `test` says it skipped PostgreSQL)
+    /// without a cluster to make it on.
+    pub async fn postgres(test: &str) -> Option<Database> {
+        let Ok(admin) = std::env::var(PG_URL) else {
+            eprintln!("{test}: PostgreSQL skipped ({PG_URL} is not set)");
+            return None;
+        };
+        if !cfg!(feature = "postgres-stores") {
+            eprintln!("{test}: PostgreSQL skipped (the postgres-stores feature is off)");
+            return None;
+        }
+        let name = format!("csdlab_test_{}", uuid::Uuid::now_v7().simple());
+        let mut connection = sqlx::PgConnection::connect(&admin).await.unwrap();
+        sqlx::query(sqlx::AssertSqlSafe(format!("CREATE DATABASE {name}")))
+            .execute(&mut connection)
+            .await
+            .unwrap();
+        connection.close().await.unwrap();
+        let connections = Connections {
+            sqlite_readers: 1,
+            postgres_pool: 12,
+        };
+        let location = Location::Postgres(with_database(&admin, &name));
+        Some(Database::open(&location, connections).await.unwrap())
+    }
+
+    /// `url` with its database (the path) replaced by `name`, its query kept.
+    fn with_database(url: &str, name: &str) -> String {
+        let (base, query) = url.split_once('?').map_or((url, ""), |(b, q)| (b, q));
+        let authority = base.find("://").map_or(0, |i| i + 3);
+        let path = base[authority..]
+            .find('/')
+            .map_or(base.len(), |i| authority + i);
+        let query = if query.is_empty() {
+            String::new()
+        } else {
+            format!("?{query}")
+        };
+        format!("{}/{name}{query}", &base[..path])
+    }
+
+    #[test]
+    fn a_database_url_gets_the_new_name_for_its_path() {
+        for (url, named) in [
+            ("postgres://u@h:5/postgres", "postgres://u@h:5/x"),
+            ("postgres://u@h", "postgres://u@h/x"),
+            (
+                "postgresql://u:p@h/db?sslmode=disable",
+                "postgresql://u:p@h/x?sslmode=disable",
+            ),
+        ] {
+            assert_eq!(with_database(url, "x"), named);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::test_databases;
+    use super::*;
+    use std::sync::Arc;
+
+    const HOUR_MS: i64 = 3_600_000;
+    /// 2100-01-01T00:00:00.123Z.
+    const FAR_MS: i64 = 4_102_444_800_123;
+
+    #[tokio::test]
+    async fn a_user_is_one_name_ignoring_case_and_a_new_password_ends_their_sessions() {
+        for database in test_databases::each("users").await {
+            let store = AccountStore::new(&database);
+            assert!(
+                store
+                    .insert_user("Ada", Role::Admin, Some("h1"))
+                    .await
+                    .unwrap()
+            );
+            assert!(!store.insert_user("ADA", Role::Viewer, None).await.unwrap());
+            assert!(store.insert_user("bob", Role::Viewer, None).await.unwrap());
+            assert_eq!(store.count_users().await.unwrap(), 2);
+            let ada = store.user("ada").await.unwrap().unwrap();
+            assert_eq!(
+                (ada.name.as_str(), ada.role, ada.has_password),
+                ("Ada", Role::Admin, true)
+            );
+            assert!(!store.user("bob").await.unwrap().unwrap().has_password);
+            let names: Vec<_> = store
+                .users()
+                .await
+                .unwrap()
+                .into_iter()
+                .map(|u| u.name)
+                .collect();
+            assert_eq!(names, ["Ada", "bob"]);
+
+            store
+                .insert_session("s1", "Ada", "csrf", HOUR_MS)
+                .await
+                .unwrap();
+            store.insert_session("s0", "Ada", "csrf", -1).await.unwrap();
+            let session = store.session("s1").await.unwrap().unwrap();
+            assert_eq!(
+                (
+                    session.name.as_str(),
+                    session.role,
+                    session.csrf_token.as_str()
+                ),
+                ("Ada", Role::Admin, "csrf")
+            );
+            assert!(store.session("s0").await.unwrap().is_none(), "expired");
+            // A new role keeps the sessions; a new password ends them.
+            assert!(
+                store
+                    .update_user("ADA", Some(Role::Editor), None)
+                    .await
+                    .unwrap()
+            );
+            assert_eq!(
+                store.session("s1").await.unwrap().unwrap().role,
+                Role::Editor
+            );
+            assert!(store.update_user("ada", None, Some("h2")).await.unwrap());
+            assert!(store.session("s1").await.unwrap().is_none());
+            let credentials = store.credentials("ADA").await.unwrap().unwrap();
+            assert_eq!(
+                (credentials.role, credentials.password_hash.as_deref()),
+                (Role::Editor, Some("h2"))
+            );
+            assert!(
+                !store
+                    .update_user("nobody", Some(Role::Admin), None)
+                    .await
+                    .unwrap()
+            );
+
+            store
+                .insert_session("s2", "bob", "c", HOUR_MS)
+                .await
+                .unwrap();
+            store.delete_session("s2").await.unwrap();
+            assert!(store.session("s2").await.unwrap().is_none());
+            assert!(store.delete_user("BOB").await.unwrap());
+            assert!(!store.delete_user("bob").await.unwrap());
+            assert_eq!(store.count_users().await.unwrap(), 1);
+        }
+    }
+
+    #[tokio::test]
+    async fn a_token_serves_until_it_expires_and_its_use_is_recorded_once_a_minute() {
+        for database in test_databases::each("tokens").await {
+            let store = AccountStore::new(&database);
+            store.insert_user("ada", Role::Editor, None).await.unwrap();
+            let token = store
+                .insert_token("t1", "ada", "ci", "sha1", Some(FAR_MS))
+                .await
+                .unwrap();
+            assert_eq!(
+                (token.id.as_str(), token.name.as_str(), token.user.as_str()),
+                ("t1", "ci", "ada")
+            );
+            assert_eq!(
+                token.expires_at.as_deref(),
+                Some("2100-01-01T00:00:00.123Z")
+            );
+            assert_eq!(token.last_used_at, None);
+            assert_eq!(token.created_at.len(), "2026-01-01T00:00:00.000Z".len());
+            store
+                .insert_token("t2", "ada", "old", "sha2", Some(1))
+                .await
+                .unwrap();
+            store
+                .insert_token("t3", "ada", "ever", "sha3", None)
+                .await
+                .unwrap();
+
+            let user = store.token_user("sha1").await.unwrap().unwrap();
+            assert_eq!(
+                (user.token_id.as_str(), user.credentials.name.as_str()),
+                ("t1", "ada")
+            );
+            assert!(user.use_stale, "never recorded");
+            store.record_token_use("t1").await.unwrap();
+            assert!(!store.token_user("sha1").await.unwrap().unwrap().use_stale);
+            assert!(
+                store
+                    .token("t1")
+                    .await
+                    .unwrap()
+                    .unwrap()
+                    .last_used_at
+                    .is_some()
+            );
+            assert!(store.token_user("sha2").await.unwrap().is_none(), "expired");
+            let forever = store.token("t3").await.unwrap().unwrap();
+            assert_eq!(forever.expires_at, None);
+            assert!(store.token_user("sha3").await.unwrap().is_some());
+
+            let ids: Vec<_> = store
+                .tokens_of("ada")
+                .await
+                .unwrap()
+                .into_iter()
+                .map(|t| t.id)
+                .collect();
+            assert_eq!(ids, ["t1", "t2", "t3"]);
+            assert!(store.delete_token("t1").await.unwrap());
+            assert!(!store.delete_token("t1").await.unwrap());
+            assert!(store.delete_user("ada").await.unwrap());
+            assert!(
+                store.token("t3").await.unwrap().is_none(),
+                "deleted with its user"
+            );
+        }
+    }
+
+    #[tokio::test]
+    async fn a_login_link_is_taken_once_and_not_at_all_once_expired() {
+        for database in test_databases::each("login_links").await {
+            let store = AccountStore::new(&database);
+            store
+                .insert_user("ada", Role::Viewer, Some("h"))
+                .await
+                .unwrap();
+            store.insert_login_link("l1", "ada", HOUR_MS).await.unwrap();
+            store.insert_login_link("l0", "ada", -1).await.unwrap();
+            let taken = store.take_login_link("l1").await.unwrap().unwrap();
+            assert_eq!((taken.name.as_str(), taken.role), ("ada", Role::Viewer));
+            assert_eq!(taken.password_hash.as_deref(), Some("h"));
+            assert!(store.take_login_link("l1").await.unwrap().is_none());
+            assert!(store.take_login_link("l0").await.unwrap().is_none());
+            assert!(store.take_login_link("nothing").await.unwrap().is_none());
+        }
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+    async fn a_login_link_is_taken_by_exactly_one_of_eight_concurrent_takers() {
+        const TAKERS: usize = 8;
+        let Some(database) = test_databases::postgres("login_link_race").await else {
+            return;
+        };
+        let store = AccountStore::new(&database);
+        store.insert_user("ada", Role::Viewer, None).await.unwrap();
+        for round in 0..20 {
+            let secret = format!("link{round}");
+            store
+                .insert_login_link(&secret, "ada", HOUR_MS)
+                .await
+                .unwrap();
+            let start = Arc::new(tokio::sync::Barrier::new(TAKERS));
+            let takers: Vec<_> = (0..TAKERS)
+                .map(|_| {
+                    let (store, start, secret) = (store.clone(), start.clone(), secret.clone());
+                    tokio::spawn(async move {
+                        start.wait().await;
+                        store.take_login_link(&secret).await.unwrap()
+                    })
+                })
+                .collect();
+            let mut users = Vec::new();
+            for taker in takers {
+                users.extend(taker.await.unwrap().map(|c| c.name));
+            }
+            assert_eq!(users, ["ada"], "round {round}");
+        }
+    }
+}

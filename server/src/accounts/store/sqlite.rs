@@ -105,10 +105,13 @@ impl AccountStore {
         .execute(&mut *tx)
         .await?;
         if password_hash.is_some() {
-            sqlx::query("DELETE FROM sessions WHERE user_name = ?")
-                .bind(name)
-                .execute(&mut *tx)
-                .await?;
+            // `name` may differ from the stored name in case; sessions hold the stored one.
+            sqlx::query(
+                "DELETE FROM sessions WHERE user_name = (SELECT name FROM users WHERE name = ?)",
+            )
+            .bind(name)
+            .execute(&mut *tx)
+            .await?;
         }
         tx.commit().await?;
         Ok(result.rows_affected() == 1)
