@@ -5,6 +5,16 @@ use sqlx::SqlitePool;
 
 use super::*;
 
+/// A token's `expires_ms` as the ISO 8601 text every time column holds.
+macro_rules! token_columns_sqlite {
+    () => {
+        token_columns!(
+            "CASE WHEN expires_ms IS NULL THEN NULL \
+             ELSE strftime('%Y-%m-%dT%H:%M:%fZ', expires_ms / 1000.0, 'unixepoch') END"
+        )
+    };
+}
+
 #[derive(Debug, Clone)]
 pub struct AccountStore {
     /// Writes, and reads inside a write transaction.
@@ -95,10 +105,13 @@ impl AccountStore {
         .execute(&mut *tx)
         .await?;
         if password_hash.is_some() {
-            sqlx::query("DELETE FROM sessions WHERE user_name = ?")
-                .bind(name)
-                .execute(&mut *tx)
-                .await?;
+            // `name` may differ from the stored name in case; sessions hold the stored one.
+            sqlx::query(
+                "DELETE FROM sessions WHERE user_name = (SELECT name FROM users WHERE name = ?)",
+            )
+            .bind(name)
+            .execute(&mut *tx)
+            .await?;
         }
         tx.commit().await?;
         Ok(result.rows_affected() == 1)
@@ -179,7 +192,7 @@ impl AccountStore {
     pub async fn token(&self, id: &str) -> StoreResult<Option<Token>> {
         Ok(sqlx::query_as(concat!(
             "SELECT ",
-            token_columns!(),
+            token_columns_sqlite!(),
             " FROM tokens WHERE id = ?"
         ))
         .bind(id)
@@ -220,7 +233,7 @@ impl AccountStore {
     pub async fn tokens_of(&self, user: &str) -> StoreResult<Vec<Token>> {
         Ok(sqlx::query_as(concat!(
             "SELECT ",
-            token_columns!(),
+            token_columns_sqlite!(),
             " FROM tokens WHERE user_name = ? ORDER BY created_at, id"
         ))
         .bind(user)
