@@ -19,7 +19,8 @@ use serde_json::{Value, json};
 
 #[derive(Parser)]
 struct Args {
-    /// The server, on loopback.
+    /// The server, on loopback; for `post`, several nodes' URLs separated by commas,
+    /// which requests take in turn.
     #[arg(long, default_value = "http://127.0.0.1:8080")]
     url: String,
     /// An API token (`csdlab token create --user bench --role editor`), sent as a bearer.
@@ -37,6 +38,15 @@ enum Bench {
         rate: f64,
         #[arg(long, default_value_t = 10.0)]
         seconds: f64,
+    },
+    /// Submits a short job every `gap_ms` to idle workers, one at a time, and reports how
+    /// long each waited in the queue: `started_at − created_at`, both the database's
+    /// clock (a worker's wake-up and claim).
+    Pickup {
+        #[arg(long, default_value_t = 200)]
+        jobs: usize,
+        #[arg(long, default_value_t = 50)]
+        gap_ms: u64,
     },
     /// Submits short jobs at once and waits for all; reports jobs per second.
     Throughput {
@@ -291,8 +301,26 @@ fn new_client(token: Option<&str>) -> reqwest::Client {
 async fn main() {
     let args = Args::parse();
     let client = new_client(args.token.as_deref());
-    let url = args.url.trim_end_matches('/').to_string();
+    let urls: Vec<String> = args
+        .url
+        .split(',')
+        .map(|url| url.trim_end_matches('/').to_string())
+        .collect();
+    let url = urls[0].clone();
     match args.bench {
+        Bench::Pickup { jobs, gap_ms } => {
+            let body = json!({ "scenario": { "duration_s": 0.01 } });
+            let mut waits = Vec::with_capacity(jobs);
+            for _ in 0..jobs {
+                let job = submit(&client, &url, &body).await;
+                let job = wait_finished(&client, &url, job["id"].as_str().unwrap()).await;
+                let wait = seconds_of_day(&job["started_at"]) - seconds_of_day(&job["created_at"]);
+                waits.push(Duration::from_secs_f64(wait.max(0.0)));
+                tokio::time::sleep(Duration::from_millis(gap_ms)).await;
+            }
+            println!("{jobs} jobs, one at a time, {gap_ms} ms apart, to idle workers");
+            report("queued to started", waits);
+        }
         Bench::Post { rate, seconds } => {
             let body = json!({ "scenario": { "duration_s": 0.01 } });
             let count = (rate * seconds) as usize;
@@ -302,7 +330,8 @@ async fn main() {
             for n in 0..count {
                 // Open loop: requests leave on schedule whether or not earlier ones returned.
                 tokio::time::sleep_until((start + period * n as u32).into()).await;
-                let (client, url, body) = (client.clone(), url.clone(), body.clone());
+                let url = urls[n % urls.len()].clone();
+                let (client, body) = (client.clone(), body.clone());
                 tasks.push(tokio::spawn(async move {
                     let sent = Instant::now();
                     let response = client
@@ -323,7 +352,11 @@ async fn main() {
                 latencies.push(latency);
                 refused += usize::from(status != 202);
             }
-            println!("POST /api/v1/jobs at {rate}/s for {seconds} s: {refused} not accepted");
+            println!(
+                "POST /api/v1/jobs at {rate}/s for {seconds} s over {} node(s): {refused} not \
+                 accepted",
+                urls.len()
+            );
             report("latency", latencies);
         }
         Bench::Throughput { jobs, duration_s } => {
