@@ -15,6 +15,7 @@ const MAX_PAGE: i64 = 500;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, sqlx::Type, ToSchema)]
 #[serde(rename_all = "lowercase")]
 #[sqlx(rename_all = "lowercase")]
+#[sqlx(type_name = "text")]
 pub enum JobStatus {
     Queued,
     Running,
@@ -54,6 +55,7 @@ impl JobStatus {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, sqlx::Type, ToSchema)]
 #[serde(rename_all = "lowercase")]
 #[sqlx(rename_all = "lowercase")]
+#[sqlx(type_name = "text")]
 pub enum JobAnalysis {
     Transient,
     Characteristic,

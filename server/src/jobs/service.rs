@@ -122,6 +122,11 @@ fn require_owner(principal: &Principal, job: &JobRow, to: &str) -> Result<(), Fo
     }
 }
 
+/// What a job fails with whose runs took the server down [`MAX_CRASHED_RUNS`] times.
+pub(crate) fn crashed_error() -> String {
+    format!("the server stopped during this job's run {MAX_CRASHED_RUNS} times; it is not retried")
+}
+
 impl JobService {
     pub fn new(
         store: JobStore,
@@ -147,9 +152,7 @@ impl JobService {
     /// queue, except a job whose runs took the process down [`MAX_CRASHED_RUNS`] times,
     /// which fails.
     pub async fn recover_interrupted(&self) -> Result<Recovered, JobError> {
-        let error = format!(
-            "the server stopped during this job's run {MAX_CRASHED_RUNS} times; it is not retried"
-        );
+        let error = crashed_error();
         let recovered = self.store.recover_running(MAX_CRASHED_RUNS, &error).await?;
         for id in &recovered.failed {
             tracing::error!(job = %id, "{error}");

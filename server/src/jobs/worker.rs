@@ -12,7 +12,8 @@ use tokio_util::sync::CancellationToken;
 
 use super::events::{Events, JobEvent};
 use super::model::JobRow;
-use super::store::JobStore;
+use super::service::{MAX_CRASHED_RUNS, crashed_error};
+use super::store::{JobStore, Lease};
 use crate::db::{StoreError, StoreResult};
 use crate::receipt::Receipt;
 use crate::run::{self, Results};
@@ -25,6 +26,9 @@ const LEASE_MS: i64 = 10_000;
 const PROGRESS_PERIOD: Duration = Duration::from_millis(250);
 /// An idle worker looks at the queue at least this often (expired leases).
 const IDLE_POLL: Duration = Duration::from_secs(1);
+/// Runs whose lease ran out are looked for this often: a dead worker's job waits at most
+/// one and a half leases.
+const RESCUE_PERIOD: Duration = Duration::from_millis(LEASE_MS as u64 / 2);
 
 /// Why a run was asked to stop.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -168,16 +172,19 @@ impl Workers {
         }
     }
 
-    /// Starts the workers; they run until the shutdown token is cancelled.
+    /// Starts the workers, and the rescue of expired leases beside them; they run until
+    /// the shutdown token is cancelled.
     pub fn start(&self) -> Started {
         let count = self.inner.settings.count;
-        let handles = (0..count)
+        let mut handles: Vec<JoinHandle<()>> = (0..count)
             .map(|n| {
                 let pool = Arc::clone(&self.inner);
                 let owner = format!("{}/worker-{n}", pool.instance_id);
                 tokio::spawn(async move { pool.work(owner).await })
             })
             .collect();
+        let pool = Arc::clone(&self.inner);
+        handles.push(tokio::spawn(async move { pool.rescue().await }));
         self.inner.running.store(count, Ordering::SeqCst);
         Started {
             workers: self.clone(),
@@ -281,6 +288,35 @@ impl Pool {
         tracing::info!(%owner, "worker stopped");
     }
 
+    /// Every [`RESCUE_PERIOD`]: the runs whose lease ran out, whichever node's, count a
+    /// crash and go back to the queue (or fail, at [`MAX_CRASHED_RUNS`]).
+    async fn rescue(&self) {
+        let error = crashed_error();
+        let mut tick =
+            tokio::time::interval_at(tokio::time::Instant::now() + RESCUE_PERIOD, RESCUE_PERIOD);
+        loop {
+            tokio::select! {
+                _ = tick.tick() => {}
+                _ = self.shutdown.cancelled() => return,
+            }
+            match self.store.rescue_expired(MAX_CRASHED_RUNS, &error).await {
+                Ok(rescued) => {
+                    for id in &rescued.failed {
+                        tracing::error!(job = %id, "{error}");
+                    }
+                    if rescued.requeued > 0 {
+                        tracing::warn!(
+                            requeued = rescued.requeued,
+                            "runs whose lease ran out returned to the queue"
+                        );
+                        self.queue.job_queued();
+                    }
+                }
+                Err(error) => tracing::warn!(%error, "rescuing expired leases failed"),
+            }
+        }
+    }
+
     async fn run_more(&self, owner: &str, jobs_seen: u64) -> bool {
         match self.more.get() {
             Some(more) => more.run_some(owner, jobs_seen).await,
@@ -290,6 +326,7 @@ impl Pool {
 
     async fn run(&self, owner: &str, job: JobRow) {
         let id = job.id.clone();
+        let lease = Lease::of(owner, &job);
         tracing::info!(job = %id, attempt = job.attempts, analysis = job.analysis.as_str(), "run started");
         let started = Instant::now();
         let control = Arc::new(RunControl::default());
@@ -319,7 +356,7 @@ impl Pool {
                         control.stop(StopReason::TimeCap);
                     }
                     let progress = control.progress();
-                    match self.store.heartbeat(&id, owner, progress, LEASE_MS).await {
+                    match self.store.heartbeat(&id, lease, progress, LEASE_MS).await {
                         Ok(true) => {}
                         Ok(false) => control.stop(StopReason::LeaseLost),
                         Err(error) => tracing::warn!(job = %id, %error, "heartbeat failed"),
@@ -344,23 +381,23 @@ impl Pool {
         // panic, an unstable model) failed, whatever was asked of it meanwhile.
         let written = match (computed, control.reason()) {
             (Ok((results, receipt)), _) => {
-                self.store_results(&id, owner, duration_s, &results, &receipt)
+                self.store_results(&id, lease, duration_s, &results, &receipt)
                     .await
             }
             (Err(_), Some(StopReason::Cancelled | StopReason::LeaseLost)) => Ok(false),
             (Err(RunFailure::Stopped), Some(StopReason::Shutdown)) => {
                 tracing::info!(job = %id, "run interrupted by shutdown; back in the queue");
-                self.store.requeue(&id, owner).await
+                self.store.requeue(&id, lease).await
             }
             (Err(RunFailure::Stopped), Some(StopReason::TimeCap)) => {
                 let error = format!(
                     "the run exceeded the per-job time cap of {} s and was stopped",
                     self.settings.time_cap_s
                 );
-                self.fail(&id, owner, duration_s, &error, &receipt).await
+                self.fail(&id, lease, duration_s, &error, &receipt).await
             }
             (Err(failure), _) => {
-                self.fail(&id, owner, duration_s, &failure.to_string(), &receipt)
+                self.fail(&id, lease, duration_s, &failure.to_string(), &receipt)
                     .await
             }
         };
@@ -381,21 +418,21 @@ impl Pool {
     async fn fail(
         &self,
         id: &str,
-        owner: &str,
+        lease: Lease<'_>,
         duration_s: f64,
         error: &str,
         receipt: &Receipt,
     ) -> StoreResult<bool> {
         tracing::warn!(job = %id, %error, "run failed");
         self.store
-            .finish(id, owner, duration_s, Err((error, receipt)))
+            .finish(id, lease, duration_s, Err((error, receipt)))
             .await
     }
 
     async fn store_results(
         &self,
         id: &str,
-        owner: &str,
+        lease: Lease<'_>,
         duration_s: f64,
         results: &Results,
         receipt: &Receipt,
@@ -403,7 +440,7 @@ impl Pool {
         let storing = Instant::now();
         let written = match self
             .store
-            .finish(id, owner, duration_s, Ok((results, receipt)))
+            .finish(id, lease, duration_s, Ok((results, receipt)))
             .await
         {
             // No room for the results: the job fails and says why; the rest goes on.
@@ -412,7 +449,7 @@ impl Pool {
                     trace_sha256: None,
                     ..receipt.clone()
                 };
-                self.fail(id, owner, duration_s, &full.to_string(), &receipt)
+                self.fail(id, lease, duration_s, &full.to_string(), &receipt)
                     .await
             }
             written => written,

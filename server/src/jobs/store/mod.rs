@@ -1,5 +1,6 @@
 //! The SQL of the job queue. Every state change is one statement or one transaction, and
-//! a worker's writes are conditional on still holding the job's lease.
+//! a worker's writes are conditional on still holding the job's lease: its owner and the
+//! attempt it claimed ([`Lease`]).
 
 use super::model::{
     JobAnalysis, JobRow, JobStatus, JobSummaryRow, job_columns, job_summary_columns,
@@ -59,7 +60,28 @@ pub enum Insert {
     },
 }
 
-/// What a start found of the runs a dead process left behind.
+/// Who holds a job's lease, and by which claim: every claim increments the job's
+/// `attempts`, so the claimed row's `attempts` is a fencing token. A write conditional on
+/// both is refused to an attempt whose lease ran out even if the job was claimed again
+/// under the same owner name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Lease<'a> {
+    pub owner: &'a str,
+    /// The claimed row's `attempts`.
+    pub attempt: i64,
+}
+
+impl<'a> Lease<'a> {
+    /// The lease `owner` took with its claim of `job`.
+    pub fn of(owner: &'a str, job: &JobRow) -> Lease<'a> {
+        Lease {
+            owner,
+            attempt: job.attempts,
+        }
+    }
+}
+
+/// What a recovery found of the runs whose process died (or whose lease ran out).
 #[derive(Debug, Default)]
 pub struct Recovered {
     /// Back in the queue.
@@ -100,8 +122,8 @@ impl JobStore {
     }
 
     /// Inserts a queued job unless the queue is at its caps (jobs, or steps with this
-    /// job's) or the owner's idempotency key was seen. `BEGIN IMMEDIATE` makes the cap
-    /// check and the insert one step.
+    /// job's) or the owner's idempotency key was seen. The cap check and the insert are
+    /// one step, however many nodes insert at once.
     pub async fn insert(&self, job: NewJob<'_>, caps: QueueCaps) -> StoreResult<Insert> {
         on_backend!(&self.0, store => store.insert(job, caps).await)
     }
@@ -121,7 +143,8 @@ impl JobStore {
         on_backend!(&self.0, store => store.list(status, before_seq, limit).await)
     }
 
-    /// Takes the oldest queued job (or one whose lease ran out) for `owner`, atomically.
+    /// Takes the oldest queued job for `owner`, atomically, with a lease of `lease_ms`
+    /// (SQLite also takes a job whose lease ran out).
     pub async fn claim(&self, owner: &str, lease_ms: i64) -> StoreResult<Option<JobRow>> {
         on_backend!(&self.0, store => store.claim(owner, lease_ms).await)
     }
@@ -130,38 +153,46 @@ impl JobStore {
     pub async fn heartbeat(
         &self,
         id: &str,
-        owner: &str,
+        lease: Lease<'_>,
         progress: f64,
         lease_ms: i64,
     ) -> StoreResult<bool> {
-        on_backend!(&self.0, store => store.heartbeat(id, owner, progress, lease_ms).await)
+        on_backend!(&self.0, store => store.heartbeat(id, lease, progress, lease_ms).await)
     }
 
     /// Writes how a run ended — its results (trace blocks included) or its error — in one
-    /// transaction, only if `owner` still holds the lease: a zombie attempt writes
-    /// nothing. False if the lease was lost. Results that would take the database over
-    /// its quota, or that SQLite finds no room for, are `StoreError::Full` and write
-    /// nothing.
+    /// transaction, only if `lease` is still the job's: a zombie attempt writes nothing.
+    /// False if the lease was lost. Results that would take the database over its quota,
+    /// or that the database finds no room for, are `StoreError::Full` and write nothing.
     pub async fn finish(
         &self,
         id: &str,
-        owner: &str,
+        lease: Lease<'_>,
         duration_s: f64,
         ended: Result<(&Results, &Receipt), (&str, &Receipt)>,
     ) -> StoreResult<bool> {
-        on_backend!(&self.0, store => store.finish(id, owner, duration_s, ended).await)
+        on_backend!(&self.0, store => store.finish(id, lease, duration_s, ended).await)
     }
 
     /// Puts an interrupted run back in the queue (shutdown); false if the lease was lost.
-    pub async fn requeue(&self, id: &str, owner: &str) -> StoreResult<bool> {
-        on_backend!(&self.0, store => store.requeue(id, owner).await)
+    pub async fn requeue(&self, id: &str, lease: Lease<'_>) -> StoreResult<bool> {
+        on_backend!(&self.0, store => store.requeue(id, lease).await)
     }
 
     /// On start: runs that a killed process left behind count a crash each; a job at
-    /// `max_crashes` fails with `error`, the others go back to the queue. One server owns
-    /// a database file, so any `running` row at start-up belongs to a dead process.
+    /// `max_crashes` fails with `error`, the others go back to the queue. On SQLite one
+    /// server owns a database file, so any `running` row at start-up belongs to a dead
+    /// process; on PostgreSQL other nodes' runs are alive, and only the runs whose lease
+    /// ran out are recovered, as [`JobStore::rescue_expired`] does.
     pub async fn recover_running(&self, max_crashes: i64, error: &str) -> StoreResult<Recovered> {
         on_backend!(&self.0, store => store.recover_running(max_crashes, error).await)
+    }
+
+    /// Runs whose lease ran out (their worker died or lost the database) count a crash
+    /// each; a job at `max_crashes` fails with `error`, the others go back to the queue.
+    /// Any node may call it at any time: each such run is recovered once.
+    pub async fn rescue_expired(&self, max_crashes: i64, error: &str) -> StoreResult<Recovered> {
+        on_backend!(&self.0, store => store.rescue_expired(max_crashes, error).await)
     }
 
     /// Cancels a queued or running job (a running one loses its lease, so its worker can
@@ -170,8 +201,8 @@ impl JobStore {
         on_backend!(&self.0, store => store.cancel(id).await)
     }
 
-    /// Deletes a job and (by cascade) its trace, then gives the freed pages back to the
-    /// file system; false if there was none.
+    /// Deletes a job and (by cascade) its trace, then (SQLite) gives the freed pages back
+    /// to the file system; false if there was none.
     pub async fn delete(&self, id: &str) -> StoreResult<bool> {
         on_backend!(&self.0, store => store.delete(id).await)
     }
@@ -183,7 +214,7 @@ impl JobStore {
 
     /// Drops the traces (only: the job row, its metrics and verdicts stay) of the jobs
     /// that finished more than `days` days ago and are not pinned, in one transaction,
-    /// then gives the pages back; the ids of the jobs whose traces went.
+    /// then (SQLite) gives the pages back; the ids of the jobs whose traces went.
     pub async fn drop_traces_older_than(&self, days: u32) -> StoreResult<Vec<String>> {
         on_backend!(&self.0, store => store.drop_traces_older_than(days).await)
     }
@@ -196,6 +227,82 @@ impl JobStore {
     /// A characteristic job's curves, as the JSON text stored.
     pub async fn characteristic(&self, id: &str) -> StoreResult<Option<String>> {
         on_backend!(&self.0, store => store.characteristic(id).await)
+    }
+}
+
+/// The databases the stores' unit tests run on: SQLite, and PostgreSQL when the tests are
+/// given a cluster.
+#[cfg(test)]
+pub(crate) mod testing {
+    use sqlx::Connection;
+
+    use crate::db::{Connections, Database, Location};
+
+    /// Names a PostgreSQL cluster (an admin URL) the stores' tests also run on.
+    const PG_URL: &str = "CSDLAB_TEST_PG_URL";
+
+    /// A fresh, migrated PostgreSQL database with a pool of `connections` on the cluster
+    /// [`PG_URL`] names; `None`, and a note that `test` skipped it, without one.
+    pub async fn postgres(test: &str, connections: u32) -> Option<Database> {
+        let Ok(admin) = std::env::var(PG_URL) else {
+            eprintln!("{test}: PostgreSQL skipped ({PG_URL} is not set)");
+            return None;
+        };
+        if !cfg!(feature = "postgres-stores") {
+            eprintln!("{test}: PostgreSQL skipped (built without the postgres-stores feature)");
+            return None;
+        }
+        let name = format!("csdlab_test_{}", uuid::Uuid::now_v7().simple());
+        let mut connection = sqlx::PgConnection::connect(&admin)
+            .await
+            .unwrap_or_else(|error| panic!("{PG_URL} cannot be reached: {error}"));
+        sqlx::query(sqlx::AssertSqlSafe(format!("CREATE DATABASE {name}")))
+            .execute(&mut connection)
+            .await
+            .unwrap();
+        connection.close().await.unwrap();
+        let location = Location::Postgres(with_database(&admin, &name));
+        let connections = Connections {
+            sqlite_readers: 1,
+            postgres_pool: connections,
+        };
+        Some(Database::open(&location, connections).await.unwrap())
+    }
+
+    /// SQLite in memory, and a PostgreSQL database when there is a cluster.
+    pub async fn databases(test: &str) -> Vec<Database> {
+        let mut databases = vec![Database::in_memory().await.unwrap()];
+        databases.extend(postgres(test, 4).await);
+        databases
+    }
+
+    /// `url` with database `name` in place of its own.
+    fn with_database(url: &str, name: &str) -> String {
+        let (base, query) = url
+            .split_once('?')
+            .map_or((url, None), |(b, q)| (b, Some(q)));
+        let authority = base.find("://").map_or(0, |i| i + 3);
+        let path = base[authority..]
+            .find('/')
+            .map_or(base.len(), |i| authority + i);
+        match query {
+            Some(query) => format!("{}/{name}?{query}", &base[..path]),
+            None => format!("{}/{name}", &base[..path]),
+        }
+    }
+
+    #[test]
+    fn a_url_names_another_database() {
+        for (url, expected) in [
+            ("postgres://u@h:5/postgres", "postgres://u@h:5/x"),
+            ("postgres://u@h", "postgres://u@h/x"),
+            (
+                "postgresql://h/db?sslmode=disable",
+                "postgresql://h/x?sslmode=disable",
+            ),
+        ] {
+            assert_eq!(with_database(url, "x"), expected);
+        }
     }
 }
 
@@ -297,7 +404,9 @@ mod tests {
         ));
         let claimed = store.claim("w", 60_000).await?.unwrap();
         assert_eq!(claimed.id, id);
-        store.finish(id, "w", 1.0, Ok((results, &RECEIPT))).await
+        store
+            .finish(id, Lease::of("w", &claimed), 1.0, Ok((results, &RECEIPT)))
+            .await
     }
 
     fn file_len(path: &std::path::Path) -> u64 {
@@ -374,9 +483,9 @@ mod tests {
             store.insert(job("c", 1), caps).await.unwrap(),
             Insert::Created(_)
         ));
-        store.claim("w", 60_000).await.unwrap().unwrap();
+        let lease = Lease::of("w", &store.claim("w", 60_000).await.unwrap().unwrap());
         let full = store
-            .finish("c", "w", 1.0, Ok((&results, &RECEIPT)))
+            .finish("c", lease, 1.0, Ok((&results, &RECEIPT)))
             .await
             .unwrap_err();
         assert!(matches!(full, crate::db::StoreError::Full(_)), "{full}");
@@ -389,7 +498,7 @@ mod tests {
         // Its failure is small and is stored.
         assert!(
             store
-                .finish("c", "w", 1.0, Err(("storage full", &RECEIPT)))
+                .finish("c", lease, 1.0, Err(("storage full", &RECEIPT)))
                 .await
                 .unwrap()
         );
@@ -433,9 +542,9 @@ mod tests {
             store.insert(job("b", 1), caps).await.unwrap(),
             Insert::Created(_)
         ));
-        store.claim("w", 60_000).await.unwrap().unwrap();
+        let lease = Lease::of("w", &store.claim("w", 60_000).await.unwrap().unwrap());
         let full = store
-            .finish("b", "w", 1.0, Ok((&results, &RECEIPT)))
+            .finish("b", lease, 1.0, Ok((&results, &RECEIPT)))
             .await
             .unwrap_err();
         assert!(
@@ -444,7 +553,7 @@ mod tests {
         );
         assert!(
             store
-                .finish("b", "w", 1.0, Err(("storage full", &RECEIPT)))
+                .finish("b", lease, 1.0, Err(("storage full", &RECEIPT)))
                 .await
                 .unwrap()
         );
@@ -454,104 +563,462 @@ mod tests {
         assert!(run_job(&store, "c", &results).await.unwrap());
     }
 
+    /// Job `id`'s stored trace blocks.
+    async fn trace_blocks(database: &Database, id: &str) -> usize {
+        crate::traces::store::TraceStore::new(database)
+            .block_indices(id, f64::NEG_INFINITY, f64::INFINITY)
+            .await
+            .unwrap()
+            .len()
+    }
+
     #[tokio::test]
     async fn an_attempt_that_lost_its_lease_writes_nothing() {
+        for database in testing::databases("an_attempt_that_lost_its_lease").await {
+            let store = JobStore::new(&database);
+            assert!(matches!(
+                store.insert(job("job-1", 1000), CAPS).await.unwrap(),
+                Insert::Created(_)
+            ));
+            // The first attempt's lease runs out at once: a rescue queues the job again,
+            // and another worker claims it.
+            let first = store.claim("zombie", -1).await.unwrap().unwrap();
+            let rescued = store.rescue_expired(3, "crashed").await.unwrap();
+            assert_eq!((rescued.requeued, rescued.failed.len()), (1, 0));
+            let second = store.claim("live", 60_000).await.unwrap().unwrap();
+            assert_eq!((first.attempts, second.attempts), (1, 2));
+            let (zombie, live) = (Lease::of("zombie", &first), Lease::of("live", &second));
+            // The live owner's name with the first claim's token is no lease either.
+            let stale = Lease {
+                owner: "live",
+                attempt: first.attempts,
+            };
+            for lost in [zombie, stale] {
+                assert!(!store.heartbeat("job-1", lost, 0.5, 60_000).await.unwrap());
+            }
+            let row = store.get("job-1").await.unwrap().unwrap();
+            assert_eq!((row.status, row.progress), (JobStatus::Running, 0.0));
+            assert!(store.heartbeat("job-1", live, 0.25, 60_000).await.unwrap());
+
+            let results = results();
+            let finish = |lease| store.finish("job-1", lease, 1.0, Ok((&results, &RECEIPT)));
+            for lost in [zombie, stale] {
+                assert!(!finish(lost).await.unwrap(), "a zombie writes nothing");
+                assert!(!store.requeue("job-1", lost).await.unwrap());
+            }
+            assert_eq!(trace_blocks(&database, "job-1").await, 0);
+            assert!(finish(live).await.unwrap());
+            assert!(!finish(live).await.unwrap(), "a job has one result");
+            assert_eq!(trace_blocks(&database, "job-1").await, 1);
+            let row = store.get("job-1").await.unwrap().unwrap();
+            assert_eq!((row.status, row.attempts), (JobStatus::Succeeded, 2));
+            assert_eq!(row.analysis, JobAnalysis::Transient);
+        }
+    }
+
+    #[tokio::test]
+    async fn sqlite_claims_a_job_whose_lease_ran_out() {
         let database = Database::in_memory().await.unwrap();
         let store = JobStore::new(&database);
-        assert!(matches!(
-            store.insert(job("job-1", 1000), CAPS).await.unwrap(),
-            Insert::Created(_)
-        ));
-        // The first attempt's lease has already run out when the second claims the job.
+        store.insert(job("job-1", 1000), CAPS).await.unwrap();
         let first = store.claim("zombie", -1).await.unwrap().unwrap();
         let second = store.claim("live", 60_000).await.unwrap().unwrap();
         assert_eq!((first.attempts, second.attempts), (1, 2));
         assert!(
             !store
-                .heartbeat("job-1", "zombie", 0.5, 60_000)
+                .heartbeat("job-1", Lease::of("zombie", &first), 0.5, 60_000)
                 .await
                 .unwrap()
         );
-        let results = results();
-        let finish = |owner| store.finish("job-1", owner, 1.0, Ok((&results, &RECEIPT)));
-        assert!(
-            !finish("zombie").await.unwrap(),
-            "the zombie writes nothing"
-        );
-        assert!(finish("live").await.unwrap());
-        assert!(!finish("live").await.unwrap(), "a job has one result");
-        let blocks: i64 = sqlx::query_scalar("SELECT count(*) FROM trace_blocks")
-            .fetch_one(&database.sqlite().writer)
-            .await
-            .unwrap();
-        assert_eq!(blocks, 1);
-        let row = store.get("job-1").await.unwrap().unwrap();
-        assert_eq!((row.status, row.attempts), (JobStatus::Succeeded, 2));
-        assert_eq!(row.analysis, JobAnalysis::Transient);
+        assert!(store.claim("other", 60_000).await.unwrap().is_none());
     }
 
     #[tokio::test]
     async fn the_queue_refuses_a_job_past_its_steps_but_an_empty_queue_takes_any() {
-        let database = Database::in_memory().await.unwrap();
-        let store = JobStore::new(&database);
-        let created = |insert| matches!(insert, Insert::Created(_));
-        assert!(created(
-            store.insert(job("a", 600_000), CAPS).await.unwrap()
-        ));
-        assert!(created(
-            store.insert(job("b", 400_000), CAPS).await.unwrap()
-        ));
-        assert!(matches!(
-            store.insert(job("c", 1), CAPS).await.unwrap(),
-            Insert::QueueFull {
-                queued: 2,
-                queued_steps: 1_000_000
-            }
-        ));
-        // Running jobs are not queued: with both taken, a job above the cap gets in.
-        store.claim("worker", 60_000).await.unwrap().unwrap();
-        store.claim("worker", 60_000).await.unwrap().unwrap();
-        assert!(created(
-            store.insert(job("d", 5_000_000), CAPS).await.unwrap()
-        ));
-        assert!(matches!(
-            store.insert(job("e", 1), CAPS).await.unwrap(),
-            Insert::QueueFull { queued: 1, .. }
-        ));
+        for database in testing::databases("the_queue_refuses_a_job_past_its_steps").await {
+            let store = JobStore::new(&database);
+            let created = |insert| matches!(insert, Insert::Created(_));
+            assert!(created(
+                store.insert(job("a", 600_000), CAPS).await.unwrap()
+            ));
+            assert!(created(
+                store.insert(job("b", 400_000), CAPS).await.unwrap()
+            ));
+            assert!(matches!(
+                store.insert(job("c", 1), CAPS).await.unwrap(),
+                Insert::QueueFull {
+                    queued: 2,
+                    queued_steps: 1_000_000
+                }
+            ));
+            // Running jobs are not queued: with both taken, a job above the cap gets in.
+            store.claim("worker", 60_000).await.unwrap().unwrap();
+            store.claim("worker", 60_000).await.unwrap().unwrap();
+            assert!(created(
+                store.insert(job("d", 5_000_000), CAPS).await.unwrap()
+            ));
+            assert!(matches!(
+                store.insert(job("e", 1), CAPS).await.unwrap(),
+                Insert::QueueFull { queued: 1, .. }
+            ));
+        }
+    }
+
+    #[tokio::test]
+    async fn an_idempotency_key_hands_back_its_job_to_its_owner_only() {
+        for database in testing::databases("an_idempotency_key").await {
+            let store = JobStore::new(&database);
+            let keyed = |id, owner| NewJob {
+                owner,
+                idempotency: Some(Idempotency {
+                    key: "k",
+                    body_sha256: "sha",
+                }),
+                ..job(id, 1)
+            };
+            assert!(matches!(
+                store.insert(keyed("a", "ann"), CAPS).await.unwrap(),
+                Insert::Created(_)
+            ));
+            let Insert::Existing(row) = store.insert(keyed("b", "ann"), CAPS).await.unwrap() else {
+                panic!("the key's job is handed back");
+            };
+            assert_eq!(
+                (row.id.as_str(), row.idempotency_sha256.as_deref()),
+                ("a", Some("sha"))
+            );
+            assert!(matches!(
+                store.insert(keyed("c", "bob"), CAPS).await.unwrap(),
+                Insert::Created(_)
+            ));
+        }
     }
 
     #[tokio::test]
     async fn a_job_found_running_at_its_third_crash_fails_and_a_graceful_requeue_is_no_crash() {
-        let database = Database::in_memory().await.unwrap();
-        let store = JobStore::new(&database);
-        store.insert(job("poison", 1000), CAPS).await.unwrap();
-        store.insert(job("other", 1000), CAPS).await.unwrap();
-        let crash = || async {
-            let running = store.claim("worker", 60_000).await.unwrap().unwrap();
-            assert_eq!(running.id, "poison");
-            store.recover_running(3, "crashed thrice").await.unwrap()
-        };
-        for _ in 0..2 {
+        for database in testing::databases("a_job_found_running_at_its_third_crash").await {
+            let store = JobStore::new(&database);
+            store.insert(job("poison", 1000), CAPS).await.unwrap();
+            store.insert(job("other", 1000), CAPS).await.unwrap();
+            // A dead process's run: its lease runs out (PostgreSQL recovers only those).
+            let crash = || async {
+                let running = store.claim("worker", -1).await.unwrap().unwrap();
+                assert_eq!(running.id, "poison");
+                store.recover_running(3, "crashed thrice").await.unwrap()
+            };
+            for _ in 0..2 {
+                let recovered = crash().await;
+                assert_eq!((recovered.requeued, recovered.failed.len()), (1, 0));
+            }
+            let claimed = store.claim("worker", 60_000).await.unwrap().unwrap();
+            assert!(
+                store
+                    .requeue("poison", Lease::of("worker", &claimed))
+                    .await
+                    .unwrap()
+            );
             let recovered = crash().await;
-            assert_eq!((recovered.requeued, recovered.failed.len()), (1, 0));
-        }
-        store.claim("worker", 60_000).await.unwrap().unwrap();
-        assert!(store.requeue("poison", "worker").await.unwrap());
-        let recovered = crash().await;
-        assert_eq!(
-            (recovered.requeued, recovered.failed),
-            (0, vec!["poison".to_string()])
-        );
+            assert_eq!(
+                (recovered.requeued, recovered.failed),
+                (0, vec!["poison".to_string()])
+            );
 
-        let poison = store.get("poison").await.unwrap().unwrap();
-        assert_eq!((poison.status, poison.attempts), (JobStatus::Failed, 4));
-        assert_eq!(poison.error.as_deref(), Some("crashed thrice"));
-        assert!(poison.finished_at.is_some());
-        let other = store.get("other").await.unwrap().unwrap();
-        assert_eq!((other.status, other.attempts), (JobStatus::Queued, 0));
-        assert_eq!(
-            store.claim("worker", 60_000).await.unwrap().unwrap().id,
-            "other"
+            let poison = store.get("poison").await.unwrap().unwrap();
+            assert_eq!((poison.status, poison.attempts), (JobStatus::Failed, 4));
+            assert_eq!(poison.error.as_deref(), Some("crashed thrice"));
+            assert!(poison.finished_at.is_some());
+            let other = store.get("other").await.unwrap().unwrap();
+            assert_eq!((other.status, other.attempts), (JobStatus::Queued, 0));
+            assert_eq!(
+                store.claim("worker", 60_000).await.unwrap().unwrap().id,
+                "other"
+            );
+        }
+    }
+
+    #[tokio::test]
+    async fn a_rescue_takes_only_expired_leases_and_so_does_a_start_on_postgres() {
+        for database in testing::databases("a_rescue_takes_only_expired_leases").await {
+            let store = JobStore::new(&database);
+            for id in ["live", "expired"] {
+                store.insert(job(id, 1), CAPS).await.unwrap();
+            }
+            let live = store.claim("w", 60_000).await.unwrap().unwrap();
+            let expired = store.claim("w", -1).await.unwrap().unwrap();
+            assert_eq!((live.id.as_str(), expired.id.as_str()), ("live", "expired"));
+            let rescued = store.rescue_expired(3, "crashed").await.unwrap();
+            assert_eq!((rescued.requeued, rescued.failed.len()), (1, 0));
+            let row = store.get("expired").await.unwrap().unwrap();
+            assert_eq!((row.status, row.progress), (JobStatus::Queued, 0.0));
+            assert!(row.started_at.is_none());
+            assert_eq!(
+                store.get("live").await.unwrap().unwrap().status,
+                JobStatus::Running
+            );
+            // At start, SQLite's one server finds only dead runs; PostgreSQL's other
+            // nodes' runs are alive.
+            let recovered = store.recover_running(3, "crashed").await.unwrap();
+            let (requeued, status) = match database {
+                Backend::Sqlite(_) => (1, JobStatus::Queued),
+                Backend::Postgres(_) => (0, JobStatus::Running),
+            };
+            assert_eq!(recovered.requeued, requeued);
+            assert_eq!(store.get("live").await.unwrap().unwrap().status, status);
+        }
+    }
+
+    #[tokio::test]
+    async fn a_job_is_listed_pinned_cancelled_counted_and_deleted() {
+        for database in testing::databases("a_job_is_listed_pinned_cancelled").await {
+            let store = JobStore::new(&database);
+            for id in ["a", "b", "c"] {
+                store.insert(job(id, 1), CAPS).await.unwrap();
+            }
+            let ids = |rows: Vec<JobSummaryRow>| rows.into_iter().map(|r| r.id).collect::<Vec<_>>();
+            let all = store.list(None, None, 10).await.unwrap();
+            let before_c = all[0].seq;
+            assert_eq!(ids(all), ["c", "b", "a"]);
+            assert_eq!(
+                ids(store.list(None, Some(before_c), 1).await.unwrap()),
+                ["b"]
+            );
+            let claimed = store.claim("w", 60_000).await.unwrap().unwrap();
+            let results = results();
+            assert!(
+                store
+                    .finish("a", Lease::of("w", &claimed), 1.0, Ok((&results, &RECEIPT)))
+                    .await
+                    .unwrap()
+            );
+            let succeeded = store.list(Some(JobStatus::Succeeded), None, 10).await;
+            assert_eq!(ids(succeeded.unwrap()), ["a"]);
+            let cancelled = store.cancel("b").await.unwrap().unwrap();
+            assert_eq!(cancelled.status, JobStatus::Cancelled);
+            assert!(cancelled.finished_at.is_some());
+            assert!(store.cancel("nothing").await.unwrap().is_none());
+            let mut counts = store.count_by_status().await.unwrap();
+            counts.sort_by_key(|(status, _)| status.as_str());
+            assert_eq!(
+                counts,
+                [
+                    (JobStatus::Cancelled, 1),
+                    (JobStatus::Queued, 1),
+                    (JobStatus::Succeeded, 1)
+                ]
+            );
+            assert!(store.characteristic("a").await.unwrap().is_none());
+
+            // Retention drops an unpinned finished trace, once, and keeps the row.
+            assert!(store.set_pinned("a", true).await.unwrap().unwrap().pinned);
+            assert!(store.set_pinned("nothing", true).await.unwrap().is_none());
+            tokio::time::sleep(std::time::Duration::from_millis(5)).await;
+            assert!(store.drop_traces_older_than(0).await.unwrap().is_empty());
+            assert!(!store.set_pinned("a", false).await.unwrap().unwrap().pinned);
+            assert!(store.drop_traces_older_than(1).await.unwrap().is_empty());
+            assert_eq!(store.drop_traces_older_than(0).await.unwrap(), ["a"]);
+            assert!(store.drop_traces_older_than(0).await.unwrap().is_empty());
+            assert_eq!(trace_blocks(&database, "a").await, 0);
+            let row = store.get("a").await.unwrap().unwrap();
+            assert!(row.trace_dropped_at.is_some() && row.metrics.is_some());
+
+            assert!(store.delete("a").await.unwrap());
+            assert!(!store.delete("a").await.unwrap());
+            assert!(store.get("a").await.unwrap().is_none());
+        }
+    }
+
+    #[tokio::test]
+    async fn a_study_members_kept_run_is_a_succeeded_job_with_its_trace() {
+        for database in testing::databases("a_study_members_kept_run").await {
+            let study = "INSERT INTO studies (id, name, owner, status, definition, base, \
+                         columns, keep_traces) \
+                         VALUES ('s', 'study', 'tester', 'running', '{}', '{}', '[]', 'all')";
+            let Results::Transient { outcome, trace, .. } = results() else {
+                unreachable!()
+            };
+            let member = MemberJob {
+                id: "m",
+                study_id: "s",
+                member: 7,
+                label: "member 7",
+                scenario: "{}",
+                simulated_s: 0.01,
+                owner: "tester",
+                duration_s: 0.5,
+                outcome: &outcome,
+                trace: &trace,
+                receipt: "{}",
+            };
+            match &database {
+                Backend::Sqlite(db) => {
+                    let mut tx = db.writer.begin().await.unwrap();
+                    sqlx::query(study).execute(&mut *tx).await.unwrap();
+                    sqlite::insert_member_job(&mut tx, member).await.unwrap();
+                    tx.commit().await.unwrap();
+                }
+                Backend::Postgres(db) => {
+                    let mut tx = db.pool.begin().await.unwrap();
+                    sqlx::query(study).execute(&mut *tx).await.unwrap();
+                    postgres::insert_member_job(&mut tx, member).await.unwrap();
+                    tx.commit().await.unwrap();
+                }
+            }
+            let store = JobStore::new(&database);
+            let row = store.get("m").await.unwrap().unwrap();
+            assert_eq!(
+                (row.status, row.attempts, row.progress),
+                (JobStatus::Succeeded, 1, 1.0)
+            );
+            assert_eq!(row.label.as_deref(), Some("member 7"));
+            assert!(row.metrics.is_some() && row.finished_at.is_some());
+            assert_eq!(trace_blocks(&database, "m").await, 1);
+            assert!(
+                store.list(None, None, 10).await.unwrap().is_empty(),
+                "not in lists"
+            );
+        }
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn on_postgres_workers_claiming_at_once_claim_every_job_once() {
+        let Some(database) = testing::postgres("workers_claiming_at_once", 9).await else {
+            return;
+        };
+        let store = JobStore::new(&database);
+        let caps = QueueCaps {
+            jobs: 1000,
+            steps: u64::MAX,
+        };
+        for n in 0..200 {
+            let id = format!("job-{n:03}");
+            let inserted = store.insert(job(&id, 1), caps).await.unwrap();
+            assert!(matches!(inserted, Insert::Created(_)));
+        }
+        let claims = (0..8).map(|w| {
+            let store = store.clone();
+            tokio::spawn(async move {
+                let owner = format!("worker-{w}");
+                let mut claimed = Vec::new();
+                while let Some(job) = store.claim(&owner, 60_000).await.unwrap() {
+                    assert_eq!(job.attempts, 1);
+                    claimed.push(job.id);
+                }
+                claimed
+            })
+        });
+        let mut claimed: Vec<String> = Vec::new();
+        for claims in futures_util::future::join_all(claims).await {
+            claimed.extend(claims.unwrap());
+        }
+        claimed.sort();
+        let expected: Vec<String> = (0..200).map(|n| format!("job-{n:03}")).collect();
+        assert_eq!(claimed, expected, "every job claimed exactly once");
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn on_postgres_nodes_inserting_and_rescuing_at_once_keep_the_caps_and_count_once() {
+        let Some(database) = testing::postgres("nodes_inserting_at_once", 9).await else {
+            return;
+        };
+        let store = JobStore::new(&database);
+        let caps = QueueCaps {
+            jobs: 20,
+            steps: u64::MAX,
+        };
+        let inserts = (0..8).map(|node| {
+            let store = store.clone();
+            tokio::spawn(async move {
+                let mut created = 0;
+                for n in 0..10 {
+                    let id = format!("job-{node}-{n}");
+                    if let Insert::Created(_) = store.insert(job(&id, 1), caps).await.unwrap() {
+                        created += 1;
+                    }
+                }
+                // The same key from every node: one job.
+                let id = format!("keyed-{node}");
+                let keyed = NewJob {
+                    idempotency: Some(Idempotency {
+                        key: "once",
+                        body_sha256: "sha",
+                    }),
+                    ..job(&id, 1)
+                };
+                let big = QueueCaps {
+                    jobs: 1000,
+                    steps: u64::MAX,
+                };
+                match store.insert(keyed, big).await.unwrap() {
+                    Insert::Created(_) => (created, 1),
+                    _ => (created, 0),
+                }
+            })
+        });
+        let (mut created, mut keyed) = (0, 0);
+        for counts in futures_util::future::join_all(inserts).await {
+            let (c, k) = counts.unwrap();
+            created += c;
+            keyed += k;
+        }
+        assert_eq!((created, keyed), (20, 1));
+
+        // Every run's lease runs out; four nodes rescue at once, each run once.
+        while store.claim("dead", -1).await.unwrap().is_some() {}
+        let rescues = (0..4).map(|_| {
+            let store = store.clone();
+            tokio::spawn(async move { store.rescue_expired(3, "crashed").await.unwrap() })
+        });
+        let mut requeued = 0;
+        for rescued in futures_util::future::join_all(rescues).await {
+            requeued += rescued.unwrap().requeued;
+        }
+        assert_eq!(requeued, 21);
+        let Backend::Postgres(pg) = &database else {
+            unreachable!()
+        };
+        let crashes: Vec<i64> = sqlx::query_scalar("SELECT DISTINCT crashed_runs FROM jobs")
+            .fetch_all(&pg.pool)
+            .await
+            .unwrap();
+        assert_eq!(crashes, [1]);
+    }
+
+    #[tokio::test]
+    async fn over_its_quota_postgres_refuses_a_job_and_results_but_stores_a_failure() {
+        let Some(database) = testing::postgres("over_its_quota_postgres", 2).await else {
+            return;
+        };
+        let Backend::Postgres(pg) = &database else {
+            unreachable!()
+        };
+        let used = pg.room.used_bytes().await.unwrap();
+        // Room for a job, not for a 4.9 MB trace.
+        let store = JobStore::new(&database.clone().with_max_bytes(Some(used + 1_000_000)));
+        store.insert(job("a", 1), CAPS).await.unwrap();
+        let lease = Lease::of("w", &store.claim("w", 60_000).await.unwrap().unwrap());
+        let results = noisy_results(40_000);
+        let full = store
+            .finish("a", lease, 1.0, Ok((&results, &RECEIPT)))
+            .await
+            .unwrap_err();
+        assert!(matches!(full, crate::db::StoreError::Full(_)), "{full}");
+        assert_eq!(trace_blocks(&database, "a").await, 0);
+        assert!(
+            store
+                .finish("a", lease, 1.0, Err(("storage full", &RECEIPT)))
+                .await
+                .unwrap()
         );
+        let small = JobStore::new(&database.clone().with_max_bytes(Some(used / 2)));
+        assert!(matches!(
+            small.insert(job("b", 1), CAPS).await,
+            Err(crate::db::StoreError::Full(_))
+        ));
+        assert!(
+            run_job(&JobStore::new(&database), "c", &results)
+                .await
+                .unwrap()
+        );
+        assert!(trace_blocks(&database, "c").await > 1);
     }
 }

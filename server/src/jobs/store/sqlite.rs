@@ -153,7 +153,8 @@ impl JobStore {
         .await?)
     }
 
-    /// Takes the oldest queued job (or one whose lease ran out) for `owner`, atomically.
+    /// Takes the oldest queued job (or one whose lease ran out) for `owner`, atomically:
+    /// one statement, and SQLite has one writer.
     pub async fn claim(&self, owner: &str, lease_ms: i64) -> StoreResult<Option<JobRow>> {
         let now = now_ms();
         Ok(sqlx::query_as(concat!(
@@ -176,32 +177,32 @@ impl JobStore {
     pub async fn heartbeat(
         &self,
         id: &str,
-        owner: &str,
+        lease: Lease<'_>,
         progress: f64,
         lease_ms: i64,
     ) -> StoreResult<bool> {
         let result = sqlx::query(
             "UPDATE jobs SET progress = ?, lease_expires_ms = ? \
-             WHERE id = ? AND lease_owner = ? AND status = 'running'",
+             WHERE id = ? AND lease_owner = ? AND attempts = ? AND status = 'running'",
         )
         .bind(progress)
         .bind(now_ms() + lease_ms)
         .bind(id)
-        .bind(owner)
+        .bind(lease.owner)
+        .bind(lease.attempt)
         .execute(&self.writer)
         .await?;
         Ok(result.rows_affected() == 1)
     }
 
     /// Writes how a run ended — its results (trace blocks included) or its error — in one
-    /// transaction, only if `owner` still holds the lease: a zombie attempt writes
-    /// nothing. False if the lease was lost. Results that would take the database over
-    /// its quota, or that SQLite finds no room for, are `StoreError::Full` and write
-    /// nothing.
+    /// transaction, only if `lease` is still the job's: a zombie attempt writes nothing.
+    /// False if the lease was lost. Results that would take the database over its quota,
+    /// or that SQLite finds no room for, are `StoreError::Full` and write nothing.
     pub async fn finish(
         &self,
         id: &str,
-        owner: &str,
+        lease: Lease<'_>,
         duration_s: f64,
         ended: Result<(&Results, &Receipt), (&str, &Receipt)>,
     ) -> StoreResult<bool> {
@@ -252,7 +253,7 @@ impl JobStore {
              progress = CASE WHEN ?1 = 'succeeded' THEN 1 ELSE progress END, \
              finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), \
              lease_owner = NULL, lease_expires_ms = NULL \
-             WHERE id = ?8 AND lease_owner = ?9 AND status = 'running'",
+             WHERE id = ?8 AND lease_owner = ?9 AND attempts = ?12 AND status = 'running'",
         )
         .bind(status)
         .bind(metrics)
@@ -262,9 +263,10 @@ impl JobStore {
         .bind(error)
         .bind(duration_s)
         .bind(id)
-        .bind(owner)
+        .bind(lease.owner)
         .bind(receipt)
         .bind(accuracy)
+        .bind(lease.attempt)
         .execute(&mut *tx)
         .await?;
         if updated.rows_affected() != 1 {
@@ -283,14 +285,15 @@ impl JobStore {
     }
 
     /// Puts an interrupted run back in the queue (shutdown); false if the lease was lost.
-    pub async fn requeue(&self, id: &str, owner: &str) -> StoreResult<bool> {
+    pub async fn requeue(&self, id: &str, lease: Lease<'_>) -> StoreResult<bool> {
         let result = sqlx::query(
             "UPDATE jobs SET status = 'queued', progress = 0, started_at = NULL, \
              lease_owner = NULL, lease_expires_ms = NULL \
-             WHERE id = ? AND lease_owner = ? AND status = 'running'",
+             WHERE id = ? AND lease_owner = ? AND attempts = ? AND status = 'running'",
         )
         .bind(id)
-        .bind(owner)
+        .bind(lease.owner)
+        .bind(lease.attempt)
         .execute(&self.writer)
         .await?;
         Ok(result.rows_affected() == 1)
@@ -300,22 +303,42 @@ impl JobStore {
     /// `max_crashes` fails with `error`, the others go back to the queue. One server owns
     /// a database file, so any `running` row at start-up belongs to a dead process.
     pub async fn recover_running(&self, max_crashes: i64, error: &str) -> StoreResult<Recovered> {
+        self.recover(max_crashes, error, None).await
+    }
+
+    /// Runs whose lease ran out count a crash each; a job at `max_crashes` fails with
+    /// `error`, the others go back to the queue.
+    pub async fn rescue_expired(&self, max_crashes: i64, error: &str) -> StoreResult<Recovered> {
+        self.recover(max_crashes, error, Some(now_ms())).await
+    }
+
+    /// Recovers, in one transaction, the runs whose lease expires before `expired_before`
+    /// (Unix ms), or every run if `None`.
+    async fn recover(
+        &self,
+        max_crashes: i64,
+        error: &str,
+        expired_before: Option<i64>,
+    ) -> StoreResult<Recovered> {
         let mut tx = self.writer.begin_with("BEGIN IMMEDIATE").await?;
         let failed: Vec<String> = sqlx::query_scalar(
             "UPDATE jobs SET status = 'failed', error = ?1, crashed_runs = crashed_runs + 1, \
              finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), \
              lease_owner = NULL, lease_expires_ms = NULL \
-             WHERE status = 'running' AND crashed_runs + 1 >= ?2 RETURNING id",
+             WHERE status = 'running' AND (?3 IS NULL OR lease_expires_ms < ?3) \
+             AND crashed_runs + 1 >= ?2 RETURNING id",
         )
         .bind(error)
         .bind(max_crashes)
+        .bind(expired_before)
         .fetch_all(&mut *tx)
         .await?;
         let requeued = sqlx::query(
             "UPDATE jobs SET status = 'queued', progress = 0, started_at = NULL, \
              crashed_runs = crashed_runs + 1, lease_owner = NULL, lease_expires_ms = NULL \
-             WHERE status = 'running'",
+             WHERE status = 'running' AND (?1 IS NULL OR lease_expires_ms < ?1)",
         )
+        .bind(expired_before)
         .execute(&mut *tx)
         .await?
         .rows_affected();

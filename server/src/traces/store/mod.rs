@@ -68,7 +68,103 @@ mod tests {
     use sim_core::CHANNEL_COUNT;
 
     use super::*;
+    use crate::jobs::store::testing;
     use crate::traces::codec::{BLOCK_SAMPLES, BlockWriter, encode_raw};
+
+    /// Writes `blocks` as job `job_id`'s trace, by the backend's own writer.
+    async fn write_blocks(database: &Database, job_id: &str, blocks: &[TraceBlock]) {
+        match database {
+            Backend::Sqlite(db) => {
+                let mut connection = db.writer.acquire().await.unwrap();
+                insert_blocks(&mut connection, job_id, blocks)
+                    .await
+                    .unwrap();
+            }
+            Backend::Postgres(db) => {
+                let mut connection = db.pool.acquire().await.unwrap();
+                postgres::insert_blocks(&mut connection, job_id, blocks)
+                    .await
+                    .unwrap();
+            }
+        }
+    }
+
+    /// Runs `sql`, which binds nothing.
+    async fn execute(database: &Database, sql: &'static str) {
+        match database {
+            Backend::Sqlite(db) => sqlx::query(sql).execute(&db.writer).await.map(drop),
+            Backend::Postgres(db) => sqlx::query(sql).execute(&db.pool).await.map(drop),
+        }
+        .unwrap();
+    }
+
+    #[tokio::test]
+    async fn blocks_read_back_by_time_raw_and_compressed_and_an_unknown_encoding_is_corrupt() {
+        for database in testing::databases("blocks_read_back_by_time").await {
+            execute(
+                &database,
+                "INSERT INTO jobs (id, status, analysis, scenario, owner) \
+                 VALUES ('j', 'succeeded', 'transient', '{}', 'tester')",
+            )
+            .await;
+            let value = |k: usize, c: usize| (k as f64 * 0.37).cos() * c as f64;
+            let row = |k: usize| {
+                std::array::from_fn(|c| if c == 0 { k as f64 * 1e-3 } else { value(k, c) })
+            };
+            let mut writer = BlockWriter::with_step(1e-3);
+            for k in 0..2 * BLOCK_SAMPLES {
+                writer.push(&row(k));
+            }
+            let mut blocks = writer.finish();
+            assert_eq!(blocks.len(), 2);
+            // A third block, raw.
+            let columns: Vec<Vec<f64>> = (0..CHANNEL_COUNT)
+                .map(|c| {
+                    (2 * BLOCK_SAMPLES..2 * BLOCK_SAMPLES + 3)
+                        .map(|k| row(k)[c])
+                        .collect()
+                })
+                .collect();
+            blocks.push(TraceBlock {
+                first_s: columns[0][0],
+                last_s: columns[0][2],
+                samples: 3,
+                encoding: Encoding::Raw,
+                data: encode_raw(&columns),
+            });
+            write_blocks(&database, "j", &blocks).await;
+
+            let store = TraceStore::new(&database);
+            let last_s = (2 * BLOCK_SAMPLES + 2) as f64 * 1e-3;
+            assert_eq!(
+                store.block_indices("j", 0.0, last_s).await.unwrap(),
+                [0, 1, 2]
+            );
+            let second = BLOCK_SAMPLES as f64 * 1e-3;
+            assert_eq!(store.block_indices("j", second, second).await.unwrap(), [1]);
+            assert!(store.block_indices("j", 1e6, 1e7).await.unwrap().is_empty());
+            let read = store.blocks_within("j", second, last_s).await.unwrap();
+            assert_eq!(read.len(), 2);
+            for (block, first) in read.iter().zip([BLOCK_SAMPLES, 2 * BLOCK_SAMPLES]) {
+                for c in 0..CHANNEL_COUNT {
+                    for i in [0, block.samples() - 1] {
+                        assert_eq!(block.value(c, i).to_bits(), row(first + i)[c].to_bits());
+                    }
+                }
+            }
+            assert_eq!(store.block("j", 2).await.unwrap().unwrap().samples(), 3);
+            assert!(store.block("j", 3).await.unwrap().is_none());
+            execute(
+                &database,
+                "UPDATE trace_blocks SET encoding = 7 WHERE block = 1",
+            )
+            .await;
+            assert!(matches!(
+                store.block("j", 1).await,
+                Err(StoreError::Corrupt(_))
+            ));
+        }
+    }
 
     #[tokio::test]
     async fn raw_blocks_of_an_older_database_read_beside_compressed_ones() {
