@@ -397,6 +397,7 @@ impl JobStore {
     /// that finished more than `days` days ago and are not pinned, in one transaction; the
     /// ids of the jobs whose traces went. Nodes that run it at once each mark a job once
     /// (the update re-checks `trace_dropped_at IS NULL` on a row another marked first).
+    /// Autovacuum makes the space reusable.
     pub async fn drop_traces_older_than(&self, days: u32) -> StoreResult<Vec<String>> {
         let mut tx = self.pool.begin().await?;
         let dropped: Vec<String> = sqlx::query_scalar(
