@@ -23,7 +23,9 @@ use super::events::StudyEvents;
 use super::local::batch_members;
 use super::members::runnable;
 use super::results::MemberResult;
-use super::store::{FinishedMember, Leases, Settled, StudyRow, StudyStore, values_text};
+use super::store::{
+    Crashes, FinishedMember, Leases, Settled, StudyRow, StudyStore, Tokens, values_text,
+};
 use crate::db::StoreResult;
 use crate::jobs::store::MemberJob;
 use crate::receipt::{Receipt, TraceHasher};
@@ -40,8 +42,22 @@ const HEARTBEAT: Duration = Duration::from_millis(250);
 /// 2-s test-stand run at 17 ms each; with the heartbeats' records the whole machinery
 /// measured 1.5 % (BENCHMARKS "Studies").
 const CLAIM_MEMBERS: i64 = 64;
-/// Starts a member's run may take the process down before it fails.
+/// Starts a member's run may take the process down (or lose its lease) before it fails.
 pub const MAX_CRASHED_RUNS: i64 = 3;
+
+/// What a member fails with after [`MAX_CRASHED_RUNS`].
+static CRASHED: std::sync::LazyLock<String> = std::sync::LazyLock::new(|| {
+    format!(
+        "the server stopped during this member's run {MAX_CRASHED_RUNS} times; it is not retried"
+    )
+});
+
+fn crashes() -> Crashes<'static> {
+    Crashes {
+        max: MAX_CRASHED_RUNS,
+        error: &CRASHED,
+    }
+}
 
 /// A study being run and its base, parsed.
 type RunningStudy = Arc<(StudyRow, Value)>;
@@ -298,10 +314,7 @@ impl StudyRunner {
     /// queue (or fail, after [`MAX_CRASHED_RUNS`]); studies a crash left between a round's
     /// last member and the next round move on.
     pub async fn recover(&self) -> StoreResult<()> {
-        let error = format!(
-            "the server stopped during this member's run {MAX_CRASHED_RUNS} times; it is not retried"
-        );
-        let (requeued, failed) = self.store.recover_running(MAX_CRASHED_RUNS, &error).await?;
+        let (requeued, failed) = self.store.recover_running(crashes()).await?;
         if requeued + failed > 0 {
             tracing::info!(requeued, failed, "study members recovered");
         }
@@ -328,10 +341,25 @@ impl StudyRunner {
 
     /// Claims a group of members for `owner` and runs it; false if no member was queued.
     async fn run_group(&self, owner: &str, jobs_seen: u64) -> StoreResult<bool> {
-        let rows = self
+        let claimed = self
             .store
-            .claim(owner, LEASE_MS, CLAIM_MEMBERS, self.workers as i64)
+            .claim(
+                owner,
+                LEASE_MS,
+                CLAIM_MEMBERS,
+                self.workers as i64,
+                crashes(),
+            )
             .await?;
+        // A member whose lease ran out a last time failed: it may have been its study's
+        // last to run.
+        for id in &claimed.poisoned {
+            if !self.store.unfinished(id).await? {
+                self.advance(id).await?;
+            }
+        }
+        let rows = claimed.members;
+        let tokens = Tokens::of(&rows);
         let Some(first) = rows.first() else {
             return Ok(false);
         };
@@ -380,7 +408,7 @@ impl StudyRunner {
                     }
                     let running: Vec<i64> = outstanding.iter().copied().collect();
                     let leases = Leases { running: &running, lease_ms: LEASE_MS, ..Leases::default() };
-                    match self.settle(study, owner, keep, &pending, leases).await {
+                    match self.settle(study, owner, &tokens, keep, &pending, leases).await {
                         Ok(settled) => {
                             pending.clear();
                             if !settled.held {
@@ -418,7 +446,8 @@ impl StudyRunner {
             interrupted: &stopped,
             ..Leases::default()
         };
-        self.settle(study, owner, keep, &pending, leases).await?;
+        self.settle(study, owner, &tokens, keep, &pending, leases)
+            .await?;
         if !self.store.unfinished(&study.id).await? {
             self.advance(&study.id).await?;
         }
@@ -431,6 +460,7 @@ impl StudyRunner {
         &self,
         study: &StudyRow,
         owner: &str,
+        tokens: &Tokens,
         keep: KeepTraces,
         finished: &[Done],
         leases: Leases<'_>,
@@ -444,7 +474,9 @@ impl StudyRunner {
             .zip(&prepared)
             .map(|(done, prepared)| (done.idx, prepared.member(study, done)))
             .collect();
-        self.store.settle(&study.id, owner, &finished, leases).await
+        self.store
+            .settle(&study.id, owner, tokens, &finished, leases)
+            .await
     }
 
     /// A study with no member left to run: a boundary search's next round, or done.

@@ -174,6 +174,54 @@ pub struct Leases<'a> {
     pub lease_ms: i64,
 }
 
+/// The fencing tokens of a claimed group: each member's `attempts` as its claim left it.
+/// Only a claim raises a member's attempts, so a worker's writes to a member, conditional
+/// on its lease owner and this count, are refused once the lease ran out and another claim
+/// (even one under the same owner name) took the member: its result is written once.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Tokens(BTreeMap<i64, i64>);
+
+impl Tokens {
+    /// The tokens of the members a claim returned.
+    pub fn of(claimed: &[MemberRow]) -> Tokens {
+        Tokens(claimed.iter().map(|m| (m.idx, m.attempts)).collect())
+    }
+
+    /// Whether member `idx`, found with `attempts`, is still the claim these tokens are of.
+    pub fn holds(&self, idx: i64, attempts: i64) -> bool {
+        self.0.get(&idx) == Some(&attempts)
+    }
+}
+
+/// How many of a member's runs may end with their lease lost (the process died, or stopped
+/// renewing it) before the member fails, and the error it fails with.
+#[derive(Debug, Clone, Copy)]
+pub struct Crashes<'a> {
+    pub max: i64,
+    pub error: &'a str,
+}
+
+impl Crashes<'_> {
+    /// The result a member that reached [`Crashes::max`] fails with, as stored.
+    fn result(&self) -> String {
+        serde_json::to_string(&MemberResult::Failed {
+            error: self.error.to_string(),
+        })
+        .expect("a result serialises")
+    }
+}
+
+/// What [`StudyStore::claim`] took.
+#[derive(Debug, Clone, Default)]
+pub struct Claimed {
+    /// The group claimed for the worker, in index order (empty: nothing was queued).
+    pub members: Vec<MemberRow>,
+    /// Studies whose members the claim took back from leases that ran out, some failing at
+    /// [`Crashes::max`]: such a member may have been its study's last to run, and then
+    /// the study is to move on (the same study may be named more than once).
+    pub poisoned: Vec<String>,
+}
+
 /// What [`StudyStore::settle`] found.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Settled {
@@ -257,32 +305,36 @@ impl StudyStore {
     /// Claims a group of queued members (or members whose lease ran out) of the oldest
     /// running study that has any, for `owner`: up to `most`, and no more than a
     /// `share`-th of what the study has queued, so that `share` workers all get some. A
-    /// member a dead process held (its `crashed_runs` above 0) is claimed alone: if it is
-    /// what takes the process down, the next crash is counted against it only, not
-    /// against a whole group.
+    /// member whose lease ran out counts a crashed run (its process died or stopped
+    /// renewing it) and fails at `crashes.max`. A member a dead process held (its
+    /// `crashed_runs` above 0) is claimed alone: if it is what takes the process down, the
+    /// next crash is counted against it only, not against a whole group.
     pub async fn claim(
         &self,
         owner: &str,
         lease_ms: i64,
         most: i64,
         share: i64,
-    ) -> StoreResult<Vec<MemberRow>> {
-        on_backend!(&self.0, store => store.claim(owner, lease_ms, most, share).await)
+        crashes: Crashes<'_>,
+    ) -> StoreResult<Claimed> {
+        on_backend!(&self.0, store => store.claim(owner, lease_ms, most, share, crashes).await)
     }
 
-    /// Settles, in one transaction, what `owner` holds of a claimed group: records the
-    /// finished members' results (and their kept runs, as jobs), renews the lease of the
-    /// ones still running, and gives back the ones it will not run. Members `owner` no
-    /// longer holds (the study was cancelled or deleted, or the lease passed to another
-    /// worker) are left alone; `held` says whether it still held all it named.
+    /// Settles, in one transaction, what `owner` holds of a claimed group (the claim
+    /// `tokens` are of): records the finished members' results (and their kept runs, as
+    /// jobs), renews the lease of the ones still running, and gives back the ones it will
+    /// not run. Members `owner` no longer holds by that claim (the study was cancelled or
+    /// deleted, or the lease ran out and passed to another claim) are left alone; `held`
+    /// says whether it still held all it named.
     pub async fn settle(
         &self,
         study_id: &str,
         owner: &str,
+        tokens: &Tokens,
         finished: &[(i64, FinishedMember<'_>)],
         leases: Leases<'_>,
     ) -> StoreResult<Settled> {
-        on_backend!(&self.0, store => store.settle(study_id, owner, finished, leases).await)
+        on_backend!(&self.0, store => store.settle(study_id, owner, tokens, finished, leases).await)
     }
 
     /// Whether any member of the study is still queued or running.
@@ -325,14 +377,18 @@ impl StudyStore {
         on_backend!(&self.0, store => store.delete(id).await)
     }
 
-    /// At start: members a dead process was running go back to the queue, but those whose
-    /// runs took the process down `max_crashes` times fail with `error`. (requeued, failed)
-    pub async fn recover_running(&self, max_crashes: i64, error: &str) -> StoreResult<(u64, u64)> {
-        on_backend!(&self.0, store => store.recover_running(max_crashes, error).await)
+    /// At start: members a dead process was running go back to the queue, a crashed run
+    /// counted, but those at `crashes.max` fail. SQLite: every running member (one
+    /// process owns the file); PostgreSQL: those whose lease ran out (the other nodes'
+    /// live members are theirs). (requeued, failed)
+    pub async fn recover_running(&self, crashes: Crashes<'_>) -> StoreResult<(u64, u64)> {
+        on_backend!(&self.0, store => store.recover_running(crashes).await)
     }
 
     /// Running studies with nothing queued or running: a crash came between a round's last
-    /// member and the next round.
+    /// member and the next round. (Also, for a moment, a study whose last member another
+    /// worker has just recorded: moving a study on twice is harmless, `add_round` and
+    /// `complete` being conditional.)
     pub async fn stalled(&self) -> StoreResult<Vec<String>> {
         on_backend!(&self.0, store => store.stalled().await)
     }
@@ -341,12 +397,58 @@ impl StudyStore {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::db::{Connections, Location};
 
     const OWNER: &str = "node/worker-0";
+    const CRASHES: Crashes<'static> = Crashes {
+        max: 3,
+        error: "crashed",
+    };
 
-    async fn study_of(members: usize) -> (StudyStore, String) {
-        let database = Database::in_memory().await.unwrap();
-        let store = StudyStore::new(&database);
+    /// A fresh database of each backend: SQLite in memory, and PostgreSQL when
+    /// `CSDLAB_TEST_PG_URL` names a cluster (a new database in it).
+    async fn databases() -> Vec<Database> {
+        let mut databases = vec![Database::in_memory().await.unwrap()];
+        match postgres().await {
+            Some(database) => databases.push(database),
+            None => eprintln!("PostgreSQL skipped: CSDLAB_TEST_PG_URL is not set"),
+        }
+        databases
+    }
+
+    /// A new database in the cluster `CSDLAB_TEST_PG_URL` names (an admin URL), if it
+    /// names one and PostgreSQL's stores are built.
+    async fn postgres() -> Option<Database> {
+        use sqlx::Connection;
+        let admin = std::env::var("CSDLAB_TEST_PG_URL").ok()?;
+        if !cfg!(feature = "postgres-stores") {
+            eprintln!("CSDLAB_TEST_PG_URL is set, but the postgres-stores feature is off");
+            return None;
+        }
+        let name = format!("studies_{}", uuid::Uuid::now_v7().simple());
+        let mut connection = sqlx::PgConnection::connect(&admin).await.unwrap();
+        sqlx::query(sqlx::AssertSqlSafe(format!("CREATE DATABASE {name}")))
+            .execute(&mut connection)
+            .await
+            .unwrap();
+        // The admin URL with the new database's name for its path.
+        let (scheme, rest) = admin.split_once("://").unwrap();
+        let (authority, tail) = rest.split_at(rest.find('/').unwrap_or(rest.len()));
+        let query = tail.find('?').map_or("", |at| &tail[at..]);
+        let url = format!("{scheme}://{authority}/{name}{query}");
+        let connections = Connections {
+            sqlite_readers: 1,
+            postgres_pool: 8,
+        };
+        Some(
+            Database::open(&Location::Postgres(url), connections)
+                .await
+                .unwrap(),
+        )
+    }
+
+    async fn study_in(database: &Database, members: usize) -> (StudyStore, String) {
+        let store = StudyStore::new(database);
         let values: Vec<String> = (0..members).map(|i| format!("[{i}]")).collect();
         let row = store
             .insert(
@@ -370,6 +472,20 @@ mod tests {
         (store, row.id)
     }
 
+    async fn claim(
+        store: &StudyStore,
+        owner: &str,
+        lease_ms: i64,
+        most: i64,
+        share: i64,
+    ) -> Vec<MemberRow> {
+        store
+            .claim(owner, lease_ms, most, share, CRASHES)
+            .await
+            .unwrap()
+            .members
+    }
+
     fn claimed(rows: &[MemberRow]) -> Vec<(i64, i64)> {
         rows.iter().map(|m| (m.idx, m.attempts)).collect()
     }
@@ -379,80 +495,79 @@ mod tests {
         (m.status, m.attempts)
     }
 
+    static FAILED: MemberResult = MemberResult::Failed {
+        error: String::new(),
+    };
+
+    /// Member `idx` finished, failed.
+    fn failed(idx: i64) -> (i64, FinishedMember<'static>) {
+        let member = FinishedMember {
+            result: &FAILED,
+            receipt: None,
+            duration_s: 0.5,
+            kept: None,
+        };
+        (idx, member)
+    }
+
     #[tokio::test]
     async fn a_worker_claims_its_share_of_the_queue_and_settles_the_group_in_one_go() {
-        let (store, id) = study_of(10).await;
-        // Two workers share ten members: five each, not all ten to the first.
-        let group = store.claim(OWNER, 10_000, 64, 2).await.unwrap();
-        assert_eq!(claimed(&group), [(0, 1), (1, 1), (2, 1), (3, 1), (4, 1)]);
-        // No more than `most`, and at least one of a short queue.
-        assert_eq!(store.claim("other", 10_000, 2, 1).await.unwrap().len(), 2);
-        assert_eq!(store.claim("other", 10_000, 64, 8).await.unwrap().len(), 1);
+        for database in databases().await {
+            let (store, id) = study_in(&database, 10).await;
+            // Two workers share ten members: five each, not all ten to the first.
+            let group = claim(&store, OWNER, 10_000, 64, 2).await;
+            assert_eq!(claimed(&group), [(0, 1), (1, 1), (2, 1), (3, 1), (4, 1)]);
+            let tokens = Tokens::of(&group);
+            // No more than `most`, and at least one of a short queue.
+            assert_eq!(claim(&store, "other", 10_000, 2, 1).await.len(), 2);
+            assert_eq!(claim(&store, "other", 10_000, 64, 8).await.len(), 1);
 
-        let failed = MemberResult::Failed {
-            error: "boom".into(),
-        };
-        let finished = [(
-            0,
-            FinishedMember {
-                result: &failed,
-                receipt: None,
-                duration_s: 0.5,
-                kept: None,
-            },
-        )];
-        let settled = store
-            .settle(
-                &id,
-                OWNER,
-                &finished,
-                Leases {
-                    running: &[1, 2],
-                    unstarted: &[3],
-                    interrupted: &[4],
-                    lease_ms: 10_000,
-                },
-            )
-            .await
-            .unwrap();
-        assert_eq!(
-            settled,
-            Settled {
-                held: true,
-                recorded: 1
-            }
-        );
-        assert_eq!(state(&store, &id, 0).await, ("failed".into(), 1));
-        assert_eq!(state(&store, &id, 1).await, ("running".into(), 1));
-        // Given back unstarted: as if never claimed; stopped by a shutdown: the attempt
-        // stays counted.
-        assert_eq!(state(&store, &id, 3).await, ("queued".into(), 0));
-        assert_eq!(state(&store, &id, 4).await, ("queued".into(), 1));
+            let finished = [failed(0)];
+            let leases = Leases {
+                running: &[1, 2],
+                unstarted: &[3],
+                interrupted: &[4],
+                lease_ms: 10_000,
+            };
+            let settled = store
+                .settle(&id, OWNER, &tokens, &finished, leases)
+                .await
+                .unwrap();
+            assert_eq!(
+                settled,
+                Settled {
+                    held: true,
+                    recorded: 1
+                }
+            );
+            assert_eq!(state(&store, &id, 0).await, ("failed".into(), 1));
+            assert_eq!(state(&store, &id, 1).await, ("running".into(), 1));
+            // Given back unstarted: as if never claimed; stopped by a shutdown: the attempt
+            // stays counted.
+            assert_eq!(state(&store, &id, 3).await, ("queued".into(), 0));
+            assert_eq!(state(&store, &id, 4).await, ("queued".into(), 1));
 
-        // Another worker holds none of these: it writes nothing and is told so.
-        let settled = store
-            .settle(&id, "other", &finished, Leases::default())
-            .await
-            .unwrap();
-        assert_eq!(
-            settled,
-            Settled {
-                held: false,
-                recorded: 0
-            }
-        );
+            // Another worker holds none of these: it writes nothing and is told so.
+            let settled = store
+                .settle(&id, "other", &tokens, &finished, Leases::default())
+                .await
+                .unwrap();
+            assert_eq!(
+                settled,
+                Settled {
+                    held: false,
+                    recorded: 0
+                }
+            );
+        }
     }
 
     /// A study whose member i succeeded with `peak = values[i]`, or failed (`None`), and
     /// whose last member never ran.
-    async fn with_peaks(values: &[Option<f64>]) -> (StudyStore, String) {
-        let (store, id) = study_of(values.len() + 1).await;
-        let group = store
-            .claim(OWNER, 10_000, 64, 1)
-            .await
-            .unwrap()
-            .into_iter()
-            .take(values.len());
+    async fn with_peaks(database: &Database, values: &[Option<f64>]) -> (StudyStore, String) {
+        let (store, id) = study_in(database, values.len() + 1).await;
+        let group = claim(&store, OWNER, 10_000, 64, 1).await;
+        let tokens = Tokens::of(&group);
         let results: Vec<MemberResult> = values
             .iter()
             .map(|v| match v {
@@ -464,6 +579,7 @@ mod tests {
             })
             .collect();
         let finished: Vec<(i64, FinishedMember)> = group
+            .iter()
             .zip(&results)
             .map(|(m, result)| {
                 let member = FinishedMember {
@@ -479,7 +595,10 @@ mod tests {
             unstarted: &[values.len() as i64],
             ..Leases::default()
         };
-        store.settle(&id, OWNER, &finished, leases).await.unwrap();
+        store
+            .settle(&id, OWNER, &tokens, &finished, leases)
+            .await
+            .unwrap();
         (store, id)
     }
 
@@ -494,72 +613,263 @@ mod tests {
             None,
             Some(5.0),
         ];
-        let (store, id) = with_peaks(&peaks).await;
-        let page = |descending: bool, offset: i64, limit: i64, status: Option<&str>| {
-            let query = MemberQuery {
-                status: status.map(str::to_string),
-                verdict: None,
-                sort: Some(("peak".to_string(), descending)),
-                offset,
-                limit,
-            };
-            let (store, id) = (store.clone(), id.clone());
-            async move {
-                let rows = store.members(&id, &query).await.unwrap();
-                rows.iter().map(|m| m.idx).collect::<Vec<i64>>()
-            }
-        };
-        // Ties go the sort's way by index; no value (failed 1 and 5, queued 7) last.
-        assert_eq!(page(true, 0, 100, None).await, [6, 3, 0, 4, 2, 1, 5, 7]);
-        assert_eq!(page(false, 0, 100, None).await, [2, 4, 0, 3, 6, 1, 5, 7]);
-        // Every page boundary, including pages that straddle the two parts or lie past
-        // the first, gives the same sequence.
-        for limit in 1..=8 {
-            let mut walked = Vec::new();
-            let mut offset = 0;
-            loop {
-                let rows = page(true, offset, limit, None).await;
-                if rows.is_empty() {
-                    break;
+        for database in databases().await {
+            let (store, id) = with_peaks(&database, &peaks).await;
+            let page = |descending: bool, offset: i64, limit: i64, status: Option<&str>| {
+                let query = MemberQuery {
+                    status: status.map(str::to_string),
+                    verdict: None,
+                    sort: Some(("peak".to_string(), descending)),
+                    offset,
+                    limit,
+                };
+                let (store, id) = (store.clone(), id.clone());
+                async move {
+                    let rows = store.members(&id, &query).await.unwrap();
+                    rows.iter().map(|m| m.idx).collect::<Vec<i64>>()
                 }
-                offset += rows.len() as i64;
-                walked.extend(rows);
+            };
+            // Ties go the sort's way by index; no value (failed 1 and 5, queued 7) last.
+            assert_eq!(page(true, 0, 100, None).await, [6, 3, 0, 4, 2, 1, 5, 7]);
+            assert_eq!(page(false, 0, 100, None).await, [2, 4, 0, 3, 6, 1, 5, 7]);
+            // Every page boundary, including pages that straddle the two parts or lie past
+            // the first, gives the same sequence.
+            for limit in 1..=8 {
+                let mut walked = Vec::new();
+                let mut offset = 0;
+                loop {
+                    let rows = page(true, offset, limit, None).await;
+                    if rows.is_empty() {
+                        break;
+                    }
+                    offset += rows.len() as i64;
+                    walked.extend(rows);
+                }
+                assert_eq!(walked, [6, 3, 0, 4, 2, 1, 5, 7], "pages of {limit}");
             }
-            assert_eq!(walked, [6, 3, 0, 4, 2, 1, 5, 7], "pages of {limit}");
+            assert_eq!(page(true, 0, 100, Some("failed")).await, [1, 5]);
+            assert_eq!(page(true, 1, 100, Some("queued")).await, Vec::<i64>::new());
+
+            // The figures over the members that ran.
+            let counts = store.counts(&id).await.unwrap();
+            assert_eq!((counts.succeeded, counts.failed, counts.queued), (5, 2, 1));
+            let extremes = store.extremes(&id).await.unwrap();
+            let peak = &extremes["peak"];
+            assert_eq!((peak.min.value, peak.min.member), (1.0, 2));
+            assert_eq!((peak.max.value, peak.max.member), (5.0, 6));
+            assert_eq!(store.finished(&id).await.unwrap().len(), 7);
+            let from = store.members_from(&id, 5, 2).await.unwrap();
+            assert_eq!(from.iter().map(|m| m.idx).collect::<Vec<_>>(), [5, 6]);
         }
-        assert_eq!(page(true, 0, 100, Some("failed")).await, [1, 5]);
-        assert_eq!(page(true, 1, 100, Some("queued")).await, Vec::<i64>::new());
     }
 
     #[tokio::test]
     async fn a_member_a_dead_process_held_is_claimed_alone() {
-        let (store, id) = study_of(6).await;
-        assert_eq!(store.claim(OWNER, 10_000, 64, 2).await.unwrap().len(), 3);
-        // The process dies: at the next start its three members are queued again, each
-        // with a crashed run counted.
-        assert_eq!(store.recover_running(3, "crashed").await.unwrap(), (3, 0));
-        for _ in 0..3 {
-            let group = store.claim(OWNER, 10_000, 64, 1).await.unwrap();
-            assert_eq!(group.len(), 1, "one at a time: {:?}", claimed(&group));
-            let finished = [(
-                group[0].idx,
-                FinishedMember {
-                    result: &MemberResult::Failed { error: "x".into() },
-                    receipt: None,
-                    duration_s: 0.1,
-                    kept: None,
-                },
-            )];
+        for database in databases().await {
+            let (store, id) = study_in(&database, 6).await;
+            // Leases that have run out: the process died.
+            assert_eq!(claim(&store, OWNER, -1, 64, 2).await.len(), 3);
+            // At the next start its three members are queued again, each with a crashed
+            // run counted.
+            assert_eq!(store.recover_running(CRASHES).await.unwrap(), (3, 0));
+            for _ in 0..3 {
+                let group = claim(&store, OWNER, 10_000, 64, 1).await;
+                assert_eq!(group.len(), 1, "one at a time: {:?}", claimed(&group));
+                let settled = store
+                    .settle(
+                        &id,
+                        OWNER,
+                        &Tokens::of(&group),
+                        &[failed(group[0].idx)],
+                        Leases::default(),
+                    )
+                    .await
+                    .unwrap();
+                assert!(settled.held);
+            }
+            // The rest, never held by a dead process, go as a group again.
+            assert_eq!(
+                claimed(&claim(&store, OWNER, 10_000, 64, 1).await),
+                [(3, 1), (4, 1), (5, 1)]
+            );
+        }
+    }
+
+    #[tokio::test]
+    async fn a_lease_that_ran_out_passes_to_the_next_claim_and_its_old_holder_writes_nothing() {
+        for database in databases().await {
+            let (store, id) = study_in(&database, 2).await;
+            let old = claim(&store, "a", -1, 64, 1).await;
+            assert_eq!(claimed(&old), [(0, 1), (1, 1)]);
+            // Another worker's claim takes both back, a crashed run counted each, and then
+            // the first alone.
+            let new = claim(&store, "b", 10_000, 64, 1).await;
+            assert_eq!(claimed(&new), [(0, 2)]);
+            assert_eq!(state(&store, &id, 1).await, ("queued".into(), 1));
+            // The old holder's results and renewals are refused.
+            let leases = Leases {
+                running: &[1],
+                lease_ms: 10_000,
+                ..Leases::default()
+            };
             let settled = store
-                .settle(&id, OWNER, &finished, Leases::default())
+                .settle(&id, "a", &Tokens::of(&old), &[failed(0)], leases)
                 .await
                 .unwrap();
-            assert!(settled.held);
+            assert_eq!(
+                settled,
+                Settled {
+                    held: false,
+                    recorded: 0
+                }
+            );
+            assert_eq!(state(&store, &id, 0).await, ("running".into(), 2));
+            assert_eq!(state(&store, &id, 1).await, ("queued".into(), 1));
+
+            // The same owner name claiming again (a worker of a restarted node) is a new
+            // claim too: the attempts at the old one fence it.
+            let first = claim(&store, "b", -1, 64, 1).await;
+            assert_eq!(claimed(&first), [(1, 2)]);
+            let second = claim(&store, "b", 10_000, 64, 1).await;
+            assert_eq!(claimed(&second), [(1, 3)]);
+            let stale = store
+                .settle(
+                    &id,
+                    "b",
+                    &Tokens::of(&first),
+                    &[failed(1)],
+                    Leases::default(),
+                )
+                .await
+                .unwrap();
+            assert!(!stale.held);
+            let live = store
+                .settle(
+                    &id,
+                    "b",
+                    &Tokens::of(&second),
+                    &[failed(1)],
+                    Leases::default(),
+                )
+                .await
+                .unwrap();
+            assert_eq!(
+                live,
+                Settled {
+                    held: true,
+                    recorded: 1
+                }
+            );
+            assert_eq!(state(&store, &id, 1).await, ("failed".into(), 3));
         }
-        // The rest, never held by a dead process, go as a group again.
-        assert_eq!(
-            claimed(&store.claim(OWNER, 10_000, 64, 1).await.unwrap()),
-            [(3, 1), (4, 1), (5, 1)]
-        );
+    }
+
+    #[tokio::test]
+    async fn a_member_whose_lease_runs_out_at_the_most_crashes_fails_and_its_study_is_named() {
+        for database in databases().await {
+            let (store, id) = study_in(&database, 1).await;
+            let crashes = Crashes {
+                max: 2,
+                error: "lost twice",
+            };
+            for crashed in 0..2 {
+                let claimed = store.claim(OWNER, -1, 64, 1, crashes).await.unwrap();
+                assert_eq!(claimed.members.len(), 1, "after {crashed} crashes");
+                assert!(claimed.poisoned.is_empty());
+            }
+            let claimed = store.claim(OWNER, -1, 64, 1, crashes).await.unwrap();
+            assert!(claimed.members.is_empty());
+            assert_eq!(claimed.poisoned, [id.clone()]);
+            let member = store.member(&id, 0).await.unwrap().unwrap();
+            assert_eq!(member.status, "failed");
+            assert!(member.result.unwrap().contains("lost twice"));
+            assert!(!store.unfinished(&id).await.unwrap());
+            assert_eq!(store.stalled().await.unwrap(), [id.clone()]);
+        }
+    }
+
+    #[tokio::test]
+    async fn on_postgres_a_start_leaves_the_other_nodes_live_members_alone() {
+        let Some(database) = postgres().await else {
+            eprintln!("skipped: CSDLAB_TEST_PG_URL is not set");
+            return;
+        };
+        let (store, id) = study_in(&database, 4).await;
+        let live = claim(&store, "live-node/worker-0", 60_000, 2, 1).await;
+        let dead = claim(&store, "dead-node/worker-0", -1, 2, 1).await;
+        assert_eq!((live.len(), dead.len()), (2, 2));
+        assert_eq!(store.recover_running(CRASHES).await.unwrap(), (2, 0));
+        for m in &live {
+            assert_eq!(state(&store, &id, m.idx).await, ("running".into(), 1));
+        }
+        for m in &dead {
+            assert_eq!(state(&store, &id, m.idx).await, ("queued".into(), 1));
+        }
+        assert!(store.stalled().await.unwrap().is_empty());
+    }
+
+    #[tokio::test]
+    async fn a_boundary_round_computed_twice_at_once_is_added_once() {
+        for database in databases().await {
+            let (store, id) = study_in(&database, 2).await;
+            let group = claim(&store, OWNER, 10_000, 64, 1).await;
+            let finished = [failed(0), failed(1)];
+            store
+                .settle(
+                    &id,
+                    OWNER,
+                    &Tokens::of(&group),
+                    &finished,
+                    Leases::default(),
+                )
+                .await
+                .unwrap();
+            let round: Vec<String> = (0..50).map(|i| format!("[{i}]")).collect();
+            let (a, b) = tokio::join!(
+                store.add_round(&id, 1, 2, &round),
+                store.add_round(&id, 1, 2, &round)
+            );
+            assert!(a.unwrap() ^ b.unwrap(), "exactly one adds it");
+            assert_eq!(store.last_round(&id).await.unwrap(), 1);
+            assert_eq!(store.counts(&id).await.unwrap().queued, 50);
+            // A stale round (computed before this one was added) is refused.
+            assert!(!store.add_round(&id, 1, 2, &round).await.unwrap());
+            assert!(store.cancel(&id).await.unwrap());
+            assert_eq!(store.counts(&id).await.unwrap().cancelled, 50);
+            assert!(store.delete(&id).await.unwrap());
+            assert!(store.get(&id).await.unwrap().is_none());
+        }
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn on_postgres_two_nodes_claiming_one_study_at_once_claim_each_member_once() {
+        let Some(database) = postgres().await else {
+            eprintln!("skipped: CSDLAB_TEST_PG_URL is not set");
+            return;
+        };
+        let (store, id) = study_in(&database, 300).await;
+        let node = |owner: &'static str, most: i64| {
+            let (store, id) = (store.clone(), id.clone());
+            tokio::spawn(async move {
+                let mut taken = Vec::new();
+                while store.counts(&id).await.unwrap().queued > 0 {
+                    taken.extend(
+                        claim(&store, owner, 60_000, most, 2)
+                            .await
+                            .iter()
+                            .map(|m| m.idx),
+                    );
+                }
+                taken
+            })
+        };
+        let (a, b) = tokio::join!(node("a/worker-0", 7), node("b/worker-0", 5));
+        let (a, b) = (a.unwrap(), b.unwrap());
+        eprintln!("a claimed {}, b {}", a.len(), b.len());
+        let mut every: Vec<i64> = a.iter().chain(&b).copied().collect();
+        every.sort_unstable();
+        assert_eq!(every, (0..300).collect::<Vec<i64>>(), "each member once");
+        let counts = store.counts(&id).await.unwrap();
+        assert_eq!((counts.running, counts.queued), (300, 0));
     }
 }

@@ -296,18 +296,30 @@ impl StudyStore {
         lease_ms: i64,
         most: i64,
         share: i64,
-    ) -> StoreResult<Vec<MemberRow>> {
+        crashes: Crashes<'_>,
+    ) -> StoreResult<Claimed> {
         let now = now_ms();
         let mut tx = self.writer.begin_with("BEGIN IMMEDIATE").await?;
-        // Members whose worker stopped renewing their lease are queued again first (few:
-        // the index on status finds the running ones).
-        sqlx::query(
-            "UPDATE study_members SET status = 'queued', lease_owner = NULL, \
-             lease_expires_ms = NULL WHERE status = 'running' AND lease_expires_ms < ?",
+        // Members whose worker stopped renewing their lease are queued again first, a
+        // crashed run counted, or fail at the most (few: the index on status finds the
+        // running ones).
+        let rescued: Vec<(String, String)> = sqlx::query_as(
+            "UPDATE study_members SET \
+             status = CASE WHEN crashed_runs + 1 >= ?1 THEN 'failed' ELSE 'queued' END, \
+             result = CASE WHEN crashed_runs + 1 >= ?1 THEN ?2 ELSE result END, \
+             crashed_runs = crashed_runs + 1, lease_owner = NULL, lease_expires_ms = NULL \
+             WHERE status = 'running' AND lease_expires_ms < ?3 RETURNING study_id, status",
         )
+        .bind(crashes.max)
+        .bind(crashes.result())
         .bind(now)
-        .execute(&mut *tx)
+        .fetch_all(&mut *tx)
         .await?;
+        let poisoned = rescued
+            .into_iter()
+            .filter(|(_, status)| status == "failed")
+            .map(|(study, _)| study)
+            .collect();
         // Studies in creation order, the first with a queued member: CROSS JOIN keeps the
         // studies the outer loop (SQLite does not reorder it), so the planner walks them by
         // seq and, per study, the (status, study_id, idx) index: a few rows read whatever
@@ -322,7 +334,10 @@ impl StudyStore {
         .await?;
         let Some(study) = study else {
             tx.commit().await?;
-            return Ok(Vec::new());
+            return Ok(Claimed {
+                members: Vec::new(),
+                poisoned,
+            });
         };
         let retry: Option<i64> = sqlx::query_scalar(
             "SELECT idx FROM study_members WHERE study_id = ? AND status = 'queued' \
@@ -343,7 +358,7 @@ impl StudyStore {
                 (0, (queued / share.max(1)).clamp(1, most.max(1)))
             }
         };
-        let claimed = sqlx::query_as(concat!(
+        let members = sqlx::query_as(concat!(
             "UPDATE study_members SET status = 'running', lease_owner = ?1, \
              lease_expires_ms = ?2, attempts = attempts + 1 \
              WHERE study_id = ?3 AND idx IN ( \
@@ -360,7 +375,7 @@ impl StudyStore {
         .fetch_all(&mut *tx)
         .await?;
         tx.commit().await?;
-        Ok(claimed)
+        Ok(Claimed { members, poisoned })
     }
 
     /// Settles, in one transaction, what `owner` holds of a claimed group: records the
@@ -372,6 +387,7 @@ impl StudyStore {
         &self,
         study_id: &str,
         owner: &str,
+        tokens: &Tokens,
         finished: &[(i64, FinishedMember<'_>)],
         leases: Leases<'_>,
     ) -> StoreResult<Settled> {
@@ -390,7 +406,7 @@ impl StudyStore {
         }
         let mut tx = self.writer.begin_with("BEGIN IMMEDIATE").await?;
         let mut sql: QueryBuilder<Sqlite> = QueryBuilder::new(
-            "SELECT idx FROM study_members WHERE status = 'running' AND study_id = ",
+            "SELECT idx, attempts FROM study_members WHERE status = 'running' AND study_id = ",
         );
         sql.push_bind(study_id.to_string())
             .push(" AND lease_owner = ")
@@ -398,10 +414,12 @@ impl StudyStore {
             .push(" AND idx IN ");
         push_list(&mut sql, &named);
         let held: std::collections::HashSet<i64> = sql
-            .build_query_scalar()
+            .build_query_as::<(i64, i64)>()
             .fetch_all(&mut *tx)
             .await?
             .into_iter()
+            .filter(|&(idx, attempts)| tokens.holds(idx, attempts))
+            .map(|(idx, _)| idx)
             .collect();
         let mut recorded = 0;
         let mut values: Vec<(i64, String, f64)> = Vec::new();
@@ -590,21 +608,17 @@ impl StudyStore {
     }
 
     /// At start: members a dead process was running go back to the queue, but those whose
-    /// runs took the process down `max_crashes` times fail with `error`. (requeued, failed)
-    pub async fn recover_running(&self, max_crashes: i64, error: &str) -> StoreResult<(u64, u64)> {
+    /// runs took the process down `crashes.max` times fail. One server owns a database
+    /// file, so every running member belongs to a dead process. (requeued, failed)
+    pub async fn recover_running(&self, crashes: Crashes<'_>) -> StoreResult<(u64, u64)> {
         let mut tx = self.writer.begin_with("BEGIN IMMEDIATE").await?;
         let failed = sqlx::query(
             "UPDATE study_members SET status = 'failed', result = ?1, \
              crashed_runs = crashed_runs + 1, lease_owner = NULL, lease_expires_ms = NULL \
              WHERE status = 'running' AND crashed_runs + 1 >= ?2",
         )
-        .bind(
-            serde_json::to_string(&MemberResult::Failed {
-                error: error.to_string(),
-            })
-            .expect("serialises"),
-        )
-        .bind(max_crashes)
+        .bind(crashes.result())
+        .bind(crashes.max)
         .execute(&mut *tx)
         .await?
         .rows_affected();
