@@ -779,12 +779,12 @@ mod tests {
             }
             let claimed = store.claim(OWNER, -1, 64, 1, crashes).await.unwrap();
             assert!(claimed.members.is_empty());
-            assert_eq!(claimed.poisoned, [id.clone()]);
+            assert_eq!(claimed.poisoned, std::slice::from_ref(&id));
             let member = store.member(&id, 0).await.unwrap().unwrap();
             assert_eq!(member.status, "failed");
             assert!(member.result.unwrap().contains("lost twice"));
             assert!(!store.unfinished(&id).await.unwrap());
-            assert_eq!(store.stalled().await.unwrap(), [id.clone()]);
+            assert_eq!(store.stalled().await.unwrap(), std::slice::from_ref(&id));
         }
     }
 
@@ -838,6 +838,86 @@ mod tests {
             assert_eq!(store.counts(&id).await.unwrap().cancelled, 50);
             assert!(store.delete(&id).await.unwrap());
             assert!(store.get(&id).await.unwrap().is_none());
+        }
+    }
+
+    /// Each kept job's study, member and trace blocks.
+    async fn kept(database: &Database) -> Vec<(String, i64, i64)> {
+        const SQL: &str = "SELECT study_id, study_member, \
+                           (SELECT count(*) FROM trace_blocks b WHERE b.job_id = j.id) \
+                           FROM jobs j WHERE status = 'succeeded'";
+        match database {
+            Backend::Sqlite(db) => sqlx::query_as(SQL).fetch_all(&db.writer).await,
+            Backend::Postgres(db) => sqlx::query_as(SQL).fetch_all(&db.pool).await,
+        }
+        .unwrap()
+    }
+
+    #[tokio::test]
+    async fn a_kept_run_is_recorded_as_a_job_with_its_trace_beside_the_members_result() {
+        let mut blocks = crate::traces::BlockWriter::default();
+        for i in 0..10 {
+            blocks.push(&[f64::from(i); sim_core::CHANNEL_COUNT]);
+        }
+        let trace = blocks.finish();
+        let scenario = sim_core::Scenario {
+            duration_s: 0.01,
+            ..sim_core::Scenario::default()
+        }
+        .validate()
+        .unwrap();
+        let outcome = sim_core::run(&scenario, &mut sim_core::NullObserver).unwrap();
+        let result = MemberResult::of(&Ok(outcome.clone()));
+        for database in databases().await {
+            let (store, id) = study_in(&database, 1).await;
+            let group = claim(&store, OWNER, 10_000, 64, 1).await;
+            let job = MemberJob {
+                id: "job-of-member-0",
+                study_id: &id,
+                member: 0,
+                label: "groups · member 0",
+                scenario: "{}",
+                simulated_s: 0.01,
+                owner: "tester",
+                duration_s: 0.2,
+                outcome: &outcome,
+                trace: &trace,
+                receipt: "receipt",
+            };
+            let finished = [(
+                0,
+                FinishedMember {
+                    result: &result,
+                    receipt: Some("receipt"),
+                    duration_s: 0.2,
+                    kept: Some(job),
+                },
+            )];
+            let settled = store
+                .settle(
+                    &id,
+                    OWNER,
+                    &Tokens::of(&group),
+                    &finished,
+                    Leases::default(),
+                )
+                .await
+                .unwrap();
+            assert_eq!(settled.recorded, 1);
+            let member = store.member(&id, 0).await.unwrap().unwrap();
+            assert_eq!(member.status, "succeeded");
+            assert_eq!(member.job_id.as_deref(), Some("job-of-member-0"));
+            assert_eq!(member.receipt.as_deref(), Some("receipt"));
+            // The metrics are the sortable values.
+            assert!(!store.extremes(&id).await.unwrap().is_empty());
+            assert_eq!(
+                kept(&database).await,
+                [("study-1".to_string(), 0, 1)],
+                "the job, of the member, with its block"
+            );
+            // The study's deletion takes its kept jobs.
+            assert!(store.delete(&id).await.unwrap());
+            assert!(kept(&database).await.is_empty());
         }
     }
 
