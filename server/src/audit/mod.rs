@@ -107,7 +107,7 @@ impl Audit {
 mod tests {
     use super::*;
     use crate::accounts::Role;
-    use crate::accounts::store::test_databases;
+    use crate::db::testing;
 
     async fn execute(database: &Database, sql: &'static str) -> sqlx::Result<()> {
         match database {
@@ -118,7 +118,7 @@ mod tests {
 
     #[tokio::test]
     async fn entries_are_appended_for_good_and_paged_newest_first() {
-        for database in test_databases::each("audit").await {
+        for database in testing::databases("audit").await {
             let audit = Audit::new(&database);
             let ada = Principal::system("ada", Role::Admin);
             for i in 0..5 {

@@ -7,6 +7,8 @@
 
 mod postgres;
 mod sqlite;
+#[cfg(test)]
+pub(crate) mod testing;
 
 use std::fmt;
 use std::path::PathBuf;
@@ -119,16 +121,8 @@ impl Database {
             Location::File(path) => {
                 Backend::Sqlite(SqliteDatabase::open(path, connections.sqlite_readers).await?)
             }
-            Location::Postgres(url) if cfg!(feature = "postgres-stores") => {
-                Backend::Postgres(PgDatabase::open(url, connections.postgres_pool).await?)
-            }
             Location::Postgres(url) => {
-                return Err(OpenError::Open {
-                    path: without_password(url),
-                    source: sqlx::Error::Configuration(
-                        "PostgreSQL's stores are being built (issue 16); use a SQLite file".into(),
-                    ),
-                });
+                Backend::Postgres(PgDatabase::open(url, connections.postgres_pool).await?)
             }
         })
     }

@@ -173,83 +173,10 @@ impl AccountStore {
     }
 }
 
-/// Fresh databases of each backend for the stores' unit tests: SQLite in memory always,
-/// PostgreSQL when `CSDLAB_TEST_PG_URL` names a cluster (an admin URL) and the
-/// `postgres-stores` feature is on — each test its own new database on that cluster.
-#[cfg(test)]
-pub(crate) mod test_databases {
-    use crate::db::{Connections, Database, Location};
-    use sqlx::Connection;
-
-    const PG_URL: &str = "CSDLAB_TEST_PG_URL";
-
-    /// One database of each backend there is to test.
-    pub async fn each(test: &str) -> Vec<Database> {
-        let mut databases = vec![Database::in_memory().await.unwrap()];
-        databases.extend(postgres(test).await);
-        databases
-    }
-
-    /// A new PostgreSQL database, migrated; none (and `test` says it skipped PostgreSQL)
-    /// without a cluster to make it on.
-    pub async fn postgres(test: &str) -> Option<Database> {
-        let Ok(admin) = std::env::var(PG_URL) else {
-            eprintln!("{test}: PostgreSQL skipped ({PG_URL} is not set)");
-            return None;
-        };
-        if !cfg!(feature = "postgres-stores") {
-            eprintln!("{test}: PostgreSQL skipped (the postgres-stores feature is off)");
-            return None;
-        }
-        let name = format!("csdlab_test_{}", uuid::Uuid::now_v7().simple());
-        let mut connection = sqlx::PgConnection::connect(&admin).await.unwrap();
-        sqlx::query(sqlx::AssertSqlSafe(format!("CREATE DATABASE {name}")))
-            .execute(&mut connection)
-            .await
-            .unwrap();
-        connection.close().await.unwrap();
-        let connections = Connections {
-            sqlite_readers: 1,
-            postgres_pool: 12,
-        };
-        let location = Location::Postgres(with_database(&admin, &name));
-        Some(Database::open(&location, connections).await.unwrap())
-    }
-
-    /// `url` with its database (the path) replaced by `name`, its query kept.
-    fn with_database(url: &str, name: &str) -> String {
-        let (base, query) = url.split_once('?').map_or((url, ""), |(b, q)| (b, q));
-        let authority = base.find("://").map_or(0, |i| i + 3);
-        let path = base[authority..]
-            .find('/')
-            .map_or(base.len(), |i| authority + i);
-        let query = if query.is_empty() {
-            String::new()
-        } else {
-            format!("?{query}")
-        };
-        format!("{}/{name}{query}", &base[..path])
-    }
-
-    #[test]
-    fn a_database_url_gets_the_new_name_for_its_path() {
-        for (url, named) in [
-            ("postgres://u@h:5/postgres", "postgres://u@h:5/x"),
-            ("postgres://u@h", "postgres://u@h/x"),
-            (
-                "postgresql://u:p@h/db?sslmode=disable",
-                "postgresql://u:p@h/x?sslmode=disable",
-            ),
-        ] {
-            assert_eq!(with_database(url, "x"), named);
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
-    use super::test_databases;
     use super::*;
+    use crate::db::testing;
     use std::sync::Arc;
 
     const HOUR_MS: i64 = 3_600_000;
@@ -258,7 +185,7 @@ mod tests {
 
     #[tokio::test]
     async fn a_user_is_one_name_ignoring_case_and_a_new_password_ends_their_sessions() {
-        for database in test_databases::each("users").await {
+        for database in testing::databases("users").await {
             let store = AccountStore::new(&database);
             assert!(
                 store
@@ -338,7 +265,7 @@ mod tests {
 
     #[tokio::test]
     async fn a_token_serves_until_it_expires_and_its_use_is_recorded_once_a_minute() {
-        for database in test_databases::each("tokens").await {
+        for database in testing::databases("tokens").await {
             let store = AccountStore::new(&database);
             store.insert_user("ada", Role::Editor, None).await.unwrap();
             let token = store
@@ -406,7 +333,7 @@ mod tests {
 
     #[tokio::test]
     async fn a_login_link_is_taken_once_and_not_at_all_once_expired() {
-        for database in test_databases::each("login_links").await {
+        for database in testing::databases("login_links").await {
             let store = AccountStore::new(&database);
             store
                 .insert_user("ada", Role::Viewer, Some("h"))
@@ -426,7 +353,7 @@ mod tests {
     #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
     async fn a_login_link_is_taken_by_exactly_one_of_eight_concurrent_takers() {
         const TAKERS: usize = 8;
-        let Some(database) = test_databases::postgres("login_link_race").await else {
+        let Some(database) = testing::postgres("login_link_race", 12).await else {
             return;
         };
         let store = AccountStore::new(&database);

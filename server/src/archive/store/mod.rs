@@ -136,7 +136,8 @@ mod tests {
     use super::super::model::{Level, Visibility};
     use super::*;
     use crate::accounts::Role;
-    use crate::accounts::store::{AccountStore, test_databases};
+    use crate::accounts::store::AccountStore;
+    use crate::db::testing;
     use std::sync::Arc;
 
     fn metadata(name: &str, description: &str, tags: &[&str]) -> Metadata {
@@ -217,7 +218,7 @@ mod tests {
 
     #[tokio::test]
     async fn scenarios_keep_their_names_apart_and_every_version() {
-        for database in test_databases::each("archive").await {
+        for database in testing::databases("archive").await {
             let store = ArchiveStore::new(&database);
             let pump = metadata("Worn pump", "half load", &["Wear"]);
             let v1 = done(
@@ -319,7 +320,7 @@ mod tests {
 
     #[tokio::test]
     async fn a_private_scenario_is_listed_to_its_owner_and_grantees() {
-        for database in test_databases::each("archive_access").await {
+        for database in testing::databases("archive_access").await {
             let accounts = AccountStore::new(&database);
             for user in ["ada", "bob", "cy"] {
                 accounts
@@ -367,7 +368,7 @@ mod tests {
 
     #[tokio::test]
     async fn names_written_without_their_keys_get_them_unless_they_clash() {
-        for database in test_databases::each("fill_name_keys").await {
+        for database in testing::databases("fill_name_keys").await {
             let store = ArchiveStore::new(&database);
             // As a row written before the keys existed (SQLite's migration 0006) or by
             // hand: "ÄBC" without keys lets in "ÄBС", whose С is Cyrillic.
@@ -404,7 +405,7 @@ mod tests {
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
     async fn of_concurrent_creates_one_takes_a_name_and_each_change_its_own_touched() {
-        let Some(database) = test_databases::postgres("archive_race").await else {
+        let Some(database) = testing::postgres("archive_race", 12).await else {
             return;
         };
         let store = ArchiveStore::new(&database);

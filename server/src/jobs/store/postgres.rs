@@ -24,7 +24,6 @@ const INSERT_LOCK: i64 = 0x6373_646c_6a6f_6271;
 
 /// Writes a study member's kept run as a succeeded job, in the caller's transaction (the
 /// study store's, which records the member's result in the same one).
-#[allow(dead_code)] // until the study store's PostgreSQL implementation calls it (issue 16)
 pub async fn insert_member_job(
     connection: &mut PgConnection,
     job: MemberJob<'_>,

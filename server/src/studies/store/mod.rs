@@ -397,7 +397,6 @@ impl StudyStore {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::db::{Connections, Location};
 
     const OWNER: &str = "node/worker-0";
     const CRASHES: Crashes<'static> = Crashes {
@@ -405,46 +404,14 @@ mod tests {
         error: "crashed",
     };
 
-    /// A fresh database of each backend: SQLite in memory, and PostgreSQL when
-    /// `CSDLAB_TEST_PG_URL` names a cluster (a new database in it).
+    /// A fresh database of each backend (`db::testing`).
     async fn databases() -> Vec<Database> {
-        let mut databases = vec![Database::in_memory().await.unwrap()];
-        match postgres().await {
-            Some(database) => databases.push(database),
-            None => eprintln!("PostgreSQL skipped: CSDLAB_TEST_PG_URL is not set"),
-        }
-        databases
+        crate::db::testing::databases("studies::store").await
     }
 
-    /// A new database in the cluster `CSDLAB_TEST_PG_URL` names (an admin URL), if it
-    /// names one and PostgreSQL's stores are built.
+    /// A new PostgreSQL database, if there is a cluster to test on.
     async fn postgres() -> Option<Database> {
-        use sqlx::Connection;
-        let admin = std::env::var("CSDLAB_TEST_PG_URL").ok()?;
-        if !cfg!(feature = "postgres-stores") {
-            eprintln!("CSDLAB_TEST_PG_URL is set, but the postgres-stores feature is off");
-            return None;
-        }
-        let name = format!("studies_{}", uuid::Uuid::now_v7().simple());
-        let mut connection = sqlx::PgConnection::connect(&admin).await.unwrap();
-        sqlx::query(sqlx::AssertSqlSafe(format!("CREATE DATABASE {name}")))
-            .execute(&mut connection)
-            .await
-            .unwrap();
-        // The admin URL with the new database's name for its path.
-        let (scheme, rest) = admin.split_once("://").unwrap();
-        let (authority, tail) = rest.split_at(rest.find('/').unwrap_or(rest.len()));
-        let query = tail.find('?').map_or("", |at| &tail[at..]);
-        let url = format!("{scheme}://{authority}/{name}{query}");
-        let connections = Connections {
-            sqlite_readers: 1,
-            postgres_pool: 8,
-        };
-        Some(
-            Database::open(&Location::Postgres(url), connections)
-                .await
-                .unwrap(),
-        )
+        crate::db::testing::postgres("studies::store", 8).await
     }
 
     async fn study_in(database: &Database, members: usize) -> (StudyStore, String) {

@@ -7,7 +7,7 @@ use sqlx::{PgConnection, PgPool, Postgres, QueryBuilder};
 
 use super::*;
 use crate::db::PgDatabase;
-use crate::traces::TraceBlock;
+use crate::jobs::store::postgres::insert_member_job;
 
 #[derive(Debug, Clone)]
 pub struct StudyStore {
@@ -702,63 +702,5 @@ async fn insert_members(
     .bind(members)
     .execute(&mut *tx)
     .await?;
-    Ok(())
-}
-
-// twin of jobs::store::sqlite::insert_member_job
-/// Writes a study member's kept run as a succeeded job, in the caller's transaction (the
-/// one that records the member's result).
-async fn insert_member_job(connection: &mut PgConnection, job: MemberJob<'_>) -> sqlx::Result<()> {
-    sqlx::query(
-        "INSERT INTO jobs (id, status, analysis, label, scenario, simulated_s, owner, progress, \
-         attempts, started_at, finished_at, duration_s, metrics, verdicts, disturbances, \
-         accuracy, study_id, study_member, receipt) \
-         VALUES ($1, 'succeeded', 'transient', $2, $3, $4, $5, 1, 1, csdlab_now(), \
-         csdlab_now(), $6, $7, $8, $9, $10, $11, $12, $13)",
-    )
-    .bind(job.id)
-    .bind(job.label)
-    .bind(job.scenario)
-    .bind(job.simulated_s)
-    .bind(job.owner)
-    .bind(job.duration_s)
-    .bind(to_json(&job.outcome.metrics))
-    .bind(to_json(&job.outcome.verdicts))
-    .bind(to_json(&job.outcome.disturbances))
-    .bind(job.outcome.accuracy.as_ref().map(to_json))
-    .bind(job.study_id)
-    .bind(job.member)
-    .bind(job.receipt)
-    .execute(&mut *connection)
-    .await?;
-    insert_blocks(connection, job.id, job.trace).await
-}
-
-fn to_json(value: &impl serde::Serialize) -> String {
-    serde_json::to_string(value).expect("results serialise")
-}
-
-// twin of traces::store::sqlite::insert_blocks
-/// Writes job `job_id`'s trace in the caller's transaction.
-async fn insert_blocks(
-    connection: &mut PgConnection,
-    job_id: &str,
-    blocks: &[TraceBlock],
-) -> sqlx::Result<()> {
-    for (index, block) in blocks.iter().enumerate() {
-        sqlx::query(
-            "INSERT INTO trace_blocks (job_id, block, first_s, last_s, samples, encoding, data) \
-             VALUES ($1, $2, $3, $4, $5, $6, $7)",
-        )
-        .bind(job_id)
-        .bind(index as i64)
-        .bind(block.first_s)
-        .bind(block.last_s)
-        .bind(block.samples as i64)
-        .bind(block.encoding as i64)
-        .bind(&block.data)
-        .execute(&mut *connection)
-        .await?;
-    }
     Ok(())
 }

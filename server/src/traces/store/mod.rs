@@ -68,7 +68,7 @@ mod tests {
     use sim_core::CHANNEL_COUNT;
 
     use super::*;
-    use crate::jobs::store::testing;
+    use crate::db::testing;
     use crate::traces::codec::{BLOCK_SAMPLES, BlockWriter, encode_raw};
 
     /// Writes `blocks` as job `job_id`'s trace, by the backend's own writer.
