@@ -235,9 +235,6 @@ impl JobStore {
     }
 }
 
-/// The databases the stores' unit tests run on: SQLite, and PostgreSQL when the tests are
-/// given a cluster.
-
 #[cfg(test)]
 mod tests {
     use super::*;
