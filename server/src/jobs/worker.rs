@@ -24,11 +24,13 @@ use crate::work::{MoreWork, Wake};
 const LEASE_MS: i64 = 10_000;
 /// Progress is written and pushed at most this often per job (also the heartbeat).
 const PROGRESS_PERIOD: Duration = Duration::from_millis(250);
+/// How long a run's outcome is retried while the database is away.
+const OUTCOME_RETRY: Duration = Duration::from_secs(30);
 /// An idle worker looks at the queue at least this often (expired leases).
 const IDLE_POLL: Duration = Duration::from_secs(1);
-/// Runs whose lease ran out are looked for this often: a dead worker's job waits at most
-/// one and a half leases.
-const RESCUE_PERIOD: Duration = Duration::from_millis(LEASE_MS as u64 / 2);
+/// Runs whose lease ran out are looked for this often (one indexed query): a dead node's
+/// job is queued again at most a second after its lease ran out.
+const RESCUE_PERIOD: Duration = Duration::from_secs(1);
 
 /// Why a run was asked to stop.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -384,28 +386,23 @@ impl Pool {
         });
         // A stop request explains a run that stopped; a run that failed on its own (a
         // panic, an unstable model) failed, whatever was asked of it meanwhile.
-        let written = match (computed, control.reason()) {
-            (Ok((results, receipt)), _) => {
-                self.store_results(&id, lease, duration_s, &results, &receipt)
-                    .await
-            }
-            (Err(_), Some(StopReason::Cancelled | StopReason::LeaseLost)) => Ok(false),
-            (Err(RunFailure::Stopped), Some(StopReason::Shutdown)) => {
-                tracing::info!(job = %id, "run interrupted by shutdown; back in the queue");
-                self.store.requeue(&id, lease).await
-            }
-            (Err(RunFailure::Stopped), Some(StopReason::TimeCap)) => {
-                let error = format!(
-                    "the run exceeded the per-job time cap of {} s and was stopped",
-                    self.settings.time_cap_s
-                );
-                self.fail(&id, lease, duration_s, &error, &receipt).await
-            }
-            (Err(failure), _) => {
-                self.fail(&id, lease, duration_s, &failure.to_string(), &receipt)
-                    .await
-            }
-        };
+        // A database that is away (PostgreSQL restarting) is waited for: the outcome is
+        // written under the lease, which no one else can take until it runs out.
+        let reason = control.reason();
+        let mut written = self
+            .write_outcome(&id, lease, duration_s, &computed, reason, &receipt)
+            .await;
+        let deadline = Instant::now() + OUTCOME_RETRY;
+        while matches!(written, Err(StoreError::Busy(_)))
+            && Instant::now() < deadline
+            && !self.shutdown.is_cancelled()
+        {
+            tracing::warn!(job = %id, "the database is away; retrying the run's outcome");
+            tokio::time::sleep(IDLE_POLL / 2).await;
+            written = self
+                .write_outcome(&id, lease, duration_s, &computed, reason, &receipt)
+                .await;
+        }
         match written {
             Ok(true) => {}
             Ok(false) => {
@@ -417,6 +414,40 @@ impl Pool {
         if let Ok(Some(row)) = self.store.get(&id).await {
             tracing::info!(job = %id, status = row.status.as_str(), duration_s, "run ended");
             self.events.publish(JobEvent::status(&row));
+        }
+    }
+
+    /// Writes how the run ended: its results, its failure, or its return to the queue.
+    async fn write_outcome(
+        &self,
+        id: &str,
+        lease: Lease<'_>,
+        duration_s: f64,
+        computed: &Result<(Results, Receipt), RunFailure>,
+        reason: Option<StopReason>,
+        receipt: &Receipt,
+    ) -> StoreResult<bool> {
+        match (computed, reason) {
+            (Ok((results, receipt)), _) => {
+                self.store_results(id, lease, duration_s, results, receipt)
+                    .await
+            }
+            (Err(_), Some(StopReason::Cancelled | StopReason::LeaseLost)) => Ok(false),
+            (Err(RunFailure::Stopped), Some(StopReason::Shutdown)) => {
+                tracing::info!(job = %id, "run interrupted by shutdown; back in the queue");
+                self.store.requeue(id, lease).await
+            }
+            (Err(RunFailure::Stopped), Some(StopReason::TimeCap)) => {
+                let error = format!(
+                    "the run exceeded the per-job time cap of {} s and was stopped",
+                    self.settings.time_cap_s
+                );
+                self.fail(id, lease, duration_s, &error, receipt).await
+            }
+            (Err(failure), _) => {
+                self.fail(id, lease, duration_s, &failure.to_string(), receipt)
+                    .await
+            }
         }
     }
 
