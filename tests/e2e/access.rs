@@ -3,18 +3,16 @@
 //! (API3), resource consumption (API4), function level (API5), misconfiguration (API8),
 //! inventory (API9), and CSRF, idempotency keys, the audit log and the first start.
 
-use std::path::Path;
 use std::time::Duration;
 
 use base64::Engine;
 use reqwest::Method;
 use serde_json::{Value, json};
-use sqlx::Connection;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 
 use crate::fixtures::{error_fields, id_of, long_scenario, short_scenario};
 use crate::harness::client::{Answer, SESSION_COOKIE};
-use crate::harness::{Api, TestApp, TestServer, create_token, csdlab_bin, workspace_root};
+use crate::harness::{Api, TestApp, TestDb, TestServer, create_token, csdlab_bin, workspace_root};
 
 const PASSWORD: &str = "correct horse battery staple";
 
@@ -96,17 +94,6 @@ fn random_well_formed_tokens() -> Vec<String> {
         format!("{prefixed}{:08x}", crc32(prefixed.as_bytes())),
         format!("{prefixed}{:08x}", !crc32(secret.as_bytes())),
     ]
-}
-
-/// The bytes of the database file and of its `-wal` and `-shm` files (where present).
-fn database_bytes(db: &Path) -> Vec<(String, Vec<u8>)> {
-    ["", "-wal", "-shm"]
-        .iter()
-        .filter_map(|suffix| {
-            let path = format!("{}{suffix}", db.display());
-            std::fs::read(&path).ok().map(|bytes| (path, bytes))
-        })
-        .collect()
 }
 
 fn contains(haystack: &[u8], needle: &[u8]) -> bool {
@@ -379,7 +366,7 @@ async fn api2_missing_malformed_wrong_expired_and_revoked_credentials_are_401() 
     );
 
     // An expired token (valid for zero days) is refused.
-    let db = app.db_path.clone();
+    let db = app.db.clone();
     let expired = tokio::task::spawn_blocking(move || {
         create_token(&db, "old", "editor", &["--expires-days", "0"])
     })
@@ -503,7 +490,7 @@ async fn api2_no_token_or_password_is_stored_in_plaintext() {
     assert_eq!(app.with_token(&api_token).me().await["user"], "alice");
     assert_eq!(bob.me().await["user"], "bob");
 
-    let files = database_bytes(&app.db_path);
+    let files = app.db.contents();
     assert!(files.iter().any(|(_, bytes)| !bytes.is_empty()));
     let (cookie, _) = alice.session().unwrap();
     let secrets = [
@@ -1207,14 +1194,13 @@ async fn api8_behind_an_https_public_url_the_cookie_is_secure_and_that_host_is_s
 
 #[tokio::test]
 async fn api8_auth_none_is_refused_off_loopback_and_is_the_local_admin_on_it() {
-    let dir = tempfile::tempdir().unwrap();
-    let db = dir.path().join("csdlab.db");
+    let db = TestDb::fresh();
     let mut child = std::process::Command::new(csdlab_bin())
         .args(["serve", "--auth", "none", "--listen", "0.0.0.0:0", "--db"])
-        .arg(&db)
+        .arg(db.arg())
         .arg("--static-dir")
         .arg(workspace_root().join("static"))
-        .current_dir(dir.path())
+        .current_dir(db.dir())
         .stdin(std::process::Stdio::null())
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
@@ -1569,31 +1555,37 @@ async fn audit_records_every_state_change_with_actor_and_object_and_cannot_be_al
     );
 
     // The table refuses UPDATE and DELETE, whoever asks.
-    let url = format!("sqlite://{}?mode=rw", app.db_path.display());
-    let mut db = sqlx::SqliteConnection::connect(&url).await.unwrap();
-    let columns: Vec<String> = sqlx::query_scalar("SELECT name FROM pragma_table_info('audit')")
-        .fetch_all(&mut db)
+    let mut db = app.db.connect().await;
+    let columns: Vec<(String,)> = db
+        .fetch_all(
+            db.pick(
+                "SELECT name FROM pragma_table_info('audit')",
+                "SELECT column_name::text FROM information_schema.columns \
+                 WHERE table_name = 'audit' ORDER BY ordinal_position",
+            ),
+            &[],
+        )
         .await
         .unwrap();
     assert!(!columns.is_empty(), "a table named audit");
-    let count = || sqlx::query_scalar::<_, i64>("SELECT count(*) FROM audit");
-    let before = count().fetch_one(&mut db).await.unwrap();
+    let count = "SELECT count(*) FROM audit";
+    let (before,): (i64,) = db.fetch_one(count, &[]).await.unwrap();
     assert!(before >= log.len() as i64);
-    let column = &columns[columns.len() - 1];
+    let (column,) = &columns[columns.len() - 1];
     for statement in [
         format!("UPDATE audit SET {column} = {column}"),
         "DELETE FROM audit".to_string(),
     ] {
-        let error = sqlx::query(sqlx::AssertSqlSafe(statement.clone()))
-            .execute(&mut db)
+        let error = db
+            .execute(sqlx::AssertSqlSafe(statement.clone()), &[])
             .await
             .expect_err(&format!("{statement} must fail"));
         assert!(
-            !error.to_string().contains("no such"),
+            !error.to_string().contains("no such") && !error.to_string().contains("does not exist"),
             "{statement}: {error}"
         );
     }
-    assert_eq!(count().fetch_one(&mut db).await.unwrap(), before);
+    assert_eq!(db.fetch_one::<(i64,)>(count, &[]).await.unwrap().0, before);
 }
 
 #[tokio::test]
@@ -1656,9 +1648,9 @@ async fn first_start_prints_a_one_time_admin_login_link() {
             "users".as_ref(),
             "list".as_ref(),
             "--db".as_ref(),
-            server.db_path.as_os_str(),
+            server.db.arg().as_os_str(),
         ],
-        server.db_path.parent().unwrap(),
+        server.db.dir(),
     );
     assert!(listed.status.success());
     let listed = String::from_utf8_lossy(&listed.stdout);

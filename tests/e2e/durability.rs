@@ -3,7 +3,6 @@
 use std::collections::HashSet;
 
 use serde_json::json;
-use sqlx::Connection;
 
 use crate::fixtures::{id_of, short_scenario};
 use crate::harness::TestServer;
@@ -56,15 +55,15 @@ async fn kill_9_mid_run_loses_no_job_and_gives_none_two_results() {
 
     // Every job has exactly one stored trace: its blocks numbered 0, 1, ... without a gap
     // or a repeat, holding every sample once (whatever the block size).
-    let url = format!("sqlite://{}?mode=ro", server.db_path.display());
-    let mut db = sqlx::SqliteConnection::connect(&url).await.unwrap();
-    let rows: Vec<(String, i64, i64, i64, i64, i64)> = sqlx::query_as(
-        "SELECT job_id, count(*), count(DISTINCT block), min(block), max(block), sum(samples) \
-         FROM trace_blocks GROUP BY job_id",
-    )
-    .fetch_all(&mut db)
-    .await
-    .unwrap();
+    let mut db = server.db.connect().await;
+    let rows: Vec<(String, i64, i64, i64, i64, i64)> = db
+        .fetch_all(
+            "SELECT job_id, count(*), count(DISTINCT block), min(block), max(block), \
+             CAST(sum(samples) AS BIGINT) FROM trace_blocks GROUP BY job_id",
+            &[],
+        )
+        .await
+        .unwrap();
     let traced: HashSet<&str> = rows.iter().map(|(id, ..)| id.as_str()).collect();
     assert_eq!(
         traced,
@@ -81,12 +80,13 @@ async fn kill_9_mid_run_loses_no_job_and_gives_none_two_results() {
         let trace = server.jobs().trace(id, "channels=time_s").await.expect(200);
         assert_eq!(trace["points"], SAMPLES, "job {id}: the served trace");
     }
-    let results: i64 = sqlx::query_scalar(
-        "SELECT count(*) FROM jobs WHERE status = 'succeeded' AND metrics IS NOT NULL",
-    )
-    .fetch_one(&mut db)
-    .await
-    .unwrap();
+    let (results,): (i64,) = db
+        .fetch_one(
+            "SELECT count(*) FROM jobs WHERE status = 'succeeded' AND metrics IS NOT NULL",
+            &[],
+        )
+        .await
+        .unwrap();
     assert_eq!(results, 20);
 }
 

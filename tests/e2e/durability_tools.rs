@@ -10,7 +10,7 @@ use serde_json::{Value, json};
 use sqlx::Connection;
 
 use crate::fixtures::{id_of, short_scenario};
-use crate::harness::{TestApp, TestServer, csdlab};
+use crate::harness::{TestApp, TestDb, TestServer, csdlab, sqlite_only};
 
 /// Versions in the long history: more than any body under the 8 MiB API limit holds.
 const LONG_HISTORY: usize = 2_000;
@@ -155,6 +155,9 @@ async fn succeeded(server: &TestServer) -> HashSet<String> {
 
 #[tokio::test]
 async fn a_backup_under_load_starts_a_server_with_every_job_done_before_it() {
+    if sqlite_only("csdlab backup copies a SQLite file; PostgreSQL is backed up by its own tools") {
+        return;
+    }
     let server = TestServer::start(&["--workers", "2"]).await;
     let job = json!({ "scenario": short_scenario(2.0), "label": "before" });
     for _ in 0..12 {
@@ -183,13 +186,13 @@ async fn a_backup_under_load_starts_a_server_with_every_job_done_before_it() {
         })
     };
     tokio::time::sleep(Duration::from_millis(200)).await;
-    let dir = tempfile::tempdir().unwrap();
-    let copy = dir.path().join("backup.db");
+    let backup = TestDb::fresh();
+    let copy = backup.file().to_path_buf();
     let output = {
         let (db, copy, dir) = (
-            server.db_path.clone(),
+            server.db.file().to_path_buf(),
             copy.clone(),
-            dir.path().to_path_buf(),
+            backup.dir().to_path_buf(),
         );
         tokio::task::spawn_blocking(move || {
             csdlab(
@@ -223,11 +226,11 @@ async fn a_backup_under_load_starts_a_server_with_every_job_done_before_it() {
         [
             "backup".as_ref(),
             "--db".as_ref(),
-            server.db_path.as_os_str(),
+            server.db.file().as_os_str(),
             "--to".as_ref(),
             copy.as_os_str(),
         ],
-        dir.path(),
+        backup.dir(),
     );
     assert!(!again.status.success(), "a backup never overwrites a file");
 
@@ -240,7 +243,7 @@ async fn a_backup_under_load_starts_a_server_with_every_job_done_before_it() {
     assert_eq!(integrity, "ok");
     db.close().await.unwrap();
 
-    let restored = TestServer::start_from(&copy, &server, &["--workers", "1"]).await;
+    let restored = TestServer::start_from(&backup, &server, &["--workers", "1"]).await;
     let restored_succeeded = succeeded(&restored).await;
     eprintln!(
         "{} jobs succeeded before the backup, {} in the copy; {submitted_during} submitted during it",

@@ -305,7 +305,7 @@ async fn schemathesis_finds_nothing_wrong_with_the_document() {
     // The principal's spare user and token, for the operations that would otherwise
     // demote or revoke the principal itself (tests/e2e/openapi/schemathesis.toml).
     app.add_user("spare", "viewer", None).await;
-    let db = app.db_path.clone();
+    let db = app.db.clone();
     tokio::task::spawn_blocking(move || create_token(&db, ADMIN, "admin", &["--name", "spare"]))
         .await
         .unwrap();

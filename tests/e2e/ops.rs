@@ -97,6 +97,9 @@ async fn the_channel_list_names_the_trace_columns_in_order_with_their_units() {
 async fn reads_answer_while_the_write_lock_is_held() {
     use sqlx::Connection;
 
+    if crate::harness::sqlite_only("about SQLite's one writer; PostgreSQL has no database lock") {
+        return;
+    }
     let app = TestApp::spawn(&["--workers", "1"]).await;
     let id = app
         .jobs()
@@ -104,7 +107,7 @@ async fn reads_answer_while_the_write_lock_is_held() {
         .await;
     app.jobs().wait_finished(&id).await;
 
-    let url = format!("sqlite://{}?mode=rw", app.db_path.display());
+    let url = format!("sqlite://{}?mode=rw", app.db.file().display());
     let mut holder = sqlx::SqliteConnection::connect(&url).await.unwrap();
     sqlx::query("BEGIN IMMEDIATE")
         .execute(&mut holder)

@@ -146,18 +146,15 @@ async fn a_job_whose_stored_scenario_was_changed_verifies_different() {
     let job = app.jobs().wait_finished(&id).await;
     assert_eq!(job["status"], "succeeded");
 
-    let options = sqlx::sqlite::SqliteConnectOptions::new().filename(&app.db_path);
-    let pool = sqlx::SqlitePool::connect_with(options).await.unwrap();
-    let changed = sqlx::query(
+    let mut db = app.db.connect().await;
+    let edit = db.pick(
         "UPDATE jobs SET scenario = json_set(scenario, '$.hydraulics.leakage_coefficient', 8e-12) \
-         WHERE id = ?",
-    )
-    .bind(&id)
-    .execute(&pool)
-    .await
-    .unwrap();
-    assert_eq!(changed.rows_affected(), 1);
-    pool.close().await;
+         WHERE id = $1",
+        "UPDATE jobs SET scenario = \
+         jsonb_set(scenario::jsonb, '{hydraulics,leakage_coefficient}', '8e-12')::text \
+         WHERE id = $1",
+    );
+    assert_eq!(db.execute(edit, &[&id]).await.unwrap(), 1);
 
     let verified = app
         .post_json(&format!("/api/v1/jobs/{id}/verify"), &json!({}))
@@ -355,14 +352,13 @@ async fn a_verify_stops_at_the_job_time_cap() {
     let app = TestApp::spawn(&["--workers", "1", "--job-time-cap-s", "1"]).await;
     let id = app.jobs().submit_scenario(json!({"duration_s": 0.2})).await;
     assert_eq!(app.jobs().wait_finished(&id).await["status"], "succeeded");
-    let options = sqlx::sqlite::SqliteConnectOptions::new().filename(&app.db_path);
-    let pool = sqlx::SqlitePool::connect_with(options).await.unwrap();
-    sqlx::query("UPDATE jobs SET scenario = json_set(scenario, '$.duration_s', 1000) WHERE id = ?")
-        .bind(&id)
-        .execute(&pool)
-        .await
-        .unwrap();
-    pool.close().await;
+    let mut db = app.db.connect().await;
+    let edit = db.pick(
+        "UPDATE jobs SET scenario = json_set(scenario, '$.duration_s', 1000) WHERE id = $1",
+        "UPDATE jobs SET scenario = jsonb_set(scenario::jsonb, '{duration_s}', '1000')::text \
+         WHERE id = $1",
+    );
+    assert_eq!(db.execute(edit, &[&id]).await.unwrap(), 1);
     let problem = app
         .post_json(&format!("/api/v1/jobs/{id}/verify"), &json!({}))
         .await

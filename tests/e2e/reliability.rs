@@ -1,4 +1,5 @@
-//! The reliability suite of issue 12, against the real binary on a real SQLite file:
+//! The reliability suite of issue 12, against the real binary on a real database (a SQLite
+//! file; PostgreSQL in the `e2e_postgres` run):
 //!
 //! - `kill -9` at random moments (a seeded RNG; the seed is printed) with jobs running,
 //!   archive PUTs and an import in flight, then a restart on the same file: no accepted
@@ -20,7 +21,6 @@ use std::time::{Duration, Instant};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use serde_json::{Value, json};
-use sqlx::Connection;
 
 use crate::fixtures::id_of;
 use crate::harness::{Api, TestServer};
@@ -54,22 +54,19 @@ fn seed(test: &str) -> u64 {
     seed
 }
 
-/// A read-only connection to the server's database file, beside the running server.
-async fn read_only(server: &TestServer) -> sqlx::SqliteConnection {
-    let url = format!("sqlite://{}?mode=ro", server.db_path.display());
-    sqlx::SqliteConnection::connect(&url)
-        .await
-        .expect("open the database read-only")
-}
-
-/// `PRAGMA integrity_check`'s answer, one line per problem (`ok` if none).
+/// SQLite's `PRAGMA integrity_check` answer, one line per problem (`ok` if none). On
+/// PostgreSQL `ok`: a client killed mid-write cannot damage the server's files.
 async fn integrity(server: &TestServer) -> String {
-    let mut db = read_only(server).await;
-    let lines: Vec<String> = sqlx::query_scalar("PRAGMA integrity_check")
-        .fetch_all(&mut db)
+    let mut db = server.db.connect().await;
+    let lines: Vec<(String,)> = db
+        .fetch_all(db.pick("PRAGMA integrity_check", "SELECT 'ok'"), &[])
         .await
-        .expect("PRAGMA integrity_check");
-    lines.join("; ")
+        .expect("check the integrity");
+    lines
+        .into_iter()
+        .map(|(line,)| line)
+        .collect::<Vec<_>>()
+        .join("; ")
 }
 
 /// An export file of `versions` versions named `name`, as a server writes one.
@@ -391,21 +388,23 @@ async fn check_end(server: &TestServer, ledger: &mut Ledger) -> (BTreeMap<String
         }
     }
 
-    let mut db = read_only(server).await;
-    let rows: Vec<(String, i64, i64, i64, i64, i64)> = sqlx::query_as(
-        "SELECT job_id, count(*), count(DISTINCT block), min(block), max(block), sum(samples) \
-         FROM trace_blocks GROUP BY job_id",
-    )
-    .fetch_all(&mut db)
-    .await
-    .expect("count the trace blocks");
-    let succeeded: Vec<String> = sqlx::query_scalar(
-        "SELECT id FROM jobs WHERE status = 'succeeded' AND metrics IS NOT NULL",
-    )
-    .fetch_all(&mut db)
-    .await
-    .expect("the succeeded jobs");
-    let succeeded: BTreeSet<String> = succeeded.into_iter().collect();
+    let mut db = server.db.connect().await;
+    let rows: Vec<(String, i64, i64, i64, i64, i64)> = db
+        .fetch_all(
+            "SELECT job_id, count(*), count(DISTINCT block), min(block), max(block), \
+             CAST(sum(samples) AS BIGINT) FROM trace_blocks GROUP BY job_id",
+            &[],
+        )
+        .await
+        .expect("count the trace blocks");
+    let succeeded: Vec<(String,)> = db
+        .fetch_all(
+            "SELECT id FROM jobs WHERE status = 'succeeded' AND metrics IS NOT NULL",
+            &[],
+        )
+        .await
+        .expect("the succeeded jobs");
+    let succeeded: BTreeSet<String> = succeeded.into_iter().map(|(id,)| id).collect();
     let traced: BTreeSet<String> = rows.iter().map(|(id, ..)| id.clone()).collect();
     for id in succeeded.symmetric_difference(&traced) {
         ledger.violations.push(format!(
@@ -425,15 +424,17 @@ async fn check_end(server: &TestServer, ledger: &mut Ledger) -> (BTreeMap<String
             ));
         }
     }
-    let reruns: i64 = sqlx::query_scalar("SELECT coalesce(sum(attempts - 1), 0) FROM jobs")
-        .fetch_one(&mut db)
+    let (reruns,): (i64,) = db
+        .fetch_one(
+            "SELECT CAST(coalesce(sum(attempts - 1), 0) AS BIGINT) FROM jobs",
+            &[],
+        )
         .await
         .expect("the attempts");
-    let failed: Vec<(String, Option<String>)> =
-        sqlx::query_as("SELECT id, error FROM jobs WHERE status = 'failed'")
-            .fetch_all(&mut db)
-            .await
-            .expect("the failed jobs");
+    let failed: Vec<(String, Option<String>)> = db
+        .fetch_all("SELECT id, error FROM jobs WHERE status = 'failed'", &[])
+        .await
+        .expect("the failed jobs");
     for (id, error) in failed {
         // Only the poison-job rule may fail a job of this test: its runs were killed.
         if !error.as_deref().unwrap_or("").contains("server stopped") {

@@ -7,7 +7,7 @@ use std::path::Path;
 use serde_json::json;
 
 use crate::fixtures::{id_of, short_scenario};
-use crate::harness::TestServer;
+use crate::harness::{TestDb, TestServer, sqlite_only};
 
 /// 20,001 samples: about 1.45 MB stored.
 fn twenty_seconds() -> serde_json::Value {
@@ -20,6 +20,9 @@ fn file_bytes(path: &Path) -> u64 {
 
 #[tokio::test]
 async fn over_the_quota_a_submission_gets_507_a_run_fails_storage_full_and_deletes_bring_it_back() {
+    if sqlite_only("measures the SQLite file, which deletes shrink; PostgreSQL's files do not") {
+        return;
+    }
     // A database holding one succeeded job of 20,001 samples.
     let mut first = TestServer::start(&["--workers", "1"]).await;
     let kept = first.jobs().submit_scenario(twenty_seconds()).await;
@@ -31,13 +34,13 @@ async fn over_the_quota_a_submission_gets_507_a_run_fails_storage_full_and_delet
     assert_eq!(kept_csv.status(), 200);
     let kept_csv = kept_csv.text();
     first.terminate().await;
-    let holding = file_bytes(&first.db_path);
+    let holding = file_bytes(first.db.file());
     assert!(holding > 1_000_000, "one trace: {holding} bytes");
 
     // Room for a submission but not for its results: the run fails, and says why.
     let quota = (holding + 400_000).to_string();
     let mut second = TestServer::start_from(
-        &first.db_path,
+        &first.db,
         &first,
         &["--workers", "1", "--max-db-bytes", &quota],
     )
@@ -54,7 +57,7 @@ async fn over_the_quota_a_submission_gets_507_a_run_fails_storage_full_and_delet
     // Over the quota: submissions and archive writes are refused; reads, health and
     // deletes go on.
     let mut third = TestServer::start_from(
-        &second.db_path,
+        &second.db,
         &first,
         &["--workers", "1", "--max-db-bytes", "300000"],
     )
@@ -86,10 +89,10 @@ async fn over_the_quota_a_submission_gets_507_a_run_fails_storage_full_and_delet
     assert_eq!(third.jobs().get(&starved).await.status(), 200);
 
     // Space freed: deleting the jobs shrinks the file, and submissions are taken again.
-    let before = file_bytes(&third.db_path);
+    let before = file_bytes(third.db.file());
     assert_eq!(third.jobs().delete(&kept).await.status(), 204);
     assert_eq!(third.jobs().delete(&starved).await.status(), 204);
-    let after = file_bytes(&third.db_path);
+    let after = file_bytes(third.db.file());
     assert!(
         after < before / 2,
         "deletes shrink the file: {before} -> {after} bytes"
@@ -112,16 +115,17 @@ async fn over_the_quota_a_submission_gets_507_a_run_fails_storage_full_and_delet
     third.terminate().await;
 }
 
-/// Sets every job's `finished_at` to a date long past, in the stopped server's file: the
-/// retention's cutoff is computed from it, so no clock has to move.
-async fn finished_long_ago(db: &Path) {
-    let options = sqlx::sqlite::SqliteConnectOptions::new().filename(db);
-    let pool = sqlx::SqlitePool::connect_with(options).await.unwrap();
-    sqlx::query("UPDATE jobs SET finished_at = '2000-01-01T00:00:00.000Z'")
-        .execute(&pool)
+/// Sets every job's `finished_at` to a date long past, in the stopped server's database:
+/// the retention's cutoff is computed from it, so no clock has to move.
+async fn finished_long_ago(db: &TestDb) {
+    db.connect()
+        .await
+        .execute(
+            "UPDATE jobs SET finished_at = '2000-01-01T00:00:00.000Z'",
+            &[],
+        )
         .await
         .unwrap();
-    pool.close().await;
 }
 
 #[tokio::test]
@@ -170,7 +174,7 @@ async fn retention_drops_old_unpinned_traces_keeps_their_metrics_and_answers_410
         .expect_problem(404);
     let metrics = server.jobs().get(&dropped).await.expect(200)["metrics"].clone();
     server.terminate().await;
-    finished_long_ago(&server.db_path).await;
+    finished_long_ago(&server.db).await;
 
     // Without retention nothing is dropped, however old.
     server.restart().await;
@@ -178,7 +182,7 @@ async fn retention_drops_old_unpinned_traces_keeps_their_metrics_and_answers_410
     server.terminate().await;
 
     let mut kept = TestServer::start_from(
-        &server.db_path,
+        &server.db,
         &server,
         &["--workers", "1", "--trace-retention-days", "30"],
     )

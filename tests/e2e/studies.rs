@@ -480,23 +480,14 @@ async fn a_study_killed_mid_run_finishes_every_member_exactly_once() {
         .map(|m| m["job_id"].as_str().expect("kept"))
         .collect();
     assert_eq!(jobs.len(), 24);
-    let conn = rusqlite_free_count(&server.db_path, &id).await;
-    assert_eq!(conn, 24, "one member job each in the database");
-}
-
-/// Jobs rows of a study, counted in the database file itself.
-async fn rusqlite_free_count(db: &std::path::Path, study: &str) -> i64 {
-    let options = sqlx::sqlite::SqliteConnectOptions::new()
-        .filename(db)
-        .read_only(true);
-    let pool = sqlx::SqlitePool::connect_with(options).await.unwrap();
-    let count: i64 = sqlx::query_scalar("SELECT count(*) FROM jobs WHERE study_id = ?")
-        .bind(study)
-        .fetch_one(&pool)
+    let (rows,): (i64,) = server
+        .db
+        .connect()
+        .await
+        .fetch_one("SELECT count(*) FROM jobs WHERE study_id = $1", &[&id])
         .await
         .unwrap();
-    pool.close().await;
-    count
+    assert_eq!(rows, 24, "one member job each in the database");
 }
 
 /// A single job submitted while a long study runs starts within about one batch's run

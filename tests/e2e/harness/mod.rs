@@ -1,5 +1,7 @@
-//! The end-to-end harness: the app on port 0 with a fresh SQLite file in a temp dir, in
-//! one of two modes that hand out the same typed client ([`Api`], through `Deref`):
+//! The end-to-end harness: the app on port 0 with a fresh database ([`TestDb`]: a SQLite
+//! file in a temp dir, or a PostgreSQL database in a throwaway cluster, by the test
+//! binary's [`crate::BACKEND`]), in one of two modes that hand out the same typed client
+//! ([`Api`], through `Deref`):
 //!
 //! - [`TestApp`]: in this process (`Application::build`), for the API suites;
 //! - [`TestServer`]: the real `csdlab serve` child process, for what needs a process
@@ -9,9 +11,12 @@
 //! admin `tester` and a token for it with `csdlab token create`, and the client it hands
 //! out sends that token on every request. [`TestApp::user`] / [`TestServer::user`] make
 //! clients for other principals (the same command, which works while the server runs:
-//! SQLite in WAL mode), [`client::Api::anonymous`] one with no credentials at all.
+//! SQLite in WAL mode, or PostgreSQL), [`client::Api::anonymous`] one with no
+//! credentials at all.
 
 pub mod client;
+pub mod db;
+pub mod postgres;
 
 use std::ffi::{OsStr, OsString};
 use std::io::{BufRead, BufReader};
@@ -24,6 +29,8 @@ use clap::Parser;
 use tokio_util::sync::CancellationToken;
 
 pub use client::Api;
+pub use db::{Backend, TestDb, sqlite_only};
+pub use postgres::PgCluster;
 
 /// How long a server may take to start listening, or to stop: hang guards.
 const START_TIMEOUT: Duration = Duration::from_secs(60);
@@ -34,12 +41,12 @@ pub const ADMIN: &str = "tester";
 
 /// `csdlab token create --db {db} --user {user} --role {role} {extra}`, which must
 /// succeed and print only the token; returns it.
-pub fn create_token(db: &Path, user: &str, role: &str, extra: &[&str]) -> String {
+pub fn create_token(db: &TestDb, user: &str, role: &str, extra: &[&str]) -> String {
     let mut args: Vec<OsString> = vec!["token".into(), "create".into(), "--db".into()];
-    args.push(db.into());
+    args.push(db.arg());
     args.extend(["--user", user, "--role", role].map(OsString::from));
     args.extend(extra.iter().map(OsString::from));
-    let output = csdlab(&args, db.parent().expect("the database is in a dir"));
+    let output = csdlab(&args, db.dir());
     assert!(
         output.status.success(),
         "csdlab token create {args:?}: {}",
@@ -56,13 +63,13 @@ pub fn create_token(db: &Path, user: &str, role: &str, extra: &[&str]) -> String
 
 /// `csdlab users add {name} --db {db} --role {role}`, with `--password-stdin` fed
 /// `password` if one is given; must succeed.
-pub fn add_user(db: &Path, name: &str, role: &str, password: Option<&str>) {
+pub fn add_user(db: &TestDb, name: &str, role: &str, password: Option<&str>) {
     use std::io::Write;
     let mut command = Command::new(csdlab_bin());
     command
         .args(["users", "add", name, "--role", role, "--db"])
-        .arg(db)
-        .current_dir(db.parent().expect("the database is in a dir"))
+        .arg(db.arg())
+        .current_dir(db.dir())
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped());
@@ -85,8 +92,8 @@ pub fn add_user(db: &Path, name: &str, role: &str, password: Option<&str>) {
 
 /// A client of `api`'s server as `user` with `role` (created if absent), by a fresh
 /// token from the command line.
-async fn principal(api: &Api, db: &Path, user: &str, role: &str) -> Api {
-    let (db, user, role) = (db.to_path_buf(), user.to_string(), role.to_string());
+async fn principal(api: &Api, db: &TestDb, user: &str, role: &str) -> Api {
+    let (db, user, role) = (db.clone(), user.to_string(), role.to_string());
     let token = tokio::task::spawn_blocking(move || create_token(&db, &user, &role, &[]))
         .await
         .expect("the token task");
@@ -94,26 +101,30 @@ async fn principal(api: &Api, db: &Path, user: &str, role: &str) -> Api {
 }
 
 /// [`add_user`] on a blocking thread, so that an in-process app keeps serving meanwhile.
-async fn add_user_off_runtime(db: &Path, name: &str, role: &str, password: Option<&str>) {
-    let (db, name, role) = (db.to_path_buf(), name.to_string(), role.to_string());
+async fn add_user_off_runtime(db: &TestDb, name: &str, role: &str, password: Option<&str>) {
+    let (db, name, role) = (db.clone(), name.to_string(), role.to_string());
     let password = password.map(str::to_string);
     tokio::task::spawn_blocking(move || add_user(&db, &name, &role, password.as_deref()))
         .await
         .expect("the users add task");
 }
 
-/// The admin `tester`'s token on the database `db` (made before the app starts).
-fn admin_token(db: &Path) -> String {
-    create_token(db, ADMIN, "admin", &["--name", "e2e"])
+/// The admin `tester`'s token on the database `db` (made before the app starts), made
+/// off the runtime.
+async fn admin_token(db: &TestDb) -> String {
+    let db = db.clone();
+    tokio::task::spawn_blocking(move || create_token(&db, ADMIN, "admin", &["--name", "e2e"]))
+        .await
+        .expect("the token task")
 }
 
 /// The `csdlab` flags of a test server on `db` with `extra` flags (e.g. `--workers 1`);
 /// the workspace's `static/` unless `extra` gives a `--static-dir`.
-fn serve_args(db: &Path, extra: &[&str]) -> Vec<OsString> {
+fn serve_args(db: &TestDb, extra: &[&str]) -> Vec<OsString> {
     let mut args: Vec<OsString> = ["serve", "--listen", "127.0.0.1:0", "--db"]
         .map(OsString::from)
         .into();
-    args.push(db.into());
+    args.push(db.arg());
     if !extra.contains(&"--static-dir") {
         args.push("--static-dir".into());
         args.push(workspace_root().join("static").into());
@@ -127,26 +138,19 @@ fn serve_args(db: &Path, extra: &[&str]) -> Vec<OsString> {
 /// Dropping it stops it as SIGTERM does, and waits until it has.
 pub struct TestApp {
     api: Api,
-    pub db_path: PathBuf,
+    pub db: TestDb,
     shutdown: CancellationToken,
     stopped: std::sync::mpsc::Receiver<()>,
     thread: Option<std::thread::JoinHandle<()>>,
-    _dir: tempfile::TempDir,
 }
 
 impl TestApp {
     /// The app on a fresh database with extra `csdlab serve` flags, parsed as the binary
     /// parses them.
     pub async fn spawn(args: &[&str]) -> TestApp {
-        let dir = tempfile::tempdir().expect("create a temp dir");
-        let db_path = dir.path().join("csdlab.db");
-        let token = {
-            let db_path = db_path.clone();
-            tokio::task::spawn_blocking(move || admin_token(&db_path))
-                .await
-                .expect("the token task")
-        };
-        let argv = std::iter::once(OsString::from("csdlab")).chain(serve_args(&db_path, args));
+        let db = TestDb::fresh();
+        let token = admin_token(&db).await;
+        let argv = std::iter::once(OsString::from("csdlab")).chain(serve_args(&db, args));
         let config = match server::config::Cli::try_parse_from(argv) {
             Ok(server::config::Cli {
                 command: Some(server::config::Command::Serve(config)),
@@ -180,22 +184,21 @@ impl TestApp {
         let (addr, shutdown) = started.unwrap_or_else(|error| panic!("the app failed: {error}"));
         TestApp {
             api: Api::new(format!("http://{addr}")).with_token(&token),
-            db_path,
+            db,
             shutdown,
             stopped,
             thread: Some(thread),
-            _dir: dir,
         }
     }
 
     /// A client as `user` with `role` (`viewer`, `editor`, `admin`), made if absent.
     pub async fn user(&self, user: &str, role: &str) -> Api {
-        principal(&self.api, &self.db_path, user, role).await
+        principal(&self.api, &self.db, user, role).await
     }
 
     /// `csdlab users add` on this app's database.
     pub async fn add_user(&self, name: &str, role: &str, password: Option<&str>) {
-        add_user_off_runtime(&self.db_path, name, role, password).await;
+        add_user_off_runtime(&self.db, name, role, password).await;
     }
 }
 
@@ -222,67 +225,51 @@ impl Drop for TestApp {
     }
 }
 
-/// One running `csdlab serve` child process and the temp dir that holds its database
-/// and its log.
+/// One running `csdlab serve` child process and its database, in whose temp dir its log
+/// is.
 pub struct TestServer {
     api: Api,
-    pub db_path: PathBuf,
+    pub db: TestDb,
     args: Vec<String>,
     child: Option<Child>,
     /// The lines of its stdout after the first (`csdlab listening on …`).
     stdout: tokio::sync::Mutex<tokio::sync::mpsc::UnboundedReceiver<String>>,
-    dir: tempfile::TempDir,
 }
 
 impl TestServer {
     /// A server on a fresh database with extra `csdlab serve` flags; its client is the
     /// admin `tester`.
     pub async fn start(args: &[&str]) -> TestServer {
-        TestServer::start_on(args, true).await
+        TestServer::start_in(TestDb::fresh(), args).await
+    }
+
+    /// A server on the empty database `db` (e.g. in a cluster the test owns) with extra
+    /// `csdlab serve` flags; its client is the admin `tester`.
+    pub async fn start_in(db: TestDb, args: &[&str]) -> TestServer {
+        let token = admin_token(&db).await;
+        TestServer::start_on(db, Api::new(String::new()).with_token(&token), args).await
     }
 
     /// A server on an empty database (no user at all) with extra `csdlab serve` flags;
     /// its client is anonymous.
     pub async fn start_empty(args: &[&str]) -> TestServer {
-        TestServer::start_on(args, false).await
+        TestServer::start_on(TestDb::fresh(), Api::new(String::new()), args).await
     }
 
-    /// A server on a copy of the database file `db` (e.g. a backup) with extra `csdlab
-    /// serve` flags; its client is `client`'s principal, whose credentials the file holds.
-    pub async fn start_from(db: &Path, client: &Api, args: &[&str]) -> TestServer {
-        let dir = tempfile::tempdir().expect("create a temp dir");
-        let db_path = dir.path().join("csdlab.db");
-        std::fs::copy(db, &db_path).expect("copy the database");
-        let mut server = TestServer {
-            api: client.at(String::new()),
-            db_path,
-            args: args.iter().map(|a| a.to_string()).collect(),
-            child: None,
-            stdout: tokio::sync::Mutex::new(tokio::sync::mpsc::unbounded_channel().1),
-            dir,
-        };
-        server.spawn().await;
-        server
+    /// A server on a copy of the database `db` (e.g. a backup, or one a stopped server
+    /// used) with extra `csdlab serve` flags; its client is `client`'s principal, whose
+    /// credentials the database holds.
+    pub async fn start_from(db: &TestDb, client: &Api, args: &[&str]) -> TestServer {
+        TestServer::start_on(db.copy(), client.at(String::new()), args).await
     }
 
-    async fn start_on(args: &[&str], with_admin: bool) -> TestServer {
-        let dir = tempfile::tempdir().expect("create a temp dir");
-        let db_path = dir.path().join("csdlab.db");
-        let mut api = Api::new(String::new());
-        if with_admin {
-            let db_path = db_path.clone();
-            let token = tokio::task::spawn_blocking(move || admin_token(&db_path))
-                .await
-                .expect("the token task");
-            api = api.with_token(&token);
-        }
+    async fn start_on(db: TestDb, api: Api, args: &[&str]) -> TestServer {
         let mut server = TestServer {
             api,
-            db_path,
+            db,
             args: args.iter().map(|a| a.to_string()).collect(),
             child: None,
             stdout: tokio::sync::Mutex::new(tokio::sync::mpsc::unbounded_channel().1),
-            dir,
         };
         server.spawn().await;
         server
@@ -300,12 +287,12 @@ impl TestServer {
 
     /// A client as `user` with `role` (`viewer`, `editor`, `admin`), made if absent.
     pub async fn user(&self, user: &str, role: &str) -> Api {
-        principal(&self.api, &self.db_path, user, role).await
+        principal(&self.api, &self.db, user, role).await
     }
 
     /// `csdlab users add` on this server's database.
     pub async fn add_user(&self, name: &str, role: &str, password: Option<&str>) {
-        add_user_off_runtime(&self.db_path, name, role, password).await;
+        add_user_off_runtime(&self.db, name, role, password).await;
     }
 
     /// `csdlab login-link --db DB --user {user} --public-url {base_url}`: a one-time
@@ -316,8 +303,8 @@ impl TestServer {
             .into();
         args.push(self.api.base_url().into());
         args.push("--db".into());
-        args.push(self.db_path.clone().into());
-        let output = csdlab(&args, self.dir.path());
+        args.push(self.db.arg());
+        let output = csdlab(&args, self.db.dir());
         assert!(
             output.status.success(),
             "csdlab login-link: {}",
@@ -348,8 +335,8 @@ impl TestServer {
             .expect("the wait task")
     }
 
-    /// Starts the server again on the same database file (a new port); kills it first if
-    /// it is still running.
+    /// Starts the server again on the same database (a new port); kills it first if it
+    /// is still running.
     pub async fn restart(&mut self) {
         self.kill();
         self.spawn().await;
@@ -366,7 +353,7 @@ impl TestServer {
     }
 
     fn log_path(&self) -> PathBuf {
-        self.dir.path().join("server.log")
+        self.db.dir().join("server.log")
     }
 
     async fn spawn(&mut self) {
@@ -377,7 +364,7 @@ impl TestServer {
             .expect("open the server log");
         let extra: Vec<&str> = self.args.iter().map(String::as_str).collect();
         let mut child = Command::new(csdlab_bin())
-            .args(serve_args(&self.db_path, &extra))
+            .args(serve_args(&self.db, &extra))
             .env(
                 "RUST_LOG",
                 std::env::var("CSDLAB_TEST_LOG").unwrap_or("info".into()),
