@@ -89,9 +89,9 @@ impl PgCluster {
             .append(true)
             .open(data.join("postgresql.conf"))
             .expect("open postgresql.conf");
-        write!(
+        writeln!(
             settings,
-            "{SETTINGS}unix_socket_directories = '{}'\n",
+            "{SETTINGS}unix_socket_directories = '{}'",
             dir.display()
         )
         .expect("write postgresql.conf");
