@@ -160,6 +160,12 @@ async fn the_queue_refuses_a_job_past_its_queued_steps_with_429_and_retry_after(
 
 #[tokio::test]
 async fn a_job_the_server_died_in_three_times_fails_and_is_not_run_again() {
+    if crate::harness::sqlite_only(
+        "a restarted node takes back no run at start on PostgreSQL (another node may hold \
+         it); the rescue after the lease counts the crashes, as the job store's tests show",
+    ) {
+        return;
+    }
     let mut server = TestServer::start(&["--workers", "1"]).await;
     let poison = server.jobs().submit_scenario(one_hour_mission()).await;
     let other = server.jobs().submit_scenario(short_scenario(0.1)).await;

@@ -12,6 +12,7 @@ mod harness;
 
 mod access;
 mod admission;
+mod cluster;
 mod connections;
 mod durability;
 mod durability_tools;

@@ -209,9 +209,18 @@ impl PgServer {
         name
     }
 
-    /// Drops the database `db`, disconnecting its clients.
+    /// Drops the database `db`, disconnecting its clients; a cluster that is down (a test
+    /// stopped it, or failed meanwhile) keeps it until the cluster is thrown away.
     pub fn drop_database(&self, db: &str) {
-        self.psql(&format!("DROP DATABASE IF EXISTS {db} WITH (FORCE)"));
+        let sql = format!("DROP DATABASE IF EXISTS {db} WITH (FORCE)");
+        let output = self
+            .client("psql")
+            .args(["--no-psqlrc", "--quiet", "--set", "ON_ERROR_STOP=1"])
+            .args(["--dbname", &self.url("postgres"), "--command", &sql])
+            .output();
+        if !output.as_ref().is_ok_and(|output| output.status.success()) {
+            eprintln!("the test database {db} stays until its cluster is thrown away");
+        }
     }
 
     /// `pg_dump --data-only` of the database `db`: every row it holds, as text.
