@@ -12,7 +12,7 @@ use super::events::{Events, JobEvent};
 use super::model::{JobAnalysis, JobList, JobRequest, JobRow, JobSource, JobStatus, JobSummaryRow};
 use super::store::{Idempotency, Insert, JobStore, NewJob, Recovered};
 use super::verify::{Verification, compare_metrics, compare_trace_hashes, compare_traces};
-use super::worker::{StopReason, Workers};
+use super::worker::{MAX_CRASHED_RUNS, StopReason, Workers, crashed_error};
 use crate::accounts::model::Forbidden;
 use crate::accounts::{Principal, Role};
 use crate::archive::{ArchiveError, ArchiveService};
@@ -23,9 +23,6 @@ use crate::traces::{Block, TraceRequest, TraceService, selection::Selection};
 
 /// Longest accepted `Idempotency-Key`, bytes.
 pub const MAX_IDEMPOTENCY_KEY_BYTES: usize = 200;
-/// Runs of one job that may take the process down before the job fails instead of
-/// running again: a poison job must not crash every start for ever.
-pub const MAX_CRASHED_RUNS: i64 = 3;
 
 #[derive(Debug, thiserror::Error)]
 pub enum JobError {
@@ -120,11 +117,6 @@ fn require_owner(principal: &Principal, job: &JobRow, to: &str) -> Result<(), Fo
             job.owner.as_deref().unwrap_or("nobody")
         )))
     }
-}
-
-/// What a job fails with whose runs took the server down [`MAX_CRASHED_RUNS`] times.
-pub(crate) fn crashed_error() -> String {
-    format!("the server stopped during this job's run {MAX_CRASHED_RUNS} times; it is not retried")
 }
 
 impl JobService {

@@ -12,13 +12,21 @@ use tokio_util::sync::CancellationToken;
 
 use super::events::{Events, JobEvent};
 use super::model::JobRow;
-use super::service::{MAX_CRASHED_RUNS, crashed_error};
 use super::store::{JobStore, Lease};
 use crate::db::{StoreError, StoreResult};
 use crate::receipt::Receipt;
 use crate::run::{self, Results};
 use crate::telemetry::{Telemetry, panic_message};
 use crate::work::{MoreWork, Wake};
+
+/// Runs of one job that may take the process down before the job fails instead of
+/// running again: a poison job must not crash every start for ever.
+pub const MAX_CRASHED_RUNS: i64 = 3;
+
+/// What a job fails with whose runs took the server down [`MAX_CRASHED_RUNS`] times.
+pub(crate) fn crashed_error() -> String {
+    format!("the server stopped during this job's run {MAX_CRASHED_RUNS} times; it is not retried")
+}
 
 /// How long a claimed job stays ours without a heartbeat.
 const LEASE_MS: i64 = 10_000;
