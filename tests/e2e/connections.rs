@@ -9,8 +9,8 @@ use std::time::{Duration, Instant};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::TcpStream;
 
-use crate::fixtures::long_scenario;
 use crate::harness::{Api, TestApp, TestServer};
+use serde_json::json;
 
 /// Hang guard of every wait for the server to answer or close.
 const GUARD: Duration = Duration::from_secs(30);
@@ -126,7 +126,12 @@ async fn an_open_event_stream_outlives_the_idle_and_body_timeouts() {
         "1",
     ])
     .await;
-    let id = app.jobs().submit_scenario(long_scenario()).await;
+    // An hour simulated: several times the 3 s below at the chosen step, however fast
+    // the machine (the 1000 s of long_scenario ran in under 3 s).
+    let id = app
+        .jobs()
+        .submit_scenario(json!({ "duration_s": 3600, "solver": { "output_interval_s": 0.01 } }))
+        .await;
     let mut stream = app.jobs().events(&id).await;
     tokio::time::sleep(Duration::from_secs(3)).await;
     // The cancel's status is sent after both timeouts have passed: the stream still
