@@ -1,6 +1,6 @@
-//! The SQL of the archive. Every write is one `BEGIN IMMEDIATE` transaction that checks
-//! the name and writes the scenario row and its version rows together; version rows are
-//! only ever inserted.
+//! The SQL of the archive. Every write is one transaction that checks the name and writes
+//! the scenario row and its version rows together, one writer at a time (SQLite's
+//! `BEGIN IMMEDIATE`, PostgreSQL's advisory lock); version rows are only ever inserted.
 
 use super::model::{Access, Grant, Kind, Metadata, NewVersion, ScenarioRow, VersionRow};
 use crate::db::{Backend, on_backend};
