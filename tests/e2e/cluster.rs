@@ -2,7 +2,9 @@
 //! node's `kill -9` and run exactly once, SSE and cancel reach across nodes, a restart of
 //! PostgreSQL loses and doubles nothing, and two worker nodes work side by side.
 
+use std::cell::Cell;
 use std::collections::{HashMap, HashSet};
+use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime};
 
 use serde_json::{Value, json};
@@ -327,57 +329,105 @@ async fn sse_on_one_node_follows_a_run_on_another_and_a_cancel_there_stops_it_wi
     );
 }
 
+/// What one submitter saw over the outage.
+#[derive(Default)]
+struct Submitted {
+    accepted: Vec<String>,
+    statuses: HashMap<u16, usize>,
+    retry_after_seen: bool,
+}
+
+/// PostgreSQL stops 2 s into a steady load of submissions and starts again 7 s later, on
+/// a timeline of its own: a submission during the outage waits out the pool's acquire
+/// timeout (5 s), which the outage outlasts, so some are refused; the load may not pace
+/// the outage. Four submitters go on until 2 s after the restart; each node's `/readyz`
+/// is probed meanwhile.
 #[tokio::test]
-#[ignore = "open (issue 16): in this test the nodes' /readyz stays 503 for minutes after \
-            pg_ctl restarts the cluster, while by hand (two nodes under load, pg_ctl stop, \
-            start) both are ready within a second; run it with --ignored"]
 async fn a_postgres_restart_under_load_loses_and_doubles_no_job_and_answers_503_meanwhile() {
-    let cluster = PgCluster::start();
+    let cluster = Arc::new(PgCluster::start());
     let db = TestDb::in_cluster(&cluster);
     let servers = nodes(&db, 2, &["--workers", "1"]).await;
     let body = json!({"scenario": {"duration_s": 0.5}});
+    let restarted: Cell<Option<Instant>> = Cell::new(None);
+    let outage = {
+        let cluster = Arc::clone(&cluster);
+        tokio::task::spawn_blocking(move || {
+            std::thread::sleep(Duration::from_secs(2));
+            cluster.stop();
+            std::thread::sleep(Duration::from_secs(7));
+            cluster.start_again();
+        })
+    };
+    let start = Instant::now();
+    let submitter = |first: usize| {
+        let (servers, body, restarted) = (&servers, &body, &restarted);
+        async move {
+            let mut seen = Submitted::default();
+            let mut n = first;
+            while restarted
+                .get()
+                .is_none_or(|at| at.elapsed() < Duration::from_secs(2))
+            {
+                assert!(start.elapsed() < HANG_GUARD, "the outage does not end");
+                let api = &servers[n % servers.len()];
+                n += 1;
+                let answer = api.jobs().submit(body).await;
+                *seen.statuses.entry(answer.status()).or_default() += 1;
+                match answer.status() {
+                    202 => seen
+                        .accepted
+                        .push(answer.expect(202)["id"].as_str().unwrap().to_string()),
+                    503 => {
+                        seen.retry_after_seen |= answer.header_opt("retry-after").is_some();
+                    }
+                    other => panic!(
+                        "a submission during the outage got {other}: {}",
+                        answer.text()
+                    ),
+                }
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+            seen
+        }
+    };
+    let outage = async {
+        outage.await.expect("stop and start PostgreSQL");
+        restarted.set(Some(Instant::now()));
+    };
+    // Each node's /readyz, every 100 ms, until the restart.
+    let probe = |node: usize| {
+        let (server, restarted) = (&servers[node], &restarted);
+        async move {
+            let mut not_ready = 0;
+            while restarted.get().is_none() {
+                not_ready += usize::from(server.get("/readyz").await.status() == 503);
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+            not_ready
+        }
+    };
+    let ((), seen, not_ready) = tokio::join!(
+        outage,
+        futures_util::future::join_all((0..4).map(submitter)),
+        futures_util::future::join_all((0..servers.len()).map(probe))
+    );
     let mut accepted = Vec::new();
     let mut statuses: HashMap<u16, usize> = HashMap::new();
-    let mut retry_after_seen = false;
-    let mut not_ready_seen = false;
-    let start = Instant::now();
-    let mut stopped = false;
-    let mut restarted = false;
-    let mut n = 0;
-    while start.elapsed() < Duration::from_secs(9) {
-        let at = start.elapsed();
-        if !stopped && at > Duration::from_secs(2) {
-            cluster.stop();
-            stopped = true;
+    for one in &seen {
+        accepted.extend(one.accepted.iter().cloned());
+        for (status, count) in &one.statuses {
+            *statuses.entry(*status).or_default() += count;
         }
-        if stopped && !restarted && at > Duration::from_secs(5) {
-            cluster.start_again();
-            restarted = true;
-        }
-        let api = &servers[n % 2];
-        n += 1;
-        let answer = api.jobs().submit(&body).await;
-        *statuses.entry(answer.status()).or_default() += 1;
-        match answer.status() {
-            202 => accepted.push(answer.expect(202)["id"].as_str().unwrap().to_string()),
-            503 => {
-                retry_after_seen |= answer.header_opt("retry-after").is_some();
-                if !not_ready_seen {
-                    not_ready_seen = api.get("/readyz").await.status() == 503;
-                }
-            }
-            other => panic!(
-                "a submission during the outage got {other}: {}",
-                answer.text()
-            ),
-        }
-        tokio::time::sleep(Duration::from_millis(20)).await;
     }
+    eprintln!("submissions by status: {statuses:?}; 503s of /readyz by node: {not_ready:?}");
     assert!(statuses.get(&503).copied().unwrap_or(0) > 0, "{statuses:?}");
-    assert!(retry_after_seen, "503 says when to retry");
     assert!(
-        not_ready_seen,
-        "/readyz is not ready while the database is away"
+        seen.iter().any(|one| one.retry_after_seen),
+        "503 says when to retry"
+    );
+    assert!(
+        not_ready.iter().all(|&n| n > 0),
+        "each node's /readyz is not ready while the database is away: {not_ready:?}"
     );
     assert!(accepted.len() > 20, "{statuses:?}");
     for server in &servers {
@@ -417,6 +467,20 @@ async fn a_postgres_restart_under_load_loses_and_doubles_no_job_and_answers_503_
         extra <= statuses.get(&503).copied().unwrap_or(0),
         "a job the client was not told of is one whose 202 the outage cut off"
     );
+    // Both nodes append to one log: each job's results were stored once, by one run.
+    let logs = api.logs();
+    for id in &stored {
+        let stores = logs.matches(&format!("results stored job={id}")).count();
+        assert_eq!(
+            stores,
+            1,
+            "job {id}'s results were stored {stores} times:\n{}",
+            logs.lines()
+                .filter(|line| line.contains(id))
+                .collect::<Vec<_>>()
+                .join("\n")
+        );
+    }
 }
 
 /// Two worker nodes of one worker each work side by side: over a queue of short jobs

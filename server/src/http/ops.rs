@@ -1,6 +1,7 @@
 //! Operations: health, readiness, Prometheus metrics, the OpenAPI document, presets.
 
 use std::fmt::Write as _;
+use std::time::Duration;
 
 use axum::Json;
 use axum::extract::State;
@@ -38,12 +39,20 @@ async fn healthz() -> &'static str {
     "ok"
 }
 
-/// The database answers and, unless this is an `api` node, the workers are running.
+/// How long readiness waits for the database to answer. A query waits longer for a
+/// connection (the pool's acquire timeout, 5 s on PostgreSQL); a probe is answered
+/// sooner, so that a load balancer sees a database that is away before its own timeout.
+const READY_PING: Duration = Duration::from_secs(2);
+
+/// The database answers within [`READY_PING`] and, unless this is an `api` node, the
+/// workers are running.
 #[utoipa::path(get, path = "/readyz", tag = "operations",
     responses((status = 200, description = "ready", body = String),
               (status = 503, description = "not ready", body = Problem)))]
 async fn readyz(State(state): State<AppState>) -> Result<&'static str, AppError> {
-    state.database.ping().await?;
+    tokio::time::timeout(READY_PING, state.database.ping())
+        .await
+        .map_err(|_| AppError::NotReady("the database does not answer"))??;
     if state.shutdown.is_cancelled() {
         return Err(AppError::NotReady("shutting down"));
     }

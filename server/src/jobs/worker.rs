@@ -11,7 +11,7 @@ use tokio::task::JoinHandle;
 use tokio_util::sync::CancellationToken;
 
 use super::events::{Events, JobEvent};
-use super::model::JobRow;
+use super::model::{JobRow, JobStatus};
 use super::store::{JobStore, Lease};
 use crate::db::{StoreError, StoreResult};
 use crate::receipt::Receipt;
@@ -401,11 +401,13 @@ impl Pool {
             .write_outcome(&id, lease, duration_s, &computed, reason, &receipt)
             .await;
         let deadline = Instant::now() + OUTCOME_RETRY;
+        let mut cut_off = false;
         while matches!(written, Err(StoreError::Busy(_)))
             && Instant::now() < deadline
             && !self.shutdown.is_cancelled()
         {
             tracing::warn!(job = %id, "the database is away; retrying the run's outcome");
+            cut_off = true;
             tokio::time::sleep(IDLE_POLL / 2).await;
             written = self
                 .write_outcome(&id, lease, duration_s, &computed, reason, &receipt)
@@ -413,6 +415,12 @@ impl Pool {
         }
         match written {
             Ok(true) => {}
+            // A connection lost during COMMIT leaves it unknown whether the commit took; the
+            // retry, fenced, finds the run no longer ours. If the job succeeded at our attempt,
+            // no one claimed it since, so it was our write that took.
+            Ok(false) if cut_off && computed.is_ok() && self.ended_at(&id, lease).await => {
+                tracing::info!(job = %id, committed_before_cut_off = true, "results stored");
+            }
             Ok(false) => {
                 tracing::info!(job = %id, "run ended without its lease (cancelled or deleted)")
             }
@@ -423,6 +431,14 @@ impl Pool {
             tracing::info!(job = %id, status = row.status.as_str(), duration_s, "run ended");
             self.events.publish(JobEvent::status(&row));
         }
+    }
+
+    /// Whether the job succeeded at `lease`'s attempt: no one claimed it after us.
+    async fn ended_at(&self, id: &str, lease: Lease<'_>) -> bool {
+        matches!(
+            self.store.get(id).await,
+            Ok(Some(row)) if row.status == JobStatus::Succeeded && row.attempts == lease.attempt
+        )
     }
 
     /// Writes how the run ended: its results, its failure, or its return to the queue.
@@ -500,7 +516,9 @@ impl Pool {
         };
         let store_s = storing.elapsed().as_secs_f64();
         self.telemetry.observe_store(store_s);
-        tracing::info!(job = %id, compute_s = duration_s, store_s, "results stored");
+        if matches!(written, Ok(true)) {
+            tracing::info!(job = %id, compute_s = duration_s, store_s, "results stored");
+        }
         written
     }
 }
