@@ -1,25 +1,37 @@
-//! Fresh databases of each backend for the stores' unit tests: SQLite in memory always,
-//! PostgreSQL when `CSDLAB_TEST_PG_URL` names a cluster (an admin URL) — each test its
-//! own new database there.
+//! Fresh databases of each backend for the stores' unit tests: SQLite in memory, and a
+//! new PostgreSQL database for each test, in the cluster `CSDLAB_TEST_PG_URL` names (an
+//! admin URL) or else in a throwaway cluster this test process starts — the e2e
+//! harness's, with `initdb` and `pg_ctl` as an unprivileged user, stopped and deleted
+//! when the process ends.
 
 use sqlx::Connection;
 
 use crate::db::{Connections, Database, Location};
 
-/// Names a PostgreSQL cluster (an admin URL) the stores' tests also run on.
+/// The e2e suite's throwaway clusters (its `PgCluster`), of which these tests use one.
+#[allow(dead_code)]
+#[path = "../../../tests/e2e/harness/postgres.rs"]
+mod cluster;
+
+/// Names a PostgreSQL cluster (an admin URL) the stores' tests run on instead of their
+/// own.
 const PG_URL: &str = "CSDLAB_TEST_PG_URL";
 
-/// A fresh, migrated PostgreSQL database with a pool of `connections` on the cluster
-/// [`PG_URL`] names; `None`, and a note that `test` skipped it, without one.
-pub async fn postgres(test: &str, connections: u32) -> Option<Database> {
-    let Ok(admin) = std::env::var(PG_URL) else {
-        eprintln!("{test}: PostgreSQL skipped ({PG_URL} is not set)");
-        return None;
-    };
+/// The admin URL of the cluster the tests run on: [`PG_URL`]'s, or a throwaway one's.
+fn admin_url() -> String {
+    std::env::var(PG_URL).unwrap_or_else(|_| cluster::shared().url("postgres"))
+}
+
+/// A fresh, migrated PostgreSQL database with a pool of `connections`; `test` names it
+/// in failures.
+pub async fn postgres(test: &str, connections: u32) -> Database {
+    let admin = tokio::task::spawn_blocking(admin_url).await.unwrap();
     let name = format!("csdlab_test_{}", uuid::Uuid::now_v7().simple());
     let mut connection = sqlx::PgConnection::connect(&admin)
         .await
-        .unwrap_or_else(|error| panic!("{PG_URL} cannot be reached: {error}"));
+        .unwrap_or_else(|error| {
+            panic!("{test}: the PostgreSQL cluster cannot be reached: {error}")
+        });
     sqlx::query(sqlx::AssertSqlSafe(format!("CREATE DATABASE {name}")))
         .execute(&mut connection)
         .await
@@ -30,14 +42,15 @@ pub async fn postgres(test: &str, connections: u32) -> Option<Database> {
         sqlite_readers: 1,
         postgres_pool: connections,
     };
-    Some(Database::open(&location, connections).await.unwrap())
+    Database::open(&location, connections).await.unwrap()
 }
 
-/// SQLite in memory, and a PostgreSQL database when there is a cluster.
+/// SQLite in memory, and a fresh PostgreSQL database.
 pub async fn databases(test: &str) -> Vec<Database> {
-    let mut databases = vec![Database::in_memory().await.unwrap()];
-    databases.extend(postgres(test, 4).await);
-    databases
+    vec![
+        Database::in_memory().await.unwrap(),
+        postgres(test, 4).await,
+    ]
 }
 
 /// `url` with database `name` in place of its own.

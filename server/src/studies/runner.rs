@@ -44,6 +44,10 @@ const HEARTBEAT: Duration = Duration::from_millis(250);
 const CLAIM_MEMBERS: i64 = 64;
 /// Starts a member's run may take the process down (or lose its lease) before it fails.
 pub const MAX_CRASHED_RUNS: i64 = 3;
+/// How often an idle worker looks for studies a dead node left between a round's last
+/// member and the next round (or its completion), as a start does: on many nodes none
+/// may start again soon.
+const STALLED_PERIOD: Duration = Duration::from_secs(10);
 
 /// What a member fails with after [`MAX_CRASHED_RUNS`].
 static CRASHED: std::sync::LazyLock<String> = std::sync::LazyLock::new(|| {
@@ -75,6 +79,8 @@ pub struct StudyRunner {
     max_members: u32,
     /// The pool's size: a worker claims at most its share of a study's queue.
     workers: usize,
+    /// When an idle worker last looked for stalled studies.
+    stalled_checked: Arc<std::sync::Mutex<Option<Instant>>>,
 }
 
 /// Keeps a member's trace, if it may be kept, and stops the run when asked.
@@ -295,6 +301,7 @@ impl StudyRunner {
             shutdown,
             max_members,
             workers: workers.max(1),
+            stalled_checked: Arc::default(),
         }
     }
 
@@ -318,10 +325,33 @@ impl StudyRunner {
         if requeued + failed > 0 {
             tracing::info!(requeued, failed, "study members recovered");
         }
+        self.advance_stalled().await
+    }
+
+    /// Moves on every running study with no member queued or running: a boundary search
+    /// to its next round, any other study to its end. Safe beside the node that finished
+    /// the round itself: a round is added only if none was since, a study completed once.
+    async fn advance_stalled(&self) -> StoreResult<()> {
         for id in self.store.stalled().await? {
+            tracing::info!(study = %id, "a study left between rounds moves on");
             self.advance(&id).await?;
         }
         Ok(())
+    }
+
+    /// [`StudyRunner::advance_stalled`], at most every [`STALLED_PERIOD`] of this node.
+    async fn advance_stalled_now_and_then(&self) -> StoreResult<()> {
+        {
+            let mut checked = self
+                .stalled_checked
+                .lock()
+                .unwrap_or_else(|p| p.into_inner());
+            if checked.is_some_and(|at| at.elapsed() < STALLED_PERIOD) {
+                return Ok(());
+            }
+            *checked = Some(Instant::now());
+        }
+        self.advance_stalled().await
     }
 
     /// The study `id` and its parsed base, from the one-study cache or the store.
@@ -539,6 +569,9 @@ impl MoreWork for StudyRunner {
         jobs_seen: u64,
     ) -> Pin<Box<dyn Future<Output = bool> + Send + 'a>> {
         Box::pin(async move {
+            if let Err(error) = self.advance_stalled_now_and_then().await {
+                tracing::warn!(%error, "moving on stalled studies failed; retrying");
+            }
             match self.run_group(owner, jobs_seen).await {
                 Ok(ran) => ran,
                 Err(error) => {
@@ -547,5 +580,50 @@ impl MoreWork for StudyRunner {
                 }
             }
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::db::testing;
+    use crate::studies::store::NewStudy;
+
+    #[tokio::test]
+    async fn an_idle_worker_moves_on_a_study_a_dead_node_left_between_rounds() {
+        for database in testing::databases("stalled_study").await {
+            let store = StudyStore::new(&database);
+            // Running, and no member queued or running: as a node that died between its
+            // round's last member and the study's next step leaves it.
+            let study = NewStudy {
+                id: "study-1",
+                name: "stalled",
+                owner: "tester",
+                definition: "{}",
+                base: "{}",
+                columns: "[]",
+                scenario_id: None,
+                scenario_version: None,
+                keep_traces: "none",
+                probes: None,
+                saved: None,
+            };
+            store.insert(study, &[]).await.unwrap();
+            let runner = StudyRunner::new(
+                store.clone(),
+                StudyEvents::default(),
+                Wake::default(),
+                CancellationToken::new(),
+                100,
+                1,
+            );
+            assert!(
+                !runner.run_some("node-b/worker-0", 0).await,
+                "no member to run"
+            );
+            let row = store.get("study-1").await.unwrap().unwrap();
+            assert_eq!(row.status, "succeeded");
+            assert!(store.stalled().await.unwrap().is_empty());
+        }
     }
 }

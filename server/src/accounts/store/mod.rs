@@ -353,9 +353,7 @@ mod tests {
     #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
     async fn a_login_link_is_taken_by_exactly_one_of_eight_concurrent_takers() {
         const TAKERS: usize = 8;
-        let Some(database) = testing::postgres("login_link_race", 12).await else {
-            return;
-        };
+        let database = testing::postgres("login_link_race", 12).await;
         let store = AccountStore::new(&database);
         store.insert_user("ada", Role::Viewer, None).await.unwrap();
         for round in 0..20 {

@@ -405,9 +405,7 @@ mod tests {
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
     async fn of_concurrent_creates_one_takes_a_name_and_each_change_its_own_touched() {
-        let Some(database) = testing::postgres("archive_race", 12).await else {
-            return;
-        };
+        let database = testing::postgres("archive_race", 12).await;
         let store = ArchiveStore::new(&database);
         let race = |names: Vec<String>| {
             let start = Arc::new(tokio::sync::Barrier::new(names.len()));

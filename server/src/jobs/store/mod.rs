@@ -811,9 +811,7 @@ mod tests {
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn on_postgres_workers_claiming_at_once_claim_every_job_once() {
-        let Some(database) = testing::postgres("workers_claiming_at_once", 9).await else {
-            return;
-        };
+        let database = testing::postgres("workers_claiming_at_once", 9).await;
         let store = JobStore::new(&database);
         let caps = QueueCaps {
             jobs: 1000,
@@ -847,9 +845,7 @@ mod tests {
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn on_postgres_nodes_inserting_and_rescuing_at_once_keep_the_caps_and_count_once() {
-        let Some(database) = testing::postgres("nodes_inserting_at_once", 9).await else {
-            return;
-        };
+        let database = testing::postgres("nodes_inserting_at_once", 9).await;
         let store = JobStore::new(&database);
         let caps = QueueCaps {
             jobs: 20,
@@ -915,9 +911,7 @@ mod tests {
 
     #[tokio::test]
     async fn over_its_quota_postgres_refuses_a_job_and_results_but_stores_a_failure() {
-        let Some(database) = testing::postgres("over_its_quota_postgres", 2).await else {
-            return;
-        };
+        let database = testing::postgres("over_its_quota_postgres", 2).await;
         let Backend::Postgres(pg) = &database else {
             unreachable!()
         };

@@ -8,7 +8,7 @@
 use sqlx::{PgConnection, PgPool};
 
 use super::*;
-use crate::db::{PgDatabase, PgRoom};
+use crate::db::{PgDatabase, PgRoom, StoreError};
 use crate::traces::store::postgres::insert_blocks;
 
 #[derive(Debug, Clone)]
@@ -17,10 +17,6 @@ pub struct JobStore {
     /// The quota new jobs and results are held to.
     room: PgRoom,
 }
-
-/// The advisory lock (`pg_advisory_xact_lock`) that makes an insert's cap check and the
-/// insert one step on every node: "csdljobq" as a number, a key no other lock uses.
-const INSERT_LOCK: i64 = 0x6373_646c_6a6f_6271;
 
 /// Writes a study member's kept run as a succeeded job, in the caller's transaction (the
 /// study store's, which records the member's result in the same one).
@@ -62,73 +58,60 @@ impl JobStore {
     }
 
     /// Inserts a queued job unless the queue is at its caps (jobs, or steps with this
-    /// job's) or the owner's idempotency key was seen. Every node's inserts take
-    /// [`INSERT_LOCK`] first, so that the key lookup, the cap check and the insert see
-    /// every insert before them (each statement's snapshot is taken after the lock, and the
-    /// lock is held until commit). Claims, cancels and deletes need not take it: they only
-    /// shrink the queue.
+    /// job's) or the owner's idempotency key was seen. The lookup, the cap check and the
+    /// insert are one call of `csdlab_enqueue` (migrations/postgres/0002_enqueue.sql),
+    /// its own transaction: every node's submissions take one advisory lock in it, so
+    /// that each sees every submission before it, and hold it for no round trip to the
+    /// node. Claims, cancels and deletes need not take it: they only shrink the queue.
     pub async fn insert(&self, job: NewJob<'_>, caps: QueueCaps) -> StoreResult<Insert> {
         self.room.require(0).await?;
         let key = job.idempotency.map(|i| scoped_key(job.owner, i.key));
-        let mut tx = self.pool.begin().await?;
-        sqlx::query("SELECT pg_advisory_xact_lock($1)")
-            .bind(INSERT_LOCK)
-            .execute(&mut *tx)
+        // The job the call names is read after it: a job found by its key may be deleted
+        // in between, and the call is then made again, as if it came after the delete.
+        for _ in 0..3 {
+            let (outcome, seq, queued, queued_steps): (String, i64, i64, f64) = sqlx::query_as(
+                "SELECT outcome, coalesce(job_seq, 0), coalesce(queued, 0), \
+                 coalesce(queued_steps, 0) FROM csdlab_enqueue(\
+                 $1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15)",
+            )
+            .bind(job.id)
+            .bind(job.analysis)
+            .bind(job.label)
+            .bind(job.scenario)
+            .bind(job.simulated_s)
+            .bind(job.scenario_id)
+            .bind(job.scenario_version)
+            .bind(job.owner)
+            .bind(&key)
+            .bind(job.idempotency.map(|i| i.body_sha256))
+            .bind(i64::try_from(job.cost_steps).unwrap_or(i64::MAX))
+            .bind(job.rerun_of.map(|(study, _)| study))
+            .bind(job.rerun_of.map(|(_, member)| member))
+            .bind(i64::from(caps.jobs))
+            .bind(caps.steps as f64)
+            .fetch_one(&self.pool)
             .await?;
-        if let Some(key) = &key {
-            let existing: Option<JobRow> = sqlx::query_as(concat!(
+            if outcome == "full" {
+                return Ok(Insert::QueueFull {
+                    queued,
+                    queued_steps: queued_steps as u64,
+                });
+            }
+            let row: Option<JobRow> = sqlx::query_as(concat!(
                 "SELECT ",
                 job_columns!(),
-                " FROM jobs WHERE idempotency_key = $1"
+                " FROM jobs WHERE seq = $1"
             ))
-            .bind(key)
-            .fetch_optional(&mut *tx)
+            .bind(seq)
+            .fetch_optional(&self.pool)
             .await?;
-            if let Some(row) = existing {
-                tx.rollback().await?;
-                return Ok(Insert::Existing(row));
+            match (outcome.as_str(), row) {
+                ("created", Some(row)) => return Ok(Insert::Created(row)),
+                (_, Some(row)) => return Ok(Insert::Existing(row)),
+                (_, None) => continue,
             }
         }
-        // As a float, like SQLite's total(): a sum of huge costs cannot overflow.
-        let (queued, queued_steps): (i64, f64) = sqlx::query_as(
-            "SELECT count(*), coalesce(sum(cost_steps), 0)::float8 FROM jobs \
-             WHERE status = 'queued'",
-        )
-        .fetch_one(&mut *tx)
-        .await?;
-        let over_steps = queued > 0 && queued_steps + job.cost_steps as f64 > caps.steps as f64;
-        if queued >= i64::from(caps.jobs) || over_steps {
-            tx.rollback().await?;
-            return Ok(Insert::QueueFull {
-                queued,
-                queued_steps: queued_steps as u64,
-            });
-        }
-        let row: JobRow = sqlx::query_as(concat!(
-            "INSERT INTO jobs (id, status, analysis, label, scenario, simulated_s, scenario_id, \
-             scenario_version, owner, idempotency_key, idempotency_sha256, cost_steps, \
-             rerun_of_study, rerun_of_member) \
-             VALUES ($1, 'queued', $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13) \
-             RETURNING ",
-            job_columns!()
-        ))
-        .bind(job.id)
-        .bind(job.analysis)
-        .bind(job.label)
-        .bind(job.scenario)
-        .bind(job.simulated_s)
-        .bind(job.scenario_id)
-        .bind(job.scenario_version)
-        .bind(job.owner)
-        .bind(&key)
-        .bind(job.idempotency.map(|i| i.body_sha256))
-        .bind(i64::try_from(job.cost_steps).unwrap_or(i64::MAX))
-        .bind(job.rerun_of.map(|(study, _)| study))
-        .bind(job.rerun_of.map(|(_, member)| member))
-        .fetch_one(&mut *tx)
-        .await?;
-        tx.commit().await?;
-        Ok(Insert::Created(row))
+        Err(StoreError::Database(sqlx::Error::RowNotFound))
     }
 
     pub async fn get(&self, id: &str) -> StoreResult<Option<JobRow>> {

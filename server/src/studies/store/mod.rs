@@ -409,8 +409,8 @@ mod tests {
         crate::db::testing::databases("studies::store").await
     }
 
-    /// A new PostgreSQL database, if there is a cluster to test on.
-    async fn postgres() -> Option<Database> {
+    /// A new PostgreSQL database.
+    async fn postgres() -> Database {
         crate::db::testing::postgres("studies::store", 8).await
     }
 
@@ -757,10 +757,7 @@ mod tests {
 
     #[tokio::test]
     async fn on_postgres_a_start_leaves_the_other_nodes_live_members_alone() {
-        let Some(database) = postgres().await else {
-            eprintln!("skipped: CSDLAB_TEST_PG_URL is not set");
-            return;
-        };
+        let database = postgres().await;
         let (store, id) = study_in(&database, 4).await;
         let live = claim(&store, "live-node/worker-0", 60_000, 2, 1).await;
         let dead = claim(&store, "dead-node/worker-0", -1, 2, 1).await;
@@ -890,10 +887,7 @@ mod tests {
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn on_postgres_two_nodes_claiming_one_study_at_once_claim_each_member_once() {
-        let Some(database) = postgres().await else {
-            eprintln!("skipped: CSDLAB_TEST_PG_URL is not set");
-            return;
-        };
+        let database = postgres().await;
         let (store, id) = study_in(&database, 300).await;
         let node = |owner: &'static str, most: i64| {
             let (store, id) = (store.clone(), id.clone());
