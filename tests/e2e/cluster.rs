@@ -119,6 +119,16 @@ async fn running_on(api: &Api, id: &str) -> Vec<String> {
         .unwrap_or_default()
 }
 
+/// Whether any node runs a job, as `GET /api/v1/nodes` on `api`'s node lists them.
+async fn running_on_any(api: &Api) -> bool {
+    let nodes = api.get("/api/v1/nodes").await.expect(200);
+    nodes
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|node| !node["running_jobs"].as_array().unwrap().is_empty())
+}
+
 /// This node's own id, as it lists itself.
 async fn node_id(api: &Api) -> String {
     let nodes = api.get("/api/v1/nodes").await.expect(200);
@@ -138,11 +148,17 @@ async fn three_nodes_run_300_jobs_exactly_once_though_one_is_killed_mid_run() {
     let db = TestDb::fresh();
     let mut servers = nodes(&db, 3, &["--workers", "1"]).await;
     let victim = node_id(&servers[1]).await;
-    // 2 simulated s: tens of ms of computing each, the 300 a few seconds on three nodes.
+    // 10 simulated s: 50–100 ms of computing each, so that three workers fall behind the
+    // submissions (about 10 ms each) and the queue still holds jobs when they end; with
+    // jobs of 2 s the workers kept up, and nothing was left to kill the victim in.
     let mut ids = Vec::with_capacity(300);
     for n in 0..300 {
         let api = &servers[n % 3];
-        ids.push(api.jobs().submit_scenario(json!({"duration_s": 2.0})).await);
+        ids.push(
+            api.jobs()
+                .submit_scenario(json!({"duration_s": 10.0}))
+                .await,
+        );
     }
     // Kill the victim while it holds a run, once a sixth of the jobs are done.
     wait_for(
@@ -161,6 +177,14 @@ async fn three_nodes_run_300_jobs_exactly_once_though_one_is_killed_mid_run() {
         assert!(
             looking.elapsed() < HANG_GUARD,
             "the victim node never held a run to be killed in"
+        );
+        let queued = servers[0]
+            .get("/api/v1/jobs?status=queued&limit=1")
+            .await
+            .expect(200);
+        assert!(
+            !queued["items"].as_array().unwrap().is_empty() || !running_on_any(&servers[0]).await,
+            "the queue drained before the victim was caught holding a run"
         );
         tokio::time::sleep(Duration::from_millis(10)).await;
     };
