@@ -418,7 +418,7 @@ impl Pool {
             // A connection lost during COMMIT leaves it unknown whether the commit took; the
             // retry, fenced, finds the run no longer ours. If the job succeeded at our attempt,
             // no one claimed it since, so it was our write that took.
-            Ok(false) if cut_off && computed.is_ok() && self.ended_at(&id, lease).await => {
+            Ok(false) if cut_off && computed.is_ok() && self.succeeded_at(&id, lease).await => {
                 tracing::info!(job = %id, committed_before_cut_off = true, "results stored");
             }
             Ok(false) => {
@@ -434,7 +434,7 @@ impl Pool {
     }
 
     /// Whether the job succeeded at `lease`'s attempt: no one claimed it after us.
-    async fn ended_at(&self, id: &str, lease: Lease<'_>) -> bool {
+    async fn succeeded_at(&self, id: &str, lease: Lease<'_>) -> bool {
         matches!(
             self.store.get(id).await,
             Ok(Some(row)) if row.status == JobStatus::Succeeded && row.attempts == lease.attempt
