@@ -1,6 +1,6 @@
 -- A submission in one round trip: the idempotency lookup, the queue caps and the insert,
--- under the advisory lock every node's submissions take (its key is the jobs store's
--- INSERT_LOCK, "csdljobq" as a number). Called as a statement of its own, so that its
+-- under the advisory lock every node's submissions take (its key is "csdljobq" as a
+-- number; only this function takes it). Called as a statement of its own, so that its
 -- transaction, and the lock, end with it: the lock is held for the function's work and
 -- the commit, not for round trips to the node. Each statement below takes its snapshot
 -- after the lock (READ COMMITTED, a volatile function), so it sees every submission
